@@ -1,0 +1,27 @@
+//! The command line. clap types stay in this module: each command resolves its arguments into typed
+//! jobs of the library before any work starts.
+
+mod info;
+
+use clap::{Parser, Subcommand};
+
+#[derive(Parser, Debug)]
+#[command(name = "cnerf", version, about = "Control-NeRF scene editing: feature volumes with one shared renderer")]
+pub struct Cli {
+    #[command(subcommand)]
+    pub command: Command,
+}
+
+#[derive(Subcommand, Debug)]
+pub enum Command {
+    /// Describe a dataset (frames, resolution, intrinsics, bounds) or an image (PNG / EXR).
+    Info(info::InfoArgs),
+}
+
+/// Parse the process arguments and run the command.
+pub fn run() -> anyhow::Result<()> {
+    let cli = Cli::parse();
+    match cli.command {
+        Command::Info(a) => info::run(&a),
+    }
+}

@@ -1,0 +1,16 @@
+//! # cnerf — Control-NeRF scene editing
+//!
+//! Every scene is a **feature volume** ([`volume`]): a dense grid of `F` floats per vertex over the
+//! scene box, read trilinearly. One small **renderer** MLP ([`renderer`]) is shared by all scenes and
+//! maps a feature (plus the view direction) to density and colour. [`render`] marches rays through a
+//! volume and composites; [`train`] fits volumes and the renderer coarse to fine, several scenes at
+//! once, or a new volume against a frozen renderer. [`math`] is the single definition of the numerics
+//! that every kernel mirrors. Data comes in through [`dataset`] (NeRF-synthetic and instant-ngp
+//! `transforms.json`) and [`scene`] (exact procedural ground truth); [`metrics`] reports PSNR / SSIM
+//! and error against run time; [`cli`] is the command line.
+
+pub mod camera;
+pub mod cli;
+pub mod io;
+pub mod math;
+pub mod scene;

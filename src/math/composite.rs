@@ -1,0 +1,103 @@
+//! Volume-rendering compositing, per DESIGN.md numerics.
+//!
+//! For samples `i = 0..n` along a ray with density `sigma_i` and step `delta_i`:
+//! `tau_i = sigma_i delta_i`, `alpha_i = -expm1(-tau_i)`, `T_i = exp(-sum_{j<i} tau_j)` (running sum in
+//! log space), `w_i = T_i alpha_i`, `rgb = sum w_i c_i + T_n bg`, `opacity = 1 - T_n`,
+//! `depth = sum w_i t_i`. Worked example: one sample with `sigma = ln 2`, `delta = 1` gives
+//! `alpha = 0.5`, `T_1 = 0.5`, so on a black background `rgb = 0.5 c`.
+
+use super::Real;
+
+/// Early ray termination threshold on transmittance (the field's convention).
+pub const T_MIN: f64 = 1e-4;
+
+/// Optical depth of one sample: `tau = sigma * delta`.
+#[inline(always)]
+pub fn optical_depth<T: Real>(sigma: T, delta: T) -> T {
+    sigma * delta
+}
+
+/// `alpha = 1 - exp(-tau)` computed as `-expm1(-tau)` (exact for small tau).
+#[inline(always)]
+pub fn alpha_from_tau<T: Real>(tau: T) -> T {
+    -(-tau).exp_m1()
+}
+
+/// Transmittance from the accumulated optical depth: `T = exp(-tau_sum)`.
+#[inline(always)]
+pub fn transmittance<T: Real>(tau_sum: T) -> T {
+    (-tau_sum).exp()
+}
+
+/// Result of compositing one ray.
+#[derive(Clone, Copy, Debug, PartialEq, Default)]
+pub struct Composited<T> {
+    pub rgb: [T; 3],
+    /// `1 - T_n`.
+    pub opacity: T,
+    /// `sum w_i t_i` (not normalised by opacity).
+    pub depth: T,
+    /// Final transmittance `T_n`.
+    pub transmittance: T,
+}
+
+/// Reference compositing over full sample arrays (`t` is the sample distance along the ray).
+/// Kernels must agree with this. Stops accumulating once `T < T_MIN` (those samples get zero weight).
+pub fn composite_reference<T: Real>(sigma: &[T], rgb: &[[T; 3]], delta: &[T], t: &[T], bg: [T; 3]) -> Composited<T> {
+    let mut tau_sum = T::zero();
+    let mut out = Composited { rgb: [T::zero(); 3], opacity: T::zero(), depth: T::zero(), transmittance: T::one() };
+    for i in 0..sigma.len() {
+        let trans = transmittance(tau_sum);
+        if trans < T::c(T_MIN) {
+            break;
+        }
+        let tau = optical_depth(sigma[i], delta[i]);
+        let w = trans * alpha_from_tau(tau);
+        for k in 0..3 {
+            out.rgb[k] = out.rgb[k] + w * rgb[i][k];
+        }
+        out.depth = out.depth + w * t[i];
+        tau_sum = tau_sum + tau;
+    }
+    let tn = transmittance(tau_sum);
+    for k in 0..3 {
+        out.rgb[k] = out.rgb[k] + tn * bg[k];
+    }
+    out.opacity = -(-tau_sum).exp_m1();
+    out.transmittance = tn;
+    out
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn worked_example() {
+        let c = composite_reference(&[2f64.ln()], &[[1.0, 0.5, 0.25]], &[1.0], &[3.0], [0.0; 3]);
+        assert!((c.opacity - 0.5).abs() < 1e-15);
+        assert!((c.rgb[0] - 0.5).abs() < 1e-15 && (c.rgb[2] - 0.125).abs() < 1e-15);
+        assert!((c.depth - 1.5).abs() < 1e-15);
+    }
+
+    #[test]
+    fn homogeneous_slab_closed_form() {
+        // sigma = 0.7 over length L = 2 split into many steps: T = exp(-sigma L) regardless of n.
+        for n in [1usize, 7, 1000] {
+            let d = 2.0 / n as f64;
+            let s = vec![0.7; n];
+            let c = vec![[1.0; 3]; n];
+            let dl = vec![d; n];
+            let t: Vec<f64> = (0..n).map(|i| (i as f64 + 0.5) * d).collect();
+            let r = composite_reference(&s, &c, &dl, &t, [0.0; 3]);
+            assert!((r.transmittance - (-1.4f64).exp()).abs() < 1e-12, "n={n}");
+            assert!((r.rgb[0] - (1.0 - (-1.4f64).exp())).abs() < 1e-12);
+        }
+    }
+
+    #[test]
+    fn tiny_tau_keeps_precision_in_f32() {
+        let a = alpha_from_tau(1e-9f32);
+        assert!((a - 1e-9).abs() < 1e-15, "{a}");
+    }
+}

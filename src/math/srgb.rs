@@ -1,0 +1,34 @@
+//! sRGB transfer functions (IEC 61966-2-1) between linear and encoded values in [0, 1].
+
+/// Encoded sRGB -> linear.
+#[inline]
+pub fn srgb_to_linear(c: f32) -> f32 {
+    if c <= 0.04045 {
+        c / 12.92
+    } else {
+        ((c + 0.055) / 1.055).powf(2.4)
+    }
+}
+
+/// Linear -> encoded sRGB (input clamped to [0, 1]).
+#[inline]
+pub fn linear_to_srgb(c: f32) -> f32 {
+    let c = c.clamp(0.0, 1.0);
+    if c <= 0.0031308 {
+        c * 12.92
+    } else {
+        1.055 * c.powf(1.0 / 2.4) - 0.055
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    #[test]
+    fn round_trip() {
+        for i in 0..=255 {
+            let e = i as f32 / 255.0;
+            assert!((linear_to_srgb(srgb_to_linear(e)) - e).abs() < 1e-5);
+        }
+    }
+}

@@ -1,0 +1,1 @@
+//! Procedural ground-truth scenes (RON files in `scenes/`) and their exact reference renderer.
