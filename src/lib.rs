@@ -10,6 +10,7 @@
 //! and error against run time; [`cli`] is the command line.
 
 pub mod camera;
+pub mod dataset;
 pub mod cli;
 pub mod io;
 pub mod math;

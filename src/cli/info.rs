@@ -13,14 +13,35 @@ pub fn run(a: &InfoArgs) -> anyhow::Result<()> {
     match ext.as_str() {
         "png" => {
             let img = crate::io::read_png(&a.path)?;
-            println!("{}: PNG {}x{}", a.path.display(), img.width, img.height);
-            Ok(())
+            let opaque = img.pixels.iter().filter(|p| p[3] >= 1.0).count();
+            println!("{}: PNG {}x{}, {} of {} pixels opaque", a.path.display(), img.width, img.height, opaque, img.pixels.len());
         }
         "exr" => {
             let l = crate::io::read_exr(&a.path).with_context(|| format!("reading {}", a.path.display()))?;
-            println!("{}: EXR {}x{} channels RGBA{}", a.path.display(), l.rgba.width, l.rgba.height, if l.depth.is_some() { "+Z" } else { "" });
-            Ok(())
+            let z = match &l.depth {
+                Some(z) => {
+                    let finite: Vec<f32> = z.iter().copied().filter(|v| v.is_finite()).collect();
+                    let lo = finite.iter().copied().fold(f32::INFINITY, f32::min);
+                    let hi = finite.iter().copied().fold(f32::NEG_INFINITY, f32::max);
+                    format!(", Z in [{lo:.4}, {hi:.4}] on {} pixels", finite.len())
+                }
+                None => String::new(),
+            };
+            println!("{}: EXR {}x{} channels RGBA{}{z}", a.path.display(), l.rgba.width, l.rgba.height, if l.depth.is_some() { "Z" } else { "" });
         }
-        _ => anyhow::bail!("{}: not a dataset or image (dataset support arrives with src/dataset)", a.path.display()),
+        _ => {
+            let ds = crate::dataset::load(&a.path, &Default::default())?;
+            println!("dataset {} ({:?}) at {}", ds.name, ds.dialect, ds.root.display());
+            println!("  frames: train {}, val {}, test {}", ds.train.len(), ds.val.len(), ds.test.len());
+            let k = ds.train[0].camera.intrinsics;
+            println!("  resolution {}x{}, fx {:.3}, fy {:.3}, cx {:.2}, cy {:.2} (fov x {:.2} deg)", k.width, k.height, k.fx, k.fy, k.cx, k.cy, k.fov_x().to_degrees());
+            let b = ds.scene_box;
+            println!("  scene box [{:.3}, {:.3}, {:.3}] .. [{:.3}, {:.3}, {:.3}]", b.min.x, b.min.y, b.min.z, b.max.x, b.max.y, b.max.z);
+            let d: Vec<f32> = ds.train.iter().map(|f| (f.camera.centre() - b.centre()).length()).collect();
+            let (lo, hi) = d.iter().fold((f32::INFINITY, 0.0f32), |(l, h), &v| (l.min(v), h.max(v)));
+            println!("  camera distance to box centre {lo:.3} .. {hi:.3}");
+            println!("  alpha: {}", if ds.has_alpha { "yes (composited on the background for evaluation)" } else { "no" });
+        }
     }
+    Ok(())
 }

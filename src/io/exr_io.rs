@@ -7,10 +7,10 @@ use std::path::Path;
 
 #[derive(Debug, thiserror::Error)]
 pub enum ExrError {
-    #[error("{path}: {source}")]
-    Exr { path: String, source: exr::error::Error },
-    #[error("{path}: cannot write: {source}")]
-    Write { path: String, source: std::io::Error },
+    #[error("{path}: {err}")]
+    Exr { path: String, err: exr::error::Error },
+    #[error("{path}: cannot write: {err}")]
+    Write { path: String, err: std::io::Error },
     #[error("{path}: missing channel {channel} (found: {found})")]
     MissingChannel { path: String, channel: &'static str, found: String },
 }
@@ -35,8 +35,8 @@ pub fn write_exr(path: &Path, rgba: &RgbaImage, depth: Option<&[f32]>) -> std::r
     let layer = Layer::new((w, h), LayerAttributes::default(), Encoding::FAST_LOSSLESS, channels);
     let image = Image::from_layer(layer);
     let mut buf = std::io::Cursor::new(Vec::new());
-    image.write().to_buffered(&mut buf).map_err(|e| ExrError::Exr { path: path.display().to_string(), source: e })?;
-    atomic_write(path, buf.get_ref()).map_err(|e| ExrError::Write { path: path.display().to_string(), source: e })
+    image.write().to_buffered(&mut buf).map_err(|e| ExrError::Exr { path: path.display().to_string(), err: e })?;
+    atomic_write(path, buf.get_ref()).map_err(|e| ExrError::Write { path: path.display().to_string(), err: e })
 }
 
 /// Read an EXR's first layer: R, G, B (half or float), A (1 if absent), Z if present.
@@ -49,7 +49,7 @@ pub fn read_exr(path: &Path) -> std::result::Result<ExrLayers, ExrError> {
         .first_valid_layer()
         .all_attributes()
         .from_file(path)
-        .map_err(|e| ExrError::Exr { path: p.clone(), source: e })?;
+        .map_err(|e| ExrError::Exr { path: p.clone(), err: e })?;
     let layer = image.layer_data;
     let size = layer.size;
     let (w, h) = (size.0, size.1);

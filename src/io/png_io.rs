@@ -7,22 +7,22 @@ use std::path::Path;
 
 #[derive(Debug, thiserror::Error)]
 pub enum PngError {
-    #[error("{path}: cannot read image: {source}")]
-    Read { path: String, source: image::ImageError },
-    #[error("{path}: cannot encode PNG: {source}")]
-    Encode { path: String, source: image::ImageError },
-    #[error("{path}: cannot write: {source}")]
-    Write { path: String, source: std::io::Error },
+    #[error("{path}: cannot read image: {err}")]
+    Read { path: String, err: image::ImageError },
+    #[error("{path}: cannot encode PNG: {err}")]
+    Encode { path: String, err: image::ImageError },
+    #[error("{path}: cannot write: {err}")]
+    Write { path: String, err: std::io::Error },
 }
 
 /// Read a PNG into linear RGBA (alpha 1 where the file has none).
 pub fn read_png(path: &Path) -> Result<RgbaImage, PngError> {
     let img = image::ImageReader::open(path)
-        .map_err(|e| PngError::Read { path: path.display().to_string(), source: image::ImageError::IoError(e) })?
+        .map_err(|e| PngError::Read { path: path.display().to_string(), err: image::ImageError::IoError(e) })?
         .with_guessed_format()
-        .map_err(|e| PngError::Read { path: path.display().to_string(), source: image::ImageError::IoError(e) })?
+        .map_err(|e| PngError::Read { path: path.display().to_string(), err: image::ImageError::IoError(e) })?
         .decode()
-        .map_err(|e| PngError::Read { path: path.display().to_string(), source: e })?;
+        .map_err(|e| PngError::Read { path: path.display().to_string(), err: e })?;
     let rgba = img.to_rgba32f();
     let (w, h) = (rgba.width() as usize, rgba.height() as usize);
     // Decode through a 256-entry table when the source is 8-bit (exact and fast).
@@ -57,8 +57,8 @@ pub fn write_png(path: &Path, img: &RgbaImage) -> Result<(), PngError> {
     let enc = image::codecs::png::PngEncoder::new(&mut buf);
     use image::ImageEncoder;
     enc.write_image(&bytes, img.width as u32, img.height as u32, image::ExtendedColorType::Rgba8)
-        .map_err(|e| PngError::Encode { path: path.display().to_string(), source: e })?;
-    atomic_write(path, &buf).map_err(|e| PngError::Write { path: path.display().to_string(), source: e })
+        .map_err(|e| PngError::Encode { path: path.display().to_string(), err: e })?;
+    atomic_write(path, &buf).map_err(|e| PngError::Write { path: path.display().to_string(), err: e })
 }
 
 #[cfg(test)]
