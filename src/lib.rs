@@ -14,4 +14,7 @@ pub mod dataset;
 pub mod cli;
 pub mod io;
 pub mod math;
+pub mod render;
+pub mod renderer;
 pub mod scene;
+pub mod volume;

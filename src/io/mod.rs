@@ -3,6 +3,7 @@
 pub mod atomic;
 pub mod exr_io;
 pub mod png_io;
+pub mod tensors;
 
 pub use atomic::{atomic_write, create_dir_all_for};
 pub use exr_io::{read_exr, write_exr, ExrLayers};

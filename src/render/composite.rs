@@ -1,0 +1,154 @@
+//! Per-ray compositing, forward and backward, in the stable form of `math::composite`.
+//!
+//! Forward runs in two parts because colour is evaluated only for samples that contribute:
+//! [`transmittance_scan`] takes densities and finds the live prefix (until `T < T_MIN`);
+//! [`composite_colors`] then sums colours. [`composite_backward`] recomputes suffix sums by a
+//! reverse scan: `d rgb / d tau_i = T_{i+1} c_i - (sum_{k>i} w_k c_k + T_n bg)`.
+
+use crate::math::composite::{alpha_from_tau, optical_depth, transmittance, Composited, T_MIN};
+use crate::math::Real;
+
+/// Fill `trans[i] = T_i` and `weight[i] = w_i` for the live prefix; return its length and the
+/// accumulated optical depth over it.
+#[inline]
+pub fn transmittance_scan<T: Real>(sigma: &[T], delta: &[T], trans: &mut [T], weight: &mut [T]) -> (usize, T) {
+    let mut tau_sum = T::zero();
+    for i in 0..sigma.len() {
+        let tr = transmittance(tau_sum);
+        if tr < T::c(T_MIN) {
+            return (i, tau_sum);
+        }
+        let tau = optical_depth(sigma[i], delta[i]);
+        trans[i] = tr;
+        weight[i] = tr * alpha_from_tau(tau);
+        tau_sum = tau_sum + tau;
+    }
+    (sigma.len(), tau_sum)
+}
+
+/// `rgb = sum w_i c_i + T_n bg`, `depth = sum w_i t_i`, `opacity = 1 - T_n`.
+#[inline]
+pub fn composite_colors<T: Real>(weight: &[T], rgb: &[[T; 3]], t: &[T], tau_sum: T, bg: [T; 3]) -> Composited<T> {
+    let mut out = Composited { rgb: [T::zero(); 3], opacity: T::zero(), depth: T::zero(), transmittance: T::zero() };
+    for i in 0..weight.len() {
+        for k in 0..3 {
+            out.rgb[k] = weight[i].mul_add(rgb[i][k], out.rgb[k]);
+        }
+        out.depth = weight[i].mul_add(t[i], out.depth);
+    }
+    let tn = transmittance(tau_sum);
+    for k in 0..3 {
+        out.rgb[k] = tn.mul_add(bg[k], out.rgb[k]);
+    }
+    out.opacity = -(-tau_sum).exp_m1();
+    out.transmittance = tn;
+    out
+}
+
+/// Backward of the colour output: given `d_rgb = dL/d rgb_ray`, write `dL/d sigma_i` and
+/// `dL/d c_i` for the live samples.
+#[inline]
+#[allow(clippy::too_many_arguments)]
+pub fn composite_backward<T: Real>(
+    sigma: &[T],
+    delta: &[T],
+    trans: &[T],
+    weight: &[T],
+    rgb: &[[T; 3]],
+    tn: T,
+    bg: [T; 3],
+    d_rgb: [T; 3],
+    dsigma: &mut [T],
+    drgb: &mut [[T; 3]],
+) {
+    let mut suffix = [tn * bg[0], tn * bg[1], tn * bg[2]];
+    for i in (0..sigma.len()).rev() {
+        let tau = optical_depth(sigma[i], delta[i]);
+        let t_next = trans[i] * (-tau).exp();
+        let mut dtau = T::zero();
+        for k in 0..3 {
+            dtau = dtau + d_rgb[k] * (t_next * rgb[i][k] - suffix[k]);
+            drgb[i][k] = d_rgb[k] * weight[i];
+            suffix[k] = weight[i].mul_add(rgb[i][k], suffix[k]);
+        }
+        dsigma[i] = dtau * delta[i];
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::math::composite::composite_reference;
+
+    fn fixture() -> (Vec<f64>, Vec<f64>, Vec<[f64; 3]>, Vec<f64>) {
+        let sigma = vec![0.1, 3.0, 0.0, 7.5, 0.4, 20.0];
+        let delta = vec![0.1, 0.2, 0.05, 0.1, 0.3, 0.1];
+        let rgb = vec![[0.1, 0.9, 0.3], [0.5, 0.5, 0.5], [1.0, 0.0, 0.0], [0.2, 0.3, 0.4], [0.9, 0.9, 0.1], [0.0, 1.0, 1.0]];
+        let t: Vec<f64> = delta.iter().scan(0.0, |s, d| {
+            *s += d;
+            Some(*s)
+        }).collect();
+        (sigma, delta, rgb, t)
+    }
+
+    fn forward(sigma: &[f64], delta: &[f64], rgb: &[[f64; 3]], t: &[f64], bg: [f64; 3]) -> Composited<f64> {
+        let n = sigma.len();
+        let (mut tr, mut w) = (vec![0.0; n], vec![0.0; n]);
+        let (live, tau) = transmittance_scan(sigma, delta, &mut tr, &mut w);
+        composite_colors(&w[..live], &rgb[..live], &t[..live], tau, bg)
+    }
+
+    #[test]
+    fn matches_reference_and_fd() {
+        let (sigma, delta, rgb, t) = fixture();
+        let bg = [0.3, 0.6, 0.9];
+        let c = forward(&sigma, &delta, &rgb, &t, bg);
+        let r = composite_reference(&sigma, &rgb, &delta, &t, bg);
+        for k in 0..3 {
+            assert!((c.rgb[k] - r.rgb[k]).abs() < 1e-14);
+        }
+        assert!((c.depth - r.depth).abs() < 1e-14);
+        let d_rgb = [0.7, -1.1, 0.4];
+        let n = sigma.len();
+        let (mut tr, mut w) = (vec![0.0; n], vec![0.0; n]);
+        let (live, _) = transmittance_scan(&sigma, &delta, &mut tr, &mut w);
+        assert_eq!(live, n);
+        let (mut ds, mut dc) = (vec![0.0; n], vec![[0.0; 3]; n]);
+        composite_backward(&sigma, &delta, &tr, &w, &rgb, c.transmittance, bg, d_rgb, &mut ds, &mut dc);
+        let l = |c: &Composited<f64>| (0..3).map(|k| d_rgb[k] * c.rgb[k]).sum::<f64>();
+        for i in 0..n {
+            let h = 1e-7;
+            let mut sp = sigma.clone();
+            sp[i] += h;
+            let mut sm = sigma.clone();
+            sm[i] -= h;
+            let fd = (l(&forward(&sp, &delta, &rgb, &t, bg)) - l(&forward(&sm, &delta, &rgb, &t, bg))) / (2.0 * h);
+            assert!((fd - ds[i]).abs() < 1e-7, "sigma[{i}]: {fd} vs {}", ds[i]);
+            for k in 0..3 {
+                let mut cp = rgb.clone();
+                cp[i][k] += h;
+                let mut cm = rgb.clone();
+                cm[i][k] -= h;
+                let fd = (l(&forward(&sigma, &delta, &cp, &t, bg)) - l(&forward(&sigma, &delta, &cm, &t, bg))) / (2.0 * h);
+                assert!((fd - dc[i][k]).abs() < 1e-7);
+            }
+        }
+    }
+
+    #[test]
+    fn opaque_wall_terminates_and_is_finite() {
+        // huge densities: one step makes the ray opaque; everything after is dropped
+        let sigma = vec![0.0f32, 1e30, 1e30, 5.0];
+        let delta = vec![0.01f32; 4];
+        let (mut tr, mut w) = (vec![0.0; 4], vec![0.0; 4]);
+        let (live, tau) = transmittance_scan(&sigma, &delta, &mut tr, &mut w);
+        assert_eq!(live, 2);
+        let c = composite_colors(&w[..live], &[[0.0; 3], [1.0, 0.5, 0.25]], &[0.1, 0.2], tau, [1.0; 3]);
+        assert_eq!(c.opacity, 1.0);
+        assert_eq!(c.rgb, [1.0, 0.5, 0.25]);
+        assert!((c.depth - 0.2).abs() < 1e-7);
+        let (mut ds, mut dc) = (vec![0.0; 2], vec![[0.0; 3]; 2]);
+        composite_backward(&sigma[..2], &delta[..2], &tr, &w, &[[0.0; 3], [1.0, 0.5, 0.25]], c.transmittance, [1.0; 3], [1.0; 3], &mut ds, &mut dc);
+        assert!(ds.iter().all(|v| v.is_finite()) && dc.iter().flatten().all(|v| v.is_finite()));
+    }
+}

@@ -1,0 +1,101 @@
+//! Whole-image rendering: rays through pixel centres, chunks of rows in parallel.
+
+use super::march::Marcher;
+use super::pipeline::ChunkWork;
+use crate::camera::Camera;
+use crate::io::RgbaImage;
+use crate::renderer::mlp::Weights;
+use crate::volume::{DenseVolume, Occupancy};
+use rayon::prelude::*;
+
+/// Opacity below which a pixel has no depth (`z = +inf`).
+pub const DEPTH_OPACITY_FLOOR: f32 = 1e-2;
+
+#[derive(Clone, Copy, Debug)]
+pub struct RenderOptions {
+    /// Marching step in voxels of the volume.
+    pub step_per_voxel: f32,
+    pub max_samples_per_ray: usize,
+}
+
+impl Default for RenderOptions {
+    fn default() -> Self {
+        Self { step_per_voxel: 0.5, max_samples_per_ray: 4096 }
+    }
+}
+
+/// What a render produces, per pixel (row-major, row 0 at the top).
+#[derive(Clone, Debug)]
+pub struct RenderOutputs {
+    pub width: usize,
+    pub height: usize,
+    /// Colour composited on black, i.e. premultiplied by opacity (linear).
+    pub premultiplied: Vec<[f32; 3]>,
+    /// `1 - T_n`.
+    pub opacity: Vec<f32>,
+    /// Camera z-depth of the expected ray distance, `(sum w t / opacity) * z_per_t`; `+inf` where
+    /// opacity is below [`DEPTH_OPACITY_FLOOR`].
+    pub z: Vec<f32>,
+    /// Samples evaluated by the colour head (live samples).
+    pub samples: usize,
+}
+
+impl RenderOutputs {
+    /// Straight-alpha RGBA (for PNG / EXR outputs that compositing tools read).
+    pub fn rgba(&self) -> RgbaImage {
+        let pixels = self
+            .premultiplied
+            .iter()
+            .zip(&self.opacity)
+            .map(|(c, &a)| if a > 1e-6 { [c[0] / a, c[1] / a, c[2] / a, a] } else { [0.0, 0.0, 0.0, a] })
+            .map(|p| [p[0].min(1.0), p[1].min(1.0), p[2].min(1.0), p[3]])
+            .collect();
+        RgbaImage { width: self.width, height: self.height, pixels }
+    }
+
+    /// Colour composited on `bg` (linear): `premultiplied + (1 - opacity) bg`.
+    pub fn on_background(&self, bg: [f32; 3]) -> Vec<[f32; 3]> {
+        self.premultiplied.iter().zip(&self.opacity).map(|(c, &a)| std::array::from_fn(|k| c[k] + (1.0 - a) * bg[k])).collect()
+    }
+}
+
+/// Render one camera view of `volume`.
+pub fn render_image(camera: &Camera, weights: &Weights<f32>, volume: &DenseVolume, occupancy: &Occupancy, opts: &RenderOptions) -> RenderOutputs {
+    let k = camera.intrinsics;
+    let marcher = Marcher::new(volume.scene_box, volume.res, opts.step_per_voxel, occupancy, opts.max_samples_per_ray);
+    let rows_per_chunk = (2048 / k.width.max(1)).max(1);
+    let chunks: Vec<(usize, usize)> = (0..k.height).step_by(rows_per_chunk).map(|r| (r, (r + rows_per_chunk).min(k.height))).collect();
+    let parts: Vec<(Vec<[f32; 3]>, Vec<f32>, Vec<f32>, usize)> = chunks
+        .par_iter()
+        .map_init(ChunkWork::<f32>::default, |work, &(r0, r1)| {
+            work.clear();
+            let mut z_per_t = Vec::with_capacity((r1 - r0) * k.width);
+            for j in r0..r1 {
+                for i in 0..k.width {
+                    let ray = camera.pixel_ray(i, j);
+                    marcher.march(&ray, 0.5, &mut work.points);
+                    work.push_ray(ray.dir.to_array(), [0.0; 3]);
+                    z_per_t.push(ray.z_per_t);
+                }
+            }
+            work.forward(weights, &volume.data, volume.res);
+            let rgb = work.outputs.iter().map(|o| o.rgb).collect();
+            let op = work.outputs.iter().map(|o| o.opacity).collect();
+            let z = work
+                .outputs
+                .iter()
+                .zip(&z_per_t)
+                .map(|(o, zt)| if o.opacity >= DEPTH_OPACITY_FLOOR { o.depth / o.opacity * zt } else { f32::INFINITY })
+                .collect();
+            (rgb, op, z, work.live_count())
+        })
+        .collect();
+    let mut out = RenderOutputs { width: k.width, height: k.height, premultiplied: vec![], opacity: vec![], z: vec![], samples: 0 };
+    for (rgb, op, z, s) in parts {
+        out.premultiplied.extend(rgb);
+        out.opacity.extend(op);
+        out.z.extend(z);
+        out.samples += s;
+    }
+    out
+}

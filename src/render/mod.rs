@@ -1,0 +1,9 @@
+//! Rendering: marching ([`march`]), compositing ([`composite`]), the shared per-chunk pipeline
+//! ([`pipeline`]) and whole images ([`image`]).
+
+pub mod composite;
+pub mod image;
+pub mod march;
+pub mod pipeline;
+
+pub use image::{render_image, RenderOptions, RenderOutputs};

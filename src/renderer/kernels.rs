@@ -1,0 +1,140 @@
+//! Dense-layer kernels on row-major batches with compile-time widths, written so the compiler keeps
+//! a block of output rows in registers and vectorises over the output width.
+//!
+//! Shapes: a batch is `&[[T; K]]` (N rows of K). A weight matrix in *input-major* layout is
+//! `&[[T; O]]` with K rows (`W^T`, so `y = x W^T` reads one contiguous row per input).
+
+use crate::math::Real;
+
+const ROWS: usize = 4;
+
+/// `c[n] = init(n) + sum_k a[n][k] * b[k]` for every row `n` (`a`: N x K, `b`: K x O, `c`: N x O).
+/// `init(n)` gives the starting row (a bias, or zeros).
+#[inline]
+pub fn gemm_rows<T: Real, const K: usize, const O: usize>(a: &[[T; K]], b: &[[T; O]], init: impl Fn(usize) -> [T; O], c: &mut [[T; O]]) {
+    debug_assert_eq!(b.len(), K);
+    debug_assert_eq!(a.len(), c.len());
+    let n = a.len();
+    let full = n / ROWS * ROWS;
+    let mut r = 0;
+    while r < full {
+        let mut acc = [init(r), init(r + 1), init(r + 2), init(r + 3)];
+        for k in 0..K {
+            let bk = &b[k];
+            for (j, accj) in acc.iter_mut().enumerate() {
+                let s = a[r + j][k];
+                for o in 0..O {
+                    accj[o] = s.mul_add(bk[o], accj[o]);
+                }
+            }
+        }
+        c[r..r + ROWS].copy_from_slice(&acc);
+        r += ROWS;
+    }
+    for r in full..n {
+        let mut acc = init(r);
+        for k in 0..K {
+            let s = a[r][k];
+            for o in 0..O {
+                acc[o] = s.mul_add(b[k][o], acc[o]);
+            }
+        }
+        c[r] = acc;
+    }
+}
+
+/// `dw[k] += sum_n x[n][k] * dy[n]` (weight gradient in input-major layout: `x`: N x K, `dy`: N x O).
+#[inline]
+pub fn gemm_at_b_acc<T: Real, const K: usize, const O: usize>(x: &[[T; K]], dy: &[[T; O]], dw: &mut [[T; O]]) {
+    debug_assert_eq!(dw.len(), K);
+    debug_assert_eq!(x.len(), dy.len());
+    let kfull = K / ROWS * ROWS;
+    let mut k0 = 0;
+    while k0 < kfull {
+        let mut acc = [dw[k0], dw[k0 + 1], dw[k0 + 2], dw[k0 + 3]];
+        for (xn, dyn_) in x.iter().zip(dy) {
+            for (j, accj) in acc.iter_mut().enumerate() {
+                let s = xn[k0 + j];
+                for o in 0..O {
+                    accj[o] = s.mul_add(dyn_[o], accj[o]);
+                }
+            }
+        }
+        dw[k0..k0 + ROWS].copy_from_slice(&acc);
+        k0 += ROWS;
+    }
+    for k in kfull..K {
+        let mut acc = dw[k];
+        for (xn, dyn_) in x.iter().zip(dy) {
+            let s = xn[k];
+            for o in 0..O {
+                acc[o] = s.mul_add(dyn_[o], acc[o]);
+            }
+        }
+        dw[k] = acc;
+    }
+}
+
+/// Transpose a K x O matrix into O x K.
+pub fn transpose<T: Real, const K: usize, const O: usize>(w: &[[T; O]], out: &mut [[T; K]]) {
+    for k in 0..K {
+        for o in 0..O {
+            out[o][k] = w[k][o];
+        }
+    }
+}
+
+/// Column sums `db += sum_n dy[n]`.
+#[inline]
+pub fn col_sum_acc<T: Real, const O: usize>(dy: &[[T; O]], db: &mut [T; O]) {
+    for row in dy {
+        for o in 0..O {
+            db[o] = db[o] + row[o];
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn naive(a: &[[f64; 5]], b: &[[f64; 7]]) -> Vec<[f64; 7]> {
+        a.iter()
+            .map(|r| {
+                let mut o = [0.0; 7];
+                for k in 0..5 {
+                    for j in 0..7 {
+                        o[j] += r[k] * b[k][j];
+                    }
+                }
+                o
+            })
+            .collect()
+    }
+
+    #[test]
+    fn kernels_match_naive() {
+        let a: Vec<[f64; 5]> = (0..11).map(|n| std::array::from_fn(|k| ((n * 5 + k) as f64 * 0.37).sin())).collect();
+        let b: Vec<[f64; 7]> = (0..5).map(|k| std::array::from_fn(|j| ((k * 7 + j) as f64 * 0.91).cos())).collect();
+        let mut c = vec![[0.0; 7]; 11];
+        gemm_rows(&a, &b, |_| [0.5; 7], &mut c);
+        let want = naive(&a, &b);
+        for (x, y) in c.iter().zip(&want) {
+            for j in 0..7 {
+                assert!((x[j] - y[j] - 0.5).abs() < 1e-12);
+            }
+        }
+        // dw = a^T c
+        let mut dw = vec![[1.0; 7]; 5];
+        gemm_at_b_acc(&a, &c, &mut dw);
+        for k in 0..5 {
+            for j in 0..7 {
+                let s: f64 = (0..11).map(|n| a[n][k] * c[n][j]).sum();
+                assert!((dw[k][j] - 1.0 - s).abs() < 1e-12);
+            }
+        }
+        let mut t = vec![[0.0; 5]; 7];
+        transpose::<f64, 5, 7>(&b, &mut t);
+        assert_eq!(t[3][2], b[2][3]);
+    }
+}

@@ -1,0 +1,83 @@
+//! Feature volumes: a dense grid of `F` floats per vertex over the scene box, read trilinearly.
+//!
+//! Layout (one function defines it, [`vertex_index`]): channels-last, x fastest,
+//! `index = ((z R + y) R + x) F + c`. Vertex 0 is on the box minimum, vertex `R-1` on the maximum.
+
+mod file;
+mod grid;
+mod occupancy;
+
+pub use file::{load_volume, save_volume, VolumeFileError, VolumeMeta};
+pub use grid::{gather, resample, scatter_add, vertex_index};
+pub use occupancy::Occupancy;
+
+use crate::dataset::Aabb;
+use glam::Vec3;
+
+/// A dense feature volume (f32).
+#[derive(Clone, Debug, PartialEq)]
+pub struct DenseVolume {
+    /// Vertices per axis.
+    pub res: usize,
+    /// Channels per vertex (`F`).
+    pub channels: usize,
+    /// The world-space box the grid spans.
+    pub scene_box: Aabb,
+    /// `res^3 * channels` values, layout of [`vertex_index`].
+    pub data: Vec<f32>,
+}
+
+impl DenseVolume {
+    /// A volume filled with `value`.
+    pub fn filled(res: usize, channels: usize, scene_box: Aabb, value: f32) -> Self {
+        assert!(res >= 2, "a grid needs at least 2 vertices per axis");
+        Self { res, channels, scene_box, data: vec![value; res * res * res * channels] }
+    }
+
+    /// Seeded uniform initialisation in `[-scale, scale]`.
+    pub fn random(res: usize, channels: usize, scene_box: Aabb, scale: f32, seed: u64) -> Self {
+        use rand::{Rng, SeedableRng};
+        let mut rng = rand_pcg::Pcg64::seed_from_u64(seed);
+        let mut v = Self::filled(res, channels, scene_box, 0.0);
+        for x in &mut v.data {
+            *x = rng.random_range(-scale..=scale);
+        }
+        v
+    }
+
+    pub fn vertex_count(&self) -> usize {
+        self.res * self.res * self.res
+    }
+
+    /// World point -> continuous grid units in `[0, R-1]^3` (unclamped).
+    #[inline]
+    pub fn grid_from_world(&self, p_in_world: Vec3) -> Vec3 {
+        (p_in_world - self.scene_box.min) / self.scene_box.size() * (self.res - 1) as f32
+    }
+
+    /// World-space edge length of one voxel (the smallest over the axes).
+    pub fn voxel_size(&self) -> f32 {
+        self.scene_box.size().min_element() / (self.res - 1) as f32
+    }
+
+    /// Trilinear features at a world point (clamped into the box).
+    pub fn sample_world(&self, p_in_world: Vec3, out: &mut [f32]) {
+        let g = self.grid_from_world(p_in_world);
+        gather(&self.data, self.res, self.channels, [g.x, g.y, g.z], out);
+    }
+
+    /// Trilinear resampling to a new resolution over the same box (coarse-to-fine upsampling).
+    pub fn resampled(&self, new_res: usize) -> Self {
+        Self { res: new_res, channels: self.channels, scene_box: self.scene_box, data: resample(&self.data, self.res, self.channels, new_res) }
+    }
+
+    /// Whether every value is finite.
+    pub fn is_finite(&self) -> bool {
+        self.data.iter().all(|v| v.is_finite())
+    }
+
+    /// Bytes of feature storage.
+    pub fn bytes(&self) -> usize {
+        self.data.len() * 4
+    }
+}

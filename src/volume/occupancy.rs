@@ -1,0 +1,90 @@
+//! Occupancy grid for skipping empty space.
+//!
+//! `cells^3` cells over the scene box; each keeps a decayed running maximum of the density seen at a
+//! jittered point inside it: `m <- max(decay * m, sigma)`. A cell is occupied when `m > threshold`
+//! (a density, per unit length). Before the first refresh every cell is occupied (warm-up).
+
+use crate::dataset::Aabb;
+use glam::Vec3;
+
+#[derive(Clone, Debug)]
+pub struct Occupancy {
+    pub cells: usize,
+    pub scene_box: Aabb,
+    /// Decayed running maximum of density per cell, index `(z cells + y) cells + x`.
+    pub density: Vec<f32>,
+    /// `density > threshold`, one byte per cell for fast lookup.
+    pub occupied: Vec<bool>,
+}
+
+impl Occupancy {
+    /// All cells occupied (nothing known yet).
+    pub fn full(cells: usize, scene_box: Aabb) -> Self {
+        let n = cells * cells * cells;
+        Self { cells, scene_box, density: vec![f32::INFINITY; n], occupied: vec![true; n] }
+    }
+
+    /// Cell containing a world point, or `None` outside the box.
+    #[inline(always)]
+    pub fn cell_of(&self, p_in_world: Vec3) -> Option<usize> {
+        let g = (p_in_world - self.scene_box.min) / self.scene_box.size() * self.cells as f32;
+        let c = self.cells as f32;
+        if !(g.x >= 0.0 && g.y >= 0.0 && g.z >= 0.0 && g.x <= c && g.y <= c && g.z <= c) {
+            return None;
+        }
+        let m = self.cells - 1;
+        let (x, y, z) = ((g.x as usize).min(m), (g.y as usize).min(m), (g.z as usize).min(m));
+        Some((z * self.cells + y) * self.cells + x)
+    }
+
+    #[inline(always)]
+    pub fn is_occupied(&self, p_in_world: Vec3) -> bool {
+        self.cell_of(p_in_world).is_some_and(|i| self.occupied[i])
+    }
+
+    /// World-space point `(cell + jitter) / cells` for cell `i`, `jitter in [0,1)^3`.
+    pub fn cell_point(&self, i: usize, jitter: Vec3) -> Vec3 {
+        let c = self.cells;
+        let (x, y, z) = (i % c, (i / c) % c, i / (c * c));
+        let u = (Vec3::new(x as f32, y as f32, z as f32) + jitter) / c as f32;
+        self.scene_box.min + u * self.scene_box.size()
+    }
+
+    /// Fold new density estimates (one per cell) into the running maximum and re-threshold.
+    pub fn update(&mut self, sigma: &[f32], decay: f32, threshold: f32) {
+        assert_eq!(sigma.len(), self.density.len());
+        for ((m, o), &s) in self.density.iter_mut().zip(self.occupied.iter_mut()).zip(sigma) {
+            let prev = if m.is_finite() { *m * decay } else { 0.0 };
+            *m = prev.max(s);
+            *o = *m > threshold;
+        }
+    }
+
+    /// Fraction of cells occupied.
+    pub fn fraction(&self) -> f32 {
+        self.occupied.iter().filter(|&&o| o).count() as f32 / self.occupied.len() as f32
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn cells_and_update() {
+        let mut o = Occupancy::full(4, Aabb::cube(1.0));
+        assert!(o.is_occupied(Vec3::ZERO));
+        assert!(!o.is_occupied(Vec3::splat(1.5)));
+        assert_eq!(o.cell_of(Vec3::splat(1.0)), Some(63));
+        let i = o.cell_of(Vec3::new(-0.9, -0.9, -0.9)).unwrap();
+        assert_eq!(i, 0);
+        let mut s = vec![0.0; 64];
+        s[5] = 2.0;
+        o.update(&s, 0.9, 1.0);
+        assert_eq!(o.fraction(), 1.0 / 64.0);
+        o.update(&vec![0.0; 64], 0.4, 1.0);
+        assert_eq!(o.fraction(), 0.0); // 2.0 * 0.4 = 0.8 < 1
+        let p = o.cell_point(5, Vec3::splat(0.5));
+        assert_eq!(o.cell_of(p), Some(5));
+    }
+}
