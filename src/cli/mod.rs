@@ -2,6 +2,7 @@
 //! jobs of the library before any work starts.
 
 mod info;
+mod train;
 
 use clap::{Parser, Subcommand};
 
@@ -16,6 +17,10 @@ pub struct Cli {
 pub enum Command {
     /// Describe a dataset (frames, resolution, intrinsics, bounds) or an image (PNG / EXR).
     Info(info::InfoArgs),
+    /// Train one or more scenes with one shared renderer, coarse to fine.
+    Train(train::TrainArgs),
+    /// Fit a new scene's volume against a frozen renderer.
+    Fit(train::FitArgs),
 }
 
 /// Parse the process arguments and run the command.
@@ -23,5 +28,7 @@ pub fn run() -> anyhow::Result<()> {
     let cli = Cli::parse();
     match cli.command {
         Command::Info(a) => info::run(&a),
+        Command::Train(a) => train::run_train(&a),
+        Command::Fit(a) => train::run_fit(&a),
     }
 }

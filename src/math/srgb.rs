@@ -21,6 +21,18 @@ pub fn linear_to_srgb(c: f32) -> f32 {
     }
 }
 
+/// d linear_to_srgb / dc for `c` in [0, 1] (0 outside, where the encoding clamps).
+#[inline]
+pub fn linear_to_srgb_grad(c: f32) -> f32 {
+    if !(0.0..=1.0).contains(&c) {
+        0.0
+    } else if c <= 0.0031308 {
+        12.92
+    } else {
+        1.055 / 2.4 * c.powf(1.0 / 2.4 - 1.0)
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -29,6 +41,10 @@ mod tests {
         for i in 0..=255 {
             let e = i as f32 / 255.0;
             assert!((linear_to_srgb(srgb_to_linear(e)) - e).abs() < 1e-5);
+        }
+        for c in [0.001f32, 0.2, 0.7] {
+            let fd = (linear_to_srgb(c + 1e-4) - linear_to_srgb(c - 1e-4)) / 2e-4;
+            assert!((fd - linear_to_srgb_grad(c)).abs() < 1e-2 * fd, "{c}");
         }
     }
 }

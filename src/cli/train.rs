@@ -1,0 +1,159 @@
+//! `cnerf train` and `cnerf fit`.
+
+use crate::dataset::{load, Aabb, LoadOptions};
+use crate::renderer::load_renderer;
+use crate::train::trainer::scene_names;
+use crate::train::{train, Budget, RendererSource, TrainConfig, TrainJob};
+use anyhow::Context;
+use clap::Args;
+use glam::Vec3;
+use std::io::IsTerminal;
+use std::path::PathBuf;
+
+#[derive(Args, Debug)]
+pub struct DataArgs {
+    /// Downscale images by this integer factor (area filter).
+    #[arg(long, default_value_t = 1)]
+    pub downscale: usize,
+    /// Override the scene box: minx,miny,minz,maxx,maxy,maxz.
+    #[arg(long, value_delimiter = ',', num_args = 6)]
+    pub scene_box: Option<Vec<f32>>,
+    /// Evaluation background (linear RGB): white (Blender protocol) or black.
+    #[arg(long, value_enum, default_value_t = Background::White)]
+    pub background: Background,
+}
+
+#[derive(Clone, Copy, Debug, clap::ValueEnum)]
+pub enum Background {
+    White,
+    Black,
+}
+
+impl DataArgs {
+    pub fn options(&self) -> anyhow::Result<LoadOptions> {
+        let scene_box = match &self.scene_box {
+            Some(v) => {
+                let b = Aabb::new(Vec3::new(v[0], v[1], v[2]), Vec3::new(v[3], v[4], v[5]));
+                anyhow::ensure!(b.min.cmplt(b.max).all(), "--scene-box: min must be below max on every axis");
+                Some(b)
+            }
+            None => None,
+        };
+        anyhow::ensure!(self.downscale >= 1, "--downscale must be at least 1");
+        Ok(LoadOptions {
+            downscale: self.downscale,
+            background: match self.background {
+                Background::White => [1.0; 3],
+                Background::Black => [0.0; 3],
+            },
+            scene_box,
+            ..Default::default()
+        })
+    }
+}
+
+#[derive(Args, Debug)]
+pub struct BudgetArgs {
+    /// Wall-clock training budget in seconds (evaluation excluded). Default: 60 unless --steps.
+    #[arg(long, conflicts_with = "steps")]
+    pub seconds: Option<f64>,
+    /// Step budget.
+    #[arg(long)]
+    pub steps: Option<u64>,
+    /// Training config (RON); defaults documented in the README.
+    #[arg(long)]
+    pub config: Option<PathBuf>,
+    /// Seed (overrides the config's).
+    #[arg(long)]
+    pub seed: Option<u64>,
+    /// Resume from OUT/checkpoint.
+    #[arg(long)]
+    pub resume: bool,
+}
+
+impl BudgetArgs {
+    fn resolve(&self) -> anyhow::Result<(TrainConfig, Budget)> {
+        let mut cfg = match &self.config {
+            Some(p) => TrainConfig::load(p)?,
+            None => TrainConfig::default(),
+        };
+        if let Some(s) = self.seed {
+            cfg.seed = s;
+        }
+        let budget = match (self.seconds, self.steps) {
+            (Some(s), _) => {
+                anyhow::ensure!(s > 0.0 && s.is_finite(), "--seconds must be positive");
+                Budget::Seconds(s)
+            }
+            (None, Some(n)) => Budget::Steps(n),
+            (None, None) => Budget::Seconds(60.0),
+        };
+        Ok((cfg, budget))
+    }
+}
+
+#[derive(Args, Debug)]
+pub struct TrainArgs {
+    /// One or more datasets; several share one renderer (one volume each).
+    #[arg(required = true)]
+    pub datasets: Vec<PathBuf>,
+    #[arg(long)]
+    pub out: PathBuf,
+    #[command(flatten)]
+    pub budget: BudgetArgs,
+    #[command(flatten)]
+    pub data: DataArgs,
+}
+
+#[derive(Args, Debug)]
+pub struct FitArgs {
+    /// The frozen renderer (opened read-only).
+    #[arg(long)]
+    pub renderer: PathBuf,
+    pub dataset: PathBuf,
+    #[arg(long)]
+    pub out: PathBuf,
+    #[command(flatten)]
+    pub budget: BudgetArgs,
+    #[command(flatten)]
+    pub data: DataArgs,
+}
+
+fn load_scenes(paths: &[PathBuf], data: &DataArgs) -> anyhow::Result<Vec<(String, crate::dataset::Dataset)>> {
+    let opts = data.options()?;
+    let names = scene_names(paths);
+    paths.iter().zip(names).map(|(p, n)| Ok((n, load(p, &opts)?))).collect()
+}
+
+fn report(s: &crate::train::TrainSummary, out: &std::path::Path) {
+    println!(
+        "trained {} steps in {:.1} s (+{:.1} s evaluation): {:.2} M samples/s, {} rays",
+        s.steps,
+        s.train_seconds,
+        s.eval_seconds,
+        s.samples_per_second / 1e6,
+        s.rays
+    );
+    for sc in &s.scenes {
+        println!("  {:<16} {:>4}^3  test PSNR {:6.2} dB  occupied {:4.1}%  -> {}", sc.name, sc.resolution, sc.final_test_psnr, sc.occupied_fraction * 100.0, sc.volume_file);
+    }
+    println!("log {}, plot {}", out.join("log.csv").display(), out.join("psnr_vs_time.png").display());
+}
+
+pub fn run_train(a: &TrainArgs) -> anyhow::Result<()> {
+    let (config, budget) = a.budget.resolve()?;
+    let scenes = load_scenes(&a.datasets, &a.data)?;
+    let s = train(TrainJob { scenes, config, budget, renderer: RendererSource::New, out: a.out.clone(), resume: a.budget.resume, progress: std::io::stderr().is_terminal() })?;
+    report(&s, &a.out);
+    Ok(())
+}
+
+pub fn run_fit(a: &FitArgs) -> anyhow::Result<()> {
+    let (mut config, budget) = a.budget.resolve()?;
+    let renderer = load_renderer(&a.renderer).with_context(|| "loading the frozen renderer")?;
+    config.view_dependent = renderer.spec.view_dependent;
+    let scenes = load_scenes(std::slice::from_ref(&a.dataset), &a.data)?;
+    let s = train(TrainJob { scenes, config, budget, renderer: RendererSource::Frozen(renderer), out: a.out.clone(), resume: a.budget.resume, progress: std::io::stderr().is_terminal() })?;
+    report(&s, &a.out);
+    Ok(())
+}

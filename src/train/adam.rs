@@ -1,0 +1,94 @@
+//! Adam (Kingma & Ba): dense for the renderer, lazy-sparse for volumes (only the vertices a batch
+//! touched are updated; bias correction uses the global step, as in LazyAdam).
+//!
+//! `m <- b1 m + (1-b1) g`, `v <- b2 v + (1-b2) g^2`, `p <- p - lr * (m / (1-b1^t)) / (sqrt(v / (1-b2^t)) + eps)`.
+
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct AdamParams {
+    pub beta1: f32,
+    pub beta2: f32,
+    pub eps: f32,
+}
+
+impl Default for AdamParams {
+    fn default() -> Self {
+        Self { beta1: 0.9, beta2: 0.99, eps: 1e-10 }
+    }
+}
+
+/// First and second moments for a flat parameter buffer.
+#[derive(Clone, Debug, PartialEq)]
+pub struct AdamState {
+    pub m: Vec<f32>,
+    pub v: Vec<f32>,
+    pub step: u64,
+}
+
+impl AdamState {
+    pub fn new(n: usize) -> Self {
+        Self { m: vec![0.0; n], v: vec![0.0; n], step: 0 }
+    }
+
+    /// Bias-correction factors for the current step: `(lr / (1-b1^t), 1 / (1-b2^t))`.
+    fn corrections(&self, hp: &AdamParams, lr: f32) -> (f32, f32) {
+        let t = self.step.max(1) as i32;
+        (lr / (1.0 - hp.beta1.powi(t)), 1.0 / (1.0 - hp.beta2.powi(t)))
+    }
+
+    /// Dense update of every parameter.
+    pub fn update_dense(&mut self, hp: &AdamParams, lr: f32, params: &mut [f32], grad: &[f32]) {
+        self.step += 1;
+        let (a, c2) = self.corrections(hp, lr);
+        for i in 0..params.len() {
+            adam_one(hp, a, c2, &mut params[i], &mut self.m[i], &mut self.v[i], grad[i]);
+        }
+    }
+}
+
+/// One Adam update of one value.
+#[inline(always)]
+pub fn adam_one(hp: &AdamParams, lr_c1: f32, c2: f32, p: &mut f32, m: &mut f32, v: &mut f32, g: f32) {
+    *m = hp.beta1 * *m + (1.0 - hp.beta1) * g;
+    *v = hp.beta2 * *v + (1.0 - hp.beta2) * g * g;
+    *p -= lr_c1 * *m / ((*v * c2).sqrt() + hp.eps);
+}
+
+/// Sparse update over rows of `width` values: each listed row `r` updates `params[r*width..]` from
+/// `grad` and then zeroes that gradient. `step` must already count this update.
+#[allow(clippy::too_many_arguments)]
+pub fn update_rows(hp: &AdamParams, lr: f32, step: u64, width: usize, rows: &[u32], params: &mut [f32], m: &mut [f32], v: &mut [f32], grad: &mut [f32]) {
+    let t = step.max(1) as i32;
+    let (a, c2) = (lr / (1.0 - hp.beta1.powi(t)), 1.0 / (1.0 - hp.beta2.powi(t)));
+    for &r in rows {
+        let base = r as usize * width;
+        for i in base..base + width {
+            adam_one(hp, a, c2, &mut params[i], &mut m[i], &mut v[i], grad[i]);
+            grad[i] = 0.0;
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn first_step_moves_by_lr_against_the_gradient_sign() {
+        let hp = AdamParams::default();
+        let mut s = AdamState::new(3);
+        let mut p = vec![1.0, 1.0, 1.0];
+        s.update_dense(&hp, 0.1, &mut p, &[2.0, -0.001, 0.0]);
+        assert!((p[0] - 0.9).abs() < 1e-6 && (p[1] - 1.1).abs() < 1e-5 && p[2] == 1.0);
+    }
+
+    #[test]
+    fn sparse_rows_update_only_listed_rows_and_clear_grads() {
+        let hp = AdamParams::default();
+        let mut p = vec![0.0; 6];
+        let (mut m, mut v) = (vec![0.0; 6], vec![0.0; 6]);
+        let mut g = vec![1.0; 6];
+        update_rows(&hp, 0.5, 1, 2, &[1], &mut p, &mut m, &mut v, &mut g);
+        assert_eq!(g, [1.0, 1.0, 0.0, 0.0, 1.0, 1.0]);
+        assert!(p[0] == 0.0 && (p[2] + 0.5).abs() < 1e-5 && p[4] == 0.0);
+    }
+}

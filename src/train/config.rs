@@ -1,0 +1,186 @@
+//! Training configuration (RON, every field optional with a default; unknown fields are errors).
+
+use serde::{Deserialize, Serialize};
+use std::path::Path;
+
+/// How long a coarse-to-fine stage lasts.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub enum Until {
+    /// A fixed number of steps.
+    Steps(u64),
+    /// Wall-clock training seconds.
+    Seconds(f64),
+    /// This fraction of the run's budget (`--seconds` or `--steps`).
+    Share(f64),
+}
+
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Stage {
+    /// Vertices per axis.
+    pub resolution: usize,
+    pub until: Until,
+}
+
+/// What to do with Adam's moments when a stage upsamples the volume.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+pub enum OptimizerAtStage {
+    /// Start the moments from zero at the new resolution.
+    Reset,
+    /// Resample the moments trilinearly with the features.
+    Carry,
+}
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+pub enum Loss {
+    Mse,
+    /// Huber with threshold `delta` (in display units) would be configurable; fixed at 0.1.
+    Huber,
+}
+
+/// The whole training configuration.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct TrainConfig {
+    pub stages: Vec<Stage>,
+    pub optimizer_at_stage: OptimizerAtStage,
+    pub rays_per_batch: usize,
+    pub lr_volume: f32,
+    pub lr_renderer: f32,
+    /// Learning rates decay exponentially to this factor at the end of the budget.
+    pub lr_final_factor: f32,
+    pub loss: Loss,
+    /// Weight of the total-variation regulariser on the features touched by a batch (0 = off).
+    pub tv_weight: f32,
+    /// Marching step in voxels of the current resolution.
+    pub step_per_voxel: f32,
+    /// Random backgrounds for datasets with alpha (so empty space is learnt as empty).
+    pub random_background: bool,
+    /// Colour depends on view direction.
+    pub view_dependent: bool,
+    /// Occupancy: cells per axis at most, refresh interval (steps), warm-up (steps), decay, and the
+    /// alpha a cell must reach over one step to count as occupied.
+    pub occupancy_cells_max: usize,
+    pub occupancy_every: u64,
+    pub occupancy_warmup: u64,
+    pub occupancy_decay: f32,
+    pub occupancy_alpha: f32,
+    /// Multi-scene: steps on one scene before drawing the next.
+    pub steps_per_round: u64,
+    /// Evaluation: every this many training seconds, and additionally at these seconds.
+    pub eval_every_seconds: f64,
+    pub eval_at_seconds: Vec<f64>,
+    /// Number of test views (evenly spaced) used for the PSNR curve.
+    pub eval_views: usize,
+    /// Checkpoint every this many training seconds (0 = only at the end).
+    pub checkpoint_every_seconds: f64,
+    /// Initial feature scale (uniform in [-s, s]).
+    pub init_scale: f32,
+    pub seed: u64,
+}
+
+impl Default for TrainConfig {
+    fn default() -> Self {
+        Self {
+            stages: vec![
+                Stage { resolution: 16, until: Until::Share(0.05) },
+                Stage { resolution: 32, until: Until::Share(0.10) },
+                Stage { resolution: 64, until: Until::Share(0.25) },
+                Stage { resolution: 128, until: Until::Share(0.60) },
+            ],
+            optimizer_at_stage: OptimizerAtStage::Reset,
+            rays_per_batch: 4096,
+            lr_volume: 0.05,
+            lr_renderer: 3e-3,
+            lr_final_factor: 0.1,
+            loss: Loss::Mse,
+            tv_weight: 0.0,
+            step_per_voxel: 0.5,
+            random_background: true,
+            view_dependent: true,
+            occupancy_cells_max: 64,
+            occupancy_every: 16,
+            occupancy_warmup: 64,
+            occupancy_decay: 0.9,
+            occupancy_alpha: 0.005,
+            steps_per_round: 32,
+            eval_every_seconds: 10.0,
+            eval_at_seconds: vec![15.0, 60.0, 120.0, 300.0, 600.0],
+            eval_views: 5,
+            checkpoint_every_seconds: 60.0,
+            init_scale: 0.1,
+            seed: 0,
+        }
+    }
+}
+
+#[derive(Debug, thiserror::Error)]
+pub enum ConfigError {
+    #[error("{path}: cannot read: {err}")]
+    Read { path: String, err: std::io::Error },
+    #[error("{path}:{line}:{col}: {msg}")]
+    Parse { path: String, line: usize, col: usize, msg: String },
+    #[error("{path}: {msg}")]
+    Invalid { path: String, msg: String },
+}
+
+impl TrainConfig {
+    pub fn load(path: &Path) -> Result<Self, ConfigError> {
+        let p = path.display().to_string();
+        let text = std::fs::read_to_string(path).map_err(|e| ConfigError::Read { path: p.clone(), err: e })?;
+        let c: TrainConfig = ron::from_str(&text).map_err(|e| ConfigError::Parse { path: p.clone(), line: e.position.line, col: e.position.col, msg: e.code.to_string() })?;
+        c.validate().map_err(|msg| ConfigError::Invalid { path: p, msg })?;
+        Ok(c)
+    }
+
+    /// Checks that do not fit the types.
+    pub fn validate(&self) -> Result<(), String> {
+        if self.stages.is_empty() {
+            return Err("stages: at least one stage is needed".into());
+        }
+        for (i, s) in self.stages.iter().enumerate() {
+            if !(2..=1024).contains(&s.resolution) {
+                return Err(format!("stages[{i}].resolution: expected 2..=1024, got {}", s.resolution));
+            }
+            if i > 0 && s.resolution < self.stages[i - 1].resolution {
+                return Err(format!("stages[{i}].resolution: stages must not go from fine to coarse"));
+            }
+            match s.until {
+                Until::Share(f) if !(f > 0.0 && f.is_finite()) => return Err(format!("stages[{i}].until: Share must be positive")),
+                Until::Seconds(f) if !(f > 0.0 && f.is_finite()) => return Err(format!("stages[{i}].until: Seconds must be positive")),
+                _ => {}
+            }
+        }
+        let pos = |name: &str, v: f32| if v.is_finite() && v >= 0.0 { Ok(()) } else { Err(format!("{name}: expected a finite non-negative number")) };
+        pos("lr_volume", self.lr_volume)?;
+        pos("lr_renderer", self.lr_renderer)?;
+        pos("tv_weight", self.tv_weight)?;
+        if !(self.step_per_voxel > 0.0 && self.step_per_voxel.is_finite()) {
+            return Err("step_per_voxel: expected a positive number".into());
+        }
+        if self.rays_per_batch == 0 || self.eval_views == 0 || self.steps_per_round == 0 {
+            return Err("rays_per_batch, eval_views and steps_per_round must be at least 1".into());
+        }
+        Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn parses_partial_config_and_reports_position() {
+        let d = tempfile::tempdir().unwrap();
+        let p = d.path().join("t.ron");
+        std::fs::write(&p, "(rays_per_batch: 1024, stages: [(resolution: 16, until: Steps(10))])").unwrap();
+        let c = TrainConfig::load(&p).unwrap();
+        assert_eq!(c.rays_per_batch, 1024);
+        assert_eq!(c.stages.len(), 1);
+        std::fs::write(&p, "(\n  rays_per_batch: 1024,\n  rays_per_bach: 3,\n)").unwrap();
+        let e = TrainConfig::load(&p).unwrap_err().to_string();
+        assert!(e.contains("t.ron:3:") && e.contains("rays_per_bach"), "{e}");
+        std::fs::write(&p, "(stages: [(resolution: 64, until: Steps(1)), (resolution: 16, until: Steps(1))])").unwrap();
+        assert!(TrainConfig::load(&p).unwrap_err().to_string().contains("stages[1]"));
+    }
+}

@@ -1,0 +1,12 @@
+//! Training: losses and Adam, coarse-to-fine stages, several scenes sharing one renderer, and fitting
+//! a new volume against a frozen renderer. All of it runs through [`trainer::train`].
+
+pub mod adam;
+pub mod checkpoint;
+pub mod config;
+pub mod scene;
+pub mod step;
+pub mod trainer;
+
+pub use config::{Stage, TrainConfig, Until};
+pub use trainer::{train, Budget, RendererSource, TrainJob, TrainSummary};

@@ -1,0 +1,238 @@
+//! One training step on one scene, on all cores, deterministic for a given seed.
+//!
+//! 1. `TASKS` fixed tasks draw their rays (own seeded RNG), march, run forward + backward in
+//!    mini-batches, accumulate renderer gradients in their own buffer and keep (sample point,
+//!    feature gradient) records.
+//! 2. The volume is split into z-slabs, one per worker; each worker scatters every record's corners
+//!    that fall in its slab (tasks in order, so sums are deterministic), applies the TV term, and
+//!    runs sparse Adam on the vertices it touched.
+
+use super::adam::{update_rows, AdamParams};
+use super::config::{Loss, TrainConfig};
+use super::scene::SceneState;
+use crate::math::srgb::{linear_to_srgb, linear_to_srgb_grad};
+use crate::math::trilinear::{corner_offset, trilinear_cell, trilinear_weights};
+use crate::render::march::{Marcher, SamplePoint};
+use crate::render::pipeline::ChunkWork;
+use crate::renderer::mlp::Weights;
+use crate::renderer::{GradMode, FEATURES};
+use rand::{Rng, SeedableRng};
+use rayon::prelude::*;
+
+/// Fixed number of ray tasks per step (independent of the thread count, for determinism).
+pub const TASKS: usize = 8;
+/// Rays per forward/backward mini-batch inside a task (keeps the working set in cache).
+pub const MINI_BATCH: usize = 128;
+/// Huber threshold in display units.
+pub const HUBER_DELTA: f32 = 0.1;
+
+/// Per-task buffers, kept between steps.
+#[derive(Default)]
+pub struct TaskWork {
+    chunk: ChunkWork<f32>,
+    pub grad: Vec<f32>,
+    points: Vec<SamplePoint>,
+    dfeat: Vec<[f32; FEATURES]>,
+    loss: f64,
+    mse: f64,
+    marched: usize,
+}
+
+/// What a step did.
+#[derive(Clone, Copy, Debug, Default)]
+pub struct StepStats {
+    /// Mean loss over rays (display space).
+    pub loss: f64,
+    /// Mean squared error over rays and channels (display space).
+    pub mse: f64,
+    pub rays: usize,
+    /// Samples through the whole MLP forward and backward.
+    pub live_samples: usize,
+    /// Samples marched (density evaluated), including those past termination.
+    pub marched_samples: usize,
+}
+
+/// Loss of one ray and its gradient w.r.t. the linear prediction.
+#[inline]
+fn ray_loss(loss: Loss, pred: [f32; 3], target: [f32; 3]) -> (f32, f32, [f32; 3]) {
+    let mut l = 0.0;
+    let mut se = 0.0;
+    let mut d = [0.0; 3];
+    for k in 0..3 {
+        let r = linear_to_srgb(pred[k]) - linear_to_srgb(target[k]);
+        se += r * r / 3.0;
+        let (lk, dk) = match loss {
+            Loss::Mse => (r * r, 2.0 * r),
+            Loss::Huber => {
+                if r.abs() <= HUBER_DELTA {
+                    (r * r, 2.0 * r)
+                } else {
+                    (HUBER_DELTA * (2.0 * r.abs() - HUBER_DELTA), 2.0 * HUBER_DELTA * r.signum())
+                }
+            }
+        };
+        l += lk / 3.0;
+        d[k] = dk / 3.0 * linear_to_srgb_grad(pred[k]);
+    }
+    (l, se, d)
+}
+
+/// Run one step. `renderer_grad` receives the summed renderer gradient unless `frozen`.
+#[allow(clippy::too_many_arguments)]
+pub fn train_step(
+    scene: &mut SceneState,
+    weights: &Weights<f32>,
+    cfg: &TrainConfig,
+    lr_volume: f32,
+    seed: u64,
+    works: &mut [TaskWork],
+    renderer_grad: &mut [f32],
+    frozen: bool,
+) -> StepStats {
+    assert_eq!(works.len(), TASKS);
+    let res = scene.volume.res;
+    let marcher = Marcher::new(scene.volume.scene_box, res, cfg.step_per_voxel, &scene.occupancy, 4096);
+    let frames = &scene.dataset.train;
+    let random_bg = cfg.random_background && scene.dataset.has_alpha;
+    let fixed_bg = scene.dataset.background;
+    let volume = &scene.volume.data;
+    let mode = if frozen { GradMode::Skip } else { GradMode::Accumulate };
+    let nparams = renderer_grad.len();
+    let total_rays = cfg.rays_per_batch;
+    // 1. rays, forward, backward
+    works.par_iter_mut().enumerate().for_each(|(t, w)| {
+        let mut rng = rand_pcg::Pcg64::seed_from_u64(seed ^ (t as u64 + 1).wrapping_mul(0x9e37_79b9_7f4a_7c15));
+        let n_rays = total_rays / TASKS + usize::from(t < total_rays % TASKS);
+        w.grad.clear();
+        w.grad.resize(nparams, 0.0);
+        w.points.clear();
+        w.dfeat.clear();
+        w.loss = 0.0;
+        w.mse = 0.0;
+        w.marched = 0;
+        let mut targets = Vec::with_capacity(MINI_BATCH);
+        let mut d_rgb = Vec::with_capacity(MINI_BATCH);
+        let mut done = 0;
+        while done < n_rays {
+            let m = MINI_BATCH.min(n_rays - done);
+            let c = &mut w.chunk;
+            c.clear();
+            targets.clear();
+            for _ in 0..m {
+                let f = &frames[rng.random_range(0..frames.len())];
+                let k = f.camera.intrinsics;
+                let (i, j) = (rng.random_range(0..k.width), rng.random_range(0..k.height));
+                let ray = f.camera.ray_at(i as f32 + rng.random::<f32>(), j as f32 + rng.random::<f32>());
+                let px = f.image.pixels[j * k.width + i];
+                let bg = if random_bg { [rng.random::<f32>(), rng.random::<f32>(), rng.random::<f32>()] } else { fixed_bg };
+                targets.push(std::array::from_fn::<f32, 3, _>(|q| px[q] * px[3] + bg[q] * (1.0 - px[3])));
+                marcher.march(&ray, rng.random::<f32>(), &mut c.points);
+                c.push_ray(ray.dir.to_array(), bg);
+            }
+            w.marched += c.points.len();
+            c.forward(weights, volume, res);
+            d_rgb.clear();
+            for (o, tg) in c.outputs.iter().zip(&targets) {
+                let (l, se, d) = ray_loss(cfg.loss, o.rgb, *tg);
+                w.loss += l as f64;
+                w.mse += se as f64;
+                let s = 1.0 / total_rays as f32;
+                d_rgb.push([d[0] * s, d[1] * s, d[2] * s]);
+            }
+            c.backward(weights, &d_rgb, &mut w.grad, mode);
+            w.points.extend_from_slice(&c.live_points);
+            w.dfeat.extend_from_slice(&c.mlp.dfeat);
+            done += m;
+        }
+    });
+    // 2. scatter + TV + sparse Adam, one z-slab per worker
+    scene.adam.step += 1;
+    let adam_step = scene.adam.step;
+    let hp = AdamParams::default();
+    let parts = rayon::current_num_threads().clamp(1, res);
+    let bounds: Vec<usize> = (0..=parts).map(|p| p * res / parts).collect();
+    let slab = res * res * FEATURES;
+    let plane = res * res;
+    let mut slices = Vec::with_capacity(parts);
+    {
+        let (mut g, mut d, mut m, mut v, mut tch) =
+            (&mut scene.grad[..], &mut scene.volume.data[..], &mut scene.adam.m[..], &mut scene.adam.v[..], &mut scene.touched[..]);
+        for p in 0..parts {
+            let nz = bounds[p + 1] - bounds[p];
+            let (g0, g1) = g.split_at_mut(nz * slab);
+            let (d0, d1) = d.split_at_mut(nz * slab);
+            let (m0, m1) = m.split_at_mut(nz * slab);
+            let (v0, v1) = v.split_at_mut(nz * slab);
+            let (t0, t1) = tch.split_at_mut(nz * plane);
+            slices.push((bounds[p], bounds[p + 1], g0, d0, m0, v0, t0));
+            (g, d, m, v, tch) = (g1, d1, m1, v1, t1);
+        }
+    }
+    let works_ref = &*works;
+    let tv = cfg.tv_weight;
+    slices.into_par_iter().for_each(|(z0, z1, grad, data, m, v, touched)| {
+        let mut rows: Vec<u32> = Vec::new();
+        for w in works_ref {
+            for (p, d) in w.points.iter().zip(&w.dfeat) {
+                let (b, f) = trilinear_cell(p.p_grid, res);
+                if b[2] + 1 < z0 || b[2] >= z1 {
+                    continue;
+                }
+                let wts = trilinear_weights(f);
+                for (k, wk) in wts.iter().enumerate() {
+                    let o = corner_offset(k);
+                    let z = b[2] + o[2];
+                    if z < z0 || z >= z1 {
+                        continue;
+                    }
+                    let vtx = ((z - z0) * res + b[1] + o[1]) * res + b[0] + o[0];
+                    if !touched[vtx] {
+                        touched[vtx] = true;
+                        rows.push(vtx as u32);
+                    }
+                    let dst = &mut grad[vtx * FEATURES..(vtx + 1) * FEATURES];
+                    for c in 0..FEATURES {
+                        dst[c] = wk.mul_add(d[c], dst[c]);
+                    }
+                }
+            }
+        }
+        if tv > 0.0 {
+            // TV toward the +x / +y neighbours (and +z inside the slab) of each touched vertex.
+            for &r in &rows {
+                let r = r as usize;
+                let (x, y, zl) = (r % res, (r / res) % res, r / plane);
+                for (ok, nb) in [(x + 1 < res, r + 1), (y + 1 < res, r + res), (zl + 1 < z1 - z0, r + plane)] {
+                    if ok {
+                        for c in 0..FEATURES {
+                            grad[r * FEATURES + c] += tv * 2.0 * (data[r * FEATURES + c] - data[nb * FEATURES + c]) / 3.0;
+                        }
+                    }
+                }
+            }
+        }
+        update_rows(&hp, lr_volume, adam_step, FEATURES, &rows, data, m, v, grad);
+        for &r in &rows {
+            touched[r as usize] = false;
+        }
+    });
+    // renderer gradient: tasks summed in order
+    if !frozen {
+        renderer_grad.fill(0.0);
+        for w in works.iter() {
+            for (a, b) in renderer_grad.iter_mut().zip(&w.grad) {
+                *a += b;
+            }
+        }
+    }
+    let mut s = StepStats { rays: total_rays, ..Default::default() };
+    for w in works.iter() {
+        s.loss += w.loss;
+        s.mse += w.mse;
+        s.live_samples += w.points.len();
+        s.marched_samples += w.marched;
+    }
+    s.loss /= total_rays as f64;
+    s.mse /= total_rays as f64;
+    s
+}

@@ -1,0 +1,336 @@
+//! The training loop: coarse-to-fine stages under a step or wall-clock budget, several scenes with
+//! one shared renderer (rounds of `steps_per_round` on one drawn scene), or one new volume against a
+//! frozen renderer. Logs error against run time (evaluation excluded from the clock), checkpoints,
+//! and writes the renderer, one volume per scene, `log.csv`, `psnr_vs_time.png` and `summary.json`.
+
+use super::adam::{AdamParams, AdamState};
+use super::checkpoint::{self, CheckpointState};
+use super::config::{TrainConfig, Until};
+use super::scene::{occupancy_cells, occupancy_threshold, SceneState};
+use super::step::{train_step, TaskWork, TASKS};
+use crate::dataset::Dataset;
+use crate::metrics::{plot_psnr_vs_time, score_view, LogRow, RunLog};
+use crate::render::RenderOptions;
+use crate::renderer::mlp::Weights;
+use crate::renderer::{save_renderer, Renderer, RendererSpec};
+use crate::volume::{save_volume, DenseVolume, VolumeMeta};
+use anyhow::{bail, Context};
+use indicatif::{ProgressBar, ProgressStyle};
+use rand::{Rng, SeedableRng};
+use serde::Serialize;
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+/// How much training a run gets.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize)]
+pub enum Budget {
+    Seconds(f64),
+    Steps(u64),
+}
+
+/// Where the renderer comes from.
+#[derive(Clone, Debug)]
+pub enum RendererSource {
+    /// A new renderer, trained with the volumes.
+    New,
+    /// A trained renderer, frozen: only the volumes are optimised.
+    Frozen(Renderer),
+}
+
+pub struct TrainJob {
+    /// (scene name, dataset).
+    pub scenes: Vec<(String, Dataset)>,
+    pub config: TrainConfig,
+    pub budget: Budget,
+    pub renderer: RendererSource,
+    pub out: PathBuf,
+    pub resume: bool,
+    pub progress: bool,
+}
+
+#[derive(Clone, Debug, Serialize)]
+pub struct SceneSummary {
+    pub name: String,
+    pub dataset: String,
+    pub volume_file: String,
+    pub final_test_psnr: f64,
+    pub resolution: usize,
+    pub occupied_fraction: f32,
+}
+
+#[derive(Clone, Debug, Serialize)]
+pub struct TrainSummary {
+    pub budget: Budget,
+    pub steps: u64,
+    pub train_seconds: f64,
+    pub eval_seconds: f64,
+    pub rays: u64,
+    pub live_samples: u64,
+    pub marched_samples: u64,
+    /// Live samples (full forward + backward) per training second.
+    pub samples_per_second: f64,
+    pub frozen_renderer: bool,
+    pub renderer_file: String,
+    pub renderer_id: String,
+    pub scenes: Vec<SceneSummary>,
+    pub log: Vec<LogRow>,
+}
+
+/// Duration of a stage in budget units, or in its own units.
+fn stage_over(cfg: &TrainConfig, stage: usize, budget: Budget, steps_in: u64, secs_in: f64) -> bool {
+    let total_share: f64 = cfg.stages.iter().map(|s| if let Until::Share(f) = s.until { f } else { 0.0 }).sum();
+    match cfg.stages[stage].until {
+        Until::Steps(n) => steps_in >= n,
+        Until::Seconds(s) => secs_in >= s,
+        Until::Share(f) => match budget {
+            Budget::Seconds(b) => secs_in >= b * f / total_share,
+            Budget::Steps(b) => steps_in as f64 >= b as f64 * f / total_share,
+        },
+    }
+}
+
+fn progress(budget: Budget, step: u64, secs: f64) -> f64 {
+    match budget {
+        Budget::Seconds(b) => secs / b,
+        Budget::Steps(b) => step as f64 / b as f64,
+    }
+}
+
+/// Render the evaluation views of a scene; mean PSNR.
+fn eval_scene(s: &SceneState, weights: &Weights<f32>, cfg: &TrainConfig) -> f64 {
+    if s.eval_views.is_empty() {
+        return f64::NAN;
+    }
+    let opts = RenderOptions { step_per_voxel: cfg.step_per_voxel, ..Default::default() };
+    let sum: f64 = s.eval_views.iter().map(|&i| score_view(&s.dataset.test[i], weights, &s.volume, &s.occupancy, &opts, s.dataset.background, false).0.psnr).sum();
+    sum / s.eval_views.len() as f64
+}
+
+pub fn train(job: TrainJob) -> anyhow::Result<TrainSummary> {
+    let cfg = &job.config;
+    cfg.validate().map_err(|e| anyhow::anyhow!("training config: {e}"))?;
+    if job.scenes.is_empty() {
+        bail!("no datasets given");
+    }
+    let frozen = matches!(job.renderer, RendererSource::Frozen(_));
+    let mut renderer = match &job.renderer {
+        RendererSource::New => Renderer::<f32>::init(RendererSpec { view_dependent: cfg.view_dependent }, cfg.seed),
+        RendererSource::Frozen(r) => r.clone(),
+    };
+    let res0 = cfg.stages[0].resolution;
+    let mut scenes: Vec<SceneState> = job
+        .scenes
+        .into_iter()
+        .enumerate()
+        .map(|(i, (name, ds))| {
+            let v = DenseVolume::random(res0, crate::renderer::FEATURES, ds.scene_box, cfg.init_scale, cfg.seed.wrapping_add(1 + i as u64));
+            SceneState::new(name, ds, v, cfg)
+        })
+        .collect();
+    std::fs::create_dir_all(&job.out).with_context(|| format!("creating {}", job.out.display()))?;
+    let ck_dir = job.out.join("checkpoint");
+    let mut renderer_adam = AdamState::new(renderer.params.len());
+    let mut st = CheckpointState { step: 0, seconds: 0.0, stage: 0, stage_start_step: 0, stage_start_seconds: 0.0, renderer_adam_step: 0, scenes: scenes.iter().map(|s| s.name.clone()).collect() };
+    if job.resume {
+        let (s, r, a) = checkpoint::load(&ck_dir, &mut scenes).with_context(|| format!("resuming from {}", ck_dir.display()))?;
+        if frozen && r.id != renderer.id {
+            bail!("checkpoint renderer {} differs from the frozen renderer {}", r.id, renderer.id);
+        }
+        renderer = r;
+        renderer_adam = a;
+        st = s;
+        for sc in scenes.iter_mut() {
+            sc.occupancy = crate::volume::Occupancy::full(occupancy_cells(sc.volume.res, cfg.occupancy_cells_max), sc.volume.scene_box);
+        }
+        eprintln!("resumed from {} at step {} ({:.1} s)", ck_dir.display(), st.step, st.seconds);
+    }
+    let hp = AdamParams::default();
+    let mut works: Vec<TaskWork> = (0..TASKS).map(|_| TaskWork::default()).collect();
+    let mut rgrad = vec![0.0f32; renderer.params.len()];
+    let mut weights = Weights::new(&renderer);
+    let mut log = RunLog::default();
+    let mut rng = rand_pcg::Pcg64::seed_from_u64(cfg.seed ^ 0xc0ffee ^ st.step);
+    let mut eval_marks: Vec<f64> = cfg.eval_at_seconds.clone();
+    eval_marks.retain(|&t| t > st.seconds);
+    let mut next_eval = (st.seconds / cfg.eval_every_seconds).floor() * cfg.eval_every_seconds + cfg.eval_every_seconds;
+    let mut next_ck = st.seconds + cfg.checkpoint_every_seconds;
+    let (mut loss_acc, mut loss_n) = (0.0f64, 0u64);
+    let (mut rays, mut live, mut marched) = (0u64, 0u64, 0u64);
+    let mut current = 0usize;
+    let mut round_left = 0u64;
+    let bar = if job.progress {
+        let b = ProgressBar::new(1000);
+        b.set_style(ProgressStyle::with_template("{elapsed_precise} [{bar:30}] {msg}").expect("template").progress_chars("=> "));
+        b
+    } else {
+        ProgressBar::hidden()
+    };
+    let mut last_psnr = f64::NAN;
+    let clock_base = st.seconds;
+    let clock = Instant::now();
+    let mut paused = 0.0f64;
+    let mut secs;
+    let mut step = st.step;
+    loop {
+        secs = clock_base + clock.elapsed().as_secs_f64() - paused;
+        // evaluation and checkpoints (clock paused)
+        let budget_done = match job.budget {
+            Budget::Seconds(b) => secs >= b,
+            Budget::Steps(b) => step >= b,
+        };
+        let eval_due = secs >= next_eval || eval_marks.first().is_some_and(|&t| secs >= t) || budget_done;
+        if eval_due && step > 0 {
+            let t0 = Instant::now();
+            for s in &scenes {
+                let p = eval_scene(s, &weights, cfg);
+                last_psnr = p;
+                log.rows.push(LogRow { seconds: secs, step, resolution: s.volume.res, train_loss: if loss_n > 0 { loss_acc / loss_n as f64 } else { f64::NAN }, test_psnr: p, scene: s.name.clone() });
+                bar.println(format!("{:8.1} s  step {:6}  {:4}^3  loss {:.5}  test PSNR {:6.2} dB  [{}]", secs, step, s.volume.res, loss_acc / loss_n.max(1) as f64, p, s.name));
+            }
+            loss_acc = 0.0;
+            loss_n = 0;
+            while next_eval <= secs {
+                next_eval += cfg.eval_every_seconds;
+            }
+            eval_marks.retain(|&t| t > secs);
+            let dt = t0.elapsed().as_secs_f64();
+            paused += dt;
+            log.eval_seconds += dt;
+        }
+        if (cfg.checkpoint_every_seconds > 0.0 && secs >= next_ck) || budget_done {
+            let t0 = Instant::now();
+            st.step = step;
+            st.seconds = secs;
+            st.renderer_adam_step = renderer_adam.step;
+            checkpoint::save(&ck_dir, &st, &renderer, &renderer_adam, &scenes)?;
+            next_ck = secs + cfg.checkpoint_every_seconds;
+            paused += t0.elapsed().as_secs_f64();
+        }
+        if budget_done {
+            break;
+        }
+        // stage transitions
+        if stage_over(cfg, st.stage, job.budget, step - st.stage_start_step, secs - st.stage_start_seconds) {
+            if st.stage + 1 >= cfg.stages.len() {
+                break;
+            }
+            st.stage += 1;
+            st.stage_start_step = step;
+            st.stage_start_seconds = secs;
+            let res = cfg.stages[st.stage].resolution;
+            for s in scenes.iter_mut() {
+                s.upsample(res, cfg.optimizer_at_stage, cfg);
+                if step >= cfg.occupancy_warmup {
+                    let dt = cfg.step_per_voxel * s.volume.voxel_size();
+                    s.refresh_occupancy(&weights, 0.0, occupancy_threshold(cfg.occupancy_alpha, dt), 2, rng.random());
+                }
+            }
+            continue;
+        }
+        // draw a scene for this round
+        if round_left == 0 {
+            current = if scenes.len() > 1 { rng.random_range(0..scenes.len()) } else { 0 };
+            round_left = cfg.steps_per_round;
+        }
+        round_left -= 1;
+        let s = &mut scenes[current];
+        if step >= cfg.occupancy_warmup && (step - cfg.occupancy_warmup) % cfg.occupancy_every == 0 {
+            let dt = cfg.step_per_voxel * s.volume.voxel_size();
+            s.refresh_occupancy(&weights, cfg.occupancy_decay, occupancy_threshold(cfg.occupancy_alpha, dt), 1, rng.random());
+        }
+        let decay = cfg.lr_final_factor.powf(progress(job.budget, step, secs).clamp(0.0, 1.0) as f32);
+        let stats = train_step(s, &weights, cfg, cfg.lr_volume * decay, rng.random(), &mut works, &mut rgrad, frozen);
+        if !stats.loss.is_finite() {
+            bail!("training diverged at step {step}: loss is {} (lower the learning rates)", stats.loss);
+        }
+        if !frozen {
+            renderer_adam.update_dense(&hp, cfg.lr_renderer * decay, &mut renderer.params, &rgrad);
+            weights = Weights::new(&renderer);
+        }
+        step += 1;
+        loss_acc += stats.mse;
+        loss_n += 1;
+        rays += stats.rays as u64;
+        live += stats.live_samples as u64;
+        marched += stats.marched_samples as u64;
+        if step % 8 == 0 {
+            let train_s = (secs - st.seconds.min(secs)).max(1e-9);
+            bar.set_position((progress(job.budget, step, secs) * 1000.0) as u64);
+            bar.set_message(format!(
+                "{}^3 loss {:.5} PSNR {:.2} | {:.1} steps/s {:.2} M samples/s",
+                s.volume.res,
+                stats.mse,
+                last_psnr,
+                (step - st.step) as f64 / train_s,
+                live as f64 / train_s / 1e6
+            ));
+        }
+    }
+    bar.finish_and_clear();
+    // outputs
+    let renderer_file = job.out.join("renderer.safetensors");
+    if !frozen {
+        save_renderer(&renderer_file, &renderer)?;
+    }
+    std::fs::create_dir_all(job.out.join("volumes"))?;
+    let mut summaries = vec![];
+    for s in &scenes {
+        let vf = job.out.join("volumes").join(format!("{}.safetensors", s.name));
+        save_volume(&vf, &s.volume, &VolumeMeta { renderer_id: renderer.id.clone() })?;
+        let last = log.rows.iter().rev().find(|r| r.scene == s.name).map(|r| r.test_psnr).unwrap_or(f64::NAN);
+        summaries.push(SceneSummary {
+            name: s.name.clone(),
+            dataset: s.dataset.root.display().to_string(),
+            volume_file: vf.display().to_string(),
+            final_test_psnr: last,
+            resolution: s.volume.res,
+            occupied_fraction: s.occupancy.fraction(),
+        });
+    }
+    log.write_csv(&job.out.join("log.csv"))?;
+    let title = format!("{} — test PSNR vs training time", scenes.iter().map(|s| s.name.as_str()).collect::<Vec<_>>().join(", "));
+    plot_psnr_vs_time(&job.out.join("psnr_vs_time.png"), &log.rows, &title)?;
+    let train_seconds = secs - clock_base;
+    let summary = TrainSummary {
+        budget: job.budget,
+        steps: step,
+        train_seconds: secs,
+        eval_seconds: log.eval_seconds,
+        rays,
+        live_samples: live,
+        marched_samples: marched,
+        samples_per_second: live as f64 / train_seconds.max(1e-9),
+        frozen_renderer: frozen,
+        renderer_file: match &job.renderer {
+            RendererSource::New => renderer_file.display().to_string(),
+            RendererSource::Frozen(_) => String::from("(frozen, not rewritten)"),
+        },
+        renderer_id: renderer.id.clone(),
+        scenes: summaries,
+        log: log.rows.clone(),
+    };
+    crate::io::atomic_write(&job.out.join("summary.json"), serde_json::to_string_pretty(&summary)?.as_bytes())?;
+    Ok(summary)
+}
+
+/// Scene names from dataset paths (directory names, made unique).
+pub fn scene_names(paths: &[PathBuf]) -> Vec<String> {
+    let mut names: Vec<String> = vec![];
+    for p in paths {
+        let base = p.canonicalize().unwrap_or(p.clone()).file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_else(|| "scene".into());
+        let base: String = base.chars().map(|c| if c.is_ascii_alphanumeric() || c == '-' || c == '_' { c } else { '_' }).collect();
+        let mut n = base.clone();
+        let mut k = 2;
+        while names.contains(&n) {
+            n = format!("{base}_{k}");
+            k += 1;
+        }
+        names.push(n);
+    }
+    names
+}
+
+/// Does a path look like a run directory written by `train`?
+pub fn is_run_dir(p: &Path) -> bool {
+    p.join("volumes").is_dir()
+}
