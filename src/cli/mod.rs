@@ -2,6 +2,7 @@
 //! jobs of the library before any work starts.
 
 mod info;
+mod synth;
 
 use clap::{Parser, Subcommand};
 
@@ -16,6 +17,8 @@ pub struct Cli {
 pub enum Command {
     /// Describe a dataset (frames, resolution, intrinsics, bounds) or an image (PNG / EXR).
     Info(info::InfoArgs),
+    /// Render a procedural scene or composite (RON) into a NeRF-synthetic dataset.
+    Synth(synth::SynthArgs),
 }
 
 /// Parse the process arguments and run the command.
@@ -23,5 +26,6 @@ pub fn run() -> anyhow::Result<()> {
     let cli = Cli::parse();
     match cli.command {
         Command::Info(a) => info::run(&a),
+        Command::Synth(a) => synth::run(&a),
     }
 }

@@ -1,0 +1,286 @@
+//! Scene description types (what a user writes in RON) and their parsing.
+//!
+//! A file holds one top-level value, named explicitly: `Scene(...)` or `Composite(...)`
+//! (see [`SceneFile`]). Every struct a user writes denies unknown fields. Colours are linear RGB.
+//! Placement order is **scale, then rotate, then translate**: `p_world = t + R(axis, degrees) (s p_object)`.
+
+use serde::{Deserialize, Serialize};
+
+/// Top-level value of a scene file: `Scene(name: ..., objects: [...])` or `Composite(name: ..., scenes: [...])`.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub enum SceneFile {
+    Scene(Scene),
+    Composite(Composite),
+}
+
+/// A scene: analytic SDF objects inside `bounds`, one directional light plus ambient, and a camera rig.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Scene {
+    pub name: String,
+    /// The scene box, world space; every object must lie inside it. Default `[-1, 1]^3`.
+    #[serde(default)]
+    pub bounds: Bounds,
+    #[serde(default)]
+    pub light: Lighting,
+    #[serde(default)]
+    pub dataset: RigDesc,
+    pub objects: Vec<Object>,
+}
+
+/// Several scene (or composite) files, each placed in this file's world; all their objects are unioned.
+/// `light`, `dataset` and `bounds` default to those of the first listed scene.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Composite {
+    pub name: String,
+    #[serde(default)]
+    pub bounds: Option<Bounds>,
+    #[serde(default)]
+    pub light: Option<Lighting>,
+    #[serde(default)]
+    pub dataset: Option<RigDesc>,
+    pub scenes: Vec<PlacedScene>,
+}
+
+/// One included file, its path relative to the composite file, and where it goes.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct PlacedScene {
+    pub file: String,
+    #[serde(default)]
+    pub placement: Placement,
+}
+
+/// Axis-aligned box, world space.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Bounds {
+    pub min: [f32; 3],
+    pub max: [f32; 3],
+}
+
+impl Default for Bounds {
+    fn default() -> Self {
+        Self { min: [-1.0; 3], max: [1.0; 3] }
+    }
+}
+
+/// Similarity placement; applied as scale, then rotate, then translate.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct Placement {
+    pub translate: [f32; 3],
+    pub rotate: Option<Rotation>,
+    /// Uniform scale, `> 0`.
+    pub scale: f32,
+}
+
+impl Default for Placement {
+    fn default() -> Self {
+        Self { translate: [0.0; 3], rotate: None, scale: 1.0 }
+    }
+}
+
+/// Right-handed rotation by `degrees` about `axis` (need not be unit length, must be non-zero).
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Rotation {
+    pub axis: [f32; 3],
+    pub degrees: f32,
+}
+
+/// One object: a primitive, where it goes, what it looks like.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Object {
+    #[serde(default)]
+    pub name: Option<String>,
+    pub shape: Shape,
+    #[serde(default)]
+    pub placement: Placement,
+    pub material: Material,
+}
+
+/// Analytic SDF primitives, centred at the object-space origin. Torus and cylinder axes are object +Z.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub enum Shape {
+    Sphere { radius: f32 },
+    /// Axis-aligned box `|p_i| <= half_extents_i`.
+    Box { half_extents: [f32; 3] },
+    /// Box with outer half extents `half_extents` whose edges are rounded with `radius <= min(half_extents)`.
+    RoundedBox { half_extents: [f32; 3], radius: f32 },
+    /// Ring of radius `major` in the object XY plane, tube radius `minor < major`.
+    Torus { major: f32, minor: f32 },
+    /// Capped cylinder along object Z: `sqrt(x^2 + y^2) <= radius`, `|z| <= half_height`.
+    Cylinder { radius: f32, half_height: f32 },
+}
+
+/// Surface appearance: a (textured) albedo and an optional Blinn-Phong specular lobe.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Material {
+    pub albedo: Texture,
+    #[serde(default)]
+    pub specular: Option<Specular>,
+}
+
+/// Albedo textures, evaluated at the object-space point (before the placement's scale).
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub enum Texture {
+    /// Constant linear RGB.
+    Solid(f32, f32, f32),
+    /// `a` where `floor(x/scale) + floor(y/scale) + floor(z/scale)` is even, else `b`.
+    Checker { a: [f32; 3], b: [f32; 3], scale: f32 },
+    /// `a` where `floor(p[axis]/scale)` is even, else `b`.
+    Stripes { a: [f32; 3], b: [f32; 3], scale: f32, axis: Axis },
+}
+
+/// Blinn-Phong: `strength * max(n.h, 0)^exponent * light`, only where `n.l > 0`.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Specular {
+    pub strength: f32,
+    pub exponent: f32,
+}
+
+/// A coordinate axis.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+pub enum Axis {
+    X,
+    Y,
+    Z,
+}
+
+impl Axis {
+    pub fn index(self) -> usize {
+        match self {
+            Axis::X => 0,
+            Axis::Y => 1,
+            Axis::Z => 2,
+        }
+    }
+    pub fn unit(self) -> glam::Vec3 {
+        match self {
+            Axis::X => glam::Vec3::X,
+            Axis::Y => glam::Vec3::Y,
+            Axis::Z => glam::Vec3::Z,
+        }
+    }
+    /// `"+X"`, `"+Y"` or `"+Z"`.
+    pub fn label(self) -> &'static str {
+        match self {
+            Axis::X => "+X",
+            Axis::Y => "+Y",
+            Axis::Z => "+Z",
+        }
+    }
+}
+
+/// One directional light plus ambient. Radiance from the light is `color * intensity`.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct Lighting {
+    /// World-space direction from the surface towards the light (normalised on load).
+    pub to_light: [f32; 3],
+    pub color: [f32; 3],
+    pub intensity: f32,
+    /// Ambient irradiance factor (linear RGB), added to the diffuse term before multiplying by albedo.
+    pub ambient: [f32; 3],
+    /// Hard shadows from the directional light.
+    pub shadows: bool,
+}
+
+impl Default for Lighting {
+    fn default() -> Self {
+        Self { to_light: [0.4, 0.3, 1.0], color: [1.0; 3], intensity: 1.0, ambient: [0.25; 3], shadows: true }
+    }
+}
+
+/// Where cameras sit: uniform on a sphere, or on the upper hemisphere about `up`.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub enum Placing {
+    Sphere,
+    /// Elevation above the plane normal to `up` in `[min_elevation_deg, 90]`, azimuth in
+    /// `[azimuth_deg.0, azimuth_deg.1]` (measured from the first axis after `up` cyclically: +X for +Z).
+    Hemisphere {
+        up: Axis,
+        #[serde(default = "default_min_elevation")]
+        min_elevation_deg: f32,
+        #[serde(default = "default_azimuth")]
+        azimuth_deg: (f32, f32),
+    },
+}
+
+fn default_min_elevation() -> f32 {
+    5.0
+}
+fn default_azimuth() -> (f32, f32) {
+    (0.0, 360.0)
+}
+
+/// Camera rig for `cnerf synth`; CLI flags override fields. Cameras look at `target` with world up `up`.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct RigDesc {
+    pub placing: Placing,
+    /// World up for look-at and for `scene_info.json` (hemisphere rigs use their own `up`).
+    pub up: Axis,
+    pub target: [f32; 3],
+    pub radius: f32,
+    /// Horizontal field of view in radians.
+    pub camera_angle_x: f32,
+    pub width: usize,
+    pub height: usize,
+    pub train: usize,
+    pub val: usize,
+    pub test: usize,
+    /// Samples per pixel, a perfect square `k^2` (a `k x k` grid of stratum centres).
+    pub spp: u32,
+    pub seed: u64,
+}
+
+impl Default for RigDesc {
+    fn default() -> Self {
+        Self {
+            placing: Placing::Sphere,
+            up: Axis::Z,
+            target: [0.0; 3],
+            radius: 4.0,
+            camera_angle_x: 0.691_111_2,
+            width: 100,
+            height: 100,
+            train: 60,
+            val: 5,
+            test: 10,
+            spp: 4,
+            seed: 0,
+        }
+    }
+}
+
+impl RigDesc {
+    /// World up axis of this rig.
+    pub fn world_up(&self) -> Axis {
+        match self.placing {
+            Placing::Hemisphere { up, .. } => up,
+            Placing::Sphere => self.up,
+        }
+    }
+}
+
+/// Parse RON text; `file` names the source in errors (`file:line:column: message`).
+pub fn parse_scene_file(text: &str, file: &str) -> Result<SceneFile, super::SceneError> {
+    let opts = ron::Options::default()
+        .with_default_extension(ron::extensions::Extensions::UNWRAP_VARIANT_NEWTYPES)
+        .with_default_extension(ron::extensions::Extensions::IMPLICIT_SOME);
+    opts.from_str::<SceneFile>(text).map_err(|e| super::SceneError::Parse {
+        file: file.to_string(),
+        line: e.position.line,
+        col: e.position.col,
+        message: e.code.to_string(),
+    })
+}

@@ -1,0 +1,190 @@
+//! Loading: read a scene or composite file, validate it, and flatten it into world-space objects.
+
+use super::desc::{self, Lighting, Material, Object, RigDesc, SceneFile, Shape};
+use super::sdf::{shape_bounding_radius, world_aabb, Similarity};
+use super::SceneError;
+use glam::{Mat3, Vec3};
+use std::path::{Path, PathBuf};
+
+/// Composites may include composites, at most this deep (guards against include cycles).
+pub const MAX_COMPOSITE_DEPTH: usize = 8;
+
+/// A primitive placed in the world, with its inverse transform and bounding sphere cached.
+#[derive(Clone, Debug, PartialEq)]
+pub struct PlacedObject {
+    pub name: String,
+    pub shape: Shape,
+    pub material: Material,
+    pub world_from_object: Similarity,
+    /// `R^T`, so `p_object = object_from_world_rot * (p_world - t) / s`.
+    pub object_from_world_rot: Mat3,
+    /// World-space bounding sphere: centre `t`, radius `s * r_object`.
+    pub bound_radius: f32,
+}
+
+impl PlacedObject {
+    pub fn new(name: String, shape: Shape, material: Material, world_from_object: Similarity) -> Self {
+        let object_from_world_rot = Mat3::from_quat(world_from_object.rotation).transpose();
+        let bound_radius = shape_bounding_radius(&shape) * world_from_object.scale;
+        Self { name, shape, material, world_from_object, object_from_world_rot, bound_radius }
+    }
+
+    /// World point to object space: `R^T (p - t) / s`.
+    #[inline]
+    pub fn to_object(&self, p_in_world: Vec3) -> Vec3 {
+        self.object_from_world_rot * (p_in_world - self.world_from_object.translate) / self.world_from_object.scale
+    }
+}
+
+/// A flattened, validated scene: what the renderer and the dataset writer consume.
+#[derive(Clone, Debug, PartialEq)]
+pub struct LoadedScene {
+    pub name: String,
+    pub bounds: desc::Bounds,
+    pub light: Lighting,
+    pub rig: RigDesc,
+    pub objects: Vec<PlacedObject>,
+}
+
+/// Read and flatten a scene or composite file.
+pub fn load_scene(path: &Path) -> Result<LoadedScene, SceneError> {
+    load_at_depth(path, 0)
+}
+
+/// Flatten parsed text as if read from `path` (used for files and for in-memory tests).
+pub fn load_scene_str(text: &str, path: &Path) -> Result<LoadedScene, SceneError> {
+    let file = path.display().to_string();
+    let parsed = desc::parse_scene_file(text, &file)?;
+    flatten(parsed, path, 0)
+}
+
+fn load_at_depth(path: &Path, depth: usize) -> Result<LoadedScene, SceneError> {
+    let file = path.display().to_string();
+    if depth > MAX_COMPOSITE_DEPTH {
+        return Err(SceneError::Invalid { file, what: format!("composites nested deeper than {MAX_COMPOSITE_DEPTH} (an include cycle?)") });
+    }
+    let text = std::fs::read_to_string(path).map_err(|source| SceneError::Io { file: file.clone(), source })?;
+    let parsed = desc::parse_scene_file(&text, &file)?;
+    flatten(parsed, path, depth)
+}
+
+fn flatten(parsed: SceneFile, path: &Path, depth: usize) -> Result<LoadedScene, SceneError> {
+    let file = path.display().to_string();
+    let loaded = match parsed {
+        SceneFile::Scene(s) => {
+            let mut objects = Vec::with_capacity(s.objects.len());
+            for (k, o) in s.objects.iter().enumerate() {
+                validate_object(o, &file, k)?;
+                let name = o.name.clone().unwrap_or_else(|| format!("object {k}"));
+                objects.push(PlacedObject::new(name, o.shape, o.material, Similarity::from_placement(&o.placement)));
+            }
+            LoadedScene { name: s.name, bounds: s.bounds, light: s.light, rig: s.dataset, objects }
+        }
+        SceneFile::Composite(c) => {
+            let first = c.scenes.first().ok_or_else(|| SceneError::Invalid { file: file.clone(), what: "composite lists no scenes".into() })?;
+            let base = path.parent().map(Path::to_path_buf).unwrap_or_else(|| PathBuf::from("."));
+            let mut objects = Vec::new();
+            let mut first_loaded = None;
+            for (k, placed) in c.scenes.iter().enumerate() {
+                validate_placement(&placed.placement, &file, &format!("scene {k} ({})", placed.file))?;
+                let inner = load_at_depth(&base.join(&placed.file), depth + 1)?;
+                let world_from_scene = Similarity::from_placement(&placed.placement);
+                for o in &inner.objects {
+                    let name = format!("{}/{}", inner.name, o.name);
+                    objects.push(PlacedObject::new(name, o.shape, o.material, world_from_scene.compose(&o.world_from_object)));
+                }
+                if first_loaded.is_none() {
+                    first_loaded = Some(inner);
+                }
+            }
+            let f = first_loaded.ok_or_else(|| SceneError::Invalid { file: file.clone(), what: format!("cannot load {}", first.file) })?;
+            LoadedScene {
+                name: c.name,
+                bounds: c.bounds.unwrap_or(f.bounds),
+                light: c.light.unwrap_or(f.light),
+                rig: c.dataset.unwrap_or(f.rig),
+                objects,
+            }
+        }
+    };
+    validate_scene(&loaded, &file)?;
+    Ok(loaded)
+}
+
+fn invalid(file: &str, what: String) -> SceneError {
+    SceneError::Invalid { file: file.to_string(), what }
+}
+
+fn validate_placement(p: &desc::Placement, file: &str, who: &str) -> Result<(), SceneError> {
+    if !(p.scale.is_finite() && p.scale > 0.0) {
+        return Err(invalid(file, format!("{who}: scale must be finite and > 0, got {}", p.scale)));
+    }
+    if let Some(r) = p.rotate {
+        if !(Vec3::from(r.axis).length() > 1e-6) || !r.degrees.is_finite() {
+            return Err(invalid(file, format!("{who}: rotation axis must be non-zero and degrees finite")));
+        }
+    }
+    if !Vec3::from(p.translate).is_finite() {
+        return Err(invalid(file, format!("{who}: translate must be finite")));
+    }
+    Ok(())
+}
+
+fn validate_object(o: &Object, file: &str, k: usize) -> Result<(), SceneError> {
+    let who = match &o.name {
+        Some(n) => format!("object {k} ({n})"),
+        None => format!("object {k}"),
+    };
+    validate_placement(&o.placement, file, &who)?;
+    let pos = |x: f32| x.is_finite() && x > 0.0;
+    let ok = match o.shape {
+        Shape::Sphere { radius } => pos(radius),
+        Shape::Box { half_extents } => half_extents.iter().all(|&h| pos(h)),
+        Shape::RoundedBox { half_extents, radius } => {
+            half_extents.iter().all(|&h| pos(h)) && pos(radius) && half_extents.iter().all(|&h| radius <= h)
+        }
+        Shape::Torus { major, minor } => pos(major) && pos(minor) && minor < major,
+        Shape::Cylinder { radius, half_height } => pos(radius) && pos(half_height),
+    };
+    if !ok {
+        return Err(invalid(file, format!("{who}: bad dimensions {:?} (all > 0; rounded-box radius <= half extents; torus minor < major)", o.shape)));
+    }
+    let tex_ok = match o.material.albedo {
+        desc::Texture::Solid(..) => true,
+        desc::Texture::Checker { scale, .. } | desc::Texture::Stripes { scale, .. } => pos(scale),
+    };
+    if !tex_ok {
+        return Err(invalid(file, format!("{who}: texture scale must be > 0")));
+    }
+    if let Some(s) = o.material.specular {
+        if !(s.strength >= 0.0 && s.exponent >= 1.0 && s.strength.is_finite() && s.exponent.is_finite()) {
+            return Err(invalid(file, format!("{who}: specular needs strength >= 0 and exponent >= 1")));
+        }
+    }
+    Ok(())
+}
+
+fn validate_scene(s: &LoadedScene, file: &str) -> Result<(), SceneError> {
+    let (bmin, bmax) = (Vec3::from(s.bounds.min), Vec3::from(s.bounds.max));
+    if !(bmin.cmplt(bmax).all()) {
+        return Err(invalid(file, format!("bounds min {bmin} must be below max {bmax}")));
+    }
+    if s.objects.is_empty() {
+        return Err(invalid(file, "scene has no objects".into()));
+    }
+    for o in &s.objects {
+        let (lo, hi) = world_aabb(&o.shape, &o.world_from_object);
+        if lo.cmplt(bmin).any() || hi.cmpgt(bmax).any() {
+            return Err(SceneError::OutsideBounds { file: file.to_string(), object: o.name.clone(), min: lo.to_array(), max: hi.to_array() });
+        }
+    }
+    let l = &s.light;
+    if !(Vec3::from(l.to_light).length() > 1e-6) {
+        return Err(invalid(file, "light.to_light must be non-zero".into()));
+    }
+    let r = &s.rig;
+    if !(r.radius > 0.0 && r.camera_angle_x > 0.0 && r.camera_angle_x < std::f32::consts::PI) {
+        return Err(invalid(file, "dataset: radius must be > 0 and 0 < camera_angle_x < pi".into()));
+    }
+    Ok(())
+}

@@ -1,0 +1,110 @@
+//! The dataset writer: renders every split of a rig and writes a NeRF-synthetic dataset.
+//!
+//! Layout under `out/`: `transforms_{train,val,test}.json` (`camera_angle_x`, frames with
+//! `file_path = "./{split}/r_{i}"` and a camera-to-world OpenGL `transform_matrix`, row-major),
+//! `{split}/r_{i}.png` (8-bit sRGB RGBA, alpha 0 where every sample missed), `test/r_{i}_depth.exr`
+//! (linear RGBA + Z camera z-depth, `+inf` on misses) and `scene_info.json`.
+
+use super::load::LoadedScene;
+use super::rig::Split;
+use super::trace::{RenderedFrame, Tracer};
+use super::desc::RigDesc;
+use super::SceneError;
+use crate::camera::Camera;
+use serde::Serialize;
+use std::path::Path;
+use std::time::Instant;
+
+/// One frame entry of a transforms file.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct FrameJson {
+    pub file_path: String,
+    pub transform_matrix: [[f32; 4]; 4],
+}
+
+/// A `transforms_{split}.json` file.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct TransformsJson {
+    pub camera_angle_x: f32,
+    pub frames: Vec<FrameJson>,
+}
+
+/// `scene_info.json`: what a loader needs beyond the transforms.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct SceneInfo {
+    pub scene: String,
+    pub renderer: String,
+    pub aabb: [[f32; 3]; 2],
+    pub world_up: String,
+    pub width: usize,
+    pub height: usize,
+    pub spp: u32,
+    pub seed: u64,
+    pub camera_radius: f32,
+    pub background: String,
+    pub objects: Vec<String>,
+}
+
+/// What a synthesis run produced.
+#[derive(Clone, Debug, PartialEq)]
+pub struct SynthSummary {
+    pub scene: String,
+    pub frames: [usize; 3],
+    pub width: usize,
+    pub height: usize,
+    pub seconds: f64,
+}
+
+/// Rows of `world_from_camera` (glam stores columns).
+pub fn matrix_rows(c: &Camera) -> [[f32; 4]; 4] {
+    let m = c.world_from_camera;
+    [m.row(0).to_array(), m.row(1).to_array(), m.row(2).to_array(), m.row(3).to_array()]
+}
+
+fn write_json<T: Serialize>(path: &Path, value: &T) -> Result<(), SceneError> {
+    let mut bytes = serde_json::to_vec_pretty(value).map_err(|e| SceneError::Write { path: path.display().to_string(), message: e.to_string() })?;
+    bytes.push(b'\n');
+    crate::io::atomic_write(path, &bytes).map_err(|e| SceneError::Write { path: path.display().to_string(), message: e.to_string() })
+}
+
+/// Render and write the whole dataset for `scene` with camera rig `rig` (which overrides the scene's).
+pub fn synthesize(scene: &LoadedScene, rig: &RigDesc, out: &Path) -> Result<SynthSummary, SceneError> {
+    rig.validate()?;
+    let k = rig.samples_per_axis()?;
+    let start = Instant::now();
+    let tracer = Tracer::new(scene);
+    let mkdir = |p: &Path| std::fs::create_dir_all(p).map_err(|e| SceneError::Write { path: p.display().to_string(), message: e.to_string() });
+    mkdir(out)?;
+    let mut frames = [0usize; 3];
+    for (s, split) in Split::ALL.iter().enumerate() {
+        let dir = out.join(split.name());
+        mkdir(&dir)?;
+        let cams = rig.cameras(*split);
+        let mut entries = Vec::with_capacity(cams.len());
+        for (i, cam) in cams.iter().enumerate() {
+            let RenderedFrame { rgba, depth } = tracer.render(cam, k);
+            crate::io::write_png(&dir.join(format!("r_{i}.png")), &rgba)?;
+            if *split == Split::Test {
+                crate::io::write_exr(&dir.join(format!("r_{i}_depth.exr")), &rgba, Some(&depth))?;
+            }
+            entries.push(FrameJson { file_path: format!("./{}/r_{i}", split.name()), transform_matrix: matrix_rows(cam) });
+        }
+        frames[s] = entries.len();
+        write_json(&out.join(format!("transforms_{}.json", split.name())), &TransformsJson { camera_angle_x: rig.camera_angle_x, frames: entries })?;
+    }
+    let info = SceneInfo {
+        scene: scene.name.clone(),
+        renderer: "cnerf sdf".into(),
+        aabb: [scene.bounds.min, scene.bounds.max],
+        world_up: rig.world_up().label().into(),
+        width: rig.width,
+        height: rig.height,
+        spp: rig.spp,
+        seed: rig.seed,
+        camera_radius: rig.radius,
+        background: "transparent".into(),
+        objects: scene.objects.iter().map(|o| o.name.clone()).collect(),
+    };
+    write_json(&out.join("scene_info.json"), &info)?;
+    Ok(SynthSummary { scene: scene.name.clone(), frames, width: rig.width, height: rig.height, seconds: start.elapsed().as_secs_f64() })
+}
