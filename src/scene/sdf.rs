@@ -26,11 +26,12 @@ impl Similarity {
         Self { scale: p.scale, rotation, translate: Vec3::from(p.translate) }
     }
 
-    /// `self ∘ inner`: apply `inner` first, then `self`.
+    /// `self ∘ inner`: apply `inner` first, then `self`. The rotation product is not renormalised,
+    /// so composing with an identity placement is bit-exact.
     pub fn compose(&self, inner: &Similarity) -> Similarity {
         Similarity {
             scale: self.scale * inner.scale,
-            rotation: (self.rotation * inner.rotation).normalize(),
+            rotation: self.rotation * inner.rotation,
             translate: self.translate + self.rotation * (self.scale * inner.translate),
         }
     }
