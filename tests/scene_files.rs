@@ -163,4 +163,13 @@ fn same_seed_same_bytes_different_seed_different_cameras() {
     let ta = std::fs::read(a.join("transforms_train.json")).unwrap();
     let tc = std::fs::read(c.join("transforms_train.json")).unwrap();
     assert_ne!(ta, tc);
+    assert_ne!(fa, fc);
+}
+
+#[test]
+fn include_cycle_is_an_error_not_a_hang() {
+    let d = tempfile::tempdir().unwrap();
+    let p = write(d.path(), "self.ron", "Composite(name: \"loop\", scenes: [(file: \"self.ron\")])");
+    let msg = load_scene(&p).unwrap_err().to_string();
+    assert!(msg.contains("self.ron") && msg.contains("nested deeper"), "{msg}");
 }

@@ -3,6 +3,27 @@
 //! A file holds one top-level value, named explicitly: `Scene(...)` or `Composite(...)`
 //! (see [`SceneFile`]). Every struct a user writes denies unknown fields. Colours are linear RGB.
 //! Placement order is **scale, then rotate, then translate**: `p_world = t + R(axis, degrees) (s p_object)`.
+//! World up is +Z by convention (the rig's `up` says otherwise). Omitted blocks take their defaults
+//! (`bounds` `[-1,1]^3`, [`Lighting::default`], [`RigDesc::default`]); `Some(..)` may be left out.
+//!
+//! ```text
+//! Scene(
+//!     name: "demo",
+//!     bounds: (min: (-1.0, -1.0, -1.0), max: (1.0, 1.0, 1.0)),
+//!     light: (to_light: (0.4, 0.3, 1.0), color: (1.0, 1.0, 1.0), intensity: 1.0, ambient: (0.25, 0.25, 0.25), shadows: true),
+//!     dataset: (placing: Hemisphere(up: Z), radius: 4.0, width: 100, height: 100, train: 60, val: 5, test: 10, spp: 4, seed: 0),
+//!     objects: [
+//!         (name: "ball", shape: Sphere(radius: 0.3),
+//!          placement: (translate: (0.0, 0.0, 0.2), rotate: (axis: (0.0, 0.0, 1.0), degrees: 30.0), scale: 1.0),
+//!          material: (albedo: Checker(a: (0.9, 0.9, 0.9), b: (0.1, 0.1, 0.1), scale: 0.05),
+//!                     specular: (strength: 0.5, exponent: 40.0))),
+//!     ],
+//! )
+//! Composite(
+//!     name: "demo_twice",
+//!     scenes: [(file: "demo.ron"), (file: "demo.ron", placement: (translate: (0.5, 0.0, 0.0), scale: 0.5))],
+//! )
+//! ```
 
 use serde::{Deserialize, Serialize};
 
@@ -283,4 +304,26 @@ pub fn parse_scene_file(text: &str, file: &str) -> Result<SceneFile, super::Scen
         col: e.position.col,
         message: e.code.to_string(),
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn module_doc_example_parses() {
+        let doc = include_str!("desc.rs");
+        let start = doc.find("//! Scene(").expect("example");
+        let end = doc.find("//! ```\n\nuse").expect("example end");
+        let text: String = doc[start..end].lines().map(|l| l.trim_start_matches("//!")).collect::<Vec<_>>().join("\n");
+        let split = text.find("Composite(").expect("composite");
+        let scene = parse_scene_file(&text[..split], "doc").expect("scene example");
+        let SceneFile::Scene(s) = scene else { panic!("not a scene") };
+        assert_eq!(s.objects.len(), 1);
+        assert!(matches!(s.dataset.placing, Placing::Hemisphere { up: Axis::Z, min_elevation_deg, .. } if min_elevation_deg == 5.0));
+        let comp = parse_scene_file(&text[split..], "doc").expect("composite example");
+        let SceneFile::Composite(c) = comp else { panic!("not a composite") };
+        assert_eq!(c.scenes[1].placement.scale, 0.5);
+        assert_eq!(c.light, None);
+    }
 }

@@ -120,7 +120,7 @@ fn validate_placement(p: &desc::Placement, file: &str, who: &str) -> Result<(), 
         return Err(invalid(file, format!("{who}: scale must be finite and > 0, got {}", p.scale)));
     }
     if let Some(r) = p.rotate {
-        if !(Vec3::from(r.axis).length() > 1e-6) || !r.degrees.is_finite() {
+        if !Vec3::from(r.axis).is_finite() || Vec3::from(r.axis).length() <= 1e-6 || !r.degrees.is_finite() {
             return Err(invalid(file, format!("{who}: rotation axis must be non-zero and degrees finite")));
         }
     }
@@ -179,7 +179,7 @@ fn validate_scene(s: &LoadedScene, file: &str) -> Result<(), SceneError> {
         }
     }
     let l = &s.light;
-    if !(Vec3::from(l.to_light).length() > 1e-6) {
+    if !Vec3::from(l.to_light).is_finite() || Vec3::from(l.to_light).length() <= 1e-6 {
         return Err(invalid(file, "light.to_light must be non-zero".into()));
     }
     let r = &s.rig;

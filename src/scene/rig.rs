@@ -61,7 +61,7 @@ impl RigDesc {
             return Err(SceneError::Rig(format!("resolution must be positive, got {}x{}", self.width, self.height)));
         }
         if let Placing::Hemisphere { min_elevation_deg, azimuth_deg, .. } = self.placing {
-            if !(0.0..90.0).contains(&min_elevation_deg) || !(azimuth_deg.0 <= azimuth_deg.1) {
+            if !(0.0..90.0).contains(&min_elevation_deg) || !azimuth_deg.0.is_finite() || !azimuth_deg.1.is_finite() || azimuth_deg.0 > azimuth_deg.1 {
                 return Err(SceneError::Rig("hemisphere needs 0 <= min_elevation_deg < 90 and azimuth min <= max".into()));
             }
         }
