@@ -2,6 +2,7 @@
 //! jobs of the library before any work starts.
 
 mod info;
+mod synth;
 mod train;
 
 use clap::{Parser, Subcommand};
@@ -17,6 +18,8 @@ pub struct Cli {
 pub enum Command {
     /// Describe a dataset (frames, resolution, intrinsics, bounds) or an image (PNG / EXR).
     Info(info::InfoArgs),
+    /// Render a procedural scene or composite (RON) into a NeRF-synthetic dataset.
+    Synth(synth::SynthArgs),
     /// Train one or more scenes with one shared renderer, coarse to fine.
     Train(train::TrainArgs),
     /// Fit a new scene's volume against a frozen renderer.
@@ -28,6 +31,7 @@ pub fn run() -> anyhow::Result<()> {
     let cli = Cli::parse();
     match cli.command {
         Command::Info(a) => info::run(&a),
+        Command::Synth(a) => synth::run(&a),
         Command::Train(a) => train::run_train(&a),
         Command::Fit(a) => train::run_fit(&a),
     }
