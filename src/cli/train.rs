@@ -153,7 +153,7 @@ pub fn run_fit(a: &FitArgs) -> anyhow::Result<()> {
     let renderer = load_renderer(&a.renderer).with_context(|| "loading the frozen renderer")?;
     config.view_dependent = renderer.spec.view_dependent;
     let scenes = load_scenes(std::slice::from_ref(&a.dataset), &a.data)?;
-    let s = train(TrainJob { scenes, config, budget, renderer: RendererSource::Frozen(renderer), out: a.out.clone(), resume: a.budget.resume, progress: std::io::stderr().is_terminal() })?;
+    let s = train(TrainJob { scenes, config, budget, renderer: RendererSource::Frozen(renderer, a.renderer.canonicalize().unwrap_or(a.renderer.clone())), out: a.out.clone(), resume: a.budget.resume, progress: std::io::stderr().is_terminal() })?;
     report(&s, &a.out);
     Ok(())
 }

@@ -33,8 +33,8 @@ pub enum Budget {
 pub enum RendererSource {
     /// A new renderer, trained with the volumes.
     New,
-    /// A trained renderer, frozen: only the volumes are optimised.
-    Frozen(Renderer),
+    /// A trained renderer (and the file it came from), frozen: only the volumes are optimised.
+    Frozen(Renderer, PathBuf),
 }
 
 pub struct TrainJob {
@@ -70,6 +70,7 @@ pub struct TrainSummary {
     /// Live samples (full forward + backward) per training second.
     pub samples_per_second: f64,
     pub frozen_renderer: bool,
+    /// The renderer the volumes belong to (this run's, or the frozen one it was fitted against).
     pub renderer_file: String,
     pub renderer_id: String,
     pub scenes: Vec<SceneSummary>,
@@ -112,10 +113,10 @@ pub fn train(job: TrainJob) -> anyhow::Result<TrainSummary> {
     if job.scenes.is_empty() {
         bail!("no datasets given");
     }
-    let frozen = matches!(job.renderer, RendererSource::Frozen(_));
+    let frozen = matches!(job.renderer, RendererSource::Frozen(..));
     let mut renderer = match &job.renderer {
         RendererSource::New => Renderer::<f32>::init(RendererSpec { view_dependent: cfg.view_dependent }, cfg.seed),
-        RendererSource::Frozen(r) => r.clone(),
+        RendererSource::Frozen(r, _) => r.clone(),
     };
     let res0 = cfg.stages[0].resolution;
     let mut scenes: Vec<SceneState> = job
@@ -303,7 +304,7 @@ pub fn train(job: TrainJob) -> anyhow::Result<TrainSummary> {
         frozen_renderer: frozen,
         renderer_file: match &job.renderer {
             RendererSource::New => renderer_file.display().to_string(),
-            RendererSource::Frozen(_) => String::from("(frozen, not rewritten)"),
+            RendererSource::Frozen(_, p) => p.display().to_string(),
         },
         renderer_id: renderer.id.clone(),
         scenes: summaries,
