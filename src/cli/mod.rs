@@ -1,6 +1,7 @@
 //! The command line. clap types stay in this module: each command resolves its arguments into typed
 //! jobs of the library before any work starts.
 
+mod bench;
 mod info;
 mod synth;
 mod train;
@@ -20,6 +21,8 @@ pub enum Command {
     Info(info::InfoArgs),
     /// Render a procedural scene or composite (RON) into a NeRF-synthetic dataset.
     Synth(synth::SynthArgs),
+    /// Measure speed: MLP GFLOP/s against the FMA peak, training samples/s, render ms per frame.
+    Bench(bench::BenchArgs),
     /// Train one or more scenes with one shared renderer, coarse to fine.
     Train(train::TrainArgs),
     /// Fit a new scene's volume against a frozen renderer.
@@ -31,6 +34,7 @@ pub fn run() -> anyhow::Result<()> {
     let cli = Cli::parse();
     match cli.command {
         Command::Info(a) => info::run(&a),
+        Command::Bench(a) => bench::run(&a),
         Command::Synth(a) => synth::run(&a),
         Command::Train(a) => train::run_train(&a),
         Command::Fit(a) => train::run_fit(&a),

@@ -5,6 +5,7 @@
 mod evaluate;
 mod plot;
 mod report;
+pub mod speed;
 
 pub use evaluate::{score_view, ViewScore};
 pub use plot::plot_psnr_vs_time;

@@ -8,6 +8,14 @@ use crate::renderer::mlp::Weights;
 use crate::volume::{DenseVolume, Occupancy};
 use rayon::prelude::*;
 
+/// Rays per parallel work item: small enough that a chunk's activations stay in cache.
+const RAYS_PER_CHUNK: usize = 256;
+
+thread_local! {
+    /// Per-thread buffers reused across chunks and frames (no per-frame allocation).
+    static WORK: std::cell::RefCell<ChunkWork<f32>> = std::cell::RefCell::new(ChunkWork::default());
+}
+
 /// Opacity below which a pixel has no depth (`z = +inf`).
 pub const DEPTH_OPACITY_FLOOR: f32 = 1e-2;
 
@@ -63,15 +71,17 @@ impl RenderOutputs {
 pub fn render_image(camera: &Camera, weights: &Weights<f32>, volume: &DenseVolume, occupancy: &Occupancy, opts: &RenderOptions) -> RenderOutputs {
     let k = camera.intrinsics;
     let marcher = Marcher::new(volume.scene_box, volume.res, opts.step_per_voxel, occupancy, opts.max_samples_per_ray);
-    let rows_per_chunk = (2048 / k.width.max(1)).max(1);
-    let chunks: Vec<(usize, usize)> = (0..k.height).step_by(rows_per_chunk).map(|r| (r, (r + rows_per_chunk).min(k.height))).collect();
+    let n = k.width * k.height;
+    let chunks: Vec<(usize, usize)> = (0..n).step_by(RAYS_PER_CHUNK).map(|a| (a, (a + RAYS_PER_CHUNK).min(n))).collect();
     let parts: Vec<(Vec<[f32; 3]>, Vec<f32>, Vec<f32>, usize)> = chunks
         .par_iter()
-        .map_init(ChunkWork::<f32>::default, |work, &(r0, r1)| {
+        .map(|&(a, b)| {
+            WORK.with_borrow_mut(|work| {
             work.clear();
-            let mut z_per_t = Vec::with_capacity((r1 - r0) * k.width);
-            for j in r0..r1 {
-                for i in 0..k.width {
+            let mut z_per_t = Vec::with_capacity(b - a);
+            {
+                for px in a..b {
+                    let (i, j) = (px % k.width, px / k.width);
                     let ray = camera.pixel_ray(i, j);
                     marcher.march(&ray, 0.5, &mut work.points);
                     work.push_ray(ray.dir.to_array(), [0.0; 3]);
@@ -88,6 +98,7 @@ pub fn render_image(camera: &Camera, weights: &Weights<f32>, volume: &DenseVolum
                 .map(|(o, zt)| if o.opacity >= DEPTH_OPACITY_FLOOR { o.depth / o.opacity * zt } else { f32::INFINITY })
                 .collect();
             (rgb, op, z, work.live_count())
+            })
         })
         .collect();
     let mut out = RenderOutputs { width: k.width, height: k.height, premultiplied: vec![], opacity: vec![], z: vec![], samples: 0 };

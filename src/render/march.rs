@@ -47,18 +47,56 @@ impl<'a> Marcher<'a> {
         };
         let start = out.len();
         let dt = self.dt;
-        let steps = (((t1 - t0) / dt).ceil() as usize).min(self.max_samples);
-        for k in 0..steps {
+        let occ = self.occupancy;
+        let (fine, coarse) = (occ.cells, occ.coarse_cells);
+        let cell_size = b.size() / fine as f32;
+        let block_size = cell_size * super::super::volume::OCCUPANCY_COARSE as f32;
+        let inv_dir = ray.dir.recip();
+        // Distance along the ray to the exit of the axis-aligned cell `[lo, lo + size]` containing `p`.
+        let exit = |lo: Vec3, size: Vec3| -> f32 {
+            let hi = lo + size;
+            let mut te = f32::INFINITY;
+            for a in 0..3 {
+                let d = ray.dir[a];
+                if d != 0.0 {
+                    let plane = if d > 0.0 { hi[a] } else { lo[a] };
+                    te = te.min((plane - ray.origin[a]) * inv_dir[a]);
+                }
+            }
+            te
+        };
+        let mut k = 0usize;
+        let mut emitted = 0usize;
+        while emitted < self.max_samples {
             let t = t0 + (k as f32 + jitter) * dt;
             if t >= t1 {
                 break;
             }
             let p = ray.origin + ray.dir * t;
-            if !self.occupancy.is_occupied(p) {
-                continue;
+            let cb = occ.cell_coords(p, coarse);
+            let skip_to = if !occ.coarse[(cb[2] * coarse + cb[1]) * coarse + cb[0]] {
+                Some(exit(b.min + Vec3::new(cb[0] as f32, cb[1] as f32, cb[2] as f32) * block_size, block_size))
+            } else {
+                let c = occ.cell_coords(p, fine);
+                if !occ.occupied[(c[2] * fine + c[1]) * fine + c[0]] {
+                    Some(exit(b.min + Vec3::new(c[0] as f32, c[1] as f32, c[2] as f32) * cell_size, cell_size))
+                } else {
+                    None
+                }
+            };
+            match skip_to {
+                Some(te) => {
+                    // first sample index past the empty cell's exit (at least one step forward)
+                    let next = ((te - t0) / dt - jitter).ceil();
+                    k = if next.is_finite() && next > k as f32 { next as usize } else { k + 1 };
+                }
+                None => {
+                    let g = (p - b.min) * self.grid_per_world;
+                    out.push(SamplePoint { p_grid: g.to_array(), t, delta: dt });
+                    emitted += 1;
+                    k += 1;
+                }
             }
-            let g = (p - b.min) * self.grid_per_world;
-            out.push(SamplePoint { p_grid: g.to_array(), t, delta: dt });
         }
         out.len() - start
     }
@@ -86,6 +124,24 @@ mod tests {
         assert_eq!(m.march(&r, 0.5, &mut out), 10);
         assert!(out.iter().all(|s| s.t > 5.0));
         // a miss and a parallel graze add nothing / stay finite
+        // skipping lands on exactly the samples a plain march would keep
+        let mut occ2 = Occupancy::full(16, b);
+        let s2: Vec<f32> = (0..16 * 16 * 16).map(|i| if (i * 7919) % 13 < 3 { 1.0 } else { 0.0 }).collect();
+        occ2.update(&s2, 0.0, 0.5);
+        let m2 = Marcher::new(b, 64, 0.5, &occ2, 10_000);
+        for (o, d) in [(Vec3::new(-1.5, -0.3, 0.2), Vec3::new(1.0, 0.13, -0.05)), (Vec3::new(0.3, 2.0, -0.4), Vec3::new(-0.2, -1.0, 0.31))] {
+            let ray = Ray { origin: o, dir: d.normalize(), z_per_t: 1.0 };
+            let mut got = vec![];
+            m2.march(&ray, 0.3, &mut got);
+            let (t0, t1) = crate::math::ray_box::ray_box_interval(o.to_array(), ray.dir.to_array(), [-1.0; 3], [1.0; 3], 0.0).unwrap();
+            let want: Vec<f32> = (0..)
+                .map(|k| t0 + (k as f32 + 0.3) * m2.dt)
+                .take_while(|&t| t < t1)
+                .filter(|&t| occ2.is_occupied(ray.origin + ray.dir * t))
+                .collect();
+            let got_t: Vec<f32> = got.iter().map(|s| s.t).collect();
+            assert_eq!(got_t, want);
+        }
         let miss = Ray { origin: Vec3::new(3.0, 0.0, 5.0), dir: Vec3::NEG_Z, z_per_t: 1.0 };
         assert_eq!(m.march(&miss, 0.5, &mut out), 0);
     }

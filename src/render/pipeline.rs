@@ -11,7 +11,7 @@ use crate::math::sh::sh_encode;
 use crate::math::Real;
 use crate::renderer::mlp::Weights;
 use crate::renderer::{GradMode, MlpBatch, FEATURES};
-use crate::volume::gather;
+use crate::volume::gather_fixed;
 
 /// Buffers and results for one chunk of rays.
 #[derive(Clone, Debug, Default)]
@@ -68,10 +68,8 @@ impl<T: Real> ChunkWork<T> {
         let n = self.points.len();
         let rays = self.ray_count();
         let m = &mut self.mlp;
-        m.feat.resize(n, [T::zero(); FEATURES]);
-        for (f, p) in m.feat.iter_mut().zip(&self.points) {
-            gather(volume, res, FEATURES, [T::c(p.p_grid[0] as f64), T::c(p.p_grid[1] as f64), T::c(p.p_grid[2] as f64)], f);
-        }
+        m.feat.clear();
+        m.feat.extend(self.points.iter().map(|p| gather_fixed::<T, FEATURES>(volume, res, [T::c(p.p_grid[0] as f64), T::c(p.p_grid[1] as f64), T::c(p.p_grid[2] as f64)])));
         m.ray_of.clear();
         for r in 0..rays {
             let cnt = (self.ray_start[r + 1] - self.ray_start[r]) as usize;

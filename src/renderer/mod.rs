@@ -110,6 +110,12 @@ pub struct Renderer<T = f32> {
     pub params: Vec<T>,
 }
 
+/// FLOPs of one sample's forward pass (2 per multiply-add; the SH part of L3 is per ray, not
+/// counted). Backward is about twice this (input and weight gradients).
+pub const fn flops_per_sample_forward() -> usize {
+    2 * (FEATURES * HIDDEN + HIDDEN * GEO + GEO * COLOR_HIDDEN + COLOR_HIDDEN * 3)
+}
+
 /// Initial raw density bias: `sigma = e^-1` per unit before training.
 pub const INITIAL_DENSITY_BIAS: f64 = -1.0;
 

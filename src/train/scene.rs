@@ -64,6 +64,10 @@ impl SceneState {
     }
 }
 
+thread_local! {
+    static OCC_WORK: std::cell::RefCell<MlpBatch<f32>> = std::cell::RefCell::new(MlpBatch::default());
+}
+
 /// Density at one jittered point per cell, folded into the occupancy grid `passes` times.
 pub fn refresh_occupancy(occ: &mut Occupancy, volume: &DenseVolume, weights: &Weights<f32>, decay: f32, threshold: f32, passes: usize, seed: u64) {
     let cells = occ.density.len();
@@ -72,7 +76,7 @@ pub fn refresh_occupancy(occ: &mut Occupancy, volume: &DenseVolume, weights: &We
         let occ_ref = &*occ;
         let sigma: Vec<f32> = (0..cells.div_ceil(chunk))
             .into_par_iter()
-            .map_init(MlpBatch::<f32>::default, |m, c| {
+            .map(|c| OCC_WORK.with_borrow_mut(|m| {
                 let mut rng = rand_pcg::Pcg64::seed_from_u64(seed ^ ((pass as u64) << 40) ^ (c as u64).wrapping_mul(0x9e37_79b9_7f4a_7c15));
                 let (a, b) = (c * chunk, ((c + 1) * chunk).min(cells));
                 m.feat.resize(b - a, [0.0; FEATURES]);
@@ -83,7 +87,7 @@ pub fn refresh_occupancy(occ: &mut Occupancy, volume: &DenseVolume, weights: &We
                 }
                 m.density_forward(weights);
                 m.sigma.clone()
-            })
+            }))
             .flatten()
             .collect();
         occ.update(&sigma, if pass == 0 { decay } else { 1.0 }, threshold);

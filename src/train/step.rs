@@ -33,6 +33,8 @@ pub struct TaskWork {
     pub grad: Vec<f32>,
     points: Vec<SamplePoint>,
     dfeat: Vec<[f32; FEATURES]>,
+    /// Scatter phase: vertices touched in the slab this task's index owns.
+    rows: Vec<u32>,
     loss: f64,
     mse: f64,
     marched: usize,
@@ -149,7 +151,7 @@ pub fn train_step(
     scene.adam.step += 1;
     let adam_step = scene.adam.step;
     let hp = AdamParams::default();
-    let parts = rayon::current_num_threads().clamp(1, res);
+    let parts = rayon::current_num_threads().clamp(1, res.min(TASKS));
     let bounds: Vec<usize> = (0..=parts).map(|p| p * res / parts).collect();
     let slab = res * res * FEATURES;
     let plane = res * res;
@@ -168,10 +170,11 @@ pub fn train_step(
             (g, d, m, v, tch) = (g1, d1, m1, v1, t1);
         }
     }
+    let mut row_bufs: Vec<Vec<u32>> = works.iter_mut().take(parts).map(|w| std::mem::take(&mut w.rows)).collect();
     let works_ref = &*works;
     let tv = cfg.tv_weight;
-    slices.into_par_iter().for_each(|(z0, z1, grad, data, m, v, touched)| {
-        let mut rows: Vec<u32> = Vec::new();
+    slices.into_par_iter().zip(row_bufs.par_iter_mut()).for_each(|((z0, z1, grad, data, m, v, touched), rows)| {
+        rows.clear();
         for w in works_ref {
             for (p, d) in w.points.iter().zip(&w.dfeat) {
                 let (b, f) = trilinear_cell(p.p_grid, res);
@@ -199,7 +202,7 @@ pub fn train_step(
         }
         if tv > 0.0 {
             // TV toward the +x / +y neighbours (and +z inside the slab) of each touched vertex.
-            for &r in &rows {
+            for &r in rows.iter() {
                 let r = r as usize;
                 let (x, y, zl) = (r % res, (r / res) % res, r / plane);
                 for (ok, nb) in [(x + 1 < res, r + 1), (y + 1 < res, r + res), (zl + 1 < z1 - z0, r + plane)] {
@@ -211,11 +214,14 @@ pub fn train_step(
                 }
             }
         }
-        update_rows(&hp, lr_volume, adam_step, FEATURES, &rows, data, m, v, grad);
-        for &r in &rows {
+        update_rows(&hp, lr_volume, adam_step, FEATURES, rows, data, m, v, grad);
+        for &r in rows.iter() {
             touched[r as usize] = false;
         }
     });
+    for (w, r) in works.iter_mut().zip(row_bufs) {
+        w.rows = r;
+    }
     // renderer gradient: tasks summed in order
     if !frozen {
         renderer_grad.fill(0.0);

@@ -8,8 +8,8 @@ mod grid;
 mod occupancy;
 
 pub use file::{load_volume, save_volume, VolumeFileError, VolumeMeta};
-pub use grid::{gather, resample, scatter_add, vertex_index};
-pub use occupancy::Occupancy;
+pub use grid::{gather, gather_fixed, resample, scatter_add, vertex_index};
+pub use occupancy::{Occupancy, COARSE as OCCUPANCY_COARSE};
 
 use crate::dataset::Aabb;
 use glam::Vec3;

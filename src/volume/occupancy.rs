@@ -15,13 +15,43 @@ pub struct Occupancy {
     pub density: Vec<f32>,
     /// `density > threshold`, one byte per cell for fast lookup.
     pub occupied: Vec<bool>,
+    /// Coarse level for skipping: blocks of `COARSE^3` cells, occupied if any cell in it is.
+    pub coarse: Vec<bool>,
+    pub coarse_cells: usize,
 }
+
+/// Cells per axis in one coarse block.
+pub const COARSE: usize = 8;
 
 impl Occupancy {
     /// All cells occupied (nothing known yet).
     pub fn full(cells: usize, scene_box: Aabb) -> Self {
         let n = cells * cells * cells;
-        Self { cells, scene_box, density: vec![f32::INFINITY; n], occupied: vec![true; n] }
+        let cc = cells.div_ceil(COARSE);
+        Self { cells, scene_box, density: vec![f32::INFINITY; n], occupied: vec![true; n], coarse: vec![true; cc * cc * cc], coarse_cells: cc }
+    }
+
+    /// Rebuild the coarse level from the cells.
+    fn rebuild_coarse(&mut self) {
+        let (c, cc) = (self.cells, self.coarse_cells);
+        self.coarse.fill(false);
+        for z in 0..c {
+            for y in 0..c {
+                for x in 0..c {
+                    if self.occupied[(z * c + y) * c + x] {
+                        self.coarse[((z / COARSE) * cc + y / COARSE) * cc + x / COARSE] = true;
+                    }
+                }
+            }
+        }
+    }
+
+    /// Integer cell coordinates of a world point at a level with `n` cells per axis (clamped).
+    #[inline(always)]
+    pub fn cell_coords(&self, p_in_world: Vec3, n: usize) -> [usize; 3] {
+        let g = (p_in_world - self.scene_box.min) / self.scene_box.size() * n as f32;
+        let m = (n - 1) as f32;
+        [g.x.clamp(0.0, m) as usize, g.y.clamp(0.0, m) as usize, g.z.clamp(0.0, m) as usize]
     }
 
     /// Cell containing a world point, or `None` outside the box.
@@ -58,6 +88,7 @@ impl Occupancy {
             *m = prev.max(s);
             *o = *m > threshold;
         }
+        self.rebuild_coarse();
     }
 
     /// Fraction of cells occupied.

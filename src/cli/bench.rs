@@ -1,0 +1,71 @@
+//! `cnerf bench`: speed probe, FMA peak, MLP GFLOP/s, training samples/s and render ms per frame.
+
+use crate::dataset::{load, LoadOptions};
+use crate::metrics::speed::{fma_peak, mlp_throughput, speed_probe};
+use crate::render::{render_image, RenderOptions};
+use crate::renderer::mlp::Weights;
+use crate::renderer::GradMode;
+use crate::train::scene::{occupancy_cells, occupancy_threshold, refresh_occupancy};
+use crate::train::{train, Budget, RendererSource, TrainConfig, TrainJob};
+use crate::volume::Occupancy;
+use clap::Args;
+use std::path::PathBuf;
+use std::time::Instant;
+
+#[derive(Args, Debug)]
+pub struct BenchArgs {
+    /// Dataset to train on for the throughput figures.
+    #[arg(long, default_value = "../shared/data/spheres")]
+    pub data: PathBuf,
+    /// Training seconds for the throughput measurement (coarse to fine to 128^3).
+    #[arg(long, default_value_t = 20.0)]
+    pub seconds: f64,
+    /// Frames to time for rendering (200x200 test views).
+    #[arg(long, default_value_t = 5)]
+    pub frames: usize,
+}
+
+pub fn run(a: &BenchArgs) -> anyhow::Result<()> {
+    println!("threads: {}", rayon::current_num_threads());
+    println!("speed probe (start): {:.1} GFLOP/s single thread", speed_probe());
+    let peak = fma_peak();
+    println!("FMA peak (measured, all threads): {peak:.1} GFLOP/s");
+    let (sps, gf) = mlp_throughput(GradMode::Accumulate, 2.0);
+    println!("MLP forward+backward: {:.2} M samples/s, {gf:.1} GFLOP/s ({:.0}% of peak)", sps / 1e6, 100.0 * gf / peak);
+    let (sps_f, gf_f) = mlp_throughput(GradMode::Skip, 2.0);
+    println!("MLP forward+backward, frozen weights (GradMode::Skip): {:.2} M samples/s, {gf_f:.1} GFLOP/s", sps_f / 1e6);
+    let ds = load(&a.data, &LoadOptions::default())?;
+    let out = tempfile::tempdir()?;
+    let mut cfg = TrainConfig::default();
+    cfg.eval_at_seconds.clear();
+    cfg.eval_every_seconds = 1e9;
+    cfg.checkpoint_every_seconds = 0.0;
+    let s = train(TrainJob { scenes: vec![("bench".into(), ds.clone())], config: cfg.clone(), budget: Budget::Seconds(a.seconds), renderer: RendererSource::New, out: out.path().to_path_buf(), resume: false, progress: false })?;
+    println!(
+        "training: {:.2} M samples/s (forward + backward, live samples), {:.2} M marched samples/s, {:.1} steps/s, {:.0} rays/s over {:.1} s",
+        s.samples_per_second / 1e6,
+        s.marched_samples as f64 / s.train_seconds / 1e6,
+        s.steps as f64 / s.train_seconds,
+        s.rays as f64 / s.train_seconds,
+        s.train_seconds
+    );
+    // rendering at the final resolution
+    let r = crate::renderer::load_renderer(&out.path().join("renderer.safetensors"))?;
+    let (vol, _) = crate::volume::load_volume(&out.path().join("volumes/bench.safetensors"))?;
+    let w = Weights::new(&r);
+    let mut occ = Occupancy::full(occupancy_cells(vol.res, 128), vol.scene_box);
+    refresh_occupancy(&mut occ, &vol, &w, 0.0, occupancy_threshold(0.005, 0.5 * vol.voxel_size()), 4, 0);
+    let opts = RenderOptions::default();
+    let frames: Vec<_> = ds.test.iter().take(a.frames.max(1)).collect();
+    let _ = render_image(&frames[0].camera, &w, &vol, &occ, &opts); // warm-up
+    let t = Instant::now();
+    let mut samples = 0;
+    for f in &frames {
+        samples += render_image(&f.camera, &w, &vol, &occ, &opts).samples;
+    }
+    let ms = t.elapsed().as_secs_f64() * 1e3 / frames.len() as f64;
+    let k = frames[0].camera.intrinsics;
+    println!("render: {ms:.1} ms per {}x{} frame at {}^3 ({:.0} live samples per frame, occupancy {:.1}%)", k.width, k.height, vol.res, samples as f64 / frames.len() as f64, occ.fraction() * 100.0);
+    println!("speed probe (end): {:.1} GFLOP/s single thread", speed_probe());
+    Ok(())
+}

@@ -1,0 +1,84 @@
+//! Speed measurements for `cnerf bench`: a speed probe (to see slow spells of a shared machine),
+//! the machine's FMA peak, and the renderer MLP's throughput.
+
+use crate::math::sh::sh_encode;
+use crate::renderer::kernels::gemm_rows;
+use crate::renderer::mlp::Weights;
+use crate::renderer::{GradMode, MlpBatch, Renderer, RendererSpec};
+use rayon::prelude::*;
+use std::time::Instant;
+
+/// Single-thread GFLOP/s of a fixed 4096x64 @ 64x64 product (a short, repeatable probe).
+pub fn speed_probe() -> f64 {
+    let a: Vec<[f32; 64]> = (0..4096).map(|i| std::array::from_fn(|k| ((i + k) % 7) as f32 * 0.1)).collect();
+    let b: Vec<[f32; 64]> = (0..64).map(|k| std::array::from_fn(|o| ((k * o) % 5) as f32 * 0.01)).collect();
+    let mut c = vec![[0.0f32; 64]; 4096];
+    let t = Instant::now();
+    let reps = 40;
+    for _ in 0..reps {
+        gemm_rows(std::hint::black_box(&a), &b, |_| [0.0; 64], &mut c);
+    }
+    std::hint::black_box(&c);
+    (reps * 4096 * 64 * 64 * 2) as f64 / t.elapsed().as_secs_f64() / 1e9
+}
+
+/// Measured FMA peak over all threads, GFLOP/s (independent 16-wide FMA chains in registers).
+pub fn fma_peak() -> f64 {
+    let threads = rayon::current_num_threads();
+    let iters = 20_000_000u64 / 16;
+    let t = Instant::now();
+    let sum: f32 = (0..threads)
+        .into_par_iter()
+        .map(|i| {
+            let mut acc = [[i as f32 * 1e-3; 16]; 12];
+            let (x, y) = (std::hint::black_box(0.999_999f32), std::hint::black_box(1e-7f32));
+            for _ in 0..iters {
+                for a in acc.iter_mut() {
+                    for v in a.iter_mut() {
+                        *v = v.mul_add(x, y);
+                    }
+                }
+            }
+            acc.iter().flatten().sum::<f32>()
+        })
+        .sum();
+    std::hint::black_box(sum);
+    (threads as u64 * iters * 12 * 16 * 2) as f64 / t.elapsed().as_secs_f64() / 1e9
+}
+
+/// Renderer MLP forward + backward on batches of 256 samples on all threads:
+/// (samples/s, GFLOP/s). FLOPs counted from the layer shapes.
+pub fn mlp_throughput(mode: GradMode, seconds: f64) -> (f64, f64) {
+    let r: Renderer<f32> = Renderer::init(RendererSpec::default(), 1);
+    let w = Weights::new(&r);
+    let n = 256;
+    let threads = rayon::current_num_threads();
+    let t = Instant::now();
+    let total: usize = (0..threads)
+        .into_par_iter()
+        .map(|_| {
+            let mut m = MlpBatch::default();
+            m.feat = (0..n).map(|i| std::array::from_fn(|c| ((i * 16 + c) as f32 * 0.37).sin())).collect();
+            m.sh = (0..8).map(|i| sh_encode([0.0f32, (i as f32).sin(), (i as f32).cos()])).collect();
+            m.ray_bias = m.sh.iter().map(|s| w.ray_bias(s)).collect();
+            m.ray_of = (0..n as u32).map(|i| i / 32).collect();
+            let ds = vec![0.1f32; n];
+            let dr = vec![[0.1f32; 3]; n];
+            let mut g = vec![0.0; r.params.len()];
+            let mut done = 0;
+            while t.elapsed().as_secs_f64() < seconds {
+                for _ in 0..16 {
+                    m.density_forward(&w);
+                    m.color_forward(&w);
+                    m.backward(&w, &ds, &dr, &mut g, mode);
+                    done += n;
+                }
+            }
+            done
+        })
+        .sum();
+    let s = t.elapsed().as_secs_f64();
+    let fwd = crate::renderer::flops_per_sample_forward() as f64;
+    let factor = if mode == GradMode::Skip { 2.0 } else { 3.0 };
+    (total as f64 / s, total as f64 * fwd * factor / s / 1e9)
+}
