@@ -1,0 +1,113 @@
+//! CLI tests of train / fit on tiny synthetic fixtures (run with --release: they train).
+
+mod common;
+
+use assert_cmd::Command;
+use std::path::Path;
+
+fn cnerf() -> Command {
+    Command::new(common::cnerf_bin())
+}
+
+fn repo(p: &str) -> std::path::PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join(p)
+}
+
+/// Synthesize the toy at a small size.
+fn toy(dir: &Path, size: u32, train: u32) {
+    cnerf()
+        .args(["synth", repo("scenes/toy.ron").to_str().unwrap(), "--out", dir.to_str().unwrap()])
+        .args(["--width", &size.to_string(), "--height", &size.to_string(), "--train", &train.to_string(), "--val", "1", "--test", "3"])
+        .assert()
+        .success();
+}
+
+fn tiny_config(dir: &Path, body: &str) -> std::path::PathBuf {
+    let p = dir.join("tiny.ron");
+    std::fs::write(&p, format!("(stages: [(resolution: 16, until: Share(0.3)), (resolution: 32, until: Share(0.7))], rays_per_batch: 512, eval_views: 2, eval_every_seconds: 1000.0, {body})")).unwrap();
+    p
+}
+
+fn summary(dir: &Path) -> serde_json::Value {
+    serde_json::from_str(&std::fs::read_to_string(dir.join("summary.json")).unwrap()).unwrap()
+}
+
+#[test]
+fn train_writes_outputs_and_fit_leaves_the_renderer_untouched() {
+    let t = tempfile::tempdir().unwrap();
+    let (a, b) = (t.path().join("a"), t.path().join("b"));
+    toy(&a, 24, 12);
+    toy(&b, 24, 8);
+    let cfg = tiny_config(t.path(), "");
+    let run = t.path().join("run");
+    // two scenes, one renderer
+    cnerf().args(["train", a.to_str().unwrap(), b.to_str().unwrap(), "--out", run.to_str().unwrap(), "--steps", "60", "--config", cfg.to_str().unwrap()]).assert().success();
+    for f in ["renderer.safetensors", "volumes/a.safetensors", "volumes/b.safetensors", "log.csv", "psnr_vs_time.png", "summary.json", "checkpoint/state.json"] {
+        assert!(run.join(f).is_file(), "missing {f}");
+    }
+    let s = summary(&run);
+    assert_eq!(s["steps"], 60);
+    assert_eq!(s["scenes"].as_array().unwrap().len(), 2);
+    let csv = std::fs::read_to_string(run.join("log.csv")).unwrap();
+    assert!(csv.starts_with("seconds,step,resolution,train_loss,test_psnr,scene\n") && csv.lines().count() >= 3, "{csv}");
+    // fit a third volume against the frozen renderer: the renderer file is bit-identical afterwards
+    let rfile = run.join("renderer.safetensors");
+    let before = std::fs::read(&rfile).unwrap();
+    let fit = t.path().join("fit");
+    cnerf().args(["fit", "--renderer", rfile.to_str().unwrap(), a.to_str().unwrap(), "--out", fit.to_str().unwrap(), "--steps", "30", "--config", cfg.to_str().unwrap()]).assert().success();
+    assert_eq!(std::fs::read(&rfile).unwrap(), before);
+    assert!(fit.join("volumes/a.safetensors").is_file() && !fit.join("renderer.safetensors").exists());
+    let fs = summary(&fit);
+    assert_eq!(fs["frozen_renderer"], true);
+    assert_eq!(fs["renderer_id"], s["renderer_id"]);
+}
+
+#[test]
+fn resume_continues_from_the_checkpoint() {
+    let t = tempfile::tempdir().unwrap();
+    let a = t.path().join("a");
+    toy(&a, 16, 6);
+    let cfg = tiny_config(t.path(), "");
+    let run = t.path().join("run");
+    cnerf().args(["train", a.to_str().unwrap(), "--out", run.to_str().unwrap(), "--steps", "20", "--config", cfg.to_str().unwrap()]).assert().success();
+    cnerf().args(["train", a.to_str().unwrap(), "--out", run.to_str().unwrap(), "--steps", "35", "--config", cfg.to_str().unwrap(), "--resume"]).assert().success();
+    assert_eq!(summary(&run)["steps"], 35);
+}
+
+#[test]
+fn bad_inputs_fail_with_clear_messages() {
+    let t = tempfile::tempdir().unwrap();
+    let a = t.path().join("a");
+    toy(&a, 16, 4);
+    let cfg = t.path().join("bad.ron");
+    std::fs::write(&cfg, "(\n  rays_per_batch: 64,\n  lr_volum: 0.1,\n)").unwrap();
+    let out = cnerf().args(["train", a.to_str().unwrap(), "--out", t.path().join("r").to_str().unwrap(), "--config", cfg.to_str().unwrap()]).assert().failure();
+    let err = String::from_utf8_lossy(&out.get_output().stderr).to_string();
+    assert!(err.contains("bad.ron:3:") && err.contains("lr_volum"), "{err}");
+    let out = cnerf().args(["fit", "--renderer", t.path().join("nope.safetensors").to_str().unwrap(), a.to_str().unwrap(), "--out", t.path().join("f").to_str().unwrap()]).assert().failure();
+    assert!(String::from_utf8_lossy(&out.get_output().stderr).contains("nope.safetensors"));
+}
+
+/// Quality floor: a small synthetic scene, fixed seed, a few seconds of training in release.
+/// A broken model (no density, wrong gradients, constant colour) stays far below the bound: the
+/// best constant colour scores the PSNR printed below, and the bound is well above it.
+#[test]
+fn quality_floor_on_the_toy() {
+    let t = tempfile::tempdir().unwrap();
+    let a = t.path().join("a");
+    toy(&a, 48, 40);
+    let cfg = t.path().join("q.ron");
+    std::fs::write(&cfg, "(stages: [(resolution: 16, until: Share(0.2)), (resolution: 32, until: Share(0.3)), (resolution: 64, until: Share(0.5))], rays_per_batch: 1024, eval_views: 3, eval_every_seconds: 1000.0, seed: 3)").unwrap();
+    let run = t.path().join("run");
+    cnerf().args(["train", a.to_str().unwrap(), "--out", run.to_str().unwrap(), "--steps", "600", "--config", cfg.to_str().unwrap()]).assert().success();
+    let psnr = summary(&run)["scenes"][0]["final_test_psnr"].as_f64().unwrap();
+    // baseline: the best constant image (mean colour of the test views) on white
+    let ds = cnerf::dataset::load(&a, &Default::default()).unwrap();
+    let gts: Vec<Vec<[f32; 3]>> = ds.test.iter().map(|f| cnerf::metrics::encode(&f.image.composited_on([1.0; 3]))).collect();
+    let n = gts.iter().map(|g| g.len()).sum::<usize>() as f32;
+    let mean: [f32; 3] = std::array::from_fn(|k| gts.iter().flatten().map(|p| p[k]).sum::<f32>() / n);
+    let constant = gts.iter().map(|g| cnerf::metrics::psnr(g, &vec![mean; g.len()])).sum::<f64>() / gts.len() as f64;
+    eprintln!("toy quality floor: trained {psnr:.2} dB, best constant image {constant:.2} dB");
+    assert!(psnr > 24.0, "test PSNR {psnr:.2} dB is below the floor (constant image: {constant:.2} dB)");
+    assert!(psnr > constant + 8.0);
+}
