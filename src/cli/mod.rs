@@ -1,7 +1,9 @@
 //! The command line. clap types stay in this module: each command resolves its arguments into typed
 //! jobs of the library before any work starts.
 
+mod eval;
 mod info;
+mod render;
 mod synth;
 mod train;
 
@@ -24,6 +26,10 @@ pub enum Command {
     Train(train::TrainArgs),
     /// Fit a new scene's volume against a frozen renderer.
     Fit(train::FitArgs),
+    /// Render a run's volumes (or volume files) from dataset views, an orbit or a camera path.
+    Render(render::RenderArgs),
+    /// Render a dataset split and report PSNR / SSIM against it.
+    Eval(eval::EvalArgs),
 }
 
 /// Parse the process arguments and run the command.
@@ -34,5 +40,7 @@ pub fn run() -> anyhow::Result<()> {
         Command::Synth(a) => synth::run(&a),
         Command::Train(a) => train::run_train(&a),
         Command::Fit(a) => train::run_fit(&a),
+        Command::Render(a) => render::run(&a),
+        Command::Eval(a) => eval::run(&a),
     }
 }

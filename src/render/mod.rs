@@ -1,8 +1,10 @@
 //! Rendering: marching ([`march`]), compositing ([`composite`]), the shared per-chunk pipeline
 //! ([`pipeline`]) and whole images ([`image`]).
 
+pub mod camera_path;
 pub mod composite;
 pub mod image;
+pub mod load;
 pub mod march;
 pub mod pipeline;
 

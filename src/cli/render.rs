@@ -1,0 +1,199 @@
+//! `cnerf render`: render a run's volumes (or volume files) from dataset views, an orbit or a
+//! nerfstudio camera path into `OUT/<scene>/<view>.png` (8-bit sRGB) and `.exr` (linear RGBA, Z).
+
+use super::train::{Background as DataBackground, DataArgs};
+use crate::camera::{Camera, Intrinsics};
+use crate::dataset::{load, LoadOptions, Split};
+use crate::io::{write_exr, write_png, RgbaImage};
+use crate::render::camera_path::{load_camera_path, Orbit, UpAxis};
+use crate::render::load::{load_render_set, LoadedScene, RenderSet};
+use crate::render::{render_image, RenderOptions};
+use anyhow::{bail, Context};
+use clap::Args;
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+#[derive(Args, Debug)]
+pub struct RenderArgs {
+    /// A run directory (from `cnerf train` / `cnerf fit`), or one or more volume files (then
+    /// --renderer is required).
+    #[arg(required = true)]
+    pub inputs: Vec<PathBuf>,
+    /// Output directory: OUT/<scene>/<view>.png and .exr.
+    #[arg(long)]
+    pub out: PathBuf,
+    /// Renderer file (default: the run's).
+    #[arg(long)]
+    pub renderer: Option<PathBuf>,
+    /// Render the views of this dataset split (the default, with `test`).
+    #[arg(long, value_enum, conflicts_with_all = ["orbit", "camera_path"])]
+    pub split: Option<Split>,
+    /// Dataset for --split (default: the one in the run's summary.json).
+    #[arg(long, conflicts_with_all = ["orbit", "camera_path"])]
+    pub data: Option<PathBuf>,
+    /// Render N views on an orbit around the scene box.
+    #[arg(long, conflicts_with = "camera_path")]
+    pub orbit: Option<usize>,
+    /// Render a nerfstudio camera_path.json.
+    #[arg(long)]
+    pub camera_path: Option<PathBuf>,
+    /// Image width (orbit default 200; dataset and camera-path views are rescaled).
+    #[arg(long)]
+    pub width: Option<usize>,
+    /// Image height (orbit default 200; dataset and camera-path views are rescaled).
+    #[arg(long)]
+    pub height: Option<usize>,
+    /// PNG background; `none` writes straight RGBA with alpha.
+    #[arg(long, value_enum, default_value_t = OutBackground::White)]
+    pub background: OutBackground,
+    /// Orbit up axis.
+    #[arg(long, value_enum, default_value_t = UpAxis::Z)]
+    pub up: UpAxis,
+    /// Orbit elevation in degrees.
+    #[arg(long, default_value_t = 20.0, allow_negative_numbers = true)]
+    pub elevation: f32,
+    /// Downscale dataset views by this integer factor.
+    #[arg(long, default_value_t = 1)]
+    pub downscale: usize,
+}
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
+pub enum OutBackground {
+    White,
+    Black,
+    None,
+}
+
+impl OutBackground {
+    fn colour(self) -> Option<[f32; 3]> {
+        match self {
+            OutBackground::White => Some([1.0; 3]),
+            OutBackground::Black => Some([0.0; 3]),
+            OutBackground::None => None,
+        }
+    }
+}
+
+/// Where the views come from, resolved before any rendering.
+enum Views {
+    Split { split: Split, data: Option<PathBuf> },
+    Orbit(Orbit),
+    Path(Vec<Camera>),
+}
+
+pub(super) fn split_name(s: Split) -> &'static str {
+    match s {
+        Split::Train => "train",
+        Split::Val => "val",
+        Split::Test => "test",
+    }
+}
+
+/// The dataset a scene's split views come from: `--data` (only with one scene) or the run's record.
+pub(super) fn scene_dataset(set: &RenderSet, scene: &LoadedScene, data: Option<&Path>) -> anyhow::Result<PathBuf> {
+    match data {
+        Some(d) if set.scenes.len() == 1 => Ok(d.to_path_buf()),
+        Some(_) => bail!("--data names one dataset but there are {} scenes; leave it out to use each scene's own dataset", set.scenes.len()),
+        None => scene.dataset.clone().with_context(|| {
+            format!("scene `{}`: no dataset known (none recorded in a run's summary.json, or it no longer exists): pass --data DATASET", scene.name)
+        }),
+    }
+}
+
+/// Load the frames of one split of a dataset (only that split's images).
+pub(super) fn load_split(path: &Path, split: Split, data: &DataArgs) -> anyhow::Result<crate::dataset::Dataset> {
+    let opts = LoadOptions { splits: vec![split], ..data.options()? };
+    let ds = load(path, &opts).with_context(|| format!("loading dataset {}", path.display()))?;
+    if ds.split(split).is_empty() {
+        bail!("dataset {}: the {} split has no views", path.display(), split_name(split));
+    }
+    Ok(ds)
+}
+
+/// Rescale intrinsics to `size`, keeping the field of view (one side given: keep the aspect).
+fn resized(k: Intrinsics, width: Option<usize>, height: Option<usize>) -> Intrinsics {
+    let (w, h) = match (width, height) {
+        (None, None) => return k,
+        (Some(w), Some(h)) => (w, h),
+        (Some(w), None) => (w, ((k.height * w) as f32 / k.width as f32).round().max(1.0) as usize),
+        (None, Some(h)) => (((k.width * h) as f32 / k.height as f32).round().max(1.0) as usize, h),
+    };
+    let (sx, sy) = (w as f32 / k.width as f32, h as f32 / k.height as f32);
+    Intrinsics { width: w, height: h, fx: k.fx * sx, fy: k.fy * sy, cx: k.cx * sx, cy: k.cy * sy }
+}
+
+fn write_view(dir: &Path, view: &str, out: &crate::render::RenderOutputs, bg: Option<[f32; 3]>) -> anyhow::Result<()> {
+    let rgba = out.rgba();
+    let png = match bg {
+        None => rgba.clone(),
+        Some(bg) => RgbaImage { width: out.width, height: out.height, pixels: out.on_background(bg).into_iter().map(|c| [c[0], c[1], c[2], 1.0]).collect() },
+    };
+    write_png(&dir.join(format!("{view}.png")), &png)?;
+    write_exr(&dir.join(format!("{view}.exr")), &rgba, Some(&out.z))?;
+    Ok(())
+}
+
+pub fn run(a: &RenderArgs) -> anyhow::Result<()> {
+    for (flag, v) in [("--width", a.width), ("--height", a.height), ("--orbit", a.orbit)] {
+        if v == Some(0) {
+            bail!("{flag} must be at least 1");
+        }
+    }
+    anyhow::ensure!(a.downscale >= 1, "--downscale must be at least 1");
+    anyhow::ensure!(a.elevation.is_finite() && a.elevation.abs() < 90.0, "--elevation must be strictly between -90 and 90 degrees");
+    // resolve the views before loading anything heavy
+    let views = if let Some(p) = &a.camera_path {
+        let size = match (a.width, a.height) {
+            (Some(w), Some(h)) => Some((w, h)),
+            (None, None) => None,
+            _ => bail!("--camera-path: give both --width and --height, or neither"),
+        };
+        let path = load_camera_path(p, size)?;
+        if !path.unknown_keys.is_empty() {
+            eprintln!("warning: {}: ignoring unknown keys {}", p.display(), path.unknown_keys.join(", "));
+        }
+        Views::Path(path.cameras)
+    } else if let Some(n) = a.orbit {
+        let d = Orbit::default();
+        Views::Orbit(Orbit { views: n, width: a.width.unwrap_or(d.width), height: a.height.unwrap_or(d.height), elevation_deg: a.elevation, up: a.up, ..d })
+    } else {
+        Views::Split { split: a.split.unwrap_or(Split::Test), data: a.data.clone() }
+    };
+    let set = load_render_set(&a.inputs, a.renderer.as_deref())?;
+    let data_args = DataArgs { downscale: a.downscale, scene_box: None, background: DataBackground::White };
+    let opts = RenderOptions::default();
+    let (mut total_ms, mut frames) = (0.0f64, 0usize);
+    for scene in &set.scenes {
+        let cams: Vec<(String, Camera)> = match &views {
+            Views::Split { split, data } => {
+                let ds_path = scene_dataset(&set, scene, data.as_deref())?;
+                let ds = load_split(&ds_path, *split, &data_args)?;
+                ds.split(*split)
+                    .iter()
+                    .enumerate()
+                    .map(|(i, f)| {
+                        let name = f.file.file_stem().map(|s| s.to_string_lossy().into_owned()).unwrap_or_else(|| format!("{}_{i:03}", split_name(*split)));
+                        (name, Camera { intrinsics: resized(f.camera.intrinsics, a.width, a.height), ..f.camera })
+                    })
+                    .collect()
+            }
+            Views::Orbit(o) => o.cameras(scene.volume.scene_box).into_iter().enumerate().map(|(i, c)| (format!("orbit_{i:03}"), c)).collect(),
+            Views::Path(cams) => cams.iter().enumerate().map(|(i, c)| (format!("frame_{i:05}"), *c)).collect(),
+        };
+        let dir = a.out.join(&scene.name);
+        std::fs::create_dir_all(&dir).with_context(|| format!("creating {}", dir.display()))?;
+        for (view, cam) in &cams {
+            let t0 = Instant::now();
+            let out = render_image(cam, &set.weights, &scene.volume, &scene.occupancy, &opts);
+            let ms = t0.elapsed().as_secs_f64() * 1e3;
+            write_view(&dir, view, &out, a.background.colour())?;
+            println!("{}/{view}  {}x{}  {ms:8.1} ms  {} samples", scene.name, out.width, out.height, out.samples);
+            total_ms += ms;
+            frames += 1;
+        }
+    }
+    if frames > 0 {
+        println!("mean {:.1} ms/frame over {frames} frames -> {}", total_ms / frames as f64, a.out.display());
+    }
+    Ok(())
+}
