@@ -53,17 +53,21 @@ pub fn adam_one(hp: &AdamParams, lr_c1: f32, c2: f32, p: &mut f32, m: &mut f32, 
     *p -= lr_c1 * *m / ((*v * c2).sqrt() + hp.eps);
 }
 
-/// Sparse update over rows of `width` values: each listed row `r` updates `params[r*width..]` from
+/// Sparse update over rows of `W` values: each listed row `r` updates `params[r*W..(r+1)*W]` from
 /// `grad` and then zeroes that gradient. `step` must already count this update.
 #[allow(clippy::too_many_arguments)]
-pub fn update_rows(hp: &AdamParams, lr: f32, step: u64, width: usize, rows: &[u32], params: &mut [f32], m: &mut [f32], v: &mut [f32], grad: &mut [f32]) {
+pub fn update_rows_fixed<const W: usize>(hp: &AdamParams, lr: f32, step: u64, rows: &[u32], params: &mut [f32], m: &mut [f32], v: &mut [f32], grad: &mut [f32]) {
     let t = step.max(1) as i32;
     let (a, c2) = (lr / (1.0 - hp.beta1.powi(t)), 1.0 / (1.0 - hp.beta2.powi(t)));
+    let (pr, mr, vr, gr) = (params.as_chunks_mut::<W>().0, m.as_chunks_mut::<W>().0, v.as_chunks_mut::<W>().0, grad.as_chunks_mut::<W>().0);
     for &r in rows {
-        let base = r as usize * width;
-        for i in base..base + width {
-            adam_one(hp, a, c2, &mut params[i], &mut m[i], &mut v[i], grad[i]);
-            grad[i] = 0.0;
+        let r = r as usize;
+        let (p, m, v, g) = (&mut pr[r], &mut mr[r], &mut vr[r], &mut gr[r]);
+        for i in 0..W {
+            m[i] = hp.beta1 * m[i] + (1.0 - hp.beta1) * g[i];
+            v[i] = hp.beta2 * v[i] + (1.0 - hp.beta2) * g[i] * g[i];
+            p[i] -= a * m[i] / ((v[i] * c2).sqrt() + hp.eps);
+            g[i] = 0.0;
         }
     }
 }
@@ -87,7 +91,7 @@ mod tests {
         let mut p = vec![0.0; 6];
         let (mut m, mut v) = (vec![0.0; 6], vec![0.0; 6]);
         let mut g = vec![1.0; 6];
-        update_rows(&hp, 0.5, 1, 2, &[1], &mut p, &mut m, &mut v, &mut g);
+        update_rows_fixed::<2>(&hp, 0.5, 1, &[1], &mut p, &mut m, &mut v, &mut g);
         assert_eq!(g, [1.0, 1.0, 0.0, 0.0, 1.0, 1.0]);
         assert!(p[0] == 0.0 && (p[2] + 0.5).abs() < 1e-5 && p[4] == 0.0);
     }

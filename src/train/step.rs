@@ -7,7 +7,7 @@
 //!    that fall in its slab (tasks in order, so sums are deterministic), applies the TV term, and
 //!    runs sparse Adam on the vertices it touched.
 
-use super::adam::{update_rows, AdamParams};
+use super::adam::{update_rows_fixed, AdamParams};
 use super::config::{Loss, TrainConfig};
 use super::scene::SceneState;
 use crate::math::srgb::{linear_to_srgb, linear_to_srgb_grad};
@@ -193,7 +193,7 @@ pub fn train_step(
                         touched[vtx] = true;
                         rows.push(vtx as u32);
                     }
-                    let dst = &mut grad[vtx * FEATURES..(vtx + 1) * FEATURES];
+                    let dst: &mut [f32; FEATURES] = (&mut grad[vtx * FEATURES..(vtx + 1) * FEATURES]).try_into().expect("F values");
                     for c in 0..FEATURES {
                         dst[c] = wk.mul_add(d[c], dst[c]);
                     }
@@ -214,7 +214,7 @@ pub fn train_step(
                 }
             }
         }
-        update_rows(&hp, lr_volume, adam_step, FEATURES, rows, data, m, v, grad);
+        update_rows_fixed::<FEATURES>(&hp, lr_volume, adam_step, rows, data, m, v, grad);
         for &r in rows.iter() {
             touched[r as usize] = false;
         }

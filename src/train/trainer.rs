@@ -281,8 +281,8 @@ pub fn train(job: TrainJob) -> anyhow::Result<TrainSummary> {
         let last = log.rows.iter().rev().find(|r| r.scene == s.name).map(|r| r.test_psnr).unwrap_or(f64::NAN);
         summaries.push(SceneSummary {
             name: s.name.clone(),
-            dataset: s.dataset.root.display().to_string(),
-            volume_file: vf.display().to_string(),
+            dataset: s.dataset.root.canonicalize().unwrap_or(s.dataset.root.clone()).display().to_string(),
+            volume_file: vf.canonicalize().unwrap_or(vf.clone()).display().to_string(),
             final_test_psnr: last,
             resolution: s.volume.res,
             occupied_fraction: s.occupancy.fraction(),
@@ -303,7 +303,7 @@ pub fn train(job: TrainJob) -> anyhow::Result<TrainSummary> {
         samples_per_second: live as f64 / train_seconds.max(1e-9),
         frozen_renderer: frozen,
         renderer_file: match &job.renderer {
-            RendererSource::New => renderer_file.display().to_string(),
+            RendererSource::New => renderer_file.canonicalize().unwrap_or(renderer_file.clone()).display().to_string(),
             RendererSource::Frozen(_, p) => p.display().to_string(),
         },
         renderer_id: renderer.id.clone(),
