@@ -24,7 +24,7 @@ use std::ops::Range;
 /// Feature channels per voxel.
 pub const FEATURES: usize = 16;
 /// Width of the density MLP's hidden layer.
-pub const HIDDEN: usize = 64;
+pub const HIDDEN: usize = 32;
 /// Width of the density output (`g[0]` is raw density; all of `g` feeds the colour head).
 pub const GEO: usize = 16;
 /// Width of the colour MLP's hidden layer.

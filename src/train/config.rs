@@ -89,7 +89,7 @@ impl Default for TrainConfig {
                 Stage { resolution: 128, until: Until::Share(0.60) },
             ],
             optimizer_at_stage: OptimizerAtStage::Reset,
-            rays_per_batch: 4096,
+            rays_per_batch: 2048,
             lr_volume: 0.05,
             lr_renderer: 3e-3,
             lr_final_factor: 0.1,

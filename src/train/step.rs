@@ -12,7 +12,7 @@ use super::config::{Loss, TrainConfig};
 use super::scene::SceneState;
 use crate::math::srgb::{linear_to_srgb, linear_to_srgb_grad};
 use crate::math::trilinear::{corner_offset, trilinear_cell, trilinear_weights};
-use crate::render::march::{Marcher, SamplePoint};
+use crate::render::march::Marcher;
 use crate::render::pipeline::ChunkWork;
 use crate::renderer::mlp::Weights;
 use crate::renderer::{GradMode, FEATURES};
@@ -31,13 +31,24 @@ pub const HUBER_DELTA: f32 = 0.1;
 pub struct TaskWork {
     chunk: ChunkWork<f32>,
     pub grad: Vec<f32>,
-    points: Vec<SamplePoint>,
+    /// Per live sample: where its gradient goes, and the gradient.
+    recs: Vec<ScatterRec>,
     dfeat: Vec<[f32; FEATURES]>,
+    /// Per z-slab: indices into `recs` of the samples with a corner in that slab.
+    buckets: Vec<Vec<u32>>,
     /// Scatter phase: vertices touched in the slab this task's index owns.
     rows: Vec<u32>,
     loss: f64,
     mse: f64,
     marched: usize,
+}
+
+/// Scatter target of one sample: base vertex (flat vertex index), its z, and the 8 corner weights.
+#[derive(Clone, Copy, Debug, Default)]
+struct ScatterRec {
+    base: u32,
+    bz: u32,
+    w: [f32; 8],
 }
 
 /// What a step did.
@@ -101,14 +112,19 @@ pub fn train_step(
     let mode = if frozen { GradMode::Skip } else { GradMode::Accumulate };
     let nparams = renderer_grad.len();
     let total_rays = cfg.rays_per_batch;
+    let parts = rayon::current_num_threads().clamp(1, res.min(TASKS));
+    let bounds: Vec<usize> = (0..=parts).map(|p| p * res / parts).collect();
+    let bounds_ref = &bounds;
     // 1. rays, forward, backward
     works.par_iter_mut().enumerate().for_each(|(t, w)| {
         let mut rng = rand_pcg::Pcg64::seed_from_u64(seed ^ (t as u64 + 1).wrapping_mul(0x9e37_79b9_7f4a_7c15));
         let n_rays = total_rays / TASKS + usize::from(t < total_rays % TASKS);
         w.grad.clear();
         w.grad.resize(nparams, 0.0);
-        w.points.clear();
+        w.recs.clear();
         w.dfeat.clear();
+        w.buckets.resize_with(parts, Vec::new);
+        w.buckets.iter_mut().for_each(|b| b.clear());
         w.loss = 0.0;
         w.mse = 0.0;
         w.marched = 0;
@@ -142,7 +158,17 @@ pub fn train_step(
                 d_rgb.push([d[0] * s, d[1] * s, d[2] * s]);
             }
             c.backward(weights, &d_rgb, &mut w.grad, mode);
-            w.points.extend_from_slice(&c.live_points);
+            for p in &c.live_points {
+                let (b, f) = trilinear_cell(p.p_grid, res);
+                let i = w.recs.len() as u32;
+                w.recs.push(ScatterRec { base: ((b[2] * res + b[1]) * res + b[0]) as u32, bz: b[2] as u32, w: trilinear_weights(f) });
+                // the slab(s) holding z = b2 and b2 + 1
+                for (part, bucket) in w.buckets.iter_mut().enumerate() {
+                    if b[2] + 1 >= bounds_ref[part] && b[2] < bounds_ref[part + 1] {
+                        bucket.push(i);
+                    }
+                }
+            }
             w.dfeat.extend_from_slice(&c.mlp.dfeat);
             done += m;
         }
@@ -151,8 +177,6 @@ pub fn train_step(
     scene.adam.step += 1;
     let adam_step = scene.adam.step;
     let hp = AdamParams::default();
-    let parts = rayon::current_num_threads().clamp(1, res.min(TASKS));
-    let bounds: Vec<usize> = (0..=parts).map(|p| p * res / parts).collect();
     let slab = res * res * FEATURES;
     let plane = res * res;
     let mut slices = Vec::with_capacity(parts);
@@ -175,24 +199,28 @@ pub fn train_step(
     let tv = cfg.tv_weight;
     slices.into_par_iter().zip(row_bufs.par_iter_mut()).for_each(|((z0, z1, grad, data, m, v, touched), rows)| {
         rows.clear();
+        let part = bounds.iter().position(|&b| b == z0).expect("slab bound");
+        let strides: [usize; 8] = std::array::from_fn(|k| {
+            let o = corner_offset(k);
+            (o[2] * res + o[1]) * res + o[0]
+        });
+        let first = z0 * plane;
         for w in works_ref {
-            for (p, d) in w.points.iter().zip(&w.dfeat) {
-                let (b, f) = trilinear_cell(p.p_grid, res);
-                if b[2] + 1 < z0 || b[2] >= z1 {
-                    continue;
-                }
-                let wts = trilinear_weights(f);
-                for (k, wk) in wts.iter().enumerate() {
-                    let o = corner_offset(k);
-                    let z = b[2] + o[2];
+            for &i in &w.buckets[part] {
+                let rec = &w.recs[i as usize];
+                let d = &w.dfeat[i as usize];
+                let bz = rec.bz as usize;
+                for k in 0..8 {
+                    let z = bz + (k >> 2);
                     if z < z0 || z >= z1 {
                         continue;
                     }
-                    let vtx = ((z - z0) * res + b[1] + o[1]) * res + b[0] + o[0];
+                    let vtx = rec.base as usize + strides[k] - first;
                     if !touched[vtx] {
                         touched[vtx] = true;
                         rows.push(vtx as u32);
                     }
+                    let wk = rec.w[k];
                     let dst: &mut [f32; FEATURES] = (&mut grad[vtx * FEATURES..(vtx + 1) * FEATURES]).try_into().expect("F values");
                     for c in 0..FEATURES {
                         dst[c] = wk.mul_add(d[c], dst[c]);
@@ -235,7 +263,7 @@ pub fn train_step(
     for w in works.iter() {
         s.loss += w.loss;
         s.mse += w.mse;
-        s.live_samples += w.points.len();
+        s.live_samples += w.recs.len();
         s.marched_samples += w.marched;
     }
     s.loss /= total_rays as f64;
