@@ -8,19 +8,29 @@
 use crate::math::composite::{alpha_from_tau, optical_depth, transmittance, Composited, T_MIN};
 use crate::math::Real;
 
+/// One step of the scan: with `tau_sum` accumulated before this sample, return `(T_i, w_i, tau_i)`,
+/// or `None` when the ray has terminated (`T_i < T_MIN`).
+#[inline(always)]
+pub fn scan_step<T: Real>(tau_sum: T, sigma: T, delta: T) -> Option<(T, T, T)> {
+    let tr = transmittance(tau_sum);
+    if tr < T::c(T_MIN) {
+        return None;
+    }
+    let tau = optical_depth(sigma, delta);
+    Some((tr, tr * alpha_from_tau(tau), tau))
+}
+
 /// Fill `trans[i] = T_i` and `weight[i] = w_i` for the live prefix; return its length and the
 /// accumulated optical depth over it.
 #[inline]
 pub fn transmittance_scan<T: Real>(sigma: &[T], delta: &[T], trans: &mut [T], weight: &mut [T]) -> (usize, T) {
     let mut tau_sum = T::zero();
     for i in 0..sigma.len() {
-        let tr = transmittance(tau_sum);
-        if tr < T::c(T_MIN) {
+        let Some((tr, w, tau)) = scan_step(tau_sum, sigma[i], delta[i]) else {
             return (i, tau_sum);
-        }
-        let tau = optical_depth(sigma[i], delta[i]);
+        };
         trans[i] = tr;
-        weight[i] = tr * alpha_from_tau(tau);
+        weight[i] = w;
         tau_sum = tau_sum + tau;
     }
     (sigma.len(), tau_sum)

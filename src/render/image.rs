@@ -83,12 +83,11 @@ pub fn render_image(camera: &Camera, weights: &Weights<f32>, volume: &DenseVolum
                 for px in a..b {
                     let (i, j) = (px % k.width, px / k.width);
                     let ray = camera.pixel_ray(i, j);
-                    marcher.march(&ray, 0.5, &mut work.points);
-                    work.push_ray(ray.dir.to_array(), [0.0; 3]);
+                    work.push_ray(ray, 0.5, [0.0; 3]);
                     z_per_t.push(ray.z_per_t);
                 }
             }
-            work.forward(weights, &volume.data, volume.res);
+            work.forward(weights, &volume.data, volume.res, &marcher);
             let rgb = work.outputs.iter().map(|o| o.rgb).collect();
             let op = work.outputs.iter().map(|o| o.opacity).collect();
             let z = work

@@ -21,6 +21,18 @@ pub struct SamplePoint {
     pub delta: f32,
 }
 
+/// Progress of one ray's march.
+#[derive(Clone, Copy, Debug)]
+pub struct MarchState {
+    t0: f32,
+    t1: f32,
+    /// Next sample index along the ray.
+    k: usize,
+    jitter: f32,
+    emitted: usize,
+    pub done: bool,
+}
+
 /// Fixed per-volume marching setup.
 #[derive(Clone, Copy, Debug)]
 pub struct Marcher<'a> {
@@ -39,12 +51,30 @@ impl<'a> Marcher<'a> {
         Self { scene_box, grid_per_world: Vec3::splat((res - 1) as f32) / scene_box.size(), dt: step_per_voxel * voxel, occupancy, max_samples }
     }
 
-    /// Append the samples of `ray` to `out` (jitter in [0, 1)); returns how many were added.
+    /// Append all samples of `ray` to `out` (jitter in [0, 1)); returns how many were added.
     pub fn march(&self, ray: &Ray, jitter: f32, out: &mut Vec<SamplePoint>) -> usize {
+        let mut st = self.start(ray, jitter);
+        let start = out.len();
+        while !st.done {
+            self.march_segment(ray, &mut st, usize::MAX, out);
+        }
+        out.len() - start
+    }
+
+    /// Where a ray enters and leaves the box; a ray that misses is `done` at once.
+    pub fn start(&self, ray: &Ray, jitter: f32) -> MarchState {
         let b = &self.scene_box;
-        let Some((t0, t1)) = ray_box_interval(ray.origin.to_array(), ray.dir.to_array(), b.min.to_array(), b.max.to_array(), 0.0) else {
-            return 0;
-        };
+        match ray_box_interval(ray.origin.to_array(), ray.dir.to_array(), b.min.to_array(), b.max.to_array(), 0.0) {
+            Some((t0, t1)) => MarchState { t0, t1, k: 0, jitter, emitted: 0, done: false },
+            None => MarchState { t0: 0.0, t1: 0.0, k: 0, jitter, emitted: 0, done: true },
+        }
+    }
+
+    /// Append up to `max` further samples of the ray; sets `state.done` when the ray has left the
+    /// box (or hit the per-ray cap). Marching in segments lets the caller stop at termination.
+    pub fn march_segment(&self, ray: &Ray, state: &mut MarchState, max: usize, out: &mut Vec<SamplePoint>) -> usize {
+        let b = &self.scene_box;
+        let (t0, t1, jitter) = (state.t0, state.t1, state.jitter);
         let start = out.len();
         let dt = self.dt;
         let occ = self.occupancy;
@@ -65,11 +95,20 @@ impl<'a> Marcher<'a> {
             }
             te
         };
-        let mut k = 0usize;
-        let mut emitted = 0usize;
-        while emitted < self.max_samples {
+        let mut k = state.k;
+        let mut emitted = state.emitted;
+        let stop_at = emitted.saturating_add(max);
+        loop {
+            if emitted >= self.max_samples {
+                state.done = true;
+                break;
+            }
+            if emitted >= stop_at {
+                break;
+            }
             let t = t0 + (k as f32 + jitter) * dt;
             if t >= t1 {
+                state.done = true;
                 break;
             }
             let p = ray.origin + ray.dir * t;
@@ -98,6 +137,8 @@ impl<'a> Marcher<'a> {
                 }
             }
         }
+        state.k = k;
+        state.emitted = emitted;
         out.len() - start
     }
 }
@@ -142,6 +183,16 @@ mod tests {
             let got_t: Vec<f32> = got.iter().map(|s| s.t).collect();
             assert_eq!(got_t, want);
         }
+        // segments concatenate to the full march
+        let ray = Ray { origin: Vec3::new(-1.5, -0.3, 0.2), dir: Vec3::new(1.0, 0.13, -0.05).normalize(), z_per_t: 1.0 };
+        let mut all = vec![];
+        m2.march(&ray, 0.3, &mut all);
+        let mut segs = vec![];
+        let mut st = m2.start(&ray, 0.3);
+        while !st.done {
+            m2.march_segment(&ray, &mut st, 3, &mut segs);
+        }
+        assert_eq!(all, segs);
         let miss = Ray { origin: Vec3::new(3.0, 0.0, 5.0), dir: Vec3::NEG_Z, z_per_t: 1.0 };
         assert_eq!(m.march(&miss, 0.5, &mut out), 0);
     }

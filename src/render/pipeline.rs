@@ -4,8 +4,9 @@
 //! A [`ChunkWork`] holds every buffer for one chunk of rays and keeps its capacity between uses, so
 //! steady-state work allocates nothing per sample.
 
-use super::composite::{composite_backward, composite_colors, transmittance_scan};
-use super::march::SamplePoint;
+use super::composite::{composite_backward, composite_colors, scan_step};
+use super::march::{Marcher, SamplePoint};
+use crate::camera::Ray;
 use crate::math::composite::Composited;
 use crate::math::sh::sh_encode;
 use crate::math::Real;
@@ -13,23 +14,25 @@ use crate::renderer::mlp::Weights;
 use crate::renderer::{GradMode, MlpBatch, FEATURES};
 use crate::volume::gather_fixed;
 
+/// Samples marched per ray between termination checks.
+pub const SEGMENT: usize = 32;
+
 /// Buffers and results for one chunk of rays.
 #[derive(Clone, Debug, Default)]
 pub struct ChunkWork<T> {
-    /// Marched samples, ray after ray; `ray_start[r]..ray_start[r+1]` belong to ray `r`.
-    pub points: Vec<SamplePoint>,
-    pub ray_start: Vec<u32>,
-    /// Unit ray directions (for the SH encoding) and backgrounds, per ray.
-    pub dirs: Vec<[f32; 3]>,
+    /// Rays of the chunk with their jitter (in [0, 1)) and background.
+    pub rays: Vec<Ray>,
+    pub jitter: Vec<f32>,
     pub bg: Vec<[T; 3]>,
-    pub mlp: MlpBatch<T>,
-    /// Live samples after termination: `live_start[r]..live_start[r+1]` per ray, and their points.
+    /// Live samples (up to termination), ray after ray: `live_start[r]..live_start[r+1]`.
+    pub points: Vec<SamplePoint>,
     pub live_start: Vec<u32>,
-    pub live_points: Vec<SamplePoint>,
+    pub mlp: MlpBatch<T>,
     pub outputs: Vec<Composited<T>>,
+    /// Samples whose density was evaluated (live plus those of the last segment past termination).
+    pub marched: usize,
     trans: Vec<T>,
     weight: Vec<T>,
-    keep: Vec<bool>,
     delta: Vec<T>,
     t: Vec<T>,
     tau_sum: Vec<T>,
@@ -38,76 +41,85 @@ pub struct ChunkWork<T> {
 }
 
 impl<T: Real> ChunkWork<T> {
-    /// Start a chunk: clear rays and samples.
+    /// Start a chunk: no rays.
     pub fn clear(&mut self) {
-        self.points.clear();
-        self.ray_start.clear();
-        self.ray_start.push(0);
-        self.dirs.clear();
+        self.rays.clear();
+        self.jitter.clear();
         self.bg.clear();
     }
 
-    /// Register one ray whose samples were just appended to `points`.
-    pub fn push_ray(&mut self, dir: [f32; 3], bg: [T; 3]) {
-        self.dirs.push(dir);
+    /// Add a ray; it is marched by [`ChunkWork::forward`].
+    pub fn push_ray(&mut self, ray: Ray, jitter: f32, bg: [T; 3]) {
+        self.rays.push(ray);
+        self.jitter.push(jitter);
         self.bg.push(bg);
-        self.ray_start.push(self.points.len() as u32);
     }
 
     pub fn ray_count(&self) -> usize {
-        self.dirs.len()
+        self.rays.len()
     }
 
     /// Live samples (those the MLP's colour head and backward saw).
     pub fn live_count(&self) -> usize {
-        self.live_points.len()
+        self.points.len()
     }
 
-    /// Forward: features, density, termination, colour, compositing -> `outputs` (one per ray).
-    pub fn forward(&mut self, w: &Weights<T>, volume: &[T], res: usize) {
-        let n = self.points.len();
+    /// Forward: march each ray in segments of [`SEGMENT`] samples, evaluating features and density
+    /// as it goes and stopping at `T < T_MIN`; then colour and compositing -> `outputs`.
+    pub fn forward(&mut self, w: &Weights<T>, volume: &[T], res: usize, marcher: &Marcher) {
         let rays = self.ray_count();
-        let m = &mut self.mlp;
-        m.feat.clear();
-        m.feat.extend(self.points.iter().map(|p| gather_fixed::<T, FEATURES>(volume, res, [T::c(p.p_grid[0] as f64), T::c(p.p_grid[1] as f64), T::c(p.p_grid[2] as f64)])));
-        m.ray_of.clear();
-        for r in 0..rays {
-            let cnt = (self.ray_start[r + 1] - self.ray_start[r]) as usize;
-            m.ray_of.extend(std::iter::repeat_n(r as u32, cnt));
-        }
-        m.density_forward(w);
-        // termination per ray
-        self.trans.resize(n, T::zero());
-        self.weight.resize(n, T::zero());
-        self.delta.clear();
-        self.delta.extend(self.points.iter().map(|p| T::c(p.delta as f64)));
-        self.t.clear();
-        self.t.extend(self.points.iter().map(|p| T::c(p.t as f64)));
-        self.keep.clear();
-        self.keep.resize(n, false);
-        self.tau_sum.clear();
+        self.points.clear();
         self.live_start.clear();
         self.live_start.push(0);
-        self.live_points.clear();
-        let mut live_total = 0usize;
+        self.trans.clear();
+        self.weight.clear();
+        self.delta.clear();
+        self.t.clear();
+        self.tau_sum.clear();
+        self.marched = 0;
+        let m = &mut self.mlp;
+        m.truncate(0);
         for r in 0..rays {
-            let (a, b) = (self.ray_start[r] as usize, self.ray_start[r + 1] as usize);
-            let (live, tau) = transmittance_scan(&m.sigma[a..b], &self.delta[a..b], &mut self.trans[a..b], &mut self.weight[a..b]);
-            self.keep[a..a + live].fill(true);
-            self.tau_sum.push(tau);
-            // compact in place: the live prefix moves to `live_total`
-            self.trans.copy_within(a..a + live, live_total);
-            self.weight.copy_within(a..a + live, live_total);
-            self.delta.copy_within(a..a + live, live_total);
-            self.t.copy_within(a..a + live, live_total);
-            self.live_points.extend_from_slice(&self.points[a..a + live]);
-            live_total += live;
-            self.live_start.push(live_total as u32);
+            let ray = self.rays[r];
+            let mut st = marcher.start(&ray, self.jitter[r]);
+            let mut tau_sum = T::zero();
+            while !st.done {
+                let a = self.points.len();
+                marcher.march_segment(&ray, &mut st, SEGMENT, &mut self.points);
+                let b = self.points.len();
+                if a == b {
+                    continue;
+                }
+                self.marched += b - a;
+                m.feat.extend(self.points[a..b].iter().map(|p| gather_fixed::<T, FEATURES>(volume, res, [T::c(p.p_grid[0] as f64), T::c(p.p_grid[1] as f64), T::c(p.p_grid[2] as f64)])));
+                m.ray_of.extend(std::iter::repeat_n(r as u32, b - a));
+                m.density_forward_from(w, a);
+                let mut end = b;
+                for i in a..b {
+                    let p = self.points[i];
+                    let delta = T::c(p.delta as f64);
+                    let Some((tr, wt, tau)) = scan_step(tau_sum, m.sigma[i], delta) else {
+                        end = i;
+                        break;
+                    };
+                    self.trans.push(tr);
+                    self.weight.push(wt);
+                    self.delta.push(delta);
+                    self.t.push(T::c(p.t as f64));
+                    tau_sum = tau_sum + tau;
+                }
+                if end < b {
+                    self.points.truncate(end);
+                    m.truncate(end);
+                    break;
+                }
+            }
+            self.tau_sum.push(tau_sum);
+            self.live_start.push(self.points.len() as u32);
         }
-        m.retain(&self.keep);
         // colour of live samples
         m.sh.clear();
-        m.sh.extend(self.dirs.iter().map(|d| sh_encode([T::c(d[0] as f64), T::c(d[1] as f64), T::c(d[2] as f64)])));
+        m.sh.extend(self.rays.iter().map(|ray| sh_encode([T::c(ray.dir.x as f64), T::c(ray.dir.y as f64), T::c(ray.dir.z as f64)])));
         m.ray_bias.clear();
         m.ray_bias.extend(m.sh.iter().map(|s| w.ray_bias(s)));
         m.color_forward(w);
@@ -119,9 +131,9 @@ impl<T: Real> ChunkWork<T> {
     }
 
     /// Backward from `d_rgb[r] = dL / d rgb_r`: fills `mlp.dfeat` (per live sample, matching
-    /// `live_points`) and the renderer gradient according to `mode`.
+    /// `points`) and the renderer gradient according to `mode`.
     pub fn backward(&mut self, w: &Weights<T>, d_rgb: &[[T; 3]], grad: &mut [T], mode: GradMode) {
-        let n = self.live_points.len();
+        let n = self.points.len();
         self.dsigma.resize(n, T::zero());
         self.drgb.resize(n, [T::zero(); 3]);
         let rays = self.ray_count();
@@ -148,7 +160,6 @@ impl<T: Real> ChunkWork<T> {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::camera::Ray;
     use crate::dataset::Aabb;
     use crate::render::march::Marcher;
     use crate::renderer::{Renderer, RendererSpec};
@@ -175,25 +186,24 @@ mod tests {
         let setup = |work: &mut ChunkWork<f64>| {
             work.clear();
             for (i, ray) in rays.iter().enumerate() {
-                marcher.march(ray, 0.37, &mut work.points);
-                work.push_ray(ray.dir.to_array(), [0.2, 0.5 * i as f64, 0.9]);
+                work.push_ray(*ray, 0.37, [0.2, 0.5 * i as f64, 0.9]);
             }
         };
         let loss = |r: &Renderer<f64>, vol: &[f64]| -> f64 {
             let mut wk = ChunkWork::default();
             setup(&mut wk);
-            wk.forward(&Weights::new(r), vol, res);
+            wk.forward(&Weights::new(r), vol, res, &marcher);
             wk.outputs.iter().zip(&u).map(|(o, u)| (0..3).map(|k| o.rgb[k] * u[k]).sum::<f64>()).sum()
         };
         let mut wk = ChunkWork::default();
         setup(&mut wk);
         let w = Weights::new(&r);
-        wk.forward(&w, &vol, res);
+        wk.forward(&w, &vol, res, &marcher);
         assert!(wk.live_count() >= 20, "{}", wk.live_count());
         let mut grad = vec![0.0; r.params.len()];
         wk.backward(&w, &u, &mut grad, GradMode::Overwrite);
         let mut gvol = vec![0.0; vol.len()];
-        for (p, d) in wk.live_points.iter().zip(&wk.mlp.dfeat) {
+        for (p, d) in wk.points.iter().zip(&wk.mlp.dfeat) {
             scatter_add(&mut gvol, res, FEATURES, [p.p_grid[0] as f64, p.p_grid[1] as f64, p.p_grid[2] as f64], d);
         }
         let h = 1e-6;

@@ -130,22 +130,36 @@ pub struct MlpBatch<T> {
 }
 
 impl<T: Real> MlpBatch<T> {
-    /// Density head on `feat[range]` -> `h1`, `g`, `sigma` (buffers sized to `feat`).
+    /// Density head on all of `feat` -> `h1`, `g`, `sigma` (buffers sized to `feat`).
     pub fn density_forward(&mut self, w: &Weights<T>) {
+        self.density_forward_from(w, 0);
+    }
+
+    /// Density head on `feat[start..]` only (earlier rows are kept): buffers grow to `feat.len()`.
+    pub fn density_forward_from(&mut self, w: &Weights<T>, start: usize) {
         let n = self.feat.len();
         self.h1.resize(n, [T::zero(); HIDDEN]);
         self.g.resize(n, [T::zero(); GEO]);
         self.sigma.resize(n, T::zero());
-        gemm_rows(&self.feat, &w.w1, |_| w.b1, &mut self.h1);
-        for h in self.h1.iter_mut() {
+        gemm_rows(&self.feat[start..], &w.w1, |_| w.b1, &mut self.h1[start..]);
+        for h in self.h1[start..].iter_mut() {
             for v in h.iter_mut() {
                 *v = relu(*v);
             }
         }
-        gemm_rows(&self.h1, &w.w2, |_| w.b2, &mut self.g);
-        for (s, g) in self.sigma.iter_mut().zip(&self.g) {
+        gemm_rows(&self.h1[start..], &w.w2, |_| w.b2, &mut self.g[start..]);
+        for (s, g) in self.sigma[start..].iter_mut().zip(&self.g[start..]) {
             *s = density_activation(g[0]);
         }
+    }
+
+    /// Drop every sample from index `n` on (density-stage buffers).
+    pub fn truncate(&mut self, n: usize) {
+        self.feat.truncate(n);
+        self.h1.truncate(n);
+        self.g.truncate(n);
+        self.sigma.truncate(n);
+        self.ray_of.truncate(n);
     }
 
     /// Colour head for every sample (uses `g`, `ray_of`, `ray_bias`) -> `h3`, `rgb`.
@@ -166,26 +180,6 @@ impl<T: Real> MlpBatch<T> {
                 *v = sigmoid(*v);
             }
         }
-    }
-
-    /// Keep only samples `keep[i] == true` (order preserved) in the density-stage buffers.
-    pub fn retain(&mut self, keep: &[bool]) {
-        let mut j = 0;
-        for i in 0..keep.len() {
-            if keep[i] {
-                self.feat[j] = self.feat[i];
-                self.h1[j] = self.h1[i];
-                self.g[j] = self.g[i];
-                self.sigma[j] = self.sigma[i];
-                self.ray_of[j] = self.ray_of[i];
-                j += 1;
-            }
-        }
-        self.feat.truncate(j);
-        self.h1.truncate(j);
-        self.g.truncate(j);
-        self.sigma.truncate(j);
-        self.ray_of.truncate(j);
     }
 
     /// Backward from `dsigma[N]` and `drgb[N][3]`: fills `self.dfeat` and, unless `mode` is `Skip`,

@@ -144,11 +144,10 @@ pub fn train_step(
                 let px = f.image.pixels[j * k.width + i];
                 let bg = if random_bg { [rng.random::<f32>(), rng.random::<f32>(), rng.random::<f32>()] } else { fixed_bg };
                 targets.push(std::array::from_fn::<f32, 3, _>(|q| px[q] * px[3] + bg[q] * (1.0 - px[3])));
-                marcher.march(&ray, rng.random::<f32>(), &mut c.points);
-                c.push_ray(ray.dir.to_array(), bg);
+                c.push_ray(ray, rng.random::<f32>(), bg);
             }
-            w.marched += c.points.len();
-            c.forward(weights, volume, res);
+            c.forward(weights, volume, res, &marcher);
+            w.marched += c.marched;
             d_rgb.clear();
             for (o, tg) in c.outputs.iter().zip(&targets) {
                 let (l, se, d) = ray_loss(cfg.loss, o.rgb, *tg);
@@ -158,7 +157,7 @@ pub fn train_step(
                 d_rgb.push([d[0] * s, d[1] * s, d[2] * s]);
             }
             c.backward(weights, &d_rgb, &mut w.grad, mode);
-            for p in &c.live_points {
+            for p in &c.points {
                 let (b, f) = trilinear_cell(p.p_grid, res);
                 let i = w.recs.len() as u32;
                 w.recs.push(ScatterRec { base: ((b[2] * res + b[1]) * res + b[0]) as u32, bz: b[2] as u32, w: trilinear_weights(f) });
