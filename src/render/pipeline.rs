@@ -11,7 +11,7 @@ use crate::math::composite::Composited;
 use crate::math::sh::sh_encode;
 use crate::math::Real;
 use crate::renderer::mlp::Weights;
-use crate::renderer::{GradMode, MlpBatch, FEATURES};
+use crate::renderer::{GradMode, MlpBatch, COLOR_HIDDEN, FEATURES};
 use crate::volume::gather_fixed;
 
 /// Samples marched per ray between termination checks.
@@ -121,7 +121,9 @@ impl<T: Real> ChunkWork<T> {
         m.sh.clear();
         m.sh.extend(self.rays.iter().map(|ray| sh_encode([T::c(ray.dir.x as f64), T::c(ray.dir.y as f64), T::c(ray.dir.z as f64)])));
         m.ray_bias.clear();
-        m.ray_bias.extend(m.sh.iter().map(|s| w.ray_bias(s)));
+        // rays without live samples need no colour bias (it is per-ray work, 16 x 64 MACs)
+        let starts = &self.live_start;
+        m.ray_bias.extend(m.sh.iter().enumerate().map(|(r, s)| if starts[r + 1] > starts[r] { w.ray_bias(s) } else { [T::zero(); COLOR_HIDDEN] }));
         m.color_forward(w);
         self.outputs.clear();
         for r in 0..rays {

@@ -62,6 +62,11 @@ impl SceneState {
     pub fn refresh_occupancy(&mut self, weights: &Weights<f32>, decay: f32, threshold: f32, passes: usize, seed: u64) {
         refresh_occupancy(&mut self.occupancy, &self.volume, weights, decay, threshold, passes, seed);
     }
+
+    /// Refresh one of `stride` interleaved subsets of the cells (`phase` picks which).
+    pub fn refresh_occupancy_part(&mut self, weights: &Weights<f32>, decay: f32, threshold: f32, stride: usize, phase: usize, seed: u64) {
+        refresh_occupancy_strided(&mut self.occupancy, &self.volume, weights, decay, threshold, 1, stride, phase % stride, seed);
+    }
 }
 
 thread_local! {
@@ -70,7 +75,13 @@ thread_local! {
 
 /// Density at one jittered point per cell, folded into the occupancy grid `passes` times.
 pub fn refresh_occupancy(occ: &mut Occupancy, volume: &DenseVolume, weights: &Weights<f32>, decay: f32, threshold: f32, passes: usize, seed: u64) {
-    let cells = occ.density.len();
+    refresh_occupancy_strided(occ, volume, weights, decay, threshold, passes, 1, 0, seed);
+}
+
+/// [`refresh_occupancy`] over the cells `phase, phase + stride, ...` only.
+#[allow(clippy::too_many_arguments)]
+pub fn refresh_occupancy_strided(occ: &mut Occupancy, volume: &DenseVolume, weights: &Weights<f32>, decay: f32, threshold: f32, passes: usize, stride: usize, phase: usize, seed: u64) {
+    let cells = occ.strided_count(stride, phase);
     for pass in 0..passes {
         let chunk = 4096;
         let occ_ref = &*occ;
@@ -82,7 +93,7 @@ pub fn refresh_occupancy(occ: &mut Occupancy, volume: &DenseVolume, weights: &We
                 m.feat.resize(b - a, [0.0; FEATURES]);
                 for (i, f) in (a..b).zip(m.feat.iter_mut()) {
                     let jitter = Vec3::new(rng.random(), rng.random(), rng.random());
-                    let g = volume.grid_from_world(occ_ref.cell_point(i, jitter));
+                    let g = volume.grid_from_world(occ_ref.cell_point(phase + i * stride, jitter));
                     gather(&volume.data, volume.res, FEATURES, [g.x, g.y, g.z], f);
                 }
                 m.density_forward(weights);
@@ -90,7 +101,7 @@ pub fn refresh_occupancy(occ: &mut Occupancy, volume: &DenseVolume, weights: &We
             }))
             .flatten()
             .collect();
-        occ.update(&sigma, if pass == 0 { decay } else { 1.0 }, threshold);
+        occ.update_strided(&sigma, stride, phase, if pass == 0 { decay } else { 1.0 }, threshold);
     }
 }
 

@@ -237,7 +237,13 @@ pub fn train(job: TrainJob) -> anyhow::Result<TrainSummary> {
         let s = &mut scenes[current];
         if step >= cfg.occupancy_warmup && (step - cfg.occupancy_warmup) % cfg.occupancy_every == 0 {
             let dt = cfg.step_per_voxel * s.volume.voxel_size();
-            s.refresh_occupancy(&weights, cfg.occupancy_decay, occupancy_threshold(cfg.occupancy_alpha, dt), 1, rng.random());
+            let refresh = (step - cfg.occupancy_warmup) / cfg.occupancy_every;
+            if refresh == 0 {
+                s.refresh_occupancy(&weights, cfg.occupancy_decay, occupancy_threshold(cfg.occupancy_alpha, dt), 1, rng.random());
+            } else {
+                // a quarter of the cells per refresh (interleaved), so each cell every 4 refreshes
+                s.refresh_occupancy_part(&weights, cfg.occupancy_decay, occupancy_threshold(cfg.occupancy_alpha, dt), 4, refresh as usize, rng.random());
+            }
         }
         let decay = cfg.lr_final_factor.powf(progress(job.budget, step, secs).clamp(0.0, 1.0) as f32);
         let stats = train_step(s, &weights, cfg, cfg.lr_volume * decay, rng.random(), &mut works, &mut rgrad, frozen);

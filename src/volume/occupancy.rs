@@ -83,12 +83,26 @@ impl Occupancy {
     /// Fold new density estimates (one per cell) into the running maximum and re-threshold.
     pub fn update(&mut self, sigma: &[f32], decay: f32, threshold: f32) {
         assert_eq!(sigma.len(), self.density.len());
-        for ((m, o), &s) in self.density.iter_mut().zip(self.occupied.iter_mut()).zip(sigma) {
+        self.update_strided(sigma, 1, 0, decay, threshold);
+    }
+
+    /// As [`Occupancy::update`] for the cells `phase, phase + stride, ...` only; `sigma[j]` belongs
+    /// to cell `phase + j * stride`.
+    pub fn update_strided(&mut self, sigma: &[f32], stride: usize, phase: usize, decay: f32, threshold: f32) {
+        for (j, &s) in sigma.iter().enumerate() {
+            let i = phase + j * stride;
+            let m = &mut self.density[i];
             let prev = if m.is_finite() { *m * decay } else { 0.0 };
             *m = prev.max(s);
-            *o = *m > threshold;
+            self.occupied[i] = *m > threshold;
         }
         self.rebuild_coarse();
+    }
+
+    /// Number of cells `phase, phase + stride, ...`.
+    pub fn strided_count(&self, stride: usize, phase: usize) -> usize {
+        let n = self.density.len();
+        if phase >= n { 0 } else { (n - phase).div_ceil(stride) }
     }
 
     /// Fraction of cells occupied.
