@@ -65,7 +65,8 @@ fn synth_writes_a_nerf_synthetic_dataset() {
     assert_eq!(info["scene"], "toy");
     assert_eq!(info["renderer"], "cnerf sdf");
     assert_eq!(info["world_up"], "+Z");
-    assert_eq!(info["aabb"], serde_json::json!([[-1.0, -1.0, -1.0], [1.0, 1.0, 1.0]]));
+    // the toy declares a tight box (scenes/toy.ron)
+    assert_eq!(info["aabb"], serde_json::json!([[-0.4, -0.4, -0.4], [0.4, 0.4, 0.4]]));
     assert!(!out.join("val/r_1.png").exists() && !out.join("train/r_0_depth.exr").exists());
 }
 

@@ -108,6 +108,6 @@ fn quality_floor_on_the_toy() {
     let mean: [f32; 3] = std::array::from_fn(|k| gts.iter().flatten().map(|p| p[k]).sum::<f32>() / n);
     let constant = gts.iter().map(|g| cnerf::metrics::psnr(g, &vec![mean; g.len()])).sum::<f64>() / gts.len() as f64;
     eprintln!("toy quality floor: trained {psnr:.2} dB, best constant image {constant:.2} dB");
-    assert!(psnr > 24.0, "test PSNR {psnr:.2} dB is below the floor (constant image: {constant:.2} dB)");
+    assert!(psnr > 27.0, "test PSNR {psnr:.2} dB is below the floor (constant image: {constant:.2} dB)");
     assert!(psnr > constant + 8.0);
 }

@@ -90,7 +90,7 @@ fn cam(eye: Vec3, target: Vec3) -> Camera {
 fn identity_composite_renders_the_same_image() {
     let d = tempfile::tempdir().unwrap();
     let toy = scenes_dir().join("toy.ron");
-    let comp = write(d.path(), "c.ron", &format!("Composite(name: \"c\", scenes: [(file: {:?}, placement: ())])", toy.display().to_string()));
+    let comp = write(d.path(), "c.ron", &format!("Composite(name: \"c\", bounds: (min: (-1.0, -1.0, -1.0), max: (1.0, 1.0, 1.0)), scenes: [(file: {:?}, placement: ())])", toy.display().to_string()));
     let (a, b) = (load_scene(&toy).unwrap(), load_scene(&comp).unwrap());
     assert_eq!(a.objects.len(), b.objects.len());
     for eye in [Vec3::new(2.0, 1.0, 1.5), Vec3::new(-1.0, -2.5, 0.5)] {
@@ -110,7 +110,7 @@ fn moved_and_scaled_composite_matches_moved_camera() {
     let comp = write(
         d.path(),
         "c.ron",
-        &format!("Composite(name: \"c\", scenes: [(file: {:?}, placement: (translate: (0.3, -0.2, 0.1), scale: 0.5))])", toy.display().to_string()),
+        &format!("Composite(name: \"c\", bounds: (min: (-1.0, -1.0, -1.0), max: (1.0, 1.0, 1.0)), scenes: [(file: {:?}, placement: (translate: (0.3, -0.2, 0.1), scale: 0.5))])", toy.display().to_string()),
     );
     let (a, b) = (load_scene(&toy).unwrap(), load_scene(&comp).unwrap());
     let (t, s) = (Vec3::new(0.3, -0.2, 0.1), 0.5f32);

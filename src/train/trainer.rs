@@ -77,15 +77,19 @@ pub struct TrainSummary {
     pub log: Vec<LogRow>,
 }
 
-/// Duration of a stage in budget units, or in its own units.
-fn stage_over(cfg: &TrainConfig, stage: usize, budget: Budget, steps_in: u64, secs_in: f64) -> bool {
+/// Whether stage `stage` is over. `Steps` / `Seconds` count from the stage's start; `Share` stages
+/// end at their cumulative share of the budget from the start of the run (so a resumed run with a
+/// new budget keeps a consistent schedule). The last stage runs until the budget is spent.
+fn stage_over(cfg: &TrainConfig, stage: usize, budget: Budget, step: u64, secs: f64, steps_in: u64, secs_in: f64) -> bool {
     let total_share: f64 = cfg.stages.iter().map(|s| if let Until::Share(f) = s.until { f } else { 0.0 }).sum();
+    let cum_share: f64 = cfg.stages[..=stage].iter().map(|s| if let Until::Share(f) = s.until { f } else { 0.0 }).sum();
     match cfg.stages[stage].until {
         Until::Steps(n) => steps_in >= n,
         Until::Seconds(s) => secs_in >= s,
-        Until::Share(f) => match budget {
-            Budget::Seconds(b) => secs_in >= b * f / total_share,
-            Budget::Steps(b) => steps_in as f64 >= b as f64 * f / total_share,
+        Until::Share(_) if stage + 1 == cfg.stages.len() => false,
+        Until::Share(_) => match budget {
+            Budget::Seconds(b) => secs >= b * cum_share / total_share,
+            Budget::Steps(b) => step as f64 >= b as f64 * cum_share / total_share,
         },
     }
 }
@@ -211,7 +215,7 @@ pub fn train(job: TrainJob) -> anyhow::Result<TrainSummary> {
             break;
         }
         // stage transitions
-        if stage_over(cfg, st.stage, job.budget, step - st.stage_start_step, secs - st.stage_start_seconds) {
+        if stage_over(cfg, st.stage, job.budget, step, secs, step - st.stage_start_step, secs - st.stage_start_seconds) {
             if st.stage + 1 >= cfg.stages.len() {
                 break;
             }
