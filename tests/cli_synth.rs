@@ -84,6 +84,32 @@ fn every_scene_file_synthesizes() {
             .assert()
             .success();
         assert!(d.path().join("test/r_0_depth.exr").exists(), "{}", f.display());
+        // the dataset reads back through `cnerf info`
+        let out = Command::cargo_bin("cnerf").unwrap().args(["info", d.path().to_str().unwrap()]).assert().success();
+        let text = String::from_utf8_lossy(&out.get_output().stdout).to_string();
+        assert!(text.contains("train 1, val 1, test 1") && text.contains("resolution 12x10"), "{}: {text}", f.display());
+    }
+}
+
+#[test]
+fn info_reads_the_third_party_datasets() {
+    for name in ["cornell", "spheres"] {
+        let Some(dir) = common_dataset(name) else { continue };
+        let out = Command::cargo_bin("cnerf").unwrap().args(["info", dir.to_str().unwrap()]).assert().success();
+        let text = String::from_utf8_lossy(&out.get_output().stdout).to_string();
+        assert!(text.contains("train 100, val 10, test 25") && text.contains("resolution 200x200"), "{text}");
+    }
+}
+
+fn common_dataset(name: &str) -> Option<std::path::PathBuf> {
+    let p = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../shared/data").join(name);
+    if p.join("transforms_train.json").is_file() {
+        Some(p)
+    } else if std::env::var("CNERF_REQUIRE_DATA").as_deref() == Ok("1") {
+        panic!("{} is required (CNERF_REQUIRE_DATA=1)", p.display());
+    } else {
+        eprintln!("SKIPPED: shared dataset {} not present", p.display());
+        None
     }
 }
 

@@ -269,3 +269,26 @@ pub fn train_step(
     s.mse /= total_rays as f64;
     s
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn loss_gradients_match_fd() {
+        for loss in [Loss::Mse, Loss::Huber] {
+            for (pred, target) in [([0.3f32, 0.001, 0.8], [0.25f32, 0.2, 0.1]), ([0.9, 0.5, 0.05], [0.0, 0.5, 1.0])] {
+                let (_, _, d) = ray_loss(loss, pred, target);
+                for k in 0..3 {
+                    let h = 1e-4;
+                    let mut p = pred;
+                    p[k] += h;
+                    let mut m = pred;
+                    m[k] -= h;
+                    let fd = (ray_loss(loss, p, target).0 - ray_loss(loss, m, target).0) / (2.0 * h);
+                    assert!((fd - d[k]).abs() < 2e-2 * (1.0 + fd.abs()), "{loss:?} k={k}: fd {fd} vs {}", d[k]);
+                }
+            }
+        }
+    }
+}

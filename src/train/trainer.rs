@@ -190,8 +190,15 @@ pub fn train(job: TrainJob) -> anyhow::Result<TrainSummary> {
                 let p = eval_scene(s, &weights, cfg);
                 last_psnr = p;
                 log.rows.push(LogRow { seconds: secs, step, resolution: s.volume.res, train_loss: if loss_n > 0 { loss_acc / loss_n as f64 } else { f64::NAN }, test_psnr: p, scene: s.name.clone() });
-                bar.println(format!("{:8.1} s  step {:6}  {:4}^3  loss {:.5}  test PSNR {:6.2} dB  [{}]", secs, step, s.volume.res, loss_acc / loss_n.max(1) as f64, p, s.name));
+                let line = format!("{:8.1} s  step {:6}  {:4}^3  loss {:.5}  test PSNR {:6.2} dB  [{}]", secs, step, s.volume.res, loss_acc / loss_n.max(1) as f64, p, s.name);
+                if bar.is_hidden() {
+                    eprintln!("{line}");
+                } else {
+                    bar.println(line);
+                }
             }
+            // keep the log on disk as it grows, so an interrupted run keeps its curve
+            log.write_csv(&job.out.join("log.csv"))?;
             loss_acc = 0.0;
             loss_n = 0;
             while next_eval <= secs {
