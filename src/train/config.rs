@@ -84,9 +84,9 @@ impl Default for TrainConfig {
         Self {
             stages: vec![
                 Stage { resolution: 16, until: Until::Share(0.05) },
-                Stage { resolution: 32, until: Until::Share(0.10) },
-                Stage { resolution: 64, until: Until::Share(0.25) },
-                Stage { resolution: 128, until: Until::Share(0.60) },
+                Stage { resolution: 32, until: Until::Share(0.15) },
+                Stage { resolution: 64, until: Until::Share(0.50) },
+                Stage { resolution: 128, until: Until::Share(0.30) },
             ],
             optimizer_at_stage: OptimizerAtStage::Reset,
             rays_per_batch: 2048,
