@@ -12,8 +12,9 @@ use rayon::prelude::*;
 use serde::Deserialize;
 use std::path::Path;
 
-/// Intrinsics fields that may appear at the top level or per frame.
-#[derive(Default, Clone)]
+/// Intrinsics fields that may appear at the top level or per frame. Flattened into both; unknown
+/// fields are still refused by the `deny_unknown_fields` of the structs that flatten it.
+#[derive(Deserialize, Default, Clone)]
 struct Lens {
     fl_x: Option<f64>,
     fl_y: Option<f64>,
@@ -35,7 +36,7 @@ struct Lens {
 #[serde(deny_unknown_fields)]
 struct TransformsFile {
     #[serde(flatten)]
-    lens: LensTop,
+    lens: Lens,
     #[serde(default)]
     aabb_scale: Option<f64>,
     #[serde(default)]
@@ -66,54 +67,13 @@ struct TransformsFile {
     val_filenames: Option<Vec<String>>,
 }
 
-/// serde cannot combine `flatten` with `deny_unknown_fields` inside the flattened struct, so the
-/// top-level lens fields are repeated here (the per-frame `Lens` keeps deny_unknown_fields via FrameJson).
-#[derive(Deserialize, Default, Clone)]
-struct LensTop {
-    fl_x: Option<f64>,
-    fl_y: Option<f64>,
-    cx: Option<f64>,
-    cy: Option<f64>,
-    w: Option<f64>,
-    h: Option<f64>,
-    camera_angle_x: Option<f64>,
-    camera_angle_y: Option<f64>,
-    k1: Option<f64>,
-    k2: Option<f64>,
-    k3: Option<f64>,
-    k4: Option<f64>,
-    p1: Option<f64>,
-    p2: Option<f64>,
-}
-
-impl From<LensTop> for Lens {
-    fn from(l: LensTop) -> Self {
-        Lens {
-            fl_x: l.fl_x,
-            fl_y: l.fl_y,
-            cx: l.cx,
-            cy: l.cy,
-            w: l.w,
-            h: l.h,
-            camera_angle_x: l.camera_angle_x,
-            camera_angle_y: l.camera_angle_y,
-            k1: l.k1,
-            k2: l.k2,
-            k3: l.k3,
-            k4: l.k4,
-            p1: l.p1,
-            p2: l.p2,
-        }
-    }
-}
-
 #[derive(Deserialize)]
 #[serde(deny_unknown_fields)]
 struct FrameJson {
     file_path: String,
     transform_matrix: Vec<Vec<f64>>,
     #[serde(flatten)]
-    lens: LensTop,
+    lens: Lens,
     #[serde(default)]
     #[allow(dead_code)]
     sharpness: Option<f64>,
@@ -192,7 +152,7 @@ impl Lens {
 pub fn load(path: &Path, dir: &Path, opts: &LoadOptions) -> Result<Dataset, DatasetError> {
     let text = std::fs::read_to_string(path).map_err(|e| DatasetError::Io { path: path.display().to_string(), err: e })?;
     let tf: TransformsFile = serde_json::from_str(&text).map_err(|e| DatasetError::Json { path: path.display().to_string(), err: e })?;
-    let top: Lens = tf.lens.clone().into();
+    let top: Lens = tf.lens.clone();
     if tf.frames.is_empty() {
         return Err(DatasetError::EmptySplit { path: path.display().to_string(), split: "frames" });
     }
@@ -243,7 +203,7 @@ pub fn load(path: &Path, dir: &Path, opts: &LoadOptions) -> Result<Dataset, Data
         .filter(|(i, (f, _))| opts.splits.contains(&split_of(*i, &f.file_path)))
         .map(|(i, (f, pose))| {
             let file = resolve_image(dir, &f.file_path, false);
-            let lens = top.overlay(&f.lens.clone().into());
+            let lens = top.overlay(&f.lens);
             let ((w, h), image) = load_image(&file, opts.downscale)?;
             let k = lens.intrinsics(path, i, w, h)?.downscaled(opts.downscale.max(1));
             Ok((split_of(i, &f.file_path), Frame { camera: Camera { intrinsics: k, world_from_camera: pose }, image, file }))
