@@ -174,6 +174,11 @@ pub(crate) fn parse_pose(rows: &[Vec<f64>], path: &Path, field: &str) -> Result<
     Ok(m)
 }
 
+/// Validate every frame's `transform_matrix` (errors name `frames[i].transform_matrix`).
+pub(crate) fn parse_poses<'a>(matrices: impl Iterator<Item = &'a Vec<Vec<f64>>>, path: &Path) -> Result<Vec<glam::Mat4>, DatasetError> {
+    matrices.enumerate().map(|(i, m)| parse_pose(m, path, &format!("frames[{i}].transform_matrix"))).collect()
+}
+
 /// Load and check one image, then downscale it; also returns the size on disk `(w, h)`.
 pub(crate) fn load_image(path: &Path, downscale: usize) -> Result<((usize, usize), RgbaImage), DatasetError> {
     if !path.is_file() {

@@ -5,7 +5,7 @@
 //! Scene box: an explicit `"aabb": [[min],[max]]` (top level or in scene_info.json) wins; otherwise
 //! the cube `[-aabb_scale, aabb_scale]^3` around the origin (`aabb_scale` defaults to 1).
 
-use super::{load_image, parse_pose, resolve_image, scene_info_box, Aabb, Dataset, DatasetError, Dialect, Frame, LoadOptions, Split};
+use super::{load_image, parse_poses, resolve_image, scene_info_box, Aabb, Dataset, DatasetError, Dialect, Frame, LoadOptions, Split};
 use crate::camera::{Camera, Intrinsics};
 use glam::Vec3;
 use rayon::prelude::*;
@@ -172,12 +172,7 @@ pub fn load(path: &Path, dir: &Path, opts: &LoadOptions) -> Result<Dataset, Data
             Aabb::cube(s as f32)
         }
     };
-    let poses = tf
-        .frames
-        .iter()
-        .enumerate()
-        .map(|(i, f)| parse_pose(&f.transform_matrix, path, &format!("frames[{i}].transform_matrix")))
-        .collect::<Result<Vec<_>, _>>()?;
+    let poses = parse_poses(tf.frames.iter().map(|f| &f.transform_matrix), path)?;
     let split_of = |i: usize, file: &str| -> Split {
         let name = Path::new(file).file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
         let listed = |l: &Option<Vec<String>>| l.as_ref().is_some_and(|v| v.iter().any(|x| x == file || x.ends_with(&name)));

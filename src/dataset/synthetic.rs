@@ -1,7 +1,7 @@
 //! NeRF-synthetic ("Blender") dialect: `transforms_{train,val,test}.json` with `camera_angle_x` and
 //! `frames[] { file_path (no extension), transform_matrix, rotation? }`.
 
-use super::{load_image, parse_pose, resolve_image, scene_info_box, Aabb, Dataset, DatasetError, Dialect, Frame, LoadOptions, Split};
+use super::{load_image, parse_poses, resolve_image, scene_info_box, Aabb, Dataset, DatasetError, Dialect, Frame, LoadOptions, Split};
 use crate::camera::{Camera, Intrinsics};
 use rayon::prelude::*;
 use serde::Deserialize;
@@ -73,12 +73,7 @@ fn load_split(path: &Path, dir: &Path, opts: &LoadOptions) -> Result<Vec<Frame>,
     if !(tf.camera_angle_x.is_finite() && tf.camera_angle_x > 0.0 && tf.camera_angle_x < std::f64::consts::PI) {
         return Err(DatasetError::Field { path: path.display().to_string(), field: "camera_angle_x".into(), expected: "an angle in (0, pi) radians".into() });
     }
-    let poses = tf
-        .frames
-        .iter()
-        .enumerate()
-        .map(|(i, f)| parse_pose(&f.transform_matrix, path, &format!("frames[{i}].transform_matrix")))
-        .collect::<Result<Vec<_>, _>>()?;
+    let poses = parse_poses(tf.frames.iter().map(|f| &f.transform_matrix), path)?;
     tf.frames
         .par_iter()
         .zip(poses)
