@@ -2,12 +2,11 @@
 
 use crate::dataset::{load, LoadOptions};
 use crate::metrics::speed::{fma_peak, mlp_throughput, speed_probe};
+use crate::render::load::render_occupancy;
 use crate::render::{render_image, RenderOptions};
 use crate::renderer::mlp::Weights;
 use crate::renderer::GradMode;
-use crate::train::scene::{occupancy_cells, occupancy_threshold, refresh_occupancy};
 use crate::train::{train, Budget, RendererSource, TrainConfig, TrainJob};
-use crate::volume::Occupancy;
 use clap::Args;
 use std::path::PathBuf;
 use std::time::Instant;
@@ -53,8 +52,7 @@ pub fn run(a: &BenchArgs) -> anyhow::Result<()> {
     let r = crate::renderer::load_renderer(&out.path().join("renderer.safetensors"))?;
     let (vol, _) = crate::volume::load_volume(&out.path().join("volumes/bench.safetensors"))?;
     let w = Weights::new(&r);
-    let mut occ = Occupancy::full(occupancy_cells(vol.res, 128), vol.scene_box);
-    refresh_occupancy(&mut occ, &vol, &w, 0.0, occupancy_threshold(0.005, 0.5 * vol.voxel_size()), 4, 0);
+    let occ = render_occupancy(&vol, &w);
     let opts = RenderOptions::default();
     let frames: Vec<_> = ds.test.iter().take(a.frames.max(1)).collect();
     let _ = render_image(&frames[0].camera, &w, &vol, &occ, &opts); // warm-up

@@ -45,6 +45,12 @@ pub fn relu<T: Real>(x: T) -> T {
     x.max(T::zero())
 }
 
+/// d relu / dx expressed through the output `y = relu(x)`: 1 where `y > 0`, else 0.
+#[inline(always)]
+pub fn relu_grad_from_output<T: Real>(y: T) -> T {
+    if y > T::zero() { T::one() } else { T::zero() }
+}
+
 /// Softplus `ln(1 + e^x)`, stable: `max(x,0) + ln1p(e^-|x|)`.
 #[inline(always)]
 pub fn softplus<T: Real>(x: T) -> T {

@@ -1,9 +1,9 @@
 //! Per-ray compositing, forward and backward, in the stable form of `math::composite`.
 //!
 //! Forward runs in two parts because colour is evaluated only for samples that contribute:
-//! [`transmittance_scan`] takes densities and finds the live prefix (until `T < T_MIN`);
-//! [`composite_colors`] then sums colours. [`composite_backward`] recomputes suffix sums by a
-//! reverse scan: `d rgb / d tau_i = T_{i+1} c_i - (sum_{k>i} w_k c_k + T_n bg)`.
+//! [`scan_step`] advances the transmittance sample by sample while the ray is marched (until
+//! `T < T_MIN`); [`composite_colors`] then sums colours of the live samples.
+//! [`composite_backward`] recomputes suffix sums by a reverse scan: `d rgb / d tau_i = T_{i+1} c_i - (sum_{k>i} w_k c_k + T_n bg)`.
 
 use crate::math::composite::{alpha_from_tau, optical_depth, transmittance, Composited, T_MIN};
 use crate::math::Real;
@@ -18,22 +18,6 @@ pub fn scan_step<T: Real>(tau_sum: T, sigma: T, delta: T) -> Option<(T, T, T)> {
     }
     let tau = optical_depth(sigma, delta);
     Some((tr, tr * alpha_from_tau(tau), tau))
-}
-
-/// Fill `trans[i] = T_i` and `weight[i] = w_i` for the live prefix; return its length and the
-/// accumulated optical depth over it.
-#[inline]
-pub fn transmittance_scan<T: Real>(sigma: &[T], delta: &[T], trans: &mut [T], weight: &mut [T]) -> (usize, T) {
-    let mut tau_sum = T::zero();
-    for i in 0..sigma.len() {
-        let Some((tr, w, tau)) = scan_step(tau_sum, sigma[i], delta[i]) else {
-            return (i, tau_sum);
-        };
-        trans[i] = tr;
-        weight[i] = w;
-        tau_sum = tau_sum + tau;
-    }
-    (sigma.len(), tau_sum)
 }
 
 /// `rgb = sum w_i c_i + T_n bg`, `depth = sum w_i t_i`, `opacity = 1 - T_n`.
@@ -89,6 +73,22 @@ pub fn composite_backward<T: Real>(
 mod tests {
     use super::*;
     use crate::math::composite::composite_reference;
+
+/// Fill `trans[i] = T_i` and `weight[i] = w_i` for the live prefix; return its length and the
+/// accumulated optical depth over it.
+fn transmittance_scan<T: Real>(sigma: &[T], delta: &[T], trans: &mut [T], weight: &mut [T]) -> (usize, T) {
+    let mut tau_sum = T::zero();
+    for i in 0..sigma.len() {
+        let Some((tr, w, tau)) = scan_step(tau_sum, sigma[i], delta[i]) else {
+            return (i, tau_sum);
+        };
+        trans[i] = tr;
+        weight[i] = w;
+        tau_sum = tau_sum + tau;
+    }
+    (sigma.len(), tau_sum)
+}
+
 
     fn fixture() -> (Vec<f64>, Vec<f64>, Vec<[f64; 3]>, Vec<f64>) {
         let sigma = vec![0.1, 3.0, 0.0, 7.5, 0.4, 20.0];

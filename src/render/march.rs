@@ -7,7 +7,7 @@
 use crate::camera::Ray;
 use crate::dataset::Aabb;
 use crate::math::ray_box::ray_box_interval;
-use crate::volume::Occupancy;
+use crate::volume::{Occupancy, OCCUPANCY_COARSE};
 use glam::Vec3;
 
 /// One sample along a ray.
@@ -80,7 +80,7 @@ impl<'a> Marcher<'a> {
         let occ = self.occupancy;
         let (fine, coarse) = (occ.cells, occ.coarse_cells);
         let cell_size = b.size() / fine as f32;
-        let block_size = cell_size * super::super::volume::OCCUPANCY_COARSE as f32;
+        let block_size = cell_size * OCCUPANCY_COARSE as f32;
         let inv_dir = ray.dir.recip();
         // Distance along the ray to the exit of the axis-aligned cell `[lo, lo + size]` containing `p`.
         let exit = |lo: Vec3, size: Vec3| -> f32 {

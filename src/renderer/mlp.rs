@@ -4,7 +4,7 @@
 
 use super::kernels::{col_sum_acc, gemm_at_b_acc, gemm_rows, transpose};
 use super::{Layout, Renderer, COLOR_HIDDEN, FEATURES, GEO, HIDDEN};
-use crate::math::activation::{density_activation, density_activation_grad, relu, sigmoid, sigmoid_grad_from_output};
+use crate::math::activation::{density_activation, density_activation_grad, relu, relu_grad_from_output, sigmoid, sigmoid_grad_from_output};
 use crate::math::sh::SH_COEFFS;
 use crate::math::Real;
 
@@ -33,6 +33,15 @@ fn rows_mut<T, const N: usize>(s: &mut [T]) -> &mut [[T; N]] {
 
 fn row<T: Copy, const N: usize>(s: &[T]) -> [T; N] {
     std::array::from_fn(|i| s[i])
+}
+
+/// `d *= relu'(h)` row by row, with `h` the layer's (post-relu) output.
+fn relu_backward<T: Real, const N: usize>(d: &mut [[T; N]], h: &[[T; N]]) {
+    for (dr, hr) in d.iter_mut().zip(h) {
+        for o in 0..N {
+            dr[o] = dr[o] * relu_grad_from_output(hr[o]);
+        }
+    }
 }
 
 /// Weights unpacked for one step, with the transposes backward needs.
@@ -200,13 +209,7 @@ impl<T: Real> MlpBatch<T> {
         }
         self.dh3.resize(n, [T::zero(); COLOR_HIDDEN]);
         gemm_rows(&self.dz4, &w.w4t, |_| [T::zero(); COLOR_HIDDEN], &mut self.dh3);
-        for (d, h) in self.dh3.iter_mut().zip(&self.h3) {
-            for o in 0..COLOR_HIDDEN {
-                if h[o] <= T::zero() {
-                    d[o] = T::zero();
-                }
-            }
-        }
+        relu_backward(&mut self.dh3, &self.h3);
         if want_w {
             gemm_at_b_acc(&self.g, &self.dh3, rows_mut::<T, COLOR_HIDDEN>(&mut grad[l.w3g.clone()]));
             // per-ray sums of dh3 give the bias and SH-weight gradients
@@ -235,13 +238,7 @@ impl<T: Real> MlpBatch<T> {
         }
         self.dh1.resize(n, [T::zero(); HIDDEN]);
         gemm_rows(&self.dg, &w.w2t, |_| [T::zero(); HIDDEN], &mut self.dh1);
-        for (d, h) in self.dh1.iter_mut().zip(&self.h1) {
-            for o in 0..HIDDEN {
-                if h[o] <= T::zero() {
-                    d[o] = T::zero();
-                }
-            }
-        }
+        relu_backward(&mut self.dh1, &self.h1);
         if want_w {
             gemm_at_b_acc(&self.feat, &self.dh1, rows_mut::<T, HIDDEN>(&mut grad[l.w1.clone()]));
             col_sum_acc(&self.dh1, rows_mut::<T, HIDDEN>(&mut grad[l.b1.clone()]).first_mut().unwrap());

@@ -5,7 +5,7 @@ use super::config::{OptimizerAtStage, TrainConfig};
 use crate::dataset::Dataset;
 use crate::renderer::mlp::Weights;
 use crate::renderer::{MlpBatch, FEATURES};
-use crate::volume::{gather, resample, DenseVolume, Occupancy};
+use crate::volume::{gather_fixed, resample, DenseVolume, Occupancy};
 use glam::Vec3;
 use rand::{Rng, SeedableRng};
 use rayon::prelude::*;
@@ -90,12 +90,12 @@ pub fn refresh_occupancy_strided(occ: &mut Occupancy, volume: &DenseVolume, weig
             .map(|c| OCC_WORK.with_borrow_mut(|m| {
                 let mut rng = rand_pcg::Pcg64::seed_from_u64(seed ^ ((pass as u64) << 40) ^ (c as u64).wrapping_mul(0x9e37_79b9_7f4a_7c15));
                 let (a, b) = (c * chunk, ((c + 1) * chunk).min(cells));
-                m.feat.resize(b - a, [0.0; FEATURES]);
-                for (i, f) in (a..b).zip(m.feat.iter_mut()) {
+                m.feat.clear();
+                m.feat.extend((a..b).map(|i| {
                     let jitter = Vec3::new(rng.random(), rng.random(), rng.random());
                     let g = volume.grid_from_world(occ_ref.cell_point(phase + i * stride, jitter));
-                    gather(&volume.data, volume.res, FEATURES, [g.x, g.y, g.z], f);
-                }
+                    gather_fixed::<f32, FEATURES>(&volume.data, volume.res, [g.x, g.y, g.z])
+                }));
                 m.density_forward(weights);
                 m.sigma.clone()
             }))

@@ -57,13 +57,10 @@ impl Occupancy {
     /// Cell containing a world point, or `None` outside the box.
     #[inline(always)]
     pub fn cell_of(&self, p_in_world: Vec3) -> Option<usize> {
-        let g = (p_in_world - self.scene_box.min) / self.scene_box.size() * self.cells as f32;
-        let c = self.cells as f32;
-        if !(g.x >= 0.0 && g.y >= 0.0 && g.z >= 0.0 && g.x <= c && g.y <= c && g.z <= c) {
+        if !self.scene_box.contains(p_in_world) {
             return None;
         }
-        let m = self.cells - 1;
-        let (x, y, z) = ((g.x as usize).min(m), (g.y as usize).min(m), (g.z as usize).min(m));
+        let [x, y, z] = self.cell_coords(p_in_world, self.cells);
         Some((z * self.cells + y) * self.cells + x)
     }
 
