@@ -3,6 +3,7 @@
 
 mod bench;
 mod eval;
+mod fuzz;
 mod info;
 mod render;
 mod synth;
@@ -33,6 +34,9 @@ pub enum Command {
     Render(render::RenderArgs),
     /// Render a dataset split and report PSNR / SSIM against it.
     Eval(eval::EvalArgs),
+    /// Fuzz the file readers (mutation-based; see src/fuzz).
+    #[command(hide = true)]
+    Fuzz(fuzz::FuzzArgs),
 }
 
 /// Parse the process arguments and run the command.
@@ -46,5 +50,6 @@ pub fn run() -> anyhow::Result<()> {
         Command::Fit(a) => train::run_fit(&a),
         Command::Render(a) => render::run(&a),
         Command::Eval(a) => eval::run(&a),
+        Command::Fuzz(a) => fuzz::run(&a),
     }
 }

@@ -17,6 +17,8 @@ pub enum DatasetError {
     Image { path: String, reason: String },
     #[error("{path}: image has non-finite pixel values (NaN or inf)")]
     NonFinitePixels { path: String },
+    #[error("{path}: a {width}x{height} image has no pixels left after downscaling by {downscale}")]
+    TooSmall { path: String, width: usize, height: usize, downscale: usize },
     #[error("{path}: image is {actual_w}x{actual_h} but the intrinsics say {expected_w}x{expected_h}")]
     SizeMismatch { path: String, actual_w: usize, actual_h: usize, expected_w: usize, expected_h: usize },
     #[error("{path}: split `{split}` has no frames")]

@@ -167,6 +167,9 @@ pub(crate) fn parse_pose(rows: &[Vec<f64>], path: &Path, field: &str) -> Result<
         [rows[0][2] as f32, rows[1][2] as f32, rows[2][2] as f32, rows[3][2] as f32],
         [rows[0][3] as f32, rows[1][3] as f32, rows[2][3] as f32, rows[3][3] as f32],
     ]);
+    if !m.is_finite() {
+        return Err(bad("numbers within the f32 range"));
+    }
     let det = glam::Mat3::from_mat4(m).determinant();
     if !(det.abs() > 1e-6) {
         return Err(bad("an invertible camera-to-world matrix (rotation determinant is 0)"));
@@ -190,6 +193,9 @@ pub(crate) fn load_image(path: &Path, downscale: usize) -> Result<((usize, usize
     };
     if img.pixels.iter().flatten().any(|v| !v.is_finite()) {
         return Err(DatasetError::NonFinitePixels { path: path.display().to_string() });
+    }
+    if img.width == 0 || img.height == 0 || downscale.max(1) > img.width.min(img.height) {
+        return Err(DatasetError::TooSmall { path: path.display().to_string(), width: img.width, height: img.height, downscale });
     }
     Ok(((img.width, img.height), downscale_area(&img, downscale)))
 }

@@ -11,9 +11,16 @@ pub enum ExrError {
     Exr { path: String, err: exr::error::Error },
     #[error("{path}: cannot write: {err}")]
     Write { path: String, err: std::io::Error },
+    #[error("{path}: implausible header ({what}); cnerf reads images up to 16384 x 16384")]
+    TooLarge { path: String, what: String },
+    #[error("{path}: channel {channel} has {got} samples, expected {want} (subsampled channels are not supported)")]
+    Subsampled { path: String, channel: String, got: usize, want: usize },
     #[error("{path}: missing channel {channel} (found: {found})")]
     MissingChannel { path: String, channel: &'static str, found: String },
 }
+
+/// Largest EXR (pixels per layer) cnerf reads: 16k x 16k.
+pub const MAX_EXR_PIXELS: usize = 1 << 28;
 
 /// What an EXR file holds for cnerf: RGBA and, if present, Z.
 #[derive(Clone, Debug, PartialEq)]
@@ -42,6 +49,28 @@ pub fn write_exr(path: &Path, rgba: &RgbaImage, depth: Option<&[f32]>) -> std::r
 /// Read an EXR's first layer: R, G, B (half or float), A (1 if absent), Z if present.
 pub fn read_exr(path: &Path) -> std::result::Result<ExrLayers, ExrError> {
     let p = path.display().to_string();
+    // Headers first: refuse absurd sizes before the decoder allocates for them.
+    let meta = exr::meta::MetaData::read_from_file(path, false).map_err(|e| ExrError::Exr { path: p.clone(), err: e })?;
+    let file_len = std::fs::metadata(path).map(|m| m.len() as usize).unwrap_or(0);
+    for h in &meta.headers {
+        let (w, hgt) = (h.layer_size.0, h.layer_size.1);
+        let bytes = h.total_pixel_bytes();
+        // a tile larger than the image (beyond 64 x 64) only makes the decoder allocate for nothing
+        let tile_ok = match h.blocks {
+            exr::meta::BlockDescription::ScanLines => true,
+            exr::meta::BlockDescription::Tiles(t) => t.tile_size.0.checked_mul(t.tile_size.1).is_some_and(|n| n <= (w * hgt).max(64 * 64)),
+        };
+        let what = if !tile_ok {
+            "tiles larger than the image"
+        } else if w.checked_mul(hgt).is_none_or(|n| n > MAX_EXR_PIXELS) || bytes > MAX_EXR_PIXELS * 64 {
+            "image size"
+        } else if h.chunk_count > file_len {
+            "more chunks than the file has bytes"
+        } else {
+            continue;
+        };
+        return Err(ExrError::TooLarge { path: p.clone(), what: format!("{what}, {w}x{hgt}") });
+    }
     let image = read()
         .no_deep_data()
         .largest_resolution_level()
@@ -59,9 +88,19 @@ pub fn read_exr(path: &Path) -> std::result::Result<ExrLayers, ExrError> {
     let get = |n: &'static str| -> std::result::Result<Vec<f32>, ExrError> {
         find(n).map(values).ok_or(ExrError::MissingChannel { path: p.clone(), channel: n, found: names.join(",") })
     };
-    let (r, g, b) = (get("R")?, get("G")?, get("B")?);
-    let a = find("A").map(values).unwrap_or_else(|| vec![1.0; w * h]);
-    let depth = find("Z").map(values);
+    let full = |name: &str, v: Vec<f32>| -> std::result::Result<Vec<f32>, ExrError> {
+        if v.len() == w * h {
+            Ok(v)
+        } else {
+            Err(ExrError::Subsampled { path: p.clone(), channel: name.to_string(), got: v.len(), want: w * h })
+        }
+    };
+    let (r, g, b) = (full("R", get("R")?)?, full("G", get("G")?)?, full("B", get("B")?)?);
+    let a = match find("A").map(values) {
+        Some(v) => full("A", v)?,
+        None => vec![1.0; w * h],
+    };
+    let depth = find("Z").map(values).map(|v| full("Z", v)).transpose()?;
     let pixels = (0..w * h).map(|i| [r[i], g[i], b[i], a[i]]).collect();
     Ok(ExrLayers { rgba: RgbaImage { width: w, height: h, pixels }, depth })
 }

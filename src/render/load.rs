@@ -40,6 +40,8 @@ pub enum LoadError {
     Nothing,
     #[error("renderer mismatch: volume {volume} was trained for renderer id {volume_renderer_id}, but renderer {renderer} has id {renderer_id}")]
     RendererMismatch { volume: String, volume_renderer_id: String, renderer: String, renderer_id: String },
+    #[error("{path}: volume has {channels} channels per vertex; the renderer reads {}", crate::renderer::FEATURES)]
+    Channels { path: String, channels: usize },
     #[error("loading renderer: {0}")]
     Renderer(VolumeFileError),
     #[error("loading volume: {0}")]
@@ -120,6 +122,9 @@ fn load_checked_renderer(path: &Path) -> Result<Renderer, LoadError> {
 fn load_scene(name: String, path: &Path, dataset: Option<PathBuf>, renderer: &Renderer, renderer_file: &Path, weights: &Weights<f32>) -> Result<LoadedScene, LoadError> {
     existing(path)?;
     let (volume, meta) = load_volume(path).map_err(LoadError::Volume)?;
+    if volume.channels != crate::renderer::FEATURES {
+        return Err(LoadError::Channels { path: path.display().to_string(), channels: volume.channels });
+    }
     if meta.renderer_id != renderer.id {
         return Err(LoadError::RendererMismatch {
             volume: path.display().to_string(),

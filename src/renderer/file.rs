@@ -8,6 +8,7 @@ use std::path::Path;
 pub const RENDERER_FORMAT: &str = "cnerf-renderer-1";
 
 pub fn save_renderer(path: &Path, r: &Renderer<f32>) -> Result<(), TensorFileError> {
+    check_renderer(path, r)?;
     let mut f = TensorFile::default();
     f.metadata.insert("format".into(), RENDERER_FORMAT.into());
     f.metadata.insert("id".into(), r.id.clone());
@@ -34,7 +35,20 @@ pub fn load_renderer(path: &Path) -> Result<Renderer<f32>, TensorFileError> {
         let data = f.take(path, name, &shape)?;
         params[range].copy_from_slice(&data);
     }
-    Ok(Renderer { spec, id, params })
+    let r = Renderer { spec, id, params };
+    check_renderer(path, &r)?;
+    Ok(r)
+}
+
+/// Parameters within `±VALUE_ABS_MAX` (checked before writing and after reading).
+pub fn check_renderer(path: &Path, r: &Renderer<f32>) -> Result<(), TensorFileError> {
+    if let Some((i, x)) = crate::math::first_out_of_range(&r.params) {
+        return Err(TensorFileError::Content {
+            path: path.display().to_string(),
+            what: format!("renderer parameter {i} is {x}, outside the supported range ±{} (a diverged or corrupt renderer)", crate::math::VALUE_ABS_MAX),
+        });
+    }
+    Ok(())
 }
 
 #[cfg(test)]

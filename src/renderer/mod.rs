@@ -14,7 +14,7 @@ pub mod kernels;
 pub mod mlp;
 mod file;
 
-pub use file::{load_renderer, save_renderer};
+pub use file::{check_renderer, load_renderer, save_renderer};
 pub use mlp::{GradMode, MlpBatch};
 
 use crate::math::sh::SH_COEFFS;

@@ -156,6 +156,13 @@ fn validate_object(o: &Object, file: &str, k: usize) -> Result<(), SceneError> {
     if !tex_ok {
         return Err(invalid(file, format!("{who}: texture scale must be > 0")));
     }
+    let colours: Vec<[f32; 3]> = match o.material.albedo {
+        desc::Texture::Solid(r, g, b) => vec![[r, g, b]],
+        desc::Texture::Checker { a, b, .. } | desc::Texture::Stripes { a, b, .. } => vec![a, b],
+    };
+    if !colours.iter().flatten().all(|c| c.is_finite() && *c >= 0.0) {
+        return Err(invalid(file, format!("{who}: albedo colours must be finite and >= 0, got {:?}", o.material.albedo)));
+    }
     if let Some(s) = o.material.specular {
         if !(s.strength >= 0.0 && s.exponent >= 1.0 && s.strength.is_finite() && s.exponent.is_finite()) {
             return Err(invalid(file, format!("{who}: specular needs strength >= 0 and exponent >= 1")));
@@ -179,12 +186,22 @@ fn validate_scene(s: &LoadedScene, file: &str) -> Result<(), SceneError> {
         }
     }
     let l = &s.light;
-    if !Vec3::from(l.to_light).is_finite() || Vec3::from(l.to_light).length() <= 1e-6 {
-        return Err(invalid(file, "light.to_light must be non-zero".into()));
+    if !Vec3::from(l.to_light).is_finite() || !(Vec3::from(l.to_light).length() > 1e-6) {
+        return Err(invalid(file, "light.to_light must be finite and non-zero".into()));
+    }
+    let radiance_ok = l.color.iter().chain(&l.ambient).chain([&l.intensity]).all(|c| c.is_finite() && *c >= 0.0);
+    if !radiance_ok || !(Vec3::from(l.color) * l.intensity).is_finite() {
+        return Err(invalid(file, "light: color, intensity and ambient must be finite and >= 0".into()));
+    }
+    if !(bmin.is_finite() && bmax.is_finite() && (bmax - bmin).is_finite()) {
+        return Err(invalid(file, format!("bounds must be finite, got {bmin}..{bmax}")));
     }
     let r = &s.rig;
-    if !(r.radius > 0.0 && r.camera_angle_x > 0.0 && r.camera_angle_x < std::f32::consts::PI) {
-        return Err(invalid(file, "dataset: radius must be > 0 and 0 < camera_angle_x < pi".into()));
+    if !(r.radius > 0.0 && r.radius.is_finite() && r.camera_angle_x > 0.0 && r.camera_angle_x < std::f32::consts::PI) {
+        return Err(invalid(file, "dataset: radius must be finite and > 0, and 0 < camera_angle_x < pi".into()));
+    }
+    if !Vec3::from(r.target).is_finite() || !(Vec3::from(r.target) + Vec3::splat(r.radius)).is_finite() {
+        return Err(invalid(file, "dataset: target must be finite".into()));
     }
     Ok(())
 }

@@ -36,6 +36,11 @@ impl Split {
     }
 }
 
+/// Largest image side a rig may ask for.
+pub const MAX_SIDE: usize = 16384;
+/// Most views per split.
+pub const MAX_VIEWS: usize = 100_000;
+
 impl RigDesc {
     /// Number of views in `split`.
     pub fn count(&self, split: Split) -> usize {
@@ -49,16 +54,19 @@ impl RigDesc {
     /// `k` with `k^2 = spp`.
     pub fn samples_per_axis(&self) -> Result<u32, SceneError> {
         let k = (self.spp as f64).sqrt().round() as u32;
-        if self.spp == 0 || k * k != self.spp {
-            return Err(SceneError::Rig(format!("spp must be a perfect square (1, 4, 9, ...), got {}", self.spp)));
+        if self.spp == 0 || self.spp > 4096 || (k as u64) * (k as u64) != self.spp as u64 {
+            return Err(SceneError::Rig(format!("spp must be a perfect square (1, 4, 9, ..., 4096), got {}", self.spp)));
         }
         Ok(k)
     }
 
     /// Check sizes and sampling before any work starts.
     pub fn validate(&self) -> Result<(), SceneError> {
-        if self.width == 0 || self.height == 0 {
-            return Err(SceneError::Rig(format!("resolution must be positive, got {}x{}", self.width, self.height)));
+        if self.width == 0 || self.height == 0 || self.width > MAX_SIDE || self.height > MAX_SIDE {
+            return Err(SceneError::Rig(format!("resolution must be 1..={MAX_SIDE} per side, got {}x{}", self.width, self.height)));
+        }
+        if [self.train, self.val, self.test].iter().any(|&n| n > MAX_VIEWS) {
+            return Err(SceneError::Rig(format!("at most {MAX_VIEWS} views per split")));
         }
         if let Placing::Hemisphere { min_elevation_deg, azimuth_deg, .. } = self.placing {
             if !(0.0..90.0).contains(&min_elevation_deg) || !azimuth_deg.0.is_finite() || !azimuth_deg.1.is_finite() || azimuth_deg.0 > azimuth_deg.1 {

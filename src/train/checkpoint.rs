@@ -60,7 +60,11 @@ pub fn load(dir: &Path, scenes: &mut [SceneState]) -> anyhow::Result<(Checkpoint
     let renderer = load_renderer(&dir.join("renderer.safetensors"))?;
     let radam = read_moments(&dir.join("renderer_adam.safetensors"), renderer.params.len())?;
     for s in scenes.iter_mut() {
-        let (v, _) = load_volume(&dir.join(format!("{}.safetensors", s.name)))?;
+        let vp = dir.join(format!("{}.safetensors", s.name));
+        let (v, _) = load_volume(&vp)?;
+        if v.channels != s.volume.channels || v.scene_box != s.volume.scene_box {
+            anyhow::bail!("{}: checkpoint volume has {} channels over {:?}, this run needs {} over {:?}", vp.display(), v.channels, v.scene_box, s.volume.channels, s.volume.scene_box);
+        }
         let n = v.data.len();
         s.adam = read_moments(&dir.join(format!("{}_adam.safetensors", s.name)), n)?;
         s.grad = vec![0.0; n];

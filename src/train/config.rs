@@ -161,6 +161,33 @@ impl TrainConfig {
         if self.rays_per_batch == 0 || self.eval_views == 0 || self.steps_per_round == 0 {
             return Err("rays_per_batch, eval_views and steps_per_round must be at least 1".into());
         }
+        if self.rays_per_batch > 1 << 22 {
+            return Err(format!("rays_per_batch: at most {} (got {})", 1 << 22, self.rays_per_batch));
+        }
+        if !(self.lr_final_factor.is_finite() && self.lr_final_factor >= 0.0) {
+            return Err("lr_final_factor: expected a finite number >= 0".into());
+        }
+        if !(self.init_scale.is_finite() && self.init_scale >= 0.0 && self.init_scale <= crate::math::VALUE_ABS_MAX) {
+            return Err(format!("init_scale: expected a number in [0, {}]", crate::math::VALUE_ABS_MAX));
+        }
+        if self.occupancy_every == 0 || self.occupancy_cells_max == 0 {
+            return Err("occupancy_every and occupancy_cells_max must be at least 1".into());
+        }
+        if !(0.0..=1.0).contains(&self.occupancy_decay) {
+            return Err("occupancy_decay: expected a number in [0, 1]".into());
+        }
+        if !(self.occupancy_alpha > 0.0 && self.occupancy_alpha < 1.0) {
+            return Err("occupancy_alpha: expected a number in (0, 1)".into());
+        }
+        if !(self.eval_every_seconds.is_finite() && self.eval_every_seconds >= 1e-3) {
+            return Err("eval_every_seconds: expected a finite number >= 0.001".into());
+        }
+        if let Some(t) = self.eval_at_seconds.iter().find(|t| !(t.is_finite() && **t >= 0.0)) {
+            return Err(format!("eval_at_seconds: expected finite non-negative seconds, got {t}"));
+        }
+        if !(self.checkpoint_every_seconds.is_finite() && self.checkpoint_every_seconds >= 0.0) {
+            return Err("checkpoint_every_seconds: expected a finite number >= 0 (0: only at the end)".into());
+        }
         Ok(())
     }
 }

@@ -28,6 +28,7 @@ fn parse_vec3(s: &str) -> Option<Vec3> {
 }
 
 pub fn save_volume(path: &Path, v: &DenseVolume, meta: &VolumeMeta) -> Result<(), VolumeFileError> {
+    check_volume(path, v)?;
     let mut f = TensorFile::default();
     f.metadata.insert("format".into(), VOLUME_FORMAT.into());
     f.metadata.insert("resolution".into(), v.res.to_string());
@@ -58,7 +59,23 @@ pub fn load_volume(path: &Path) -> Result<(DenseVolume, VolumeMeta), VolumeFileE
     }
     let renderer_id = f.meta(path, "renderer_id")?.to_string();
     let data = f.take(path, "features", &[res, res, res, channels])?;
-    Ok((DenseVolume { res, channels, scene_box: Aabb::new(lo, hi), data }, VolumeMeta { renderer_id }))
+    let v = DenseVolume { res, channels, scene_box: Aabb::new(lo, hi), data };
+    check_volume(path, &v)?;
+    Ok((v, VolumeMeta { renderer_id }))
+}
+
+/// What every volume file must satisfy (checked before writing and after reading): a box with a
+/// finite positive size, and features within `±VALUE_ABS_MAX` (so rendering cannot overflow).
+pub fn check_volume(path: &Path, v: &DenseVolume) -> Result<(), VolumeFileError> {
+    let content = |what: String| TensorFileError::Content { path: path.display().to_string(), what };
+    let size = v.scene_box.size();
+    if !(v.scene_box.min.is_finite() && v.scene_box.max.is_finite() && size.is_finite() && size.cmpgt(Vec3::ZERO).all()) {
+        return Err(content(format!("scene box {}..{} must be finite with min below max", v.scene_box.min, v.scene_box.max)));
+    }
+    if let Some((i, x)) = crate::math::first_out_of_range(&v.data) {
+        return Err(content(format!("feature {i} is {x}, outside the supported range ±{} (a diverged or corrupt volume)", crate::math::VALUE_ABS_MAX)));
+    }
+    Ok(())
 }
 
 #[cfg(test)]

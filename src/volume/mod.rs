@@ -7,7 +7,7 @@ mod file;
 mod grid;
 mod occupancy;
 
-pub use file::{load_volume, save_volume, VolumeFileError, VolumeMeta};
+pub use file::{check_volume, load_volume, save_volume, VolumeFileError, VolumeMeta};
 pub use grid::{gather, gather_fixed, resample, scatter_add, vertex_index};
 pub use occupancy::{Occupancy, COARSE as OCCUPANCY_COARSE};
 
