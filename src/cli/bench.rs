@@ -22,9 +22,28 @@ pub struct BenchArgs {
     /// Frames to time for rendering (200x200 test views).
     #[arg(long, default_value_t = 5)]
     pub frames: usize,
+    /// Instead: rendered colour error against the exact volume-rendering integral as the step
+    /// shrinks (steps per ray -> error, ms), on an analytic scene.
+    #[arg(long)]
+    pub convergence: bool,
+}
+
+/// `--convergence`: the table of `render::analytic::convergence`.
+fn convergence_table() -> anyhow::Result<()> {
+    let rays = 256;
+    println!("rendering error against the exact integral ({rays} oblique rays through a 33^3 analytic volume, one thread)");
+    println!("{:>14} {:>16} {:>15} {:>12}", "steps per ray", "mean |error|", "max |error|", "ms");
+    let steps = [1usize, 2, 4, 8, 16, 32, 64, 128, 256, 512, 1024, 4096, 16384];
+    for r in crate::render::analytic::convergence(&steps, rays) {
+        println!("{:>14} {:>16.3e} {:>15.3e} {:>12.3}", r.steps_per_ray, r.mean_abs_error, r.max_abs_error, r.ms);
+    }
+    Ok(())
 }
 
 pub fn run(a: &BenchArgs) -> anyhow::Result<()> {
+    if a.convergence {
+        return convergence_table();
+    }
     println!("threads: {}", rayon::current_num_threads());
     println!("speed probe (start): {:.1} GFLOP/s single thread", speed_probe());
     let peak = fma_peak();

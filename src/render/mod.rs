@@ -1,6 +1,7 @@
 //! Rendering: marching ([`march`]), compositing ([`composite`]), the shared per-chunk pipeline
 //! ([`pipeline`]) and whole images ([`image`]).
 
+pub mod analytic;
 pub mod camera_path;
 pub mod composite;
 pub mod image;
