@@ -145,7 +145,11 @@ impl Lens {
         if !(cx.is_finite() && cy.is_finite()) {
             return Err(bad("cx", "finite principal point"));
         }
-        Ok(Intrinsics { width: w, height: h, fx: fx as f32, fy: fy as f32, cx: cx as f32, cy: cy as f32 })
+        let k = Intrinsics { width: w, height: h, fx: fx as f32, fy: fy as f32, cx: cx as f32, cy: cy as f32 };
+        if ![k.fx, k.fy, k.cx, k.cy].iter().all(|v| v.is_finite()) {
+            return Err(bad("fl_x", "focal length and principal point within the f32 range"));
+        }
+        Ok(k)
     }
 }
 

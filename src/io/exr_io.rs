@@ -11,6 +11,8 @@ pub enum ExrError {
     Exr { path: String, err: exr::error::Error },
     #[error("{path}: cannot write: {err}")]
     Write { path: String, err: std::io::Error },
+    #[error("{path}: the EXR decoder failed on malformed data")]
+    Decoder { path: String },
     #[error("{path}: implausible header ({what}); cnerf reads images up to 16384 x 16384")]
     TooLarge { path: String, what: String },
     #[error("{path}: channel {channel} has {got} samples, expected {want} (subsampled channels are not supported)")]
@@ -47,7 +49,12 @@ pub fn write_exr(path: &Path, rgba: &RgbaImage, depth: Option<&[f32]>) -> std::r
 }
 
 /// Read an EXR's first layer: R, G, B (half or float), A (1 if absent), Z if present.
+/// The decoder is third-party code: a panic inside it on malformed data becomes an error here.
 pub fn read_exr(path: &Path) -> std::result::Result<ExrLayers, ExrError> {
+    std::panic::catch_unwind(|| read_exr_unguarded(path)).unwrap_or_else(|_| Err(ExrError::Decoder { path: path.display().to_string() }))
+}
+
+fn read_exr_unguarded(path: &Path) -> std::result::Result<ExrLayers, ExrError> {
     let p = path.display().to_string();
     // Headers first: refuse absurd sizes before the decoder allocates for them.
     let meta = exr::meta::MetaData::read_from_file(path, false).map_err(|e| ExrError::Exr { path: p.clone(), err: e })?;
@@ -58,7 +65,7 @@ pub fn read_exr(path: &Path) -> std::result::Result<ExrLayers, ExrError> {
         // a tile larger than the image (beyond 64 x 64) only makes the decoder allocate for nothing
         let tile_ok = match h.blocks {
             exr::meta::BlockDescription::ScanLines => true,
-            exr::meta::BlockDescription::Tiles(t) => t.tile_size.0.checked_mul(t.tile_size.1).is_some_and(|n| n <= (w * hgt).max(64 * 64)),
+            exr::meta::BlockDescription::Tiles(t) => t.tile_size.0 >= 1 && t.tile_size.1 >= 1 && t.tile_size.0.checked_mul(t.tile_size.1).is_some_and(|n| n <= (w * hgt).max(64 * 64)),
         };
         let what = if !tile_ok {
             "tiles larger than the image"

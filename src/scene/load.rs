@@ -6,6 +6,9 @@ use super::SceneError;
 use glam::{Mat3, Vec3};
 use std::path::{Path, PathBuf};
 
+/// Largest camera radius / target coordinate a rig may use (cameras stay well inside f32 range).
+pub const MAX_COORD: f32 = 1e6;
+
 /// Composites may include composites, at most this deep (guards against include cycles).
 pub const MAX_COMPOSITE_DEPTH: usize = 8;
 
@@ -197,11 +200,11 @@ fn validate_scene(s: &LoadedScene, file: &str) -> Result<(), SceneError> {
         return Err(invalid(file, format!("bounds must be finite, got {bmin}..{bmax}")));
     }
     let r = &s.rig;
-    if !(r.radius > 0.0 && r.radius.is_finite() && r.camera_angle_x > 0.0 && r.camera_angle_x < std::f32::consts::PI) {
-        return Err(invalid(file, "dataset: radius must be finite and > 0, and 0 < camera_angle_x < pi".into()));
+    if !(r.radius > 0.0 && r.radius <= MAX_COORD && r.camera_angle_x > 0.0 && r.camera_angle_x < std::f32::consts::PI) {
+        return Err(invalid(file, format!("dataset: radius must be in (0, {MAX_COORD:e}], and 0 < camera_angle_x < pi")));
     }
-    if !Vec3::from(r.target).is_finite() || !(Vec3::from(r.target) + Vec3::splat(r.radius)).is_finite() {
-        return Err(invalid(file, "dataset: target must be finite".into()));
+    if !r.target.iter().all(|c| c.abs() <= MAX_COORD) {
+        return Err(invalid(file, format!("dataset: target coordinates must be within ±{MAX_COORD:e}")));
     }
     Ok(())
 }
