@@ -1,5 +1,12 @@
-//! Checkpoints: everything needed to resume a run, in `OUT/checkpoint/`, each file written
-//! atomically; `state.json` is written last, so a checkpoint is complete when it names its step.
+//! Checkpoints: everything needed to resume a run, in `OUT/checkpoint/`.
+//!
+//! Crash safety: each checkpoint is written completely into its own directory
+//! `OUT/checkpoint/step-<N>/` (every file atomically: temporary file, fsync, rename, fsync of the
+//! directory), and only then does `OUT/checkpoint/state.json` — itself replaced atomically — name
+//! it. A kill at any moment leaves `state.json` pointing at a complete checkpoint (the new one or the
+//! previous one); older step directories are removed only after the pointer moved on.
+//! (Checkpoints written before this layout keep their files directly in `checkpoint/`; `load` still
+//! reads them.)
 
 use super::adam::AdamState;
 use super::scene::SceneState;
@@ -20,6 +27,10 @@ pub struct CheckpointState {
     pub stage_start_seconds: f64,
     pub renderer_adam_step: u64,
     pub scenes: Vec<String>,
+    /// The step directory (inside `checkpoint/`) holding this checkpoint's files; `None`: the
+    /// files sit beside `state.json` (the older layout).
+    #[serde(default)]
+    pub dir: Option<String>,
 }
 
 fn moments_file(a: &AdamState) -> TensorFile {
@@ -38,13 +49,40 @@ fn read_moments(path: &Path, n: usize) -> anyhow::Result<AdamState> {
 
 pub fn save(dir: &Path, state: &CheckpointState, renderer: &Renderer, renderer_adam: &AdamState, scenes: &[SceneState]) -> anyhow::Result<()> {
     std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
-    save_renderer(&dir.join("renderer.safetensors"), renderer)?;
-    write_tensors(&dir.join("renderer_adam.safetensors"), &moments_file(renderer_adam))?;
-    for s in scenes {
-        save_volume(&dir.join(format!("{}.safetensors", s.name)), &s.volume, &VolumeMeta { renderer_id: renderer.id.clone() })?;
-        write_tensors(&dir.join(format!("{}_adam.safetensors", s.name)), &moments_file(&s.adam))?;
+    // a fresh name every time (the same step may be saved twice), never the one state.json names
+    let stamp = std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map(|d| d.as_nanos()).unwrap_or(0);
+    let name = format!("step-{:010}-{:x}", state.step, stamp ^ ((std::process::id() as u128) << 64));
+    let sub = dir.join(&name);
+    std::fs::create_dir_all(&sub).with_context(|| format!("creating {}", sub.display()))?;
+    crate::io::atomic::sync_dir(dir);
+    let written = (|| -> anyhow::Result<()> {
+        save_renderer(&sub.join("renderer.safetensors"), renderer)?;
+        write_tensors(&sub.join("renderer_adam.safetensors"), &moments_file(renderer_adam))?;
+        for s in scenes {
+            save_volume(&sub.join(format!("{}.safetensors", s.name)), &s.volume, &VolumeMeta { renderer_id: renderer.id.clone() })?;
+            write_tensors(&sub.join(format!("{}_adam.safetensors", s.name)), &moments_file(&s.adam))?;
+        }
+        let state = CheckpointState { dir: Some(name.clone()), ..state.clone() };
+        crate::io::atomic_write(&dir.join("state.json"), serde_json::to_string_pretty(&state)?.as_bytes()).with_context(|| format!("writing {}", dir.join("state.json").display()))?;
+        Ok(())
+    })();
+    if let Err(e) = written {
+        // the previous checkpoint is still the one state.json names; drop the partial one
+        let _ = std::fs::remove_dir_all(&sub);
+        return Err(e.context(format!("writing checkpoint {} (the previous checkpoint is kept)", sub.display())));
     }
-    crate::io::atomic_write(&dir.join("state.json"), serde_json::to_string_pretty(state)?.as_bytes())?;
+    // the pointer moved: older step directories and files of the older flat layout can go
+    if let Ok(rd) = std::fs::read_dir(dir) {
+        for e in rd.flatten() {
+            let n = e.file_name().to_string_lossy().into_owned();
+            let p = e.path();
+            if n.starts_with("step-") && n != name && p.is_dir() {
+                let _ = std::fs::remove_dir_all(&p);
+            } else if n.ends_with(".safetensors") && p.is_file() {
+                let _ = std::fs::remove_file(&p);
+            }
+        }
+    }
     Ok(())
 }
 
@@ -57,16 +95,21 @@ pub fn load(dir: &Path, scenes: &mut [SceneState]) -> anyhow::Result<(Checkpoint
     if state.scenes != names {
         anyhow::bail!("{}: checkpoint is for scenes {:?}, this run has {:?}", sp.display(), state.scenes, names);
     }
-    let renderer = load_renderer(&dir.join("renderer.safetensors"))?;
-    let radam = read_moments(&dir.join("renderer_adam.safetensors"), renderer.params.len())?;
+    let files = match &state.dir {
+        Some(d) if !d.is_empty() && !d.contains(['/', '\\']) && d != ".." => dir.join(d),
+        Some(d) => anyhow::bail!("{}: `dir` must name a directory inside the checkpoint, got {d:?}", sp.display()),
+        None => dir.to_path_buf(),
+    };
+    let renderer = load_renderer(&files.join("renderer.safetensors"))?;
+    let radam = read_moments(&files.join("renderer_adam.safetensors"), renderer.params.len())?;
     for s in scenes.iter_mut() {
-        let vp = dir.join(format!("{}.safetensors", s.name));
+        let vp = files.join(format!("{}.safetensors", s.name));
         let (v, _) = load_volume(&vp)?;
         if v.channels != s.volume.channels || v.scene_box != s.volume.scene_box {
             anyhow::bail!("{}: checkpoint volume has {} channels over {:?}, this run needs {} over {:?}", vp.display(), v.channels, v.scene_box, s.volume.channels, s.volume.scene_box);
         }
         let n = v.data.len();
-        s.adam = read_moments(&dir.join(format!("{}_adam.safetensors", s.name)), n)?;
+        s.adam = read_moments(&files.join(format!("{}_adam.safetensors", s.name)), n)?;
         s.grad = vec![0.0; n];
         s.touched = vec![false; v.vertex_count()];
         s.volume = v;

@@ -63,6 +63,8 @@ pub struct StepStats {
     pub live_samples: usize,
     /// Samples marched (density evaluated), including those past termination.
     pub marched_samples: usize,
+    /// A volume value updated by this step is non-finite or beyond `math::VALUE_ABS_MAX`.
+    pub volume_out_of_range: bool,
 }
 
 /// Loss of one ray and its gradient w.r.t. the linear prediction.
@@ -196,6 +198,8 @@ pub fn train_step(
     let mut row_bufs: Vec<Vec<u32>> = works.iter_mut().take(parts).map(|w| std::mem::take(&mut w.rows)).collect();
     let works_ref = &*works;
     let tv = cfg.tv_weight;
+    let out_of_range = std::sync::atomic::AtomicBool::new(false);
+    let out_of_range = &out_of_range;
     slices.into_par_iter().zip(row_bufs.par_iter_mut()).for_each(|((z0, z1, grad, data, m, v, touched), rows)| {
         rows.clear();
         let part = bounds.iter().position(|&b| b == z0).expect("slab bound");
@@ -245,6 +249,10 @@ pub fn train_step(
         for &r in rows.iter() {
             touched[r as usize] = false;
         }
+        // divergence guard: the values just updated must stay finite and in range
+        if rows.iter().any(|&r| crate::math::first_out_of_range(&data[r as usize * FEATURES..(r as usize + 1) * FEATURES]).is_some()) {
+            out_of_range.store(true, std::sync::atomic::Ordering::Relaxed);
+        }
     });
     for (w, r) in works.iter_mut().zip(row_bufs) {
         w.rows = r;
@@ -258,7 +266,7 @@ pub fn train_step(
             }
         }
     }
-    let mut s = StepStats { rays: total_rays, ..Default::default() };
+    let mut s = StepStats { rays: total_rays, volume_out_of_range: out_of_range.load(std::sync::atomic::Ordering::Relaxed), ..Default::default() };
     for w in works.iter() {
         s.loss += w.loss;
         s.mse += w.mse;

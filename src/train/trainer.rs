@@ -135,7 +135,7 @@ pub fn train(job: TrainJob) -> anyhow::Result<TrainSummary> {
     std::fs::create_dir_all(&job.out).with_context(|| format!("creating {}", job.out.display()))?;
     let ck_dir = job.out.join("checkpoint");
     let mut renderer_adam = AdamState::new(renderer.params.len());
-    let mut st = CheckpointState { step: 0, seconds: 0.0, stage: 0, stage_start_step: 0, stage_start_seconds: 0.0, renderer_adam_step: 0, scenes: scenes.iter().map(|s| s.name.clone()).collect() };
+    let mut st = CheckpointState { step: 0, seconds: 0.0, stage: 0, stage_start_step: 0, stage_start_seconds: 0.0, renderer_adam_step: 0, scenes: scenes.iter().map(|s| s.name.clone()).collect(), dir: None };
     if job.resume {
         let (s, r, a) = checkpoint::load(&ck_dir, &mut scenes).with_context(|| format!("resuming from {}", ck_dir.display()))?;
         if frozen && r.id != renderer.id {
@@ -154,6 +154,12 @@ pub fn train(job: TrainJob) -> anyhow::Result<TrainSummary> {
     let mut rgrad = vec![0.0f32; renderer.params.len()];
     let mut weights = Weights::new(&renderer);
     let mut log = RunLog::default();
+    if job.resume {
+        // continue the curve: the rows logged up to the checkpoint
+        if let Some(rows) = RunLog::read_csv(&job.out.join("log.csv")) {
+            log.rows = rows.into_iter().filter(|r| r.step <= st.step).collect();
+        }
+    }
     let mut rng = rand_pcg::Pcg64::seed_from_u64(cfg.seed ^ 0xc0ffee ^ st.step);
     let mut eval_marks: Vec<f64> = cfg.eval_at_seconds.clone();
     eval_marks.retain(|&t| t > st.seconds);
@@ -198,7 +204,7 @@ pub fn train(job: TrainJob) -> anyhow::Result<TrainSummary> {
                 }
             }
             // keep the log on disk as it grows, so an interrupted run keeps its curve
-            log.write_csv(&job.out.join("log.csv"))?;
+            log.write_csv(&job.out.join("log.csv")).with_context(|| format!("writing {}", job.out.join("log.csv").display()))?;
             loss_acc = 0.0;
             loss_n = 0;
             while next_eval <= secs {
@@ -210,6 +216,7 @@ pub fn train(job: TrainJob) -> anyhow::Result<TrainSummary> {
             log.eval_seconds += dt;
         }
         if (cfg.checkpoint_every_seconds > 0.0 && secs >= next_ck) || budget_done {
+            check_state(step, &renderer, &renderer_adam, &scenes, &ck_dir)?;
             let t0 = Instant::now();
             st.step = step;
             st.seconds = secs;
@@ -259,10 +266,28 @@ pub fn train(job: TrainJob) -> anyhow::Result<TrainSummary> {
         let decay = cfg.lr_final_factor.powf(progress(job.budget, step, secs).clamp(0.0, 1.0) as f32);
         let stats = train_step(s, &weights, cfg, cfg.lr_volume * decay, rng.random(), &mut works, &mut rgrad, frozen);
         if !stats.loss.is_finite() {
-            bail!("training diverged at step {step}: loss is {} (lower the learning rates)", stats.loss);
+            bail!("training diverged at step {step}: loss is {} (lower the learning rates); {}", stats.loss, kept(&ck_dir));
+        }
+        if stats.volume_out_of_range {
+            bail!(
+                "training diverged at step {step}: volume `{}` has values beyond the supported ±{} (lower lr_volume); {}",
+                s.name,
+                crate::math::VALUE_ABS_MAX,
+                kept(&ck_dir)
+            );
         }
         if !frozen {
+            if let Some((i, g)) = rgrad.iter().enumerate().find(|(_, g)| !g.is_finite()) {
+                bail!("training diverged at step {step}: renderer gradient {i} is {g} (lower the learning rates); {}", kept(&ck_dir));
+            }
             renderer_adam.update_dense(&hp, cfg.lr_renderer * decay, &mut renderer.params, &rgrad);
+            if let Some((i, x)) = crate::math::first_out_of_range(&renderer.params) {
+                bail!(
+                    "training diverged at step {step}: renderer parameter {i} is {x}, beyond the supported ±{} (lower lr_renderer); {}",
+                    crate::math::VALUE_ABS_MAX,
+                    kept(&ck_dir)
+                );
+            }
             weights = Weights::new(&renderer);
         }
         step += 1;
@@ -285,6 +310,7 @@ pub fn train(job: TrainJob) -> anyhow::Result<TrainSummary> {
         }
     }
     bar.finish_and_clear();
+    check_state(step, &renderer, &renderer_adam, &scenes, &ck_dir)?;
     // outputs
     let renderer_file = job.out.join("renderer.safetensors");
     if !frozen {
@@ -305,7 +331,7 @@ pub fn train(job: TrainJob) -> anyhow::Result<TrainSummary> {
             occupied_fraction: s.occupancy.fraction(),
         });
     }
-    log.write_csv(&job.out.join("log.csv"))?;
+    log.write_csv(&job.out.join("log.csv")).with_context(|| format!("writing {}", job.out.join("log.csv").display()))?;
     let title = format!("{} — test PSNR vs training time", scenes.iter().map(|s| s.name.as_str()).collect::<Vec<_>>().join(", "));
     plot_psnr_vs_time(&job.out.join("psnr_vs_time.png"), &log.rows, &title)?;
     let train_seconds = secs - clock_base;
@@ -329,6 +355,35 @@ pub fn train(job: TrainJob) -> anyhow::Result<TrainSummary> {
     };
     crate::io::atomic_write(&job.out.join("summary.json"), serde_json::to_string_pretty(&summary)?.as_bytes())?;
     Ok(summary)
+}
+
+/// What the user keeps when a run stops early.
+fn kept(ck_dir: &Path) -> String {
+    if ck_dir.join("state.json").is_file() {
+        format!("nothing was written for this step; the last checkpoint in {} is intact (resume with --resume)", ck_dir.display())
+    } else {
+        "nothing was written".to_string()
+    }
+}
+
+/// The guard before anything is written: every volume value and renderer parameter finite and
+/// within `±VALUE_ABS_MAX`, optimiser moments finite. A diverged run stops here with a message
+/// instead of writing (or failing halfway through writing) a checkpoint.
+fn check_state(step: u64, renderer: &Renderer, renderer_adam: &AdamState, scenes: &[SceneState], ck_dir: &Path) -> anyhow::Result<()> {
+    let lim = crate::math::VALUE_ABS_MAX;
+    if let Some((i, x)) = crate::math::first_out_of_range(&renderer.params) {
+        bail!("training diverged by step {step}: renderer parameter {i} is {x}, beyond ±{lim} (lower lr_renderer); {}", kept(ck_dir));
+    }
+    for s in scenes {
+        if let Some((i, x)) = crate::math::first_out_of_range(&s.volume.data) {
+            bail!("training diverged by step {step}: volume `{}` value {i} is {x}, beyond ±{lim} (lower lr_volume); {}", s.name, kept(ck_dir));
+        }
+    }
+    let finite = |a: &AdamState| a.m.iter().chain(&a.v).all(|v| v.is_finite());
+    if !finite(renderer_adam) || !scenes.iter().all(|s| finite(&s.adam)) {
+        bail!("training diverged by step {step}: optimiser moments overflowed (lower the learning rates); {}", kept(ck_dir));
+    }
+    Ok(())
 }
 
 /// Scene names from dataset paths (directory names, made unique).
