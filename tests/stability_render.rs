@@ -324,3 +324,96 @@ fn colour_converges_as_the_step_shrinks() {
     assert!(rows[3].mean_abs_error < rows[1].mean_abs_error / 50.0, "{rows:?}");
     assert!(rows[3].mean_abs_error < 1e-5 && rows[3].max_abs_error < 3e-5, "{rows:?}");
 }
+
+/// The range guarantee behind `math::VALUE_ABS_MAX`: renderer parameters and features anywhere in
+/// ±1e4 (random signs, and all at the bound) give finite outputs and gradients through the whole
+/// MLP, compositing and backward.
+#[test]
+fn worst_case_magnitudes_stay_finite() {
+    use cnerf::math::VALUE_ABS_MAX as M;
+    use cnerf::renderer::{Renderer, RendererSpec, FEATURES};
+    use cnerf::volume::DenseVolume;
+    use rand::{Rng, SeedableRng};
+    let mut rng = rand_pcg::Pcg64::seed_from_u64(11);
+    let b = unit_box();
+    for trial in 0..6 {
+        let mut r: Renderer<f32> = Renderer::init(RendererSpec { view_dependent: trial % 2 == 0 }, trial);
+        for p in &mut r.params {
+            *p = if trial < 2 { M } else if trial < 4 { -M } else if rng.random() { M } else { -M };
+        }
+        let mut v = DenseVolume::random(5, FEATURES, b, M, trial);
+        if trial < 2 {
+            v.data.iter_mut().for_each(|x| *x = M);
+        }
+        let w = Weights::new(&r);
+        let occ = Occupancy::full(4, b);
+        let m = Marcher::new(b, 5, 0.5, &occ, 4096);
+        let mut work = ChunkWork::<f32>::default();
+        work.clear();
+        for i in 0..32 {
+            let a = i as f32 * 0.7;
+            let o = Vec3::new(3.0 * a.cos(), 3.0 * a.sin(), (i as f32 * 0.37).sin());
+            work.push_ray(Ray { origin: o, dir: (Vec3::new(0.1, -0.2, 0.05) - o).normalize(), z_per_t: 1.0 }, 0.5, [1.0; 3]);
+        }
+        work.forward(&w, &v.data, 5, &m);
+        assert!(work.outputs.iter().all(|o| o.rgb.iter().all(|c| c.is_finite()) && o.opacity.is_finite() && o.depth.is_finite()), "trial {trial}");
+        let mut grad = vec![0.0f32; r.params.len()];
+        work.backward(&w, &vec![[1.0, -1.0, 1.0]; 32], &mut grad, GradMode::Overwrite);
+        assert!(work.mlp.dfeat.iter().flatten().all(|g| g.is_finite()), "trial {trial}: feature gradient");
+        assert!(grad.iter().all(|g| g.is_finite()), "trial {trial}: renderer gradient");
+    }
+}
+
+/// Gradients are right, not only finite, in the awkward geometries: f64 pipeline against central
+/// differences for a far camera, a ray starting inside, and a ray along a face.
+#[test]
+fn gradients_match_finite_differences_in_awkward_geometry() {
+    use cnerf::volume::scatter_add;
+    let b = unit_box();
+    let dens: Vec<f32> = (0..RES).map(|z| 1.5 - 0.4 * z as f32).collect();
+    let col: Vec<[f32; 3]> = (0..RES).map(|z| [0.3 * z as f32 - 1.0, 0.5, -0.2 * z as f32]).collect();
+    let vol32 = layered_volume(RES, b, &dens, &col);
+    let vol: Vec<f64> = vol32.data.iter().map(|&x| x as f64).collect();
+    let r = passthrough_renderer::<f64>();
+    let w = Weights::new(&r);
+    let occ = Occupancy::full(4, b);
+    let mut m = Marcher::new(b, RES, 0.5, &occ, 10_000);
+    m.dt = 0.05;
+    let rays = [down(0.13, -0.21, 1e5), down(0.0, 0.1, 0.3), down(1.0, 0.4, 3.0), Ray { origin: Vec3::new(-0.2, 0.3, 0.1), dir: Vec3::new(0.3, -0.2, 1.0).normalize(), z_per_t: 1.0 }];
+    let u = [0.7, -0.4, 0.9];
+    let loss = |vol: &[f64]| -> f64 {
+        let mut wk = ChunkWork::<f64>::default();
+        wk.clear();
+        for ray in &rays {
+            wk.push_ray(*ray, 0.5, [0.2, 0.4, 0.6]);
+        }
+        wk.forward(&w, vol, RES, &m);
+        wk.outputs.iter().map(|o| (0..3).map(|k| u[k] * o.rgb[k]).sum::<f64>()).sum()
+    };
+    let mut wk = ChunkWork::<f64>::default();
+    wk.clear();
+    for ray in &rays {
+        wk.push_ray(*ray, 0.5, [0.2, 0.4, 0.6]);
+    }
+    wk.forward(&w, &vol, RES, &m);
+    let mut grad = vec![0.0; r.params.len()];
+    wk.backward(&w, &vec![u; rays.len()], &mut grad, GradMode::Skip);
+    let mut gvol = vec![0.0; vol.len()];
+    for (p, d) in wk.points.iter().zip(&wk.mlp.dfeat) {
+        scatter_add(&mut gvol, RES, cnerf::renderer::FEATURES, [p.p_grid[0] as f64, p.p_grid[1] as f64, p.p_grid[2] as f64], d);
+    }
+    let mut checked = 0;
+    for idx in (0..vol.len()).step_by(7) {
+        if idx % cnerf::renderer::FEATURES >= 4 {
+            continue;
+        }
+        let h = 1e-6;
+        let (mut vp, mut vm) = (vol.clone(), vol.clone());
+        vp[idx] += h;
+        vm[idx] -= h;
+        let fd = (loss(&vp) - loss(&vm)) / (2.0 * h);
+        assert!((fd - gvol[idx]).abs() <= 1e-6 * (1.0 + fd.abs()), "vol[{idx}]: fd {fd} vs {}", gvol[idx]);
+        checked += (fd.abs() > 1e-9) as usize;
+    }
+    assert!(checked > 20, "only {checked} entries influence the loss");
+}
