@@ -145,7 +145,7 @@ pub(crate) fn scene_info_box(dir: &Path) -> Result<Option<Aabb>, DatasetError> {
     let Some(a) = v.get("aabb") else { return Ok(None) };
     let parsed: Result<[[f32; 3]; 2], _> = serde_json::from_value(a.clone());
     match parsed {
-        Ok([lo, hi]) if lo.iter().zip(&hi).all(|(l, h)| l.is_finite() && h.is_finite() && l < h) => {
+        Ok([lo, hi]) if lo.iter().zip(&hi).all(|(l, h)| l.is_finite() && h.is_finite() && l < h && (h - l).is_finite()) => {
             Ok(Some(Aabb::new(Vec3::from(lo), Vec3::from(hi))))
         }
         _ => Err(DatasetError::Field { path: p.display().to_string(), field: "aabb".into(), expected: "[[min x,y,z],[max x,y,z]] with min < max".into() }),

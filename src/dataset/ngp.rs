@@ -146,8 +146,8 @@ impl Lens {
             return Err(bad("cx", "finite principal point"));
         }
         let k = Intrinsics { width: w, height: h, fx: fx as f32, fy: fy as f32, cx: cx as f32, cy: cy as f32 };
-        if ![k.fx, k.fy, k.cx, k.cy].iter().all(|v| v.is_finite()) {
-            return Err(bad("fl_x", "focal length and principal point within the f32 range"));
+        if !([k.fx, k.fy, k.cx, k.cy].iter().all(|v| v.is_finite()) && k.fx >= 1e-3 && k.fy >= 1e-3) {
+            return Err(bad("fl_x", "focal lengths of at least 0.001 pixel and a principal point within the f32 range"));
         }
         Ok(k)
     }
@@ -162,15 +162,16 @@ pub fn load(path: &Path, dir: &Path, opts: &LoadOptions) -> Result<Dataset, Data
     }
     let scene_box = match (tf.aabb, scene_info_box(dir)?) {
         (Some([lo, hi]), _) => {
-            if !(0..3).all(|a| lo[a].is_finite() && hi[a].is_finite() && lo[a] < hi[a]) {
-                return Err(DatasetError::Field { path: path.display().to_string(), field: "aabb".into(), expected: "[[min],[max]] with min < max".into() });
+            let b = Aabb::new(Vec3::new(lo[0] as f32, lo[1] as f32, lo[2] as f32), Vec3::new(hi[0] as f32, hi[1] as f32, hi[2] as f32));
+            if !(b.min.is_finite() && b.max.is_finite() && b.size().is_finite() && b.min.cmplt(b.max).all()) {
+                return Err(DatasetError::Field { path: path.display().to_string(), field: "aabb".into(), expected: "[[min],[max]] with min < max, within the f32 range".into() });
             }
-            Aabb::new(Vec3::new(lo[0] as f32, lo[1] as f32, lo[2] as f32), Vec3::new(hi[0] as f32, hi[1] as f32, hi[2] as f32))
+            b
         }
         (None, Some(b)) => b,
         (None, None) => {
             let s = tf.aabb_scale.unwrap_or(1.0);
-            if !(s.is_finite() && s > 0.0) {
+            if !(s.is_finite() && s > 0.0 && (s as f32).is_finite() && s as f32 > 0.0 && (2.0 * s as f32).is_finite()) {
                 return Err(DatasetError::Field { path: path.display().to_string(), field: "aabb_scale".into(), expected: "a positive number".into() });
             }
             Aabb::cube(s as f32)

@@ -70,8 +70,10 @@ pub fn load(dir: &Path, opts: &LoadOptions) -> Result<Dataset, DatasetError> {
 fn load_split(path: &Path, dir: &Path, opts: &LoadOptions) -> Result<Vec<Frame>, DatasetError> {
     let text = std::fs::read_to_string(path).map_err(|e| DatasetError::Io { path: path.display().to_string(), err: e })?;
     let tf: TransformsFile = serde_json::from_str(&text).map_err(|e| DatasetError::Json { path: path.display().to_string(), err: e })?;
-    if !(tf.camera_angle_x.is_finite() && tf.camera_angle_x > 0.0 && tf.camera_angle_x < std::f64::consts::PI) {
-        return Err(DatasetError::Field { path: path.display().to_string(), field: "camera_angle_x".into(), expected: "an angle in (0, pi) radians".into() });
+    // (checked in f32, as used: a tiny angle would round to 0 and give an infinite focal length)
+    let a32 = tf.camera_angle_x as f32;
+    if !(a32.is_finite() && a32 >= 1e-6 && a32 < std::f32::consts::PI) {
+        return Err(DatasetError::Field { path: path.display().to_string(), field: "camera_angle_x".into(), expected: "an angle in [1e-6, pi) radians".into() });
     }
     let poses = parse_poses(tf.frames.iter().map(|f| &f.transform_matrix), path)?;
     tf.frames
