@@ -31,7 +31,7 @@ pub struct BenchArgs {
 /// `--convergence`: the table of `render::analytic::convergence`.
 fn convergence_table() -> anyhow::Result<()> {
     let rays = 256;
-    println!("rendering error against the exact integral ({rays} oblique rays through a 33^3 analytic volume, one thread)");
+    println!("rendering error against the exact integral ({rays} oblique rays through a 33^3 analytic volume, one thread, best of 3)");
     println!("{:>14} {:>16} {:>15} {:>12}", "steps per ray", "mean |error|", "max |error|", "ms");
     let steps = [1usize, 2, 4, 8, 16, 32, 64, 128, 256, 512, 1024, 4096, 16384];
     for r in crate::render::analytic::convergence(&steps, rays) {

@@ -153,7 +153,7 @@ pub struct ConvergenceRow {
     /// Mean absolute colour error against the exact integral (over rays and channels).
     pub mean_abs_error: f64,
     pub max_abs_error: f64,
-    /// Milliseconds to render all rays (forward only, one thread).
+    /// Milliseconds to render all rays (forward only, one thread, best of 3).
     pub ms: f64,
     pub rays: usize,
 }
@@ -202,13 +202,17 @@ pub fn convergence(steps: &[usize], rays: usize) -> Vec<ConvergenceRow> {
         let mut m = Marcher::new(b, res, 0.5, &occ, n.saturating_mul(2).max(16));
         m.dt = 2.0 / n as f32;
         let mut work = ChunkWork::<f32>::default();
-        let t = Instant::now();
-        work.clear();
-        for ray in &bundle {
-            work.push_ray(*ray, 0.5, [1.0; 3]);
+        // best of 3 (the machine may be shared)
+        let mut ms = f64::INFINITY;
+        for _ in 0..3 {
+            let t = Instant::now();
+            work.clear();
+            for ray in &bundle {
+                work.push_ray(*ray, 0.5, [1.0; 3]);
+            }
+            work.forward(&w, &vol.data, res, &m);
+            ms = ms.min(t.elapsed().as_secs_f64() * 1e3);
         }
-        work.forward(&w, &vol.data, res, &m);
-        let ms = t.elapsed().as_secs_f64() * 1e3;
         let mut sum = 0.0;
         let mut max = 0.0f64;
         for (o, e) in work.outputs.iter().zip(&exact) {
