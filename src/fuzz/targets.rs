@@ -27,6 +27,8 @@ pub const TARGETS: &[Target] = &[
     Target { name: "renderer-file", kind: InputKind::Binary, dict: ST_DICT, setup: no_setup, seeds: seeds_renderer, run: renderer_file },
     Target { name: "tensors", kind: InputKind::Binary, dict: ST_DICT, setup: no_setup, seeds: seeds_tensors, run: tensors },
     Target { name: "image-exr", kind: InputKind::Binary, dict: EXR_DICT, setup: no_setup, seeds: seeds_exr, run: image_exr },
+    Target { name: "image-png", kind: InputKind::Binary, dict: PNG_DICT, setup: no_setup, seeds: seeds_png, run: image_png },
+    Target { name: "camera-path", kind: InputKind::Text, dict: JSON_DICT, setup: no_setup, seeds: seeds_camera_path, run: camera_path },
 ];
 
 /// A target by name.
@@ -36,7 +38,7 @@ pub fn target(name: &str) -> Option<&'static Target> {
 
 const JSON_DICT: &[&str] = &[
     "\"frames\"", "\"file_path\"", "\"transform_matrix\"", "\"camera_angle_x\"", "\"camera_angle_y\"", "\"fl_x\"", "\"fl_y\"", "\"cx\"", "\"cy\"",
-    "\"w\"", "\"h\"", "\"k1\"", "\"p1\"", "\"aabb_scale\"", "\"aabb\"", "\"train_filenames\"", "\"test_filenames\"", "\"rotation\"", "null",
+    "\"w\"", "\"h\"", "\"camera_path\"", "\"camera_to_world\"", "\"fov\"", "\"render_width\"", "\"render_height\"", "\"camera_type\"", "\"k1\"", "\"p1\"", "\"aabb_scale\"", "\"aabb\"", "\"train_filenames\"", "\"test_filenames\"", "\"rotation\"", "null",
     "true", "[]", "{}", "[[1,0,0,0],[0,1,0,0],[0,0,1,4],[0,0,0,1]]", "\"./r_0\"", "\"images/a.png\"", "\"c.exr\"", "\"../\"", "\"/\"", "\"\"",
     ":", ",", "\"\\u0000\"", "1e309", "-1",
 ];
@@ -55,6 +57,8 @@ const ST_DICT: &[&str] = &[
     "\"data_offsets\":[0,0]", "\"data_offsets\":[0,4294967295]", "\"resolution\":\"2\"", "\"resolution\":\"100000\"", "\"channels\":\"16\"",
     "\"channels\":\"3\"", "\"box_min\":\"-1,-1,-1\"", "\"box_max\":\"1e38,1,1\"", "\"spec\":\"{}\"", "\"format\"",
 ];
+
+const PNG_DICT: &[&str] = &["IHDR", "IDAT", "IEND", "PLTE", "tRNS", "gAMA", "sRGB", "iCCP", "acTL", "fcTL"];
 
 const EXR_DICT: &[&str] = &["channels\0", "chlist\0", "compression\0", "dataWindow\0", "box2i\0", "R\0", "G\0", "B\0", "A\0", "Z\0", "\x76\x2f\x31\x01"];
 
@@ -350,6 +354,46 @@ fn image_exr(dir: &Path, input: &[u8]) -> Result<(), String> {
     assert_eq!(l.rgba.pixels.len(), l.rgba.width * l.rgba.height);
     if let Some(z) = &l.depth {
         assert_eq!(z.len(), l.rgba.pixels.len());
+    }
+    Ok(())
+}
+
+fn seeds_png(dir: &Path) -> Vec<Vec<u8>> {
+    let img = tiny_image();
+    vec![file_bytes(dir, "a.png", |p| crate::io::write_png(p, &img).map_err(s))]
+}
+
+fn image_png(dir: &Path, input: &[u8]) -> Result<(), String> {
+    let p = dir.join("i.png");
+    std::fs::write(&p, input).map_err(s)?;
+    let img = crate::io::read_png(&p).map_err(s)?;
+    assert_eq!(img.pixels.len(), img.width * img.height);
+    assert!(img.pixels.iter().flatten().all(|v| v.is_finite()), "non-finite pixels decoded from a PNG");
+    Ok(())
+}
+
+fn seeds_camera_path(_: &Path) -> Vec<Vec<u8>> {
+    vec![
+        br#"{"camera_type": "perspective", "render_height": 4, "render_width": 6, "fps": 24, "seconds": 1, "keyframes": [], "camera_path": [{"camera_to_world": [1,0,0,0, 0,1,0,0, 0,0,1,4, 0,0,0,1], "fov": 50, "aspect": 1.5}, {"camera_to_world": [[0,0,1,4],[1,0,0,0],[0,1,0,0],[0,0,0,1]], "fov": 30}]}"#.to_vec(),
+    ]
+}
+
+fn camera_path(dir: &Path, input: &[u8]) -> Result<(), String> {
+    let p = dir.join("camera_path.json");
+    std::fs::write(&p, input).map_err(s)?;
+    let cp = crate::render::camera_path::load_camera_path(&p, None).map_err(s)?;
+    let v = DenseVolume::random(3, FEATURES, Aabb::cube(1.0), 1.0, 3);
+    let r = fixed_renderer();
+    let w = Weights::new(&r);
+    let occ = crate::volume::Occupancy::full(2, v.scene_box);
+    for c in cp.cameras.iter().take(4) {
+        let k = c.intrinsics;
+        assert!(k.width >= 1 && k.height >= 1 && k.fx.is_finite() && k.fy.is_finite() && k.fx > 0.0 && k.fy > 0.0, "bad intrinsics {k:?}");
+        let ray = c.ray_at(0.5 * k.width as f32, 0.5 * k.height as f32);
+        assert!(ray.origin.is_finite() && ray.dir.is_finite(), "non-finite ray from an accepted camera path: {ray:?}");
+        let small = Camera { intrinsics: crate::render::camera_path::intrinsics_from_fov_y(3, 2, 2.0 * (0.5 * k.height as f32 / k.fy).atan()), ..*c };
+        let out = render_image(&small, &w, &v, &occ, &RenderOptions::default());
+        assert!(out.premultiplied.iter().flatten().all(|x| x.is_finite()), "non-finite render from an accepted camera path");
     }
     Ok(())
 }

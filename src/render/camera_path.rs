@@ -95,8 +95,8 @@ fn parse_camera_path(bytes: &[u8], size: Option<(usize, usize)>) -> Result<Camer
         }
     }
     let (w, h) = size.unwrap_or((f.render_width, f.render_height));
-    if w == 0 || h == 0 {
-        return Err(ParseFail::Content(format!("image size {w}x{h} must be positive")));
+    if w == 0 || h == 0 || w > 16384 || h > 16384 {
+        return Err(ParseFail::Content(format!("image size {w}x{h} must be 1..=16384 per side")));
     }
     if f.camera_path.is_empty() {
         return Err(ParseFail::Content("camera_path is empty".into()));
@@ -138,7 +138,11 @@ fn matrix_row_major(m: &Matrix) -> Result<Mat4, String> {
         return Err(format!("camera_to_world bottom row is {bottom:?}, expected [0, 0, 0, 1]"));
     }
     // glam is column-major: the transpose of the row-major reading.
-    Ok(Mat4::from_cols_array(&arr).transpose())
+    let m = Mat4::from_cols_array(&arr).transpose();
+    if !(glam::Mat3::from_mat4(m).determinant().abs() > 1e-6) {
+        return Err("camera_to_world has a singular rotation part".into());
+    }
+    Ok(m)
 }
 
 /// Square-pixel intrinsics from a vertical field of view (radians), centred principal point.
