@@ -72,7 +72,7 @@ fn load_split(path: &Path, dir: &Path, opts: &LoadOptions) -> Result<Vec<Frame>,
     let tf: TransformsFile = serde_json::from_str(&text).map_err(|e| DatasetError::Json { path: path.display().to_string(), err: e })?;
     // (checked in f32, as used: a tiny angle would round to 0 and give an infinite focal length)
     let a32 = tf.camera_angle_x as f32;
-    if !(a32.is_finite() && a32 >= 1e-6 && a32 < std::f32::consts::PI) {
+    if !(1e-6..std::f32::consts::PI).contains(&a32) {
         return Err(DatasetError::Field { path: path.display().to_string(), field: "camera_angle_x".into(), expected: "an angle in [1e-6, pi) radians".into() });
     }
     let poses = parse_poses(tf.frames.iter().map(|f| &f.transform_matrix), path)?;

@@ -179,7 +179,7 @@ fn scene_ron(dir: &Path, input: &[u8]) -> Result<(), String> {
     let rig = &scene.rig;
     rig.validate().map_err(s)?;
     // use it: a few cameras of the rig (its own sizes) and a 3x3 sphere-traced view
-    let small = crate::scene::RigDesc { width: 3, height: 3, train: rig.train.min(2), val: 0, test: 0, ..rig.clone() };
+    let small = crate::scene::RigDesc { width: 3, height: 3, train: rig.train.min(2), val: 0, test: 0, ..*rig };
     let cams = small.cameras(crate::scene::Split::Train);
     let tracer = crate::scene::Tracer::new(&scene);
     for c in &cams {
@@ -253,10 +253,7 @@ fn setup_renderer(dir: &Path) -> Result<(), String> {
 
 fn file_bytes(dir: &Path, name: &str, write: impl FnOnce(&Path) -> Result<(), String>) -> Vec<u8> {
     let p = dir.join(name);
-    match write(&p).and_then(|_| std::fs::read(&p).map_err(s)) {
-        Ok(b) => b,
-        Err(_) => vec![],
-    }
+    write(&p).and_then(|_| std::fs::read(&p).map_err(s)).unwrap_or_default()
 }
 
 fn seeds_volume(dir: &Path) -> Vec<Vec<u8>> {
