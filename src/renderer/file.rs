@@ -62,5 +62,9 @@ mod tests {
         let r: Renderer<f32> = Renderer::init(RendererSpec { view_dependent: false }, 11);
         save_renderer(&p, &r).unwrap();
         assert_eq!(load_renderer(&p).unwrap(), r);
+        let mut bad = r.clone();
+        bad.params[7] = -3e4;
+        assert!(save_renderer(&p, &bad).unwrap_err().to_string().contains("parameter 7"));
+        assert_eq!(load_renderer(&p).unwrap(), r);
     }
 }

@@ -93,4 +93,24 @@ mod tests {
         assert_eq!(w, v);
         assert_eq!(n, m);
     }
+
+    #[test]
+    fn out_of_range_or_non_finite_volumes_are_never_written() {
+        let d = tempfile::tempdir().unwrap();
+        let p = d.path().join("v.safetensors");
+        let m = VolumeMeta { renderer_id: "abc".into() };
+        let good = DenseVolume::random(3, 2, Aabb::cube(1.0), 1.0, 1);
+        save_volume(&p, &good, &m).unwrap();
+        for bad_value in [2e4, -1e30, f32::NAN, f32::INFINITY] {
+            let mut bad = good.clone();
+            bad.data[5] = bad_value;
+            let e = save_volume(&p, &bad, &m).unwrap_err().to_string();
+            assert!(e.contains("feature 5") || e.contains("non-finite"), "{e}");
+            assert_eq!(load_volume(&p).unwrap().0, good, "the earlier file is kept");
+        }
+        let mut flat = good.clone();
+        flat.scene_box.max.x = flat.scene_box.min.x;
+        assert!(save_volume(&p, &flat, &m).unwrap_err().to_string().contains("scene box"));
+        assert_eq!(std::fs::read_dir(d.path()).unwrap().count(), 1, "no temporary files left");
+    }
 }
