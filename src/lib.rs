@@ -11,6 +11,7 @@
 
 pub mod camera;
 pub mod dataset;
+pub mod edit;
 pub mod cli;
 pub mod io;
 pub mod math;

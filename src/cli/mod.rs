@@ -2,6 +2,8 @@
 //! jobs of the library before any work starts.
 
 mod bench;
+mod composite;
+mod edit;
 mod eval;
 mod info;
 mod render;
@@ -33,6 +35,10 @@ pub enum Command {
     Render(render::RenderArgs),
     /// Render a dataset split and report PSNR / SSIM against it.
     Eval(eval::EvalArgs),
+    /// Apply a RON edit script: insert, copy, move, remove or crop regions of volumes; write and render.
+    Edit(edit::EditArgs),
+    /// Merge rendered EXR layers (RGBA + Z) by depth, per pixel.
+    Composite(composite::CompositeArgs),
 }
 
 /// Parse the process arguments and run the command.
@@ -46,5 +52,7 @@ pub fn run() -> anyhow::Result<()> {
         Command::Fit(a) => train::run_fit(&a),
         Command::Render(a) => render::run(&a),
         Command::Eval(a) => eval::run(&a),
+        Command::Edit(a) => edit::run(&a),
+        Command::Composite(a) => composite::run(&a),
     }
 }

@@ -7,7 +7,10 @@ use crate::dataset::{load, LoadOptions, Split};
 use crate::io::{write_exr, write_png, RgbaImage};
 use crate::render::camera_path::{load_camera_path, Orbit, UpAxis};
 use crate::render::load::{load_render_set, LoadedScene, RenderSet};
+use crate::edit::Transform;
+use crate::render::multi::{render_image_multi, world_box, PlacedVolume};
 use crate::render::{render_image, RenderOptions};
+use crate::volume::Similarity;
 use anyhow::{bail, Context};
 use clap::Args;
 use std::path::{Path, PathBuf};
@@ -55,6 +58,16 @@ pub struct RenderArgs {
     /// Downscale dataset views by this integer factor.
     #[arg(long, default_value_t = 1)]
     pub downscale: usize,
+    /// Render all given volumes together into OUT/together/, composited along every ray by
+    /// sample depth (dataset views come from the first scene's dataset or --data).
+    #[arg(long)]
+    pub together: bool,
+    /// With --together: where each volume sits in the world, in input order, as an edit-language
+    /// transform in RON, e.g. "(translate: (0.3, 0.0, 0.0), rotate: (axis: (0, 0, 1), degrees: 30), scale: 0.6)"
+    /// (scale, then rotate about the pivot — default the volume's box centre — then translate).
+    /// Volumes without one stay where they are.
+    #[arg(long, requires = "together")]
+    pub place: Vec<String>,
 }
 
 #[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
@@ -162,6 +175,12 @@ pub fn run(a: &RenderArgs) -> anyhow::Result<()> {
     let set = load_render_set(&a.inputs, a.renderer.as_deref())?;
     let data_args = DataArgs { downscale: a.downscale, scene_box: None, background: DataBackground::White };
     let opts = RenderOptions::default();
+    if a.together {
+        return render_together(a, &set, &views, &data_args, &opts);
+    }
+    if !a.place.is_empty() {
+        bail!("--place needs --together");
+    }
     let (mut total_ms, mut frames) = (0.0f64, 0usize);
     for scene in &set.scenes {
         let cams: Vec<(String, Camera)> = match &views {
@@ -195,5 +214,61 @@ pub fn run(a: &RenderArgs) -> anyhow::Result<()> {
     if frames > 0 {
         println!("mean {:.1} ms/frame over {frames} frames -> {}", total_ms / frames as f64, a.out.display());
     }
+    Ok(())
+}
+
+/// Parse the `--place` transforms (one per volume, identity where missing).
+fn placements(a: &RenderArgs, set: &RenderSet) -> anyhow::Result<Vec<Similarity>> {
+    if a.place.len() > set.scenes.len() {
+        bail!("--place given {} times for {} volumes", a.place.len(), set.scenes.len());
+    }
+    set.scenes
+        .iter()
+        .enumerate()
+        .map(|(i, sc)| {
+            let Some(text) = a.place.get(i) else { return Ok(Similarity::IDENTITY) };
+            let t: Transform = ron::from_str(text).map_err(|e| anyhow::anyhow!("--place #{} `{text}`: column {}: {}", i + 1, e.position.col, e.code))?;
+            if let Some(p) = t.problem() {
+                bail!("--place #{} `{text}`: degenerate transform: {p}", i + 1);
+            }
+            Ok(t.similarity(sc.volume.scene_box.centre()))
+        })
+        .collect()
+}
+
+fn render_together(a: &RenderArgs, set: &RenderSet, views: &Views, data_args: &DataArgs, opts: &RenderOptions) -> anyhow::Result<()> {
+    let sims = placements(a, set)?;
+    let placed: Vec<PlacedVolume> = set.scenes.iter().zip(&sims).map(|(sc, s)| PlacedVolume { volume: &sc.volume, occupancy: &sc.occupancy, world_from_volume: *s }).collect();
+    let cams: Vec<(String, Camera)> = match views {
+        Views::Split { split, data } => {
+            let ds_path = match data {
+                Some(d) => d.clone(),
+                None => set.scenes[0].dataset.clone().with_context(|| format!("scene `{}`: no dataset known: pass --data DATASET", set.scenes[0].name))?,
+            };
+            let ds = load_split(&ds_path, *split, data_args)?;
+            ds.split(*split)
+                .iter()
+                .enumerate()
+                .map(|(i, f)| {
+                    let name = f.file.file_stem().map(|s| s.to_string_lossy().into_owned()).unwrap_or_else(|| format!("{}_{i:03}", split_name(*split)));
+                    (name, Camera { intrinsics: resized(f.camera.intrinsics, a.width, a.height), ..f.camera })
+                })
+                .collect()
+        }
+        Views::Orbit(o) => o.cameras(world_box(&placed)).into_iter().enumerate().map(|(i, c)| (format!("orbit_{i:03}"), c)).collect(),
+        Views::Path(cams) => cams.iter().enumerate().map(|(i, c)| (format!("frame_{i:05}"), *c)).collect(),
+    };
+    let dir = a.out.join("together");
+    std::fs::create_dir_all(&dir).with_context(|| format!("creating {}", dir.display()))?;
+    let mut total_ms = 0.0;
+    for (view, cam) in &cams {
+        let t0 = Instant::now();
+        let out = render_image_multi(cam, &set.weights, &placed, opts);
+        let ms = t0.elapsed().as_secs_f64() * 1e3;
+        write_view(&dir, view, &out, a.background.colour())?;
+        println!("together/{view}  {}x{}  {ms:8.1} ms  {} samples", out.width, out.height, out.samples);
+        total_ms += ms;
+    }
+    println!("mean {:.1} ms/frame over {} frames of {} volumes -> {}", total_ms / cams.len().max(1) as f64, cams.len(), placed.len(), dir.display());
     Ok(())
 }

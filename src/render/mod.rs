@@ -4,7 +4,9 @@
 pub mod camera_path;
 pub mod composite;
 pub mod image;
+pub mod layers;
 pub mod load;
+pub mod multi;
 pub mod march;
 pub mod pipeline;
 

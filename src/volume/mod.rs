@@ -6,10 +6,12 @@
 mod file;
 mod grid;
 mod occupancy;
+mod similarity;
 
 pub use file::{load_volume, save_volume, VolumeFileError, VolumeMeta};
 pub use grid::{gather, gather_fixed, resample, scatter_add, vertex_index};
 pub use occupancy::{Occupancy, COARSE as OCCUPANCY_COARSE};
+pub use similarity::Similarity;
 
 use crate::dataset::Aabb;
 use glam::Vec3;

@@ -1,0 +1,46 @@
+//! `cnerf edit SCRIPT.ron`: plan (all problems reported together, nothing written on failure), apply,
+//! write the output volumes and renders.
+
+use crate::edit::{execute, plan_file};
+use clap::Args;
+use std::path::PathBuf;
+use std::time::Instant;
+
+#[derive(Args, Debug)]
+pub struct EditArgs {
+    /// The edit script (RON); relative paths in it resolve against its directory.
+    pub script: PathBuf,
+    /// Only parse and validate the script (loads the inputs, writes nothing).
+    #[arg(long)]
+    pub check: bool,
+}
+
+pub fn run(a: &EditArgs) -> anyhow::Result<()> {
+    let t0 = Instant::now();
+    let plan = plan_file(&a.script)?;
+    println!(
+        "{}: {} inputs, {} operations, {} outputs, {} renders; empty feature density {:.2e}",
+        a.script.display(),
+        plan.volumes.len(),
+        plan.script.operations.len(),
+        plan.script.outputs.len(),
+        plan.script.renders.len(),
+        plan.empty.density
+    );
+    if a.check {
+        println!("plan OK ({:.2} s)", t0.elapsed().as_secs_f64());
+        return Ok(());
+    }
+    let report = execute(&plan)?;
+    for (i, op) in report.operations.iter().enumerate() {
+        println!("operations[{i}] {:7} {:9} vertices", op.kind, op.vertices);
+    }
+    for o in &report.outputs {
+        println!("wrote {}", o.display());
+    }
+    for (dir, frames, ms) in &report.renders {
+        println!("rendered {frames} views -> {} ({ms:.1} ms/frame)", dir.display());
+    }
+    println!("done in {:.2} s", t0.elapsed().as_secs_f64());
+    Ok(())
+}

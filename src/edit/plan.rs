@@ -1,0 +1,277 @@
+//! Parsing and validation: script text -> [`Plan`]. Every problem a script has (unknown volume,
+//! renderer mismatch, feature-size mismatch, region outside a volume, placement beyond the
+//! destination box, degenerate transform, …) is collected and reported together, before any work
+//! and before anything is written.
+
+use super::apply::placed_bounds;
+use super::empty::{empty_feature, EmptyFeature, EMPTY_DENSITY_MAX};
+use super::script::{EditScript, Input, Operation, Views};
+use super::transform::Transform;
+use super::Region;
+use crate::dataset::Aabb;
+use crate::renderer::mlp::Weights;
+use crate::renderer::{load_renderer, Renderer, FEATURES};
+use crate::volume::{load_volume, DenseVolume};
+use glam::Vec3;
+use std::collections::{BTreeMap, BTreeSet};
+use std::path::{Path, PathBuf};
+
+#[derive(Debug, thiserror::Error)]
+pub enum EditError {
+    #[error("{path}: cannot read: {err}")]
+    Read { path: String, err: std::io::Error },
+    #[error("{path}:{line}:{col}: {msg}")]
+    Parse { path: String, line: usize, col: usize, msg: String },
+    #[error("{path}: {} problem{} found before any work (nothing was written):\n  - {}", problems.len(), if problems.len() == 1 { "" } else { "s" }, problems.join("\n  - "))]
+    Plan { path: String, problems: Vec<String> },
+    #[error("{path}: {what}")]
+    Output { path: String, what: String },
+}
+
+/// A validated script with its inputs loaded.
+#[derive(Clone, Debug)]
+pub struct Plan {
+    pub script_path: PathBuf,
+    /// The script with every path resolved against the script's directory.
+    pub script: EditScript,
+    pub renderer: Renderer,
+    pub weights: Weights<f32>,
+    pub empty: EmptyFeature,
+    /// Input volumes by name, as loaded (or created empty).
+    pub volumes: BTreeMap<String, DenseVolume>,
+}
+
+/// Parse script text (`path` only names the file in errors).
+pub fn parse_script(text: &str, path: &Path) -> Result<EditScript, EditError> {
+    ron::from_str(text).map_err(|e| EditError::Parse { path: path.display().to_string(), line: e.position.line, col: e.position.col, msg: e.code.to_string() })
+}
+
+fn resolve(base: &Path, p: &Path) -> PathBuf {
+    if p.is_absolute() {
+        p.to_path_buf()
+    } else {
+        base.join(p)
+    }
+}
+
+/// Resolve every path of the script against `base`.
+fn resolved(mut s: EditScript, base: &Path) -> EditScript {
+    s.renderer = resolve(base, &s.renderer);
+    for input in s.inputs.values_mut() {
+        if let Input::File(p) = input {
+            *p = resolve(base, p);
+        }
+    }
+    for o in &mut s.outputs {
+        o.file = resolve(base, &o.file);
+    }
+    for r in &mut s.renders {
+        r.out = resolve(base, &r.out);
+        if let Views::Dataset { path, .. } = &mut r.views {
+            *path = resolve(base, path);
+        }
+    }
+    s
+}
+
+/// Read, parse and validate a script file.
+pub fn plan_file(path: &Path) -> Result<Plan, EditError> {
+    let text = std::fs::read_to_string(path).map_err(|err| EditError::Read { path: path.display().to_string(), err })?;
+    let script = parse_script(&text, path)?;
+    let base = path.parent().map(Path::to_path_buf).unwrap_or_default();
+    plan(script, &base, path)
+}
+
+fn fmt_box(b: Aabb) -> String {
+    format!("({:.3}, {:.3}, {:.3}) – ({:.3}, {:.3}, {:.3})", b.min.x, b.min.y, b.min.z, b.max.x, b.max.y, b.max.z)
+}
+
+/// The pivot a transform uses when it names none: the centre of the region's bounds in the source.
+pub fn default_pivot(region: &Region, src_box: Aabb) -> Vec3 {
+    region.bounds(src_box).map(|b| b.centre()).unwrap_or(src_box.centre())
+}
+
+/// Checks of one placement of `region` from `src` into `dst`.
+fn check_placement(at: &str, region: &Region, t: &Transform, src: Option<&DenseVolume>, dst: Option<&DenseVolume>, dst_name: &str, problems: &mut Vec<String>) {
+    if let Some(p) = t.problem() {
+        problems.push(format!("{at}: degenerate transform: {p}"));
+        return;
+    }
+    let (Some(src), Some(dst)) = (src, dst) else { return };
+    let Some(b) = region.bounds(src.scene_box) else { return };
+    let placed = placed_bounds(b, &t.similarity(b.centre()));
+    let tol = Vec3::splat(0.5 * dst.voxel_size());
+    if !(placed.min.cmpge(dst.scene_box.min - tol).all() && placed.max.cmple(dst.scene_box.max + tol).all()) {
+        problems.push(format!(
+            "{at}: the placed region spans {}, beyond the box of `{dst_name}` {} (cnerf does not grow boxes: shrink the region, change the placement, or start from a larger Empty volume)",
+            fmt_box(placed),
+            fmt_box(dst.scene_box)
+        ));
+    }
+}
+
+/// Validate a parsed script (paths relative to `base`), loading its renderer and volumes.
+pub fn plan(script: EditScript, base: &Path, script_path: &Path) -> Result<Plan, EditError> {
+    let script = resolved(script, base);
+    let mut problems: Vec<String> = vec![];
+    let renderer = match load_renderer(&script.renderer) {
+        Ok(r) => Some(r),
+        Err(e) => {
+            problems.push(format!("renderer: {e}"));
+            None
+        }
+    };
+    let empty = renderer.as_ref().map(empty_feature);
+    if let Some(e) = &empty {
+        if e.density > EMPTY_DENSITY_MAX {
+            problems.push(format!("renderer {}: its empty feature keeps density {:.3e} > {EMPTY_DENSITY_MAX:e}: this renderer cannot clear space", script.renderer.display(), e.density));
+        }
+    }
+    if !(script.occupied_density.is_finite() && script.occupied_density > 0.0) {
+        problems.push(format!("occupied_density: expected a positive finite density, got {}", script.occupied_density));
+    }
+    if script.inputs.is_empty() {
+        problems.push("inputs: the script names no volumes".into());
+    }
+    let mut volumes: BTreeMap<String, DenseVolume> = BTreeMap::new();
+    let mut input_files: BTreeMap<PathBuf, String> = BTreeMap::new();
+    for (name, input) in &script.inputs {
+        let at = format!("inputs.{name}");
+        match input {
+            Input::File(p) => {
+                input_files.insert(p.clone(), name.clone());
+                if !p.exists() {
+                    problems.push(format!("{at}: {} not found", p.display()));
+                    continue;
+                }
+                match load_volume(p) {
+                    Err(e) => problems.push(format!("{at}: {e}")),
+                    Ok((v, meta)) => {
+                        if let Some(r) = &renderer {
+                            if meta.renderer_id != r.id {
+                                problems.push(format!("{at}: renderer mismatch: {} was trained for renderer id {}, but {} has id {}", p.display(), meta.renderer_id, script.renderer.display(), r.id));
+                            }
+                        }
+                        if v.channels != FEATURES {
+                            problems.push(format!("{at}: feature-size mismatch: {} has {} channels per vertex, the renderer reads {FEATURES}", p.display(), v.channels));
+                        }
+                        volumes.insert(name.clone(), v);
+                    }
+                }
+            }
+            Input::Empty { resolution, min, max } => {
+                let (lo, hi) = (Vec3::from(*min), Vec3::from(*max));
+                if !(2..=1024).contains(resolution) {
+                    problems.push(format!("{at}: resolution {resolution} out of range 2..=1024"));
+                } else if !(lo.is_finite() && hi.is_finite() && lo.cmplt(hi).all()) {
+                    problems.push(format!("{at}: Empty needs finite min < max on every axis"));
+                } else {
+                    let e = empty.map(|e| e.feature).unwrap_or([0.0; FEATURES]);
+                    let mut v = DenseVolume::filled(*resolution, FEATURES, Aabb::new(lo, hi), 0.0);
+                    for f in v.data.chunks_exact_mut(FEATURES) {
+                        f.copy_from_slice(&e);
+                    }
+                    volumes.insert(name.clone(), v);
+                }
+            }
+        }
+    }
+    let known = |at: &str, name: &str, problems: &mut Vec<String>| -> bool {
+        let ok = script.inputs.contains_key(name);
+        if !ok {
+            let names: Vec<&str> = script.inputs.keys().map(String::as_str).collect();
+            problems.push(format!("{at}: unknown volume `{name}` (inputs: {})", names.join(", ")));
+        }
+        ok
+    };
+    let empty_density = empty.map(|e| e.density).unwrap_or(0.0);
+    for (i, op) in script.operations.iter().enumerate() {
+        let at = format!("operations[{i}] ({})", op.kind());
+        let (vol_name, region) = match op {
+            Operation::Insert { from, region, .. } => (from, region),
+            Operation::Copy { volume, region, .. } | Operation::Move { volume, region, .. } | Operation::Remove { volume, region } | Operation::Crop { volume, region } => (volume, region),
+        };
+        let src_known = known(&at, vol_name, &mut problems);
+        let src = volumes.get(vol_name.as_str());
+        region.problems(&format!("{at}.region"), &mut problems);
+        if let Some(th) = region.min_density_threshold() {
+            if th <= empty_density {
+                problems.push(format!("{at}.region: Density(above: {th}) is not above the empty feature's density {empty_density:.3e}"));
+            }
+        }
+        if let Some(s) = src {
+            if region.bounds(s.scene_box).is_none() {
+                problems.push(format!("{at}.region: lies outside the box of `{vol_name}` {}", fmt_box(s.scene_box)));
+            }
+        }
+        match op {
+            Operation::Insert { into, transform, .. } => {
+                if known(&at, into, &mut problems) && src_known {
+                    check_placement(&format!("{at}.transform"), region, transform, src, volumes.get(into.as_str()), into, &mut problems);
+                }
+            }
+            Operation::Copy { to, .. } => {
+                if to.is_empty() {
+                    problems.push(format!("{at}.to: no transforms: list at least one placement"));
+                }
+                for (k, t) in to.iter().enumerate() {
+                    check_placement(&format!("{at}.to[{k}]"), region, t, src, src, vol_name, &mut problems);
+                }
+            }
+            Operation::Move { transform, .. } => check_placement(&format!("{at}.transform"), region, transform, src, src, vol_name, &mut problems),
+            Operation::Remove { .. } | Operation::Crop { .. } => {}
+        }
+    }
+    let mut seen_files = BTreeSet::new();
+    for (i, o) in script.outputs.iter().enumerate() {
+        let at = format!("outputs[{i}]");
+        known(&at, &o.volume, &mut problems);
+        if !seen_files.insert(o.file.clone()) {
+            problems.push(format!("{at}: {} is written twice", o.file.display()));
+        }
+        if o.file.is_dir() {
+            problems.push(format!("{at}: {} is a directory", o.file.display()));
+        }
+        if let Some(n) = input_files.get(&o.file) {
+            if n != &o.volume {
+                problems.push(format!("{at}: writing `{}` over the file of input `{n}` ({}); name that input as the volume, or write elsewhere", o.volume, o.file.display()));
+            }
+        }
+    }
+    if script.outputs.is_empty() && script.renders.is_empty() {
+        problems.push("outputs / renders: the script writes nothing: add an output volume file or a render".into());
+    }
+    for (i, r) in script.renders.iter().enumerate() {
+        let at = format!("renders[{i}]");
+        if r.volumes.is_empty() {
+            problems.push(format!("{at}.volumes: list at least one volume"));
+        }
+        for v in &r.volumes {
+            known(&format!("{at}.volumes"), v, &mut problems);
+        }
+        match &r.views {
+            Views::Orbit { views, width, height, elevation } => {
+                if *views == 0 || *width == 0 || *height == 0 || *width > 8192 || *height > 8192 {
+                    problems.push(format!("{at}.views: Orbit needs views, width and height in 1..=8192"));
+                }
+                if !(elevation.is_finite() && elevation.abs() < 90.0) {
+                    problems.push(format!("{at}.views: elevation must be strictly between -90 and 90 degrees"));
+                }
+            }
+            Views::Dataset { path, downscale, .. } => {
+                if !path.is_dir() {
+                    problems.push(format!("{at}.views: dataset {} not found", path.display()));
+                }
+                if *downscale == 0 {
+                    problems.push(format!("{at}.views: downscale must be at least 1"));
+                }
+            }
+        }
+    }
+    if !problems.is_empty() {
+        return Err(EditError::Plan { path: script_path.display().to_string(), problems });
+    }
+    let renderer = renderer.expect("no problems means the renderer loaded");
+    let weights = Weights::new(&renderer);
+    Ok(Plan { script_path: script_path.to_path_buf(), script, weights, renderer, empty: empty.expect("renderer loaded"), volumes })
+}

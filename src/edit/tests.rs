@@ -1,0 +1,268 @@
+//! Properties of the edit operations on small volumes with a seeded random renderer.
+
+use super::apply::{clear, paste, vertex_position, EditContext};
+use super::empty::{empty_feature, raw_density_leaky};
+use super::*;
+use crate::camera::{Camera, Intrinsics};
+use crate::dataset::Aabb;
+use crate::render::load::render_occupancy;
+use crate::render::multi::{render_image_multi, PlacedVolume};
+use crate::render::{render_image, RenderOptions};
+use crate::renderer::mlp::Weights;
+use crate::renderer::{Layout, Renderer, RendererSpec, FEATURES};
+use crate::volume::{vertex_index, DenseVolume, Similarity};
+use glam::Vec3;
+use proptest::prelude::*;
+
+fn renderer() -> Renderer<f32> {
+    Renderer::init(RendererSpec::default(), 3)
+}
+
+/// A feature of density about `target` (ascent on the raw density from the empty feature).
+fn dense_feature(r: &Renderer<f32>, from: [f32; FEATURES], target: f64) -> [f32; FEATURES] {
+    let l = Layout::new();
+    let mut e = from.map(|v| v as f64);
+    for _ in 0..20000 {
+        let (g0, grad) = raw_density_leaky(&r.params, &l, &e, 0.1);
+        if g0 >= target.ln() {
+            break;
+        }
+        let n = grad.iter().map(|g| g * g).sum::<f64>().sqrt().max(1e-12);
+        for c in 0..FEATURES {
+            e[c] += 0.01 * grad[c] / n;
+        }
+    }
+    e.map(|v| v as f32)
+}
+
+/// Features that are an affine function of the world position (reproduced exactly by trilinear
+/// interpolation).
+fn affine_volume(res: usize, b: Aabb) -> DenseVolume {
+    let mut v = DenseVolume::filled(res, FEATURES, b, 0.0);
+    for z in 0..res {
+        for y in 0..res {
+            for x in 0..res {
+                let p = vertex_position(&v, x, y, z);
+                for c in 0..FEATURES {
+                    v.data[vertex_index(res, FEATURES, x, y, z, c)] = 0.1 * c as f32 + p.x * (1.0 + c as f32 * 0.1) - 0.5 * p.y + 0.25 * p.z * (c % 3) as f32;
+                }
+            }
+        }
+    }
+    v
+}
+
+fn ctx<'a>(w: &'a Weights<f32>, r: &Renderer<f32>) -> EditContext<'a> {
+    EditContext { weights: w, empty: empty_feature(r).feature, occupied_density: 1.0 }
+}
+
+fn arb_point() -> impl Strategy<Value = [f32; 3]> {
+    [-0.8f32..0.8, -0.8f32..0.8, -0.8f32..0.8]
+}
+
+fn arb_region() -> impl Strategy<Value = Region> {
+    let leaf = prop_oneof![
+        (arb_point(), 0.05f32..0.6).prop_map(|(c, r)| Region::Sphere { center: c, radius: r }),
+        (arb_point(), [0.05f32..0.5, 0.05f32..0.5, 0.05f32..0.5]).prop_map(|(c, h)| Region::Box { min: [c[0] - h[0], c[1] - h[1], c[2] - h[2]], max: [c[0] + h[0], c[1] + h[1], c[2] + h[2]] }),
+        (arb_point(), [0.05f32..0.5, 0.05f32..0.5, 0.05f32..0.5], 0.0f32..180.0)
+            .prop_map(|(c, h, d)| Region::OrientedBox { center: c, half_extents: h, rotate: Rotation { axis: [0.3, -0.5, 1.0], degrees: d } }),
+        (0.01f32..5.0).prop_map(|a| Region::Density { above: a }),
+    ];
+    leaf.prop_recursive(2, 6, 3, |inner| {
+        prop_oneof![
+            prop::collection::vec(inner.clone(), 1..3).prop_map(Region::Union),
+            prop::collection::vec(inner.clone(), 1..3).prop_map(Region::Intersection),
+            (inner.clone(), inner).prop_map(|(a, b)| Region::Difference(Box::new(a), Box::new(b))),
+        ]
+    })
+}
+
+proptest! {
+    #![proptest_config(ProptestConfig { cases: 24, ..ProptestConfig::default() })]
+
+    #[test]
+    fn identity_edit_is_a_no_op(region in arb_region(), blend in prop_oneof![Just(Blend::Replace), Just(Blend::Over), Just(Blend::Max)], seed in 0u64..100) {
+        let r = renderer();
+        let w = Weights::new(&r);
+        let v = DenseVolume::random(9, FEATURES, Aabb::cube(1.0), 1.0, seed);
+        let mut out = v.clone();
+        paste(&mut out, &v, &region, &Similarity::IDENTITY, blend, &ctx(&w, &r));
+        prop_assert_eq!(out, v);
+    }
+
+    #[test]
+    fn move_then_inverse_move_restores_the_interior(c in [-0.1f32..0.1, -0.1f32..0.1, -0.1f32..0.1], radius in 0.3f32..0.4,
+                                                     t in [-0.15f32..0.15, -0.15f32..0.15, -0.15f32..0.15], deg in -90.0f32..90.0, scale in 0.8f32..1.2) {
+        let r = renderer();
+        let w = Weights::new(&r);
+        let res = 33;
+        let v = affine_volume(res, Aabb::cube(1.0));
+        let cx = ctx(&w, &r);
+        let rot = Rotation { axis: [0.2, 1.0, 0.5], degrees: deg };
+        let fwd = Transform { translate: t, rotate: Some(rot), scale, pivot: Some(c) };
+        let region = Region::Sphere { center: c, radius };
+        let s = fwd.similarity(Vec3::ZERO);
+        let moved_c = s.apply(Vec3::from(c));
+        let back = Transform { translate: (Vec3::from(c) - moved_c).to_array(), rotate: Some(Rotation { degrees: -deg, ..rot }), scale: 1.0 / scale, pivot: Some(moved_c.to_array()) };
+        let mut out = v.clone();
+        let snap = out.clone();
+        clear(&mut out, &region, true, &cx);
+        paste(&mut out, &snap, &region, &s, Blend::Replace, &cx);
+        let region2 = Region::Sphere { center: moved_c.to_array(), radius: radius * scale };
+        let snap = out.clone();
+        clear(&mut out, &region2, true, &cx);
+        paste(&mut out, &snap, &region2, &back.similarity(Vec3::ZERO), Blend::Replace, &cx);
+        // interior: two voxels (scaled) inside the sphere
+        let margin = 2.0 * out.voxel_size() * scale.max(1.0 / scale);
+        let mut checked = 0;
+        for z in 0..res { for y in 0..res { for x in 0..res {
+            let p = vertex_position(&v, x, y, z);
+            if (p - Vec3::from(c)).length() < radius - margin {
+                checked += 1;
+                for ch in 0..FEATURES {
+                    let i = vertex_index(res, FEATURES, x, y, z, ch);
+                    prop_assert!((out.data[i] - v.data[i]).abs() < 2e-3, "vertex {:?} channel {}: {} vs {}", (x, y, z), ch, out.data[i], v.data[i]);
+                }
+            }
+        }}}
+        prop_assert!(checked > 0);
+    }
+
+    #[test]
+    fn remove_is_idempotent(region in arb_region(), seed in 0u64..100) {
+        let r = renderer();
+        let w = Weights::new(&r);
+        let cx = ctx(&w, &r);
+        let mut once = DenseVolume::random(9, FEATURES, Aabb::cube(1.0), 1.5, seed);
+        clear(&mut once, &region, true, &cx);
+        let mut twice = once.clone();
+        clear(&mut twice, &region, true, &cx);
+        prop_assert_eq!(once, twice);
+    }
+
+    #[test]
+    fn max_is_commutative(seed in 0u64..1000) {
+        let r = renderer();
+        let w = Weights::new(&r);
+        let cx = ctx(&w, &r);
+        let a = DenseVolume::random(7, FEATURES, Aabb::cube(1.0), 1.5, seed);
+        let b = DenseVolume::random(7, FEATURES, Aabb::cube(1.0), 1.5, seed + 7919);
+        let mut ab = b.clone();
+        paste(&mut ab, &a, &Region::All, &Similarity::IDENTITY, Blend::Max, &cx);
+        let mut ba = a.clone();
+        paste(&mut ba, &b, &Region::All, &Similarity::IDENTITY, Blend::Max, &cx);
+        prop_assert_eq!(ab, ba);
+    }
+
+    #[test]
+    fn union_contains_its_parts_and_intersection_lies_in_them(a in arb_region(), b in arb_region(), p in arb_point(), sigma in 0.0f32..6.0) {
+        let p = Vec3::from(p);
+        let u = Region::Union(vec![a.clone(), b.clone()]);
+        let i = Region::Intersection(vec![a.clone(), b.clone()]);
+        let d = Region::Difference(Box::new(a.clone()), Box::new(b.clone()));
+        prop_assert!(!a.contains(p, sigma) || u.contains(p, sigma));
+        prop_assert!(!b.contains(p, sigma) || u.contains(p, sigma));
+        prop_assert!(!i.contains(p, sigma) || (a.contains(p, sigma) && b.contains(p, sigma)));
+        prop_assert!(!d.contains(p, sigma) || (a.contains(p, sigma) && !b.contains(p, sigma)));
+        let vb = Aabb::cube(1.0);
+        // bounds are conservative: a point in the region lies in its bounds
+        for r in [&a, &b, &u, &i, &d] {
+            if r.contains(p, sigma) {
+                let bb = r.bounds(vb);
+                prop_assert!(bb.is_some_and(|bb| bb.contains(p) || (p - p.clamp(bb.min, bb.max)).length() < 1e-5), "{:?} not in {:?}", p, bb);
+            }
+        }
+    }
+}
+
+fn camera() -> Camera {
+    Camera::look_at(Intrinsics::from_fov_x(64, 64, 0.7), Vec3::new(0.5, -3.2, 1.2), Vec3::ZERO, Vec3::Z)
+}
+
+/// A volume of empty features with a ball of dense features (varying a little per vertex) whose
+/// surface blends from dense to empty over `EDGE` world units, as trained volumes do.
+fn ball_volume(r: &Renderer<f32>, res: usize, b: Aabb, centre: Vec3, radius: f32, dense: [f32; FEATURES]) -> DenseVolume {
+    const EDGE: f32 = 0.15;
+    let e = empty_feature(r).feature;
+    let mut v = DenseVolume::filled(res, FEATURES, b, 0.0);
+    for z in 0..res {
+        for y in 0..res {
+            for x in 0..res {
+                let p = vertex_position(&v, x, y, z);
+                let u = ((radius - (p - centre).length()) / EDGE + 0.5).clamp(0.0, 1.0);
+                let k = u * u * (3.0 - 2.0 * u);
+                for c in 0..FEATURES {
+                    v.data[vertex_index(res, FEATURES, x, y, z, c)] = k * (dense[c] + 0.05 * (p.x * c as f32).sin()) + (1.0 - k) * e[c];
+                }
+            }
+        }
+    }
+    v
+}
+
+fn max_abs_diff(a: &[[f32; 3]], b: &[[f32; 3]]) -> f32 {
+    a.iter().zip(b).flat_map(|(x, y)| (0..3).map(move |k| (x[k] - y[k]).abs())).fold(0.0, f32::max)
+}
+
+#[test]
+fn cleared_volume_renders_nothing() {
+    let r = renderer();
+    let w = Weights::new(&r);
+    let mut v = DenseVolume::random(17, FEATURES, Aabb::cube(1.0), 1.0, 5);
+    clear(&mut v, &Region::All, true, &ctx(&w, &r));
+    let occ = crate::volume::Occupancy::full(8, v.scene_box);
+    let out = render_image(&camera(), &w, &v, &occ, &RenderOptions::default());
+    let max_op = out.opacity.iter().copied().fold(0.0, f32::max);
+    // at most EMPTY_DENSITY_MAX over the box diagonal
+    assert!(max_op <= 1.0 - (-EMPTY_DENSITY_MAX * 2.0 * 3f32.sqrt()).exp() + 1e-6, "opacity {max_op}");
+}
+
+#[test]
+fn one_placed_volume_renders_like_the_single_volume_path() {
+    let r = renderer();
+    let w = Weights::new(&r);
+    let e = empty_feature(&r).feature;
+    let v = ball_volume(&r, 21, Aabb::cube(1.0), Vec3::new(0.1, 0.0, 0.0), 0.5, dense_feature(&r, e, 50.0));
+    let occ = render_occupancy(&v, &w);
+    let opts = RenderOptions::default();
+    let single = render_image(&camera(), &w, &v, &occ, &opts);
+    let multi = render_image_multi(&camera(), &w, &[PlacedVolume { volume: &v, occupancy: &occ, world_from_volume: Similarity::IDENTITY }], &opts);
+    assert!(single.opacity.iter().any(|&a| a > 0.9), "the ball must be visible");
+    assert!(max_abs_diff(&single.premultiplied, &multi.premultiplied) < 1e-4);
+    assert!(single.opacity.iter().zip(&multi.opacity).all(|(a, b)| (a - b).abs() < 1e-4));
+}
+
+/// Rendering two disjoint volumes together equals rendering the volume made by inserting one into
+/// the other: within 2e-3 (max abs, linear colour) on one grid; PSNR above 30 dB when the inserted
+/// volume has its own, unaligned grid (resampling).
+#[test]
+fn rendering_together_matches_inserting() {
+    let r = renderer();
+    let w = Weights::new(&r);
+    let e = empty_feature(&r).feature;
+    let cx = EditContext { weights: &w, empty: e, occupied_density: 1.0 };
+    let b = ball_volume(&r, 33, Aabb::cube(1.0), Vec3::new(-0.45, 0.0, 0.0), 0.3, dense_feature(&r, e, 30.0));
+    let opts = RenderOptions::default();
+    let psnr = |a: &[[f32; 3]], b: &[[f32; 3]]| {
+        let mse: f64 = a.iter().zip(b).flat_map(|(x, y)| (0..3).map(move |k| ((x[k] - y[k]) as f64).powi(2))).sum::<f64>() / (3 * a.len()) as f64;
+        -10.0 * mse.max(1e-20).log10()
+    };
+    for (aligned, a_box, a_res) in [(true, Aabb::cube(1.0), 33), (false, Aabb::new(Vec3::new(0.02, -0.48, -0.46), Vec3::new(0.02 + 0.9375, -0.48 + 0.9375, -0.46 + 0.9375)), 16)] {
+        let a = ball_volume(&r, a_res, a_box, Vec3::new(0.45, 0.0, 0.05), 0.3, dense_feature(&r, e, 80.0));
+        let (oa, ob) = (render_occupancy(&a, &w), render_occupancy(&b, &w));
+        let placed = [PlacedVolume { volume: &b, occupancy: &ob, world_from_volume: Similarity::IDENTITY }, PlacedVolume { volume: &a, occupancy: &oa, world_from_volume: Similarity::IDENTITY }];
+        let together = render_image_multi(&camera(), &w, &placed, &opts);
+        let mut merged = b.clone();
+        paste(&mut merged, &a, &Region::All, &Similarity::IDENTITY, Blend::Over, &cx);
+        let om = render_occupancy(&merged, &w);
+        let inserted = render_image(&camera(), &w, &merged, &om, &opts);
+        assert!(together.opacity.iter().filter(|&&o| o > 0.9).count() > 100, "both balls visible");
+        let (d, p) = (max_abs_diff(&together.premultiplied, &inserted.premultiplied), psnr(&together.premultiplied, &inserted.premultiplied));
+        if aligned {
+            assert!(d < 2e-3, "aligned: max abs diff {d}");
+        } else {
+            assert!(p > 30.0, "unaligned: PSNR {p:.2} dB (max abs {d})");
+        }
+        eprintln!("together vs inserted ({}): max abs {d:.2e}, PSNR {p:.1} dB", if aligned { "one grid" } else { "resampled" });
+    }
+}

@@ -1,0 +1,137 @@
+//! Rendering several volumes at once, each placed in the world by a [`Similarity`], composited
+//! along every ray **by sample depth** (not as image layers): each volume is marched in its own
+//! frame, the samples of all volumes are merged in order of `t`, and the merged list is composited
+//! with the stable formulas of `math::composite` (early termination at `T_MIN`).
+//!
+//! A volume placed with scale `s` is marched with its own step (`step_per_voxel` of its voxels);
+//! a world segment of length `delta` covers `delta / s` of the volume's own units, so its optical
+//! depth is `sigma delta / s` (the volume's density is per unit of its own length). Colour reads the
+//! view direction in the volume's frame, so a rotated object keeps its view-dependent look.
+
+use super::composite::{composite_colors, scan_step};
+use super::image::{RenderOptions, RenderOutputs, DEPTH_OPACITY_FLOOR};
+use super::march::{Marcher, SamplePoint};
+use crate::camera::{Camera, Ray};
+use crate::dataset::Aabb;
+use crate::math::sh::sh_encode;
+use crate::renderer::mlp::Weights;
+use crate::renderer::{MlpBatch, FEATURES};
+use crate::volume::{gather_fixed, DenseVolume, Occupancy, Similarity};
+use glam::Vec3;
+use rayon::prelude::*;
+
+/// A volume with its occupancy grid and where it sits in the world.
+#[derive(Clone, Copy, Debug)]
+pub struct PlacedVolume<'a> {
+    pub volume: &'a DenseVolume,
+    pub occupancy: &'a Occupancy,
+    pub world_from_volume: Similarity,
+}
+
+impl PlacedVolume<'_> {
+    /// World AABB of the placed volume's box.
+    pub fn world_box(&self) -> Aabb {
+        let b = self.volume.scene_box;
+        let mut lo = Vec3::splat(f32::INFINITY);
+        let mut hi = Vec3::splat(f32::NEG_INFINITY);
+        for k in 0..8 {
+            let c = Vec3::new(if k & 1 == 0 { b.min.x } else { b.max.x }, if k & 2 == 0 { b.min.y } else { b.max.y }, if k & 4 == 0 { b.min.z } else { b.max.z });
+            let q = self.world_from_volume.apply(c);
+            lo = lo.min(q);
+            hi = hi.max(q);
+        }
+        Aabb::new(lo, hi)
+    }
+}
+
+/// Union of the world boxes of `placed`.
+pub fn world_box(placed: &[PlacedVolume]) -> Aabb {
+    placed.iter().map(|p| p.world_box()).reduce(|a, b| Aabb::new(a.min.min(b.min), a.max.max(b.max))).unwrap_or(Aabb::cube(1.0))
+}
+
+const RAYS_PER_CHUNK: usize = 128;
+
+/// One merged sample: ray, distance along the world ray, optical-depth factor `delta / s`.
+#[derive(Clone, Copy)]
+struct Merged {
+    t: f32,
+    delta_local: f32,
+}
+
+/// Render one camera view of several placed volumes.
+pub fn render_image_multi(camera: &Camera, weights: &Weights<f32>, placed: &[PlacedVolume], opts: &RenderOptions) -> RenderOutputs {
+    let k = camera.intrinsics;
+    let marchers: Vec<Marcher> = placed
+        .iter()
+        .map(|p| Marcher::new(p.volume.scene_box, p.volume.res, opts.step_per_voxel * p.world_from_volume.scale, p.occupancy, opts.max_samples_per_ray))
+        .collect();
+    let nv = placed.len();
+    let n = k.width * k.height;
+    let chunks: Vec<(usize, usize)> = (0..n).step_by(RAYS_PER_CHUNK).map(|a| (a, (a + RAYS_PER_CHUNK).min(n))).collect();
+    let parts: Vec<(Vec<[f32; 3]>, Vec<f32>, Vec<f32>, usize)> = chunks
+        .par_iter()
+        .map(|&(a, b)| {
+            let mut m = MlpBatch::<f32>::default();
+            let mut meta: Vec<Merged> = Vec::new();
+            let mut ray_start = vec![0usize];
+            let mut pts: Vec<SamplePoint> = Vec::new();
+            let mut z_per_t = Vec::with_capacity(b - a);
+            for px in a..b {
+                let ray = camera.pixel_ray(px % k.width, px / k.width);
+                z_per_t.push(ray.z_per_t);
+                let r = px - a;
+                for (v, (p, mar)) in placed.iter().zip(&marchers).enumerate() {
+                    let s = p.world_from_volume;
+                    let local = Ray { origin: s.apply_inverse(ray.origin), dir: s.apply_inverse_vector(ray.dir), z_per_t: ray.z_per_t };
+                    pts.clear();
+                    mar.march(&local, 0.5, &mut pts);
+                    let vol = p.volume;
+                    m.feat.extend(pts.iter().map(|q| gather_fixed::<f32, FEATURES>(&vol.data, vol.res, q.p_grid)));
+                    m.ray_of.extend(std::iter::repeat_n((r * nv + v) as u32, pts.len()));
+                    meta.extend(pts.iter().map(|q| Merged { t: q.t, delta_local: q.delta / s.scale }));
+                    // colour reads the direction in the volume's frame
+                    m.sh.push(sh_encode(local.dir.normalize().to_array()));
+                }
+                ray_start.push(meta.len());
+            }
+            m.density_forward(weights);
+            m.ray_bias.clear();
+            m.ray_bias.extend(m.sh.iter().map(|s| weights.ray_bias(s)));
+            m.color_forward(weights);
+            let (mut rgb, mut op, mut z) = (Vec::with_capacity(b - a), Vec::with_capacity(b - a), Vec::with_capacity(b - a));
+            let mut live = 0;
+            let mut order: Vec<usize> = Vec::new();
+            let (mut wts, mut cols, mut ts) = (Vec::new(), Vec::new(), Vec::new());
+            for r in 0..b - a {
+                order.clear();
+                order.extend(ray_start[r]..ray_start[r + 1]);
+                order.sort_by(|&i, &j| meta[i].t.total_cmp(&meta[j].t));
+                let mut tau_sum = 0.0f32;
+                wts.clear();
+                cols.clear();
+                ts.clear();
+                for &i in &order {
+                    let Some((_, w, tau)) = scan_step(tau_sum, m.sigma[i], meta[i].delta_local) else { break };
+                    tau_sum += tau;
+                    wts.push(w);
+                    cols.push(m.rgb[i]);
+                    ts.push(meta[i].t);
+                }
+                live += wts.len();
+                let o = composite_colors(&wts, &cols, &ts, tau_sum, [0.0; 3]);
+                rgb.push(o.rgb);
+                op.push(o.opacity);
+                z.push(if o.opacity >= DEPTH_OPACITY_FLOOR { o.depth / o.opacity * z_per_t[r] } else { f32::INFINITY });
+            }
+            (rgb, op, z, live)
+        })
+        .collect();
+    let mut out = RenderOutputs { width: k.width, height: k.height, premultiplied: vec![], opacity: vec![], z: vec![], samples: 0 };
+    for (rgb, op, z, s) in parts {
+        out.premultiplied.extend(rgb);
+        out.opacity.extend(op);
+        out.z.extend(z);
+        out.samples += s;
+    }
+    out
+}

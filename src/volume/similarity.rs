@@ -1,0 +1,53 @@
+//! Where a volume sits in the world: a similarity `p_world = rotation (scale p_volume) + translation`
+//! (the edit language's placements and multi-volume rendering both use it).
+
+use glam::{Quat, Vec3};
+
+/// `p_dst = rotation (scale p_src) + translation`.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Similarity {
+    pub scale: f32,
+    pub rotation: Quat,
+    pub translation: Vec3,
+}
+
+impl Default for Similarity {
+    fn default() -> Self {
+        Self::IDENTITY
+    }
+}
+
+impl Similarity {
+    pub const IDENTITY: Self = Self { scale: 1.0, rotation: Quat::IDENTITY, translation: Vec3::ZERO };
+
+    #[inline]
+    pub fn apply(&self, p: Vec3) -> Vec3 {
+        self.rotation * (self.scale * p) + self.translation
+    }
+
+    /// Rotate and scale a direction (no translation).
+    #[inline]
+    pub fn apply_vector(&self, v: Vec3) -> Vec3 {
+        self.rotation * (self.scale * v)
+    }
+
+    #[inline]
+    pub fn apply_inverse(&self, q: Vec3) -> Vec3 {
+        self.rotation.inverse() * (q - self.translation) / self.scale
+    }
+
+    #[inline]
+    pub fn apply_inverse_vector(&self, v: Vec3) -> Vec3 {
+        self.rotation.inverse() * v / self.scale
+    }
+
+    pub fn inverse(&self) -> Self {
+        let r = self.rotation.inverse();
+        Self { scale: 1.0 / self.scale, rotation: r, translation: -(r * self.translation) / self.scale }
+    }
+
+    pub fn is_identity(&self) -> bool {
+        self.scale == 1.0 && self.rotation == Quat::IDENTITY && self.translation == Vec3::ZERO
+    }
+}
+
