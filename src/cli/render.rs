@@ -227,7 +227,7 @@ fn placements(a: &RenderArgs, set: &RenderSet) -> anyhow::Result<Vec<Similarity>
         .enumerate()
         .map(|(i, sc)| {
             let Some(text) = a.place.get(i) else { return Ok(Similarity::IDENTITY) };
-            let t: Transform = ron::from_str(text).map_err(|e| anyhow::anyhow!("--place #{} `{text}`: column {}: {}", i + 1, e.position.col, e.code))?;
+            let t: Transform = crate::edit::plan::ron_options().from_str(text).map_err(|e| anyhow::anyhow!("--place #{} `{text}`: column {}: {}", i + 1, e.position.col, e.code))?;
             if let Some(p) = t.problem() {
                 bail!("--place #{} `{text}`: degenerate transform: {p}", i + 1);
             }

@@ -43,7 +43,13 @@ pub struct Plan {
 
 /// Parse script text (`path` only names the file in errors).
 pub fn parse_script(text: &str, path: &Path) -> Result<EditScript, EditError> {
-    ron::from_str(text).map_err(|e| EditError::Parse { path: path.display().to_string(), line: e.position.line, col: e.position.col, msg: e.code.to_string() })
+    ron_options()
+        .from_str(text).map_err(|e| EditError::Parse { path: path.display().to_string(), line: e.position.line, col: e.position.col, msg: e.code.to_string() })
+}
+
+/// RON as edit scripts are read: optional fields take their value without `Some(..)`.
+pub fn ron_options() -> ron::Options {
+    ron::Options::default().with_default_extension(ron::extensions::Extensions::IMPLICIT_SOME)
 }
 
 fn resolve(base: &Path, p: &Path) -> PathBuf {

@@ -60,6 +60,12 @@ struct Merged {
 
 /// Render one camera view of several placed volumes.
 pub fn render_image_multi(camera: &Camera, weights: &Weights<f32>, placed: &[PlacedVolume], opts: &RenderOptions) -> RenderOutputs {
+    if let [one] = placed {
+        if one.world_from_volume.is_identity() {
+            // the single-volume path marches in segments and stops at termination
+            return super::image::render_image(camera, weights, one.volume, one.occupancy, opts);
+        }
+    }
     let k = camera.intrinsics;
     let marchers: Vec<Marcher> = placed
         .iter()
@@ -95,34 +101,43 @@ pub fn render_image_multi(camera: &Camera, weights: &Weights<f32>, placed: &[Pla
                 ray_start.push(meta.len());
             }
             m.density_forward(weights);
-            m.ray_bias.clear();
-            m.ray_bias.extend(m.sh.iter().map(|s| weights.ray_bias(s)));
-            m.color_forward(weights);
-            let (mut rgb, mut op, mut z) = (Vec::with_capacity(b - a), Vec::with_capacity(b - a), Vec::with_capacity(b - a));
-            let mut live = 0;
+            // composite order and termination from the densities; colour only for live samples
             let mut order: Vec<usize> = Vec::new();
-            let (mut wts, mut cols, mut ts) = (Vec::new(), Vec::new(), Vec::new());
+            let mut live_idx: Vec<usize> = Vec::new();
+            let mut live_w: Vec<f32> = Vec::new();
+            let mut live_start = vec![0usize];
+            let mut tau_sums = Vec::with_capacity(b - a);
             for r in 0..b - a {
                 order.clear();
                 order.extend(ray_start[r]..ray_start[r + 1]);
                 order.sort_by(|&i, &j| meta[i].t.total_cmp(&meta[j].t));
                 let mut tau_sum = 0.0f32;
-                wts.clear();
-                cols.clear();
-                ts.clear();
                 for &i in &order {
                     let Some((_, w, tau)) = scan_step(tau_sum, m.sigma[i], meta[i].delta_local) else { break };
                     tau_sum += tau;
-                    wts.push(w);
-                    cols.push(m.rgb[i]);
-                    ts.push(meta[i].t);
+                    live_idx.push(i);
+                    live_w.push(w);
                 }
-                live += wts.len();
-                let o = composite_colors(&wts, &cols, &ts, tau_sum, [0.0; 3]);
+                live_start.push(live_idx.len());
+                tau_sums.push(tau_sum);
+            }
+            let mut c = MlpBatch::<f32>::default();
+            c.g.extend(live_idx.iter().map(|&i| m.g[i]));
+            c.ray_of.extend(live_idx.iter().map(|&i| m.ray_of[i]));
+            c.ray_bias.extend(m.sh.iter().map(|s| weights.ray_bias(s)));
+            c.color_forward(weights);
+            let (mut rgb, mut op, mut z) = (Vec::with_capacity(b - a), Vec::with_capacity(b - a), Vec::with_capacity(b - a));
+            let mut ts = Vec::new();
+            for r in 0..b - a {
+                let (s0, s1) = (live_start[r], live_start[r + 1]);
+                ts.clear();
+                ts.extend(live_idx[s0..s1].iter().map(|&i| meta[i].t));
+                let o = composite_colors(&live_w[s0..s1], &c.rgb[s0..s1], &ts, tau_sums[r], [0.0; 3]);
                 rgb.push(o.rgb);
                 op.push(o.opacity);
                 z.push(if o.opacity >= DEPTH_OPACITY_FLOOR { o.depth / o.opacity * z_per_t[r] } else { f32::INFINITY });
             }
+            let live = live_idx.len();
             (rgb, op, z, live)
         })
         .collect();
