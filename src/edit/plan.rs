@@ -199,13 +199,15 @@ pub fn plan(script: EditScript, base: &Path, script_path: &Path) -> Result<Plan,
         };
         let src_known = known(&at, vol_name, &mut problems);
         let src = volumes.get(vol_name.as_str());
+        let before = problems.len();
         region.problems(&format!("{at}.region"), &mut problems);
+        let region_ok = problems.len() == before;
         if let Some(th) = region.min_density_threshold() {
             if th <= empty_density {
                 problems.push(format!("{at}.region: Density(above: {th}) is not above the empty feature's density {empty_density:.3e}"));
             }
         }
-        if let Some(s) = src {
+        if let (Some(s), true) = (src, region_ok) {
             if region.bounds(s.scene_box).is_none() {
                 problems.push(format!("{at}.region: lies outside the box of `{vol_name}` {}", fmt_box(s.scene_box)));
             }
