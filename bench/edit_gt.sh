@@ -14,10 +14,11 @@ done
 $cnerf train out/gt/data/toy out/gt/data/table --out out/gt/run --seconds "$SECONDS_TRAIN"
 R=out/gt/run/renderer.safetensors
 psnr() { $cnerf eval "$1" --renderer $R --data "$2" --out "$3" | grep '^PSNR' | awk '{print $2}'; }
-printf '%-10s %-28s %s\n' scene "against" "PSNR (dB)"
-printf '%-10s %-28s %s\n' toy "toy (unedited)" "$(psnr out/gt/run/volumes/toy.safetensors out/gt/data/toy out/gt/eval_toy.json)"
-printf '%-10s %-28s %s\n' table "table (unedited)" "$(psnr out/gt/run/volumes/table.safetensors out/gt/data/table out/gt/eval_table.json)"
-for e in insert duplicate move remove; do
+printf '%-16s %-28s %s\n' scene "against" "PSNR (dB)"
+printf '%-16s %-28s %s\n' toy "toy (unedited)" "$(psnr out/gt/run/volumes/toy.safetensors out/gt/data/toy out/gt/eval_toy.json)"
+printf '%-16s %-28s %s\n' table "table (unedited)" "$(psnr out/gt/run/volumes/table.safetensors out/gt/data/table out/gt/eval_table.json)"
+for e in insert duplicate move remove move_patched remove_patched; do
+  gt=${e%_patched}
   $cnerf edit edits/gt_$e.ron > out/gt/edit_$e.log
-  printf '%-10s %-28s %s\n' "$e" "scenes/edit_gt/$e.ron" "$(psnr out/gt/edited/$e.safetensors out/gt/data/$e out/gt/eval_$e.json)"
+  printf '%-16s %-28s %s\n' "$e" "scenes/edit_gt/$gt.ron" "$(psnr out/gt/edited/$e.safetensors out/gt/data/$gt out/gt/eval_$e.json)"
 done
