@@ -1,7 +1,7 @@
 //! `cnerf bench`: speed probe, FMA peak, MLP GFLOP/s, training samples/s and render ms per frame.
 
 use crate::dataset::{load, LoadOptions};
-use crate::metrics::speed::{fma_peak, mlp_throughput, speed_probe};
+use crate::metrics::speed::{fma_peak, gemm_vs_hand, mlp_throughput, speed_probe};
 use crate::render::load::render_occupancy;
 use crate::render::{render_image, RenderOptions};
 use crate::renderer::mlp::Weights;
@@ -33,6 +33,11 @@ pub fn run(a: &BenchArgs) -> anyhow::Result<()> {
     println!("MLP forward+backward: {:.2} M samples/s, {gf:.1} GFLOP/s ({:.0}% of peak)", sps / 1e6, 100.0 * gf / peak);
     let (sps_f, gf_f) = mlp_throughput(GradMode::Skip, 2.0);
     println!("MLP forward+backward, frozen weights (GradMode::Skip): {:.2} M samples/s, {gf_f:.1} GFLOP/s", sps_f / 1e6);
+    for n in [128, 4096] {
+        for (shape, hand, crate_gemm) in gemm_vs_hand(n, 5) {
+            println!("layer {shape:>12} single thread: hand kernels {hand:6.1} GFLOP/s, gemm crate {crate_gemm:6.1} GFLOP/s ({:.2}x)", hand / crate_gemm);
+        }
+    }
     let ds = load(&a.data, &LoadOptions::default())?;
     let out = tempfile::tempdir()?;
     let mut cfg = TrainConfig::default();

@@ -82,3 +82,94 @@ pub fn mlp_throughput(mode: GradMode, seconds: f64) -> (f64, f64) {
     let factor = if mode == GradMode::Skip { 2.0 } else { 3.0 };
     (total as f64 / s, total as f64 * fwd * factor / s / 1e9)
 }
+
+/// One `[N][K] x [K][O] + bias` layer with the `gemm` crate (row-major, single thread): the bias is
+/// written into `c` first and the product accumulated onto it.
+fn gemm_crate_layer<const K: usize, const O: usize>(a: &[[f32; K]], b: &[[f32; O]], bias: &[f32; O], c: &mut [[f32; O]]) {
+    for row in c.iter_mut() {
+        *row = *bias;
+    }
+    let n = a.len();
+    // SAFETY: the pointers span `n x K`, `K x O` and `n x O` row-major f32 buffers with the strides given.
+    unsafe {
+        gemm::gemm(
+            n,
+            O,
+            K,
+            c.as_mut_ptr() as *mut f32,
+            1,
+            O as isize,
+            true,
+            a.as_ptr() as *const f32,
+            1,
+            K as isize,
+            b.as_ptr() as *const f32,
+            1,
+            O as isize,
+            1.0,
+            1.0,
+            false,
+            false,
+            false,
+            gemm::Parallelism::None,
+        );
+    }
+}
+
+fn layer_rate<const K: usize, const O: usize>(n: usize, crate_gemm: bool, reps: usize) -> (f64, f32) {
+    let a: Vec<[f32; K]> = (0..n).map(|i| std::array::from_fn(|k| ((i * 3 + k) % 11) as f32 * 0.1 - 0.5)).collect();
+    let b: Vec<[f32; O]> = (0..K).map(|k| std::array::from_fn(|o| ((k * 7 + o) % 5) as f32 * 0.02)).collect();
+    let bias: [f32; O] = std::array::from_fn(|o| o as f32 * 0.01);
+    let mut c = vec![[0.0f32; O]; n];
+    let t = Instant::now();
+    for _ in 0..reps {
+        if crate_gemm {
+            gemm_crate_layer(std::hint::black_box(&a), &b, &bias, &mut c);
+        } else {
+            gemm_rows(std::hint::black_box(&a), &b, |_| bias, &mut c);
+        }
+    }
+    let s = t.elapsed().as_secs_f64();
+    ((reps * n * K * O * 2) as f64 / s / 1e9, c[n / 2][O / 2])
+}
+
+/// The renderer's layer shapes on the hand kernels and on the `gemm` crate, single thread,
+/// alternating the two `rounds` times: per shape `(label, hand GFLOP/s, gemm GFLOP/s)` (medians).
+pub fn gemm_vs_hand(n: usize, rounds: usize) -> Vec<(String, f64, f64)> {
+    use crate::renderer::{COLOR_HIDDEN, FEATURES, GEO, HIDDEN};
+    let reps = (2_000_000 / n).max(1);
+    let median = |mut v: Vec<f64>| {
+        v.sort_by(f64::total_cmp);
+        v[v.len() / 2]
+    };
+    let mut out = vec![];
+    macro_rules! shape {
+        ($k:expr, $o:expr) => {{
+            let (mut h, mut g) = (vec![], vec![]);
+            for _ in 0..rounds {
+                let (rh, vh) = layer_rate::<{ $k }, { $o }>(n, false, reps);
+                let (rg, vg) = layer_rate::<{ $k }, { $o }>(n, true, reps);
+                assert!((vh - vg).abs() <= 1e-4 * vh.abs().max(1.0), "gemm crate and hand kernel disagree: {vh} vs {vg}");
+                h.push(rh);
+                g.push(rg);
+            }
+            out.push((format!("{n}x{}x{}", $k, $o), median(h), median(g)));
+        }};
+    }
+    shape!(FEATURES, HIDDEN);
+    shape!(HIDDEN, GEO);
+    shape!(GEO, COLOR_HIDDEN);
+    shape!(COLOR_HIDDEN, 3);
+    out
+}
+
+#[cfg(test)]
+mod tests {
+    #[test]
+    fn gemm_crate_and_hand_kernels_agree() {
+        // the comparison itself asserts equal results on every shape
+        let r = super::gemm_vs_hand(37, 1);
+        assert_eq!(r.len(), 4);
+        assert!(r.iter().all(|(_, h, g)| *h > 0.0 && *g > 0.0));
+    }
+}
