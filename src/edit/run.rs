@@ -6,11 +6,11 @@ use super::apply::{clear, paste, EditContext};
 use super::plan::{default_pivot, EditError, Plan};
 use super::script::{Operation, RenderRequest, SplitName, Views};
 use crate::camera::Camera;
-use crate::dataset::{load, LoadOptions, Split};
+use crate::dataset::{load, Aabb, LoadOptions, Split};
 use crate::io::{write_exr, write_png, RgbaImage};
 use crate::render::camera_path::Orbit;
 use crate::render::load::render_occupancy;
-use crate::render::multi::{render_image_multi, world_box, PlacedVolume};
+use crate::render::multi::{render_image_multi, PlacedVolume};
 use crate::render::{RenderOptions, RenderOutputs};
 use crate::volume::{save_volume, DenseVolume, Similarity, VolumeMeta};
 use std::collections::BTreeMap;
@@ -83,12 +83,12 @@ pub fn write_view(dir: &Path, name: &str, out: &RenderOutputs, bg: Option<[f32; 
     Ok(())
 }
 
-/// Cameras of a render request.
-fn cameras(r: &RenderRequest, placed: &[PlacedVolume]) -> Result<Vec<(String, Camera)>, EditError> {
+/// Cameras of a render request; an orbit circles `world` (the union of the rendered boxes).
+fn cameras(r: &RenderRequest, world: Aabb) -> Result<Vec<(String, Camera)>, EditError> {
     Ok(match &r.views {
         Views::Orbit { views, width, height, elevation } => {
             let o = Orbit { views: *views, width: *width, height: *height, elevation_deg: *elevation, ..Orbit::default() };
-            o.cameras(world_box(placed)).into_iter().enumerate().map(|(i, c)| (format!("orbit_{i:03}"), c)).collect()
+            o.cameras(world).into_iter().enumerate().map(|(i, c)| (format!("orbit_{i:03}"), c)).collect()
         }
         Views::Dataset { path, split, downscale } => {
             let split = match split {
@@ -108,15 +108,27 @@ fn cameras(r: &RenderRequest, placed: &[PlacedVolume]) -> Result<Vec<(String, Ca
     })
 }
 
+/// The cameras of every render request (resolved before anything is written, so a bad dataset
+/// fails the script with nothing on disk).
+fn all_cameras(plan: &Plan, volumes: &BTreeMap<String, DenseVolume>) -> Result<Vec<Vec<(String, Camera)>>, EditError> {
+    plan.script
+        .renders
+        .iter()
+        .map(|r| {
+            let world = r.volumes.iter().map(|n| volumes[n].scene_box).reduce(|a, b| Aabb::new(a.min.min(b.min), a.max.max(b.max))).expect("planned: at least one volume");
+            cameras(r, world)
+        })
+        .collect()
+}
+
 /// Render the volumes of `r` together (identity placements: edits work in world space).
-pub fn render_request(r: &RenderRequest, volumes: &BTreeMap<String, DenseVolume>, plan: &Plan) -> Result<(usize, f64), EditError> {
+pub fn render_request(r: &RenderRequest, cams: &[(String, Camera)], volumes: &BTreeMap<String, DenseVolume>, plan: &Plan) -> Result<(usize, f64), EditError> {
     let occ: Vec<_> = r.volumes.iter().map(|n| render_occupancy(&volumes[n], &plan.weights)).collect();
     let placed: Vec<PlacedVolume> = r.volumes.iter().zip(&occ).map(|(n, o)| PlacedVolume { volume: &volumes[n], occupancy: o, world_from_volume: Similarity::IDENTITY }).collect();
-    let cams = cameras(r, &placed)?;
     std::fs::create_dir_all(&r.out).map_err(|e| output_error(&r.out, e))?;
     let opts = RenderOptions::default();
     let mut ms = 0.0;
-    for (name, cam) in &cams {
+    for (name, cam) in cams {
         let t0 = Instant::now();
         let out = render_image_multi(cam, &plan.weights, &placed, &opts);
         ms += t0.elapsed().as_secs_f64() * 1e3;
@@ -125,7 +137,7 @@ pub fn render_request(r: &RenderRequest, volumes: &BTreeMap<String, DenseVolume>
     Ok((cams.len(), ms / cams.len().max(1) as f64))
 }
 
-/// Run a plan: operations, then outputs, then renders.
+/// Run a plan: operations, then the renders' cameras, then outputs, then renders.
 pub fn execute(plan: &Plan) -> Result<EditReport, EditError> {
     let mut volumes = plan.volumes.clone();
     let mut report = EditReport { operations: apply_operations(plan, &mut volumes), ..Default::default() };
@@ -134,13 +146,14 @@ pub fn execute(plan: &Plan) -> Result<EditReport, EditError> {
             return Err(EditError::Output { path: plan.script_path.display().to_string(), what: "an edited volume holds non-finite values; nothing was written".into() });
         }
     }
+    let cams = all_cameras(plan, &volumes)?;
     for o in &plan.script.outputs {
         crate::io::create_dir_all_for(&o.file).map_err(|e| output_error(&o.file, e))?;
         save_volume(&o.file, &volumes[&o.volume], &VolumeMeta { renderer_id: plan.renderer.id.clone() }).map_err(|e| output_error(&o.file, e))?;
         report.outputs.push(o.file.clone());
     }
-    for r in &plan.script.renders {
-        let (frames, ms) = render_request(r, &volumes, plan)?;
+    for (r, c) in plan.script.renders.iter().zip(&cams) {
+        let (frames, ms) = render_request(r, c, &volumes, plan)?;
         report.renders.push((r.out.clone(), frames, ms));
     }
     Ok(report)
