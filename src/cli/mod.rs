@@ -3,6 +3,7 @@
 
 mod bench;
 mod composite;
+mod convert;
 mod edit;
 mod eval;
 mod info;
@@ -39,6 +40,8 @@ pub enum Command {
     Edit(edit::EditArgs),
     /// Merge rendered EXR layers (RGBA + Z) by depth, per pixel.
     Composite(composite::CompositeArgs),
+    /// Rewrite a volume file dense or sparse (only the bricks near density).
+    Convert(convert::ConvertArgs),
 }
 
 /// Parse the process arguments and run the command.
@@ -54,5 +57,6 @@ pub fn run() -> anyhow::Result<()> {
         Command::Eval(a) => eval::run(&a),
         Command::Edit(a) => edit::run(&a),
         Command::Composite(a) => composite::run(&a),
+        Command::Convert(a) => convert::run(&a),
     }
 }

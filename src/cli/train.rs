@@ -135,7 +135,11 @@ fn report(s: &crate::train::TrainSummary, out: &std::path::Path) {
         s.rays
     );
     for sc in &s.scenes {
-        println!("  {:<16} {:>4}^3  test PSNR {:6.2} dB  occupied {:4.1}%  -> {}", sc.name, sc.resolution, sc.final_test_psnr, sc.occupied_fraction * 100.0, sc.volume_file);
+        let storage = match sc.storage {
+            crate::volume::VolumeStorage::Dense => "dense".to_string(),
+            crate::volume::VolumeStorage::Sparse { kept } => format!("sparse, {:.1}% of bricks", kept * 100.0),
+        };
+        println!("  {:<16} {:>4}^3  test PSNR {:6.2} dB  occupied {:4.1}%  ({storage}) -> {}", sc.name, sc.resolution, sc.final_test_psnr, sc.occupied_fraction * 100.0, sc.volume_file);
     }
     println!("log {}, plot {}", out.join("log.csv").display(), out.join("psnr_vs_time.png").display());
 }

@@ -4,10 +4,10 @@
 //! `script` (the AST users write) -> `plan` (every path resolved, inputs loaded, all problems
 //! collected before any work) -> `run` (operations in memory, then atomic writes and renders).
 //! `apply` holds the destination-driven resampling and blend modes, `region` the regions,
-//! `transform` the placements, `empty` the renderer's canonical empty feature used for clearing.
+//! `transform` the placements; clearing writes the renderer's canonical empty feature
+//! (`renderer::empty`).
 
 pub mod apply;
-pub mod empty;
 pub mod plan;
 pub mod region;
 pub mod run;
@@ -15,7 +15,7 @@ pub mod script;
 pub mod transform;
 
 pub use apply::Blend;
-pub use empty::{empty_feature, EmptyFeature, EMPTY_DENSITY_MAX};
+pub use crate::renderer::empty::{empty_feature, EmptyFeature, EMPTY_DENSITY_MAX};
 pub use plan::{parse_script, plan, plan_file, EditError, Plan};
 pub use region::Region;
 pub use run::{execute, EditReport};

@@ -4,7 +4,7 @@
 //! and before anything is written.
 
 use super::apply::placed_bounds;
-use super::empty::{empty_feature, EmptyFeature, EMPTY_DENSITY_MAX};
+use crate::renderer::empty::{empty_feature, EmptyFeature, EMPTY_DENSITY_MAX};
 use super::script::{EditScript, Input, Operation, Views};
 use super::transform::Transform;
 use super::Region;

@@ -1,5 +1,5 @@
 //! Executing a [`Plan`]: operations in order on in-memory copies of the inputs, then the outputs
-//! (each volume file written atomically), then the renders. Inputs are never written unless the
+//! (each volume file written atomically, sparse where that keeps at most half the bricks), then the renders. Inputs are never written unless the
 //! script names them as outputs.
 
 use super::apply::{clear, paste, EditContext};
@@ -12,7 +12,8 @@ use crate::render::camera_path::Orbit;
 use crate::render::load::render_occupancy;
 use crate::render::multi::{render_image_multi, PlacedVolume};
 use crate::render::{RenderOptions, RenderOutputs};
-use crate::volume::{save_volume, DenseVolume, Similarity, VolumeMeta};
+use crate::render::prune::save_volume_auto;
+use crate::volume::{DenseVolume, Similarity, VolumeMeta};
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 use std::time::Instant;
@@ -149,7 +150,7 @@ pub fn execute(plan: &Plan) -> Result<EditReport, EditError> {
     let cams = all_cameras(plan, &volumes)?;
     for o in &plan.script.outputs {
         crate::io::create_dir_all_for(&o.file).map_err(|e| output_error(&o.file, e))?;
-        save_volume(&o.file, &volumes[&o.volume], &VolumeMeta { renderer_id: plan.renderer.id.clone() }).map_err(|e| output_error(&o.file, e))?;
+        save_volume_auto(&o.file, &volumes[&o.volume], &VolumeMeta { renderer_id: plan.renderer.id.clone() }, &plan.renderer, &plan.weights).map_err(|e| output_error(&o.file, e))?;
         report.outputs.push(o.file.clone());
     }
     for (r, c) in plan.script.renders.iter().zip(&cams) {

@@ -1,7 +1,7 @@
 //! Properties of the edit operations on small volumes with a seeded random renderer.
 
 use super::apply::{clear, paste, vertex_position, EditContext};
-use super::empty::{empty_feature, raw_density_leaky};
+use crate::renderer::empty::{empty_feature, raw_density_leaky};
 use super::*;
 use crate::camera::{Camera, Intrinsics};
 use crate::dataset::Aabb;
@@ -265,4 +265,28 @@ fn rendering_together_matches_inserting() {
         }
         eprintln!("together vs inserted ({}): max abs {d:.2e}, PSNR {p:.1} dB", if aligned { "one grid" } else { "resampled" });
     }
+}
+
+/// Dense and sparse storage render alike: a ball with faint noise in the empty space around it,
+/// pruned to the bricks near density (the rest becomes the empty feature).
+#[test]
+fn sparse_volume_renders_like_the_dense_one() {
+    use crate::render::prune::prune;
+    let r = renderer();
+    let w = Weights::new(&r);
+    let e = empty_feature(&r).feature;
+    let mut v = ball_volume(&r, 49, Aabb::cube(1.0), Vec3::new(0.2, -0.1, 0.0), 0.3, dense_feature(&r, e, 40.0));
+    for (i, x) in v.data.iter_mut().enumerate() {
+        *x += 0.02 * ((i * 7919 % 1000) as f32 / 500.0 - 1.0);
+    }
+    let s = prune(&v, &r, &w);
+    assert!(s.kept_fraction() < 0.6, "most bricks are empty: kept {}", s.kept_fraction());
+    let d = s.to_dense();
+    let opts = RenderOptions::default();
+    let a = render_image(&camera(), &w, &v, &render_occupancy(&v, &w), &opts);
+    let b = render_image(&camera(), &w, &d, &render_occupancy(&d, &w), &opts);
+    assert!(a.opacity.iter().filter(|&&o| o > 0.9).count() > 50, "the ball is visible");
+    let diff = max_abs_diff(&a.premultiplied, &b.premultiplied);
+    assert!(diff < 2e-3, "dense vs sparse: max abs {diff}");
+    eprintln!("sparse kept {:.1}% of bricks; render max abs diff {diff:.2e}", s.kept_fraction() * 100.0);
 }

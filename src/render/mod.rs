@@ -9,5 +9,6 @@ pub mod load;
 pub mod multi;
 pub mod march;
 pub mod pipeline;
+pub mod prune;
 
 pub use image::{render_image, RenderOptions, RenderOutputs};

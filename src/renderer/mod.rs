@@ -10,6 +10,7 @@
 //! `b3 + W3s^T SH(d)` (skipped when the renderer is view-independent).
 //! Parameters live in one flat buffer described by [`Layout`]; weights are stored input-major.
 
+pub mod empty;
 pub mod kernels;
 pub mod mlp;
 mod file;

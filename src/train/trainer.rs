@@ -13,7 +13,7 @@ use crate::metrics::{plot_psnr_vs_time, score_view, LogRow, RunLog};
 use crate::render::RenderOptions;
 use crate::renderer::mlp::Weights;
 use crate::renderer::{save_renderer, Renderer, RendererSpec};
-use crate::volume::{save_volume, DenseVolume, VolumeMeta};
+use crate::volume::{DenseVolume, VolumeMeta};
 use anyhow::{bail, Context};
 use indicatif::{ProgressBar, ProgressStyle};
 use rand::{Rng, SeedableRng};
@@ -56,6 +56,8 @@ pub struct SceneSummary {
     pub final_test_psnr: f64,
     pub resolution: usize,
     pub occupied_fraction: f32,
+    /// How the volume file stores its features (sparse: the fraction of bricks kept).
+    pub storage: crate::volume::VolumeStorage,
 }
 
 #[derive(Clone, Debug, Serialize)]
@@ -294,7 +296,8 @@ pub fn train(job: TrainJob) -> anyhow::Result<TrainSummary> {
     let mut summaries = vec![];
     for s in &scenes {
         let vf = job.out.join("volumes").join(format!("{}.safetensors", s.name));
-        save_volume(&vf, &s.volume, &VolumeMeta { renderer_id: renderer.id.clone() })?;
+        // sparse where it keeps at most half the bricks (checkpoints stay dense, for exact resumes)
+        let storage = crate::render::prune::save_volume_auto(&vf, &s.volume, &VolumeMeta { renderer_id: renderer.id.clone() }, &renderer, &weights)?;
         let last = log.rows.iter().rev().find(|r| r.scene == s.name).map(|r| r.test_psnr).unwrap_or(f64::NAN);
         summaries.push(SceneSummary {
             name: s.name.clone(),
@@ -303,6 +306,7 @@ pub fn train(job: TrainJob) -> anyhow::Result<TrainSummary> {
             final_test_psnr: last,
             resolution: s.volume.res,
             occupied_fraction: s.occupancy.fraction(),
+            storage,
         });
     }
     log.write_csv(&job.out.join("log.csv"))?;

@@ -7,11 +7,13 @@ mod file;
 mod grid;
 mod occupancy;
 mod similarity;
+mod sparse;
 
-pub use file::{load_volume, save_volume, VolumeFileError, VolumeMeta};
+pub use file::{load_volume, load_volume_with_format, save_sparse_volume, save_volume, VolumeFileError, VolumeMeta, VolumeStorage};
 pub use grid::{gather, gather_fixed, resample, scatter_add, vertex_index};
 pub use occupancy::{Occupancy, COARSE as OCCUPANCY_COARSE};
 pub use similarity::Similarity;
+pub use sparse::{occupied_bricks, SparseVolume, ABSENT as ABSENT_BRICK, BRICK};
 
 use crate::dataset::Aabb;
 use glam::Vec3;
