@@ -2,6 +2,9 @@
 //! jobs of the library before any work starts.
 
 mod bench;
+mod composite;
+mod convert;
+mod edit;
 mod eval;
 mod fuzz;
 mod info;
@@ -34,6 +37,12 @@ pub enum Command {
     Render(render::RenderArgs),
     /// Render a dataset split and report PSNR / SSIM against it.
     Eval(eval::EvalArgs),
+    /// Apply a RON edit script: insert, copy, move, remove or crop regions of volumes; write and render.
+    Edit(edit::EditArgs),
+    /// Merge rendered EXR layers (RGBA + Z) by depth, per pixel.
+    Composite(composite::CompositeArgs),
+    /// Rewrite a volume file dense or sparse (only the bricks near density).
+    Convert(convert::ConvertArgs),
     /// Fuzz the file readers (mutation-based; see src/fuzz).
     #[command(hide = true)]
     Fuzz(fuzz::FuzzArgs),
@@ -50,6 +59,9 @@ pub fn run() -> anyhow::Result<()> {
         Command::Fit(a) => train::run_fit(&a),
         Command::Render(a) => render::run(&a),
         Command::Eval(a) => eval::run(&a),
+        Command::Edit(a) => edit::run(&a),
+        Command::Composite(a) => composite::run(&a),
+        Command::Convert(a) => convert::run(&a),
         Command::Fuzz(a) => fuzz::run(&a),
     }
 }

@@ -391,7 +391,7 @@ pub fn fuzz(t: &Target, opts: &FuzzOptions) -> Result<FuzzReport, String> {
                 let new = !sigs.contains(&sig);
                 if new {
                     if debug_sigs {
-                        eprintln!("new outcome: {sig}");
+                        eprintln!("new outcome: {sig}\n    {}", res.as_ref().err().map(|e| e.as_str()).unwrap_or("ok"));
                     }
                     sigs.insert(sig);
                 }

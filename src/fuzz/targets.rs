@@ -29,6 +29,7 @@ pub const TARGETS: &[Target] = &[
     Target { name: "image-exr", kind: InputKind::Binary, dict: EXR_DICT, setup: no_setup, seeds: seeds_exr, run: image_exr },
     Target { name: "image-png", kind: InputKind::Binary, dict: PNG_DICT, setup: no_setup, seeds: seeds_png, run: image_png },
     Target { name: "camera-path", kind: InputKind::Text, dict: JSON_DICT, setup: no_setup, seeds: seeds_camera_path, run: camera_path },
+    Target { name: "edit-ron", kind: InputKind::Text, dict: EDIT_DICT, setup: setup_edit, seeds: seeds_edit, run: edit_ron },
 ];
 
 /// A target by name.
@@ -56,6 +57,13 @@ const ST_DICT: &[&str] = &[
     "{\"__metadata__\":{}}", "\"dtype\":\"F32\"", "\"dtype\":\"F64\"", "\"dtype\":\"U8\"", "\"shape\":[]", "\"shape\":[0]", "\"shape\":[2,2,2,1]",
     "\"data_offsets\":[0,0]", "\"data_offsets\":[0,4294967295]", "\"resolution\":\"2\"", "\"resolution\":\"100000\"", "\"channels\":\"16\"",
     "\"channels\":\"3\"", "\"box_min\":\"-1,-1,-1\"", "\"box_max\":\"1e38,1,1\"", "\"spec\":\"{}\"", "\"format\"",
+];
+
+const EDIT_DICT: &[&str] = &[
+    "Edit(", "renderer:", "inputs:", "File(\"a.safetensors\")", "Empty(resolution: 9, min: (-1, -1, -1), max: (1, 1, 1))", "operations:", "outputs:",
+    "renders:", "Insert(", "Copy(", "Move(", "Remove(", "Crop(", "from:", "into:", "volume:", "region:", "to:", "blend:", "transform:", "Box(",
+    "OrientedBox(", "Sphere(", "Density(", "Union([", "Intersection([", "Difference(", "center:", "radius:", "above:", "min:", "max:",
+    "translate:", "rotate:", "scale:", "pivot:", "Replace", "Over", "Max", "\"a\"", "\"b\"", "(", ")", "[", "]", ",", ":", "1e30", "NaN", "-0",
 ];
 
 const PNG_DICT: &[&str] = &["IHDR", "IDAT", "IEND", "PLTE", "tRNS", "gAMA", "sRGB", "iCCP", "acTL", "fcTL"];
@@ -391,6 +399,61 @@ fn camera_path(dir: &Path, input: &[u8]) -> Result<(), String> {
         let small = Camera { intrinsics: crate::render::camera_path::intrinsics_from_fov_y(3, 2, 2.0 * (0.5 * k.height as f32 / k.fy).atan()), ..*c };
         let out = render_image(&small, &w, &v, &occ, &RenderOptions::default());
         assert!(out.premultiplied.iter().flatten().all(|x| x.is_finite()), "non-finite render from an accepted camera path");
+    }
+    Ok(())
+}
+
+fn setup_edit(dir: &Path) -> Result<(), String> {
+    let r = fixed_renderer();
+    save_renderer(&dir.join("r.safetensors"), &r).map_err(s)?;
+    let meta = VolumeMeta { renderer_id: r.id.clone() };
+    save_volume(&dir.join("a.safetensors"), &DenseVolume::random(6, FEATURES, Aabb::cube(1.0), 1.0, 1), &meta).map_err(s)?;
+    save_volume(&dir.join("b.safetensors"), &DenseVolume::random(5, FEATURES, Aabb::new(Vec3::splat(-0.5), Vec3::new(0.5, 0.5, 1.0)), 1.0, 2), &meta).map_err(s)
+}
+
+fn seeds_edit(_: &Path) -> Vec<Vec<u8>> {
+    vec![
+        br#"Edit(
+    renderer: "r.safetensors",
+    inputs: { "a": File("a.safetensors"), "b": File("b.safetensors"), "c": Empty(resolution: 7, min: (-1, -1, -1), max: (1, 1, 1)) },
+    operations: [
+        Insert(from: "b", region: Sphere(center: (0, 0, 0.2), radius: 0.4), into: "a", transform: (translate: (0.1, 0, 0), rotate: (axis: (0, 0, 1), degrees: 30), scale: 0.8)),
+        Copy(volume: "a", region: Box(min: (-0.5, -0.5, -0.5), max: (0, 0, 0)), to: [(translate: (0.4, 0.4, 0.4)), (translate: (-0.3, 0, 0), scale: 0.5)]),
+        Move(volume: "a", region: Union([Sphere(center: (0.5, 0.5, 0.5), radius: 0.2), Density(above: 2.0)]), transform: (translate: (-0.2, 0, 0))),
+        Remove(volume: "a", region: Difference(Box(min: (0.6, 0.6, 0.6), max: (1, 1, 1)), Sphere(center: (1, 1, 1), radius: 0.1))),
+        Insert(from: "a", region: Intersection([Box(min: (-1, -1, -1), max: (1, 1, 1)), Density(above: 0.5)]), into: "c", blend: Max),
+        Crop(volume: "b", region: OrientedBox(center: (0, 0, 0.2), half_extents: (0.3, 0.3, 0.3), rotate: (axis: (1, 1, 0), degrees: 45))),
+    ],
+    outputs: [(volume: "a", file: "out/a.safetensors")],
+)"#
+        .to_vec(),
+    ]
+    .into_iter()
+    .chain([include_str!("../../edits/crop.ron"), include_str!("../../edits/regions.ron"), include_str!("../../edits/demo.ron")].map(|t| t.as_bytes().to_vec()))
+    .collect()
+}
+
+/// Parse and plan an edit script against the files in `dir`, then apply its operations in memory
+/// (outputs and renders are not written). Scripts creating Empty volumes above 64^3 are refused
+/// here before planning: `plan` allocates them (up to 1024^3 x 16 floats), which is a memory limit
+/// of the edit language, not something a fuzz run can survive.
+fn edit_ron(dir: &Path, input: &[u8]) -> Result<(), String> {
+    let text = std::str::from_utf8(input).map_err(s)?;
+    let path = dir.join("edit.ron");
+    let script = crate::edit::parse_script(text, &path).map_err(s)?;
+    for i in script.inputs.values() {
+        if let crate::edit::Input::Empty { resolution, .. } = i {
+            if *resolution > 64 {
+                return Err(format!("fuzz target: Empty resolution {resolution} above 64 not exercised"));
+            }
+        }
+    }
+    let plan = crate::edit::plan(script, dir, &path).map_err(s)?;
+    let mut volumes = plan.volumes.clone();
+    crate::edit::run::apply_operations(&plan, &mut volumes);
+    for (name, v) in &volumes {
+        assert!(v.is_finite(), "edit produced non-finite values in `{name}`");
+        assert_eq!(v.data.len(), v.res * v.res * v.res * v.channels);
     }
     Ok(())
 }

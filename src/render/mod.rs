@@ -5,8 +5,11 @@ pub mod analytic;
 pub mod camera_path;
 pub mod composite;
 pub mod image;
+pub mod layers;
 pub mod load;
+pub mod multi;
 pub mod march;
 pub mod pipeline;
+pub mod prune;
 
 pub use image::{render_image, RenderOptions, RenderOutputs};
