@@ -270,7 +270,13 @@ fn seeds_volume(dir: &Path) -> Vec<Vec<u8>> {
     let v2 = DenseVolume::random(2, FEATURES, Aabb::cube(1.0), 1.0, 1);
     let v3 = DenseVolume::random(3, FEATURES, Aabb::new(Vec3::new(-1.0, -0.5, 0.0), Vec3::new(2.0, 0.5, 0.25)), 2.0, 2);
     let v1 = DenseVolume::random(2, 1, Aabb::cube(1.0), 1.0, 3);
+    // a sparse file: 9^3 vertices in 3^3 bricks of 4^3, a third of them stored
+    let v9 = DenseVolume::random(9, FEATURES, Aabb::cube(1.0), 1.0, 4);
+    let nb = 9usize.div_ceil(crate::volume::BRICK);
+    let keep: Vec<bool> = (0..nb * nb * nb).map(|b| b % 3 == 0).collect();
+    let sparse = crate::volume::SparseVolume::from_dense(&v9, &keep, &[0.1; FEATURES]);
     vec![
+        file_bytes(dir, "seed9s.safetensors", |p| crate::volume::save_sparse_volume(p, &sparse, &meta).map_err(s)),
         file_bytes(dir, "seed2.safetensors", |p| save_volume(p, &v2, &meta).map_err(s)),
         file_bytes(dir, "seed3.safetensors", |p| save_volume(p, &v3, &meta).map_err(s)),
         file_bytes(dir, "seed1.safetensors", |p| save_volume(p, &v1, &meta).map_err(s)),
