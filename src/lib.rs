@@ -9,6 +9,7 @@
 //! `transforms.json`) and [`scene`] (exact procedural ground truth); [`metrics`] reports PSNR / SSIM
 //! and error against run time; [`cli`] is the command line.
 
+pub mod backend;
 pub mod camera;
 pub mod dataset;
 pub mod cli;

@@ -5,19 +5,41 @@ use std::path::PathBuf;
 #[derive(Args, Debug)]
 pub struct InfoArgs {
     /// A dataset directory (or transforms JSON file), or an image (.png / .exr).
-    pub path: PathBuf,
+    #[arg(required_unless_present = "backends")]
+    pub path: Option<PathBuf>,
+    /// List the compute backends: the CPU and every wgpu adapter found (and what `--backend auto` picks).
+    #[arg(long)]
+    pub backends: bool,
+}
+
+fn print_backends() {
+    use crate::backend::{cpu, wgpu};
+    println!("{}", cpu::describe());
+    let adapters = wgpu::list_adapters();
+    if adapters.is_empty() {
+        println!("wgpu: no adapter found (Vulkan / Metal / DX12); `--backend wgpu` fails, `auto` uses the CPU");
+    }
+    for a in &adapters {
+        println!("wgpu: {a}{}", if a.software { " [software: used by --backend wgpu when nothing else exists, never by auto]" } else { "" });
+    }
+    let auto = if adapters.iter().any(|a| !a.software) { "wgpu (hardware adapter)" } else { "cpu" };
+    println!("--backend auto -> {auto}");
 }
 
 pub fn run(a: &InfoArgs) -> anyhow::Result<()> {
-    let ext = a.path.extension().and_then(|e| e.to_str()).unwrap_or("").to_ascii_lowercase();
+    if a.backends {
+        print_backends();
+    }
+    let Some(path) = &a.path else { return Ok(()) };
+    let ext = path.extension().and_then(|e| e.to_str()).unwrap_or("").to_ascii_lowercase();
     match ext.as_str() {
         "png" => {
-            let img = crate::io::read_png(&a.path)?;
+            let img = crate::io::read_png(path)?;
             let opaque = img.pixels.iter().filter(|p| p[3] >= 1.0).count();
-            println!("{}: PNG {}x{}, {} of {} pixels opaque", a.path.display(), img.width, img.height, opaque, img.pixels.len());
+            println!("{}: PNG {}x{}, {} of {} pixels opaque", path.display(), img.width, img.height, opaque, img.pixels.len());
         }
         "exr" => {
-            let l = crate::io::read_exr(&a.path).with_context(|| format!("reading {}", a.path.display()))?;
+            let l = crate::io::read_exr(path).with_context(|| format!("reading {}", path.display()))?;
             let z = match &l.depth {
                 Some(z) => {
                     let finite: Vec<f32> = z.iter().copied().filter(|v| v.is_finite()).collect();
@@ -27,10 +49,10 @@ pub fn run(a: &InfoArgs) -> anyhow::Result<()> {
                 }
                 None => String::new(),
             };
-            println!("{}: EXR {}x{} channels RGBA{}{z}", a.path.display(), l.rgba.width, l.rgba.height, if l.depth.is_some() { "Z" } else { "" });
+            println!("{}: EXR {}x{} channels RGBA{}{z}", path.display(), l.rgba.width, l.rgba.height, if l.depth.is_some() { "Z" } else { "" });
         }
         _ => {
-            let ds = crate::dataset::load(&a.path, &Default::default())?;
+            let ds = crate::dataset::load(path, &Default::default())?;
             println!("dataset {} ({:?}) at {}", ds.name, ds.dialect, ds.root.display());
             println!("  frames: train {}, val {}, test {}", ds.train.len(), ds.val.len(), ds.test.len());
             let k = ds.train[0].camera.intrinsics;

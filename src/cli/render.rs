@@ -2,12 +2,13 @@
 //! nerfstudio camera path into `OUT/<scene>/<view>.png` (8-bit sRGB) and `.exr` (linear RGBA, Z).
 
 use super::train::{Background as DataBackground, DataArgs};
+use crate::backend::{Backend, BackendChoice};
 use crate::camera::{Camera, Intrinsics};
 use crate::dataset::{load, LoadOptions, Split};
 use crate::io::{write_exr, write_png, RgbaImage};
 use crate::render::camera_path::{load_camera_path, Orbit, UpAxis};
 use crate::render::load::{load_render_set, LoadedScene, RenderSet};
-use crate::render::{render_image, RenderOptions};
+use crate::render::RenderOptions;
 use anyhow::{bail, Context};
 use clap::Args;
 use std::path::{Path, PathBuf};
@@ -55,6 +56,9 @@ pub struct RenderArgs {
     /// Downscale dataset views by this integer factor.
     #[arg(long, default_value_t = 1)]
     pub downscale: usize,
+    /// Compute backend: cpu (reference), wgpu (GPU, or a software adapter), auto (a hardware GPU if any, else cpu).
+    #[arg(long, value_enum, default_value_t = BackendChoice::Cpu)]
+    pub backend: BackendChoice,
 }
 
 #[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
@@ -159,6 +163,10 @@ pub fn run(a: &RenderArgs) -> anyhow::Result<()> {
     } else {
         Views::Split { split: a.split.unwrap_or(Split::Test), data: a.data.clone() }
     };
+    let backend = Backend::select(a.backend)?;
+    if backend.is_gpu() {
+        println!("backend {}", backend.describe());
+    }
     let set = load_render_set(&a.inputs, a.renderer.as_deref())?;
     let data_args = DataArgs { downscale: a.downscale, scene_box: None, background: DataBackground::White };
     let opts = RenderOptions::default();
@@ -182,9 +190,10 @@ pub fn run(a: &RenderArgs) -> anyhow::Result<()> {
         };
         let dir = a.out.join(&scene.name);
         std::fs::create_dir_all(&dir).with_context(|| format!("creating {}", dir.display()))?;
+        let renderer = backend.scene(&set.renderer, &set.weights, &scene.volume, &scene.occupancy).with_context(|| format!("scene `{}`", scene.name))?;
         for (view, cam) in &cams {
             let t0 = Instant::now();
-            let out = render_image(cam, &set.weights, &scene.volume, &scene.occupancy, &opts);
+            let out = renderer.render(cam, &opts).with_context(|| format!("rendering {}/{view}", scene.name))?;
             let ms = t0.elapsed().as_secs_f64() * 1e3;
             write_view(&dir, view, &out, a.background.colour())?;
             println!("{}/{view}  {}x{}  {ms:8.1} ms  {} samples", scene.name, out.width, out.height, out.samples);

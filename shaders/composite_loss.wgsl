@@ -1,0 +1,79 @@
+// Training compositing, one invocation per ray (mirrors src/render/composite.rs and the loss of
+// src/train/step.rs): forward scan T_i = exp(-sum_{j<i} tau_j), w_i = T_i alpha_i over the ray's live
+// samples; rgb = sum w_i c_i + T_n bg; the loss on sRGB-encoded values (0 = MSE, 1 = Huber 0.1) and
+// its gradient scaled by 1 / rays; then the backward by a reverse scan of suffix sums:
+// dL/dtau_i = <d_rgb, T_{i+1} c_i - (sum_{k>i} w_k c_k + T_n bg)>, dL/dsigma_i = dL/dtau_i delta_i,
+// dL/dc_i = d_rgb w_i. `grads[s]` holds (T_i, w_i) between the scans and (dsigma, drgb) after.
+// ray_out[2r] = (rgb, opacity), ray_out[2r+1] = (loss, squared error / 3 summed, sum w t, T_n).
+
+@group(0) @binding(0) var<uniform> P: Params;
+@group(0) @binding(1) var<storage, read> rays: array<Ray>;
+@group(0) @binding(2) var<storage, read> targets: array<vec4<f32>>;
+@group(0) @binding(3) var<storage, read> offsets: array<u32>;
+@group(0) @binding(4) var<storage, read> samples: array<vec4<f32>>;
+@group(0) @binding(5) var<storage, read> sig_rgb: array<vec4<f32>>;
+@group(0) @binding(6) var<storage, read_write> grads: array<vec4<f32>>;
+@group(0) @binding(7) var<storage, read_write> ray_out: array<vec4<f32>>;
+
+const HUBER_DELTA: f32 = 0.1;
+
+@compute @workgroup_size(WG)
+fn main(@builtin(local_invocation_index) lid: u32, @builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>) {
+    let r = linear_id(wid, nwg, lid, WG);
+    if (r >= P.n_rays) {
+        return;
+    }
+    let a = offsets[r];
+    let b = offsets[r + 1u];
+    let bg = rays[r].bg.xyz;
+    var tau_sum = 0.0;
+    var rgb = vec3<f32>(0.0);
+    var depth = 0.0;
+    for (var s = a; s < b; s++) {
+        let tr = transmittance(tau_sum);
+        let tau = optical_depth(sig_rgb[s].x, P.dt);
+        let w = tr * alpha_from_tau(tau);
+        rgb = fma(vec3<f32>(w), sig_rgb[s].yzw, rgb);
+        depth = fma(w, samples[s].w, depth);
+        tau_sum = tau_sum + tau;
+        grads[s] = vec4<f32>(tr, w, 0.0, 0.0);
+    }
+    let tn = transmittance(tau_sum);
+    rgb = fma(vec3<f32>(tn), bg, rgb);
+    // loss in display space
+    let want = targets[r].xyz;
+    var loss = 0.0;
+    var se = 0.0;
+    var d_rgb = vec3<f32>(0.0);
+    for (var k = 0u; k < 3u; k++) {
+        let e = linear_to_srgb(rgb[k]) - linear_to_srgb(want[k]);
+        se += e * e / 3.0;
+        var lk = e * e;
+        var dk = 2.0 * e;
+        if (P.loss_kind == 1u && abs(e) > HUBER_DELTA) {
+            lk = HUBER_DELTA * (2.0 * abs(e) - HUBER_DELTA);
+            dk = 2.0 * HUBER_DELTA * sign(e);
+        }
+        loss += lk / 3.0;
+        d_rgb[k] = dk / 3.0 * linear_to_srgb_grad(rgb[k]) * P.inv_rays;
+    }
+    ray_out[2u * r] = vec4<f32>(rgb, -expm1(-tau_sum));
+    ray_out[2u * r + 1u] = vec4<f32>(loss, se, depth, tn);
+    // reverse scan
+    var suffix = tn * bg;
+    for (var s = b; s > a; s--) {
+        let i = s - 1u;
+        let tw = grads[i];
+        let c = sig_rgb[i].yzw;
+        let tau = optical_depth(sig_rgb[i].x, P.dt);
+        let t_next = tw.x * exp(-tau);
+        var dtau = 0.0;
+        var dc = vec3<f32>(0.0);
+        for (var k = 0u; k < 3u; k++) {
+            dtau = dtau + d_rgb[k] * (t_next * c[k] - suffix[k]);
+            dc[k] = d_rgb[k] * tw.y;
+            suffix[k] = fma(tw.y, c[k], suffix[k]);
+        }
+        grads[i] = vec4<f32>(dtau * P.dt, dc);
+    }
+}

@@ -1,0 +1,45 @@
+// The one uniform block every kernel reads (mirror: `GpuParams` in src/backend/wgpu/layout.rs; the
+// byte layout is checked against naga's in a test). Fields a kernel does not use are ignored.
+struct Params {
+    box_min: vec4<f32>,
+    box_max: vec4<f32>,
+    box_size: vec4<f32>,
+    grid_per_world: vec4<f32>,
+    res: u32,
+    occ_cells: u32,
+    occ_coarse: u32,
+    new_res: u32,
+    n_rays: u32,
+    n_items: u32,
+    max_samples: u32,
+    view_dependent: u32,
+    dt: f32,
+    loss_kind: u32,
+    inv_rays: f32,
+    upsample_scale: f32,
+    row_width: u32,
+    sparse: u32,
+    n_tiles: u32,
+    tile: u32,
+    lr_c1: f32,
+    c2: f32,
+    beta1: f32,
+    beta2: f32,
+    eps: f32,
+    ray_base: u32,
+    accumulate: u32,
+    pad0: u32,
+}
+
+// A ray as the host uploads it: origin.w = jitter in [0, 1), dir.w = camera z per unit t, bg.xyz =
+// background colour (mirror: `GpuRay`).
+struct Ray {
+    origin: vec4<f32>,
+    dir: vec4<f32>,
+    bg: vec4<f32>,
+}
+
+// Linear invocation index of a 1-D dispatch folded into x and y (x at most 65535 workgroups).
+fn linear_id(wid: vec3<u32>, nwg: vec3<u32>, lid: u32, wg: u32) -> u32 {
+    return (wid.y * nwg.x + wid.x) * wg + lid;
+}

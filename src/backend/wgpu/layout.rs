@@ -1,0 +1,85 @@
+//! Rust mirrors of the WGSL structs in `shaders/lib/params.wgsl`, byte for byte (`#[repr(C)]`, only
+//! 4-byte scalars and `vec4`s, so WGSL's uniform and storage layouts equal C's). The test
+//! `gpu_shaders::uniform_layouts_match_naga` compares every field offset and the size with naga's
+//! layout of the composed shaders.
+
+use bytemuck::{Pod, Zeroable};
+
+/// The uniform block of every kernel (`struct Params`).
+#[repr(C)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Pod, Zeroable)]
+pub struct GpuParams {
+    pub box_min: [f32; 4],
+    pub box_max: [f32; 4],
+    pub box_size: [f32; 4],
+    pub grid_per_world: [f32; 4],
+    pub res: u32,
+    pub occ_cells: u32,
+    pub occ_coarse: u32,
+    pub new_res: u32,
+    pub n_rays: u32,
+    pub n_items: u32,
+    pub max_samples: u32,
+    pub view_dependent: u32,
+    pub dt: f32,
+    pub loss_kind: u32,
+    pub inv_rays: f32,
+    pub upsample_scale: f32,
+    pub row_width: u32,
+    pub sparse: u32,
+    pub n_tiles: u32,
+    pub tile: u32,
+    pub lr_c1: f32,
+    pub c2: f32,
+    pub beta1: f32,
+    pub beta2: f32,
+    pub eps: f32,
+    pub ray_base: u32,
+    pub accumulate: u32,
+    pub pad0: u32,
+}
+
+/// A ray as uploaded (`struct Ray`): `origin.w` = jitter, `dir.w` = camera z per unit t, `bg.xyz`.
+#[repr(C)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Pod, Zeroable)]
+pub struct GpuRay {
+    pub origin: [f32; 4],
+    pub dir: [f32; 4],
+    pub bg: [f32; 4],
+}
+
+/// `(field name, byte offset)` of every field of a mirror, in declaration order, and its size.
+pub fn params_fields() -> (Vec<(&'static str, usize)>, usize) {
+    macro_rules! fields {
+        ($t:ty; $($f:ident),*) => { vec![$((stringify!($f), std::mem::offset_of!($t, $f))),*] };
+    }
+    (
+        fields!(GpuParams; box_min, box_max, box_size, grid_per_world, res, occ_cells, occ_coarse, new_res, n_rays, n_items, max_samples, view_dependent, dt, loss_kind, inv_rays, upsample_scale, row_width, sparse, n_tiles, tile, lr_c1, c2, beta1, beta2, eps, ray_base, accumulate, pad0),
+        std::mem::size_of::<GpuParams>(),
+    )
+}
+
+/// As [`params_fields`] for [`GpuRay`].
+pub fn ray_fields() -> (Vec<(&'static str, usize)>, usize) {
+    (
+        vec![("origin", std::mem::offset_of!(GpuRay, origin)), ("dir", std::mem::offset_of!(GpuRay, dir)), ("bg", std::mem::offset_of!(GpuRay, bg))],
+        std::mem::size_of::<GpuRay>(),
+    )
+}
+
+/// Offsets (in f32) of one sample's record in the training activation buffer `act`: the layer
+/// inputs and output deltas the weight-gradient kernels read.
+pub mod act {
+    use crate::math::sh::SH_COEFFS;
+    use crate::renderer::{COLOR_HIDDEN, FEATURES, GEO, HIDDEN};
+    pub const FEAT: usize = 0;
+    pub const H1: usize = FEAT + FEATURES;
+    pub const G: usize = H1 + HIDDEN;
+    pub const SH: usize = G + GEO;
+    pub const H3: usize = SH + SH_COEFFS;
+    pub const DZ4: usize = H3 + COLOR_HIDDEN;
+    pub const DH3: usize = DZ4 + 4;
+    pub const DG: usize = DH3 + COLOR_HIDDEN;
+    pub const DH1: usize = DG + GEO;
+    pub const STRIDE: usize = DH1 + HIDDEN;
+}

@@ -1,0 +1,133 @@
+//! Rendering on wgpu: a scene (renderer weights, volume, occupancy) uploaded once, then one kernel
+//! dispatch per frame (`shaders/render.wgsl`: march, gather, MLP, composite, one invocation per
+//! pixel). Rays are generated on the host exactly as the CPU renderer does.
+
+use super::context::{groups, GpuContext, GpuError};
+use super::layout::{GpuParams, GpuRay};
+use super::shaders::{Kernel, WG};
+use crate::camera::{Camera, Ray};
+use crate::dataset::Aabb;
+use crate::render::image::DEPTH_OPACITY_FLOOR;
+use crate::render::{RenderOptions, RenderOutputs};
+use crate::renderer::Renderer;
+use crate::volume::{DenseVolume, Occupancy};
+
+/// Occupancy on the device: one u32 per fine cell and per coarse block.
+pub struct GpuOccupancy {
+    pub cells: usize,
+    pub coarse_cells: usize,
+    pub fine: wgpu::Buffer,
+    pub coarse: wgpu::Buffer,
+}
+
+impl GpuOccupancy {
+    pub fn upload(ctx: &GpuContext, occ: &Occupancy) -> Self {
+        let fine: Vec<u32> = occ.occupied.iter().map(|&o| o as u32).collect();
+        let coarse: Vec<u32> = occ.coarse.iter().map(|&o| o as u32).collect();
+        Self { cells: occ.cells, coarse_cells: occ.coarse_cells, fine: ctx.buffer_init("occupancy", &fine), coarse: ctx.buffer_init("occupancy coarse", &coarse) }
+    }
+}
+
+/// A renderer's parameters and a volume with its occupancy, resident on the device.
+pub struct GpuScene {
+    pub res: usize,
+    pub scene_box: Aabb,
+    pub view_dependent: bool,
+    pub weights: wgpu::Buffer,
+    pub volume: wgpu::Buffer,
+    pub occupancy: GpuOccupancy,
+}
+
+impl GpuScene {
+    pub fn upload(ctx: &GpuContext, renderer: &Renderer, volume: &DenseVolume, occ: &Occupancy) -> Result<Self, GpuError> {
+        let bytes = (volume.data.len() * 4) as u64;
+        if bytes > ctx.max_binding {
+            return Err(GpuError::TooLarge { what: format!("volume {}^3", volume.res), bytes, limit: ctx.max_binding });
+        }
+        Ok(Self {
+            res: volume.res,
+            scene_box: volume.scene_box,
+            view_dependent: renderer.spec.view_dependent,
+            weights: ctx.buffer_init("renderer", &renderer.params),
+            volume: ctx.buffer_init("volume", &volume.data),
+            occupancy: GpuOccupancy::upload(ctx, occ),
+        })
+    }
+}
+
+/// The uniform block for marching `res`-vertex volumes over `scene_box` with `occ`.
+pub fn march_params(scene_box: Aabb, res: usize, cells: usize, coarse: usize, step_per_voxel: f32, max_samples: usize, view_dependent: bool) -> GpuParams {
+    let size = scene_box.size();
+    let gpw = glam::Vec3::splat((res - 1) as f32) / size;
+    let voxel = size.min_element() / (res - 1) as f32;
+    GpuParams {
+        box_min: scene_box.min.extend(0.0).to_array(),
+        box_max: scene_box.max.extend(0.0).to_array(),
+        box_size: size.extend(0.0).to_array(),
+        grid_per_world: gpw.extend(0.0).to_array(),
+        res: res as u32,
+        occ_cells: cells as u32,
+        occ_coarse: coarse as u32,
+        max_samples: max_samples.min(u32::MAX as usize) as u32,
+        view_dependent: view_dependent as u32,
+        dt: step_per_voxel * voxel,
+        ..Default::default()
+    }
+}
+
+/// A host ray in the device layout.
+pub fn gpu_ray(ray: &Ray, jitter: f32, bg: [f32; 3]) -> GpuRay {
+    GpuRay { origin: ray.origin.extend(jitter).to_array(), dir: ray.dir.extend(ray.z_per_t).to_array(), bg: [bg[0], bg[1], bg[2], 0.0] }
+}
+
+/// Per-ray results of the render kernel.
+pub struct RayResults {
+    /// `(rgb, opacity)` and `(sum w t, live samples, T_n, 0)` per ray.
+    pub out: Vec<[f32; 4]>,
+}
+
+/// Render arbitrary rays (with their jitter and background) through `scene`.
+pub fn render_rays(ctx: &GpuContext, scene: &GpuScene, rays: &[GpuRay], opts: &RenderOptions) -> Result<RayResults, GpuError> {
+    let occ = &scene.occupancy;
+    let mut p = march_params(scene.scene_box, scene.res, occ.cells, occ.coarse_cells, opts.step_per_voxel, opts.max_samples_per_ray, scene.view_dependent);
+    p.n_rays = rays.len() as u32;
+    let rbuf = ctx.buffer_init("rays", rays);
+    let obuf = ctx.buffer_zeroed("render out", (rays.len() * 32) as u64)?;
+    let mut enc = ctx.encoder();
+    ctx.dispatch(&mut enc, Kernel::Render, &p, &[(1, &scene.weights), (2, &scene.volume), (3, &occ.fine), (4, &occ.coarse), (5, &rbuf), (6, &obuf)], groups(rays.len(), WG));
+    ctx.submit(enc);
+    let out = ctx.read::<[f32; 4]>(&obuf, rays.len() * 2)?;
+    if let Some(i) = out.chunks(2).position(|p| p[1][3] != 0.0) {
+        return Err(GpuError::LoopCut(format!("render: ray {i} after {} samples", out[2 * i + 1][1])));
+    }
+    Ok(RayResults { out })
+}
+
+/// Render one camera view (pixel centres, black background: colour premultiplied by opacity), as
+/// [`crate::render::render_image`] does on the CPU.
+pub fn render_image(ctx: &GpuContext, scene: &GpuScene, camera: &Camera, opts: &RenderOptions) -> Result<RenderOutputs, GpuError> {
+    let k = camera.intrinsics;
+    let n = k.width * k.height;
+    let mut rays = Vec::with_capacity(n);
+    let mut z_per_t = Vec::with_capacity(n);
+    for px in 0..n {
+        let ray = camera.pixel_ray(px % k.width, px / k.width);
+        rays.push(gpu_ray(&ray, 0.5, [0.0; 3]));
+        z_per_t.push(ray.z_per_t);
+    }
+    // bound one dispatch's output and ray buffers by the binding limit
+    let per = ((ctx.max_binding / 48) as usize).max(1);
+    let mut out = RenderOutputs { width: k.width, height: k.height, premultiplied: Vec::with_capacity(n), opacity: Vec::with_capacity(n), z: Vec::with_capacity(n), samples: 0 };
+    for (c, chunk) in rays.chunks(per).enumerate() {
+        let r = render_rays(ctx, scene, chunk, opts)?;
+        for (i, pair) in r.out.chunks(2).enumerate() {
+            let (a, b) = (pair[0], pair[1]);
+            out.premultiplied.push([a[0], a[1], a[2]]);
+            out.opacity.push(a[3]);
+            let zt = z_per_t[c * per + i];
+            out.z.push(if a[3] >= DEPTH_OPACITY_FLOOR { b[0] / a[3] * zt } else { f32::INFINITY });
+            out.samples += b[1] as usize;
+        }
+    }
+    Ok(out)
+}

@@ -1,0 +1,121 @@
+//! wgpu kernels against the CPU reference, on whatever adapter exists (llvmpipe in CI). Each test
+//! prints a visible SKIPPED line when no adapter exists and fails when `CNERF_REQUIRE_GPU=1`.
+//!
+//! Tolerance (one for all render tests, [`RENDER_TOL`]): per pixel |rgb|, |opacity| within 2e-4 and
+//! depth within 2e-4 of the scene size. The kernels mirror the CPU's operation order and fma use;
+//! what differs is the device's exp / pow and its fma contraction of the rest.
+
+use cnerf::backend::wgpu::render::{render_image, GpuScene};
+use cnerf::backend::wgpu::test_context;
+use cnerf::camera::{Camera, Intrinsics};
+use cnerf::dataset::Aabb;
+use cnerf::render::load::render_occupancy;
+use cnerf::render::{render_image as cpu_render, RenderOptions};
+use cnerf::renderer::mlp::Weights;
+use cnerf::renderer::{Layout, Renderer, RendererSpec, FEATURES};
+use cnerf::volume::{DenseVolume, Occupancy};
+use glam::Vec3;
+
+const RENDER_TOL: f32 = 2e-4;
+
+fn camera(w: usize, h: usize, from: Vec3) -> Camera {
+    Camera::look_at(Intrinsics::from_fov_x(w, h, 0.9), from, Vec3::new(0.05, -0.02, 0.03), Vec3::Z)
+}
+
+/// A random volume whose density has structure: feature 0 ramps along x so part of the box is empty.
+fn scene(res: usize, seed: u64, density_bias: f32, view_dependent: bool) -> (Renderer, DenseVolume) {
+    let b = Aabb::new(Vec3::new(-1.0, -0.8, -0.6), Vec3::new(1.0, 0.9, 0.7));
+    let mut v = DenseVolume::random(res, FEATURES, b, 1.0, seed);
+    for z in 0..res {
+        for y in 0..res {
+            for x in 0..res {
+                let i = cnerf::volume::vertex_index(res, FEATURES, x, y, z, 0);
+                v.data[i] += 4.0 * (x as f32 / (res - 1) as f32 - 0.5);
+            }
+        }
+    }
+    let mut r: Renderer = Renderer::init(RendererSpec { view_dependent }, seed + 1);
+    r.params[Layout::new().b2.start] = density_bias;
+    (r, v)
+}
+
+fn compare(name: &str, r: &Renderer, v: &DenseVolume, occ: &Occupancy, cam: &Camera) {
+    let Some(ctx) = test_context(name) else { return };
+    let w = Weights::new(r);
+    let opts = RenderOptions::default();
+    let cpu = cpu_render(cam, &w, v, occ, &opts);
+    let scene = GpuScene::upload(&ctx, r, v, occ).expect("upload");
+    let gpu = render_image(&ctx, &scene, cam, &opts).expect("render");
+    let span = v.scene_box.size().length();
+    let (mut worst, mut worst_z) = (0.0f32, 0.0f32);
+    for i in 0..cpu.opacity.len() {
+        for k in 0..3 {
+            worst = worst.max((cpu.premultiplied[i][k] - gpu.premultiplied[i][k]).abs());
+        }
+        worst = worst.max((cpu.opacity[i] - gpu.opacity[i]).abs());
+        let (a, b) = (cpu.z[i], gpu.z[i]);
+        if a.is_finite() || b.is_finite() {
+            // a pixel on the depth floor may flip between finite and +inf; compare the rest
+            if a.is_finite() && b.is_finite() {
+                worst_z = worst_z.max((a - b).abs() / span);
+            } else {
+                assert!((cpu.opacity[i] - cnerf::render::image::DEPTH_OPACITY_FLOOR).abs() < 1e-3, "{name}: pixel {i}: depth {a} vs {b}");
+            }
+        }
+    }
+    let ds = (cpu.samples as f64 - gpu.samples as f64).abs() / (cpu.samples.max(1) as f64);
+    println!("{name}: {} px, max |d rgb/opacity| {worst:.2e}, max |d z|/size {worst_z:.2e}, samples cpu {} gpu {}", cpu.opacity.len(), cpu.samples, gpu.samples);
+    assert!(worst <= RENDER_TOL, "{name}: colour/opacity differ by {worst}");
+    assert!(worst_z <= RENDER_TOL, "{name}: depth differs by {worst_z} of the box size");
+    assert!(ds <= 0.002, "{name}: live samples differ: cpu {} gpu {}", cpu.samples, gpu.samples);
+}
+
+#[test]
+fn render_matches_cpu_small_and_large() {
+    for (w, h, res, seed) in [(5usize, 5usize, 9usize, 1u64), (40, 30, 17, 2)] {
+        let (r, v) = scene(res, seed, -1.0, true);
+        let occ = render_occupancy(&v, &Weights::new(&r));
+        compare(&format!("render {w}x{h} at {res}^3"), &r, &v, &occ, &camera(w, h, Vec3::new(2.5, -2.0, 1.2)));
+    }
+}
+
+#[test]
+fn render_matches_cpu_view_independent_with_full_occupancy() {
+    let (r, v) = scene(12, 3, 0.5, false);
+    let occ = Occupancy::full(11, v.scene_box);
+    compare("render view-independent, full occupancy", &r, &v, &occ, &camera(24, 20, Vec3::new(-2.2, 1.9, -1.4)));
+}
+
+#[test]
+fn render_edge_cases_empty_and_opaque() {
+    // empty: density ~ e^-40 everywhere -> opacity 0, depth +inf, colour 0
+    let (r, v) = scene(8, 4, -40.0, true);
+    let occ = Occupancy::full(7, v.scene_box);
+    compare("render empty volume", &r, &v, &occ, &camera(16, 16, Vec3::new(0.0, -3.0, 0.5)));
+    // opaque: the first sample terminates every ray that hits the box
+    let (r, v) = scene(8, 5, 14.0, true);
+    compare("render opaque volume", &r, &v, &occ, &camera(16, 16, Vec3::new(0.3, 0.2, 3.0)));
+    // a camera inside the box, and rays along the axes (zero direction components)
+    let cam = Camera::look_at(Intrinsics::from_fov_x(9, 9, 1.2), Vec3::new(0.1, 0.0, 0.0), Vec3::new(0.1, 0.0, -1.0), Vec3::Y);
+    let (r, v) = scene(8, 6, -1.0, true);
+    compare("render from inside the box", &r, &v, &occ, &cam);
+}
+
+#[test]
+fn render_long_rays_match_cpu_sample_counts() {
+    // transparent volume, every cell occupied: each ray keeps every sample (about 200 along x)
+    let Some(ctx) = test_context("render long rays") else { return };
+    let (mut r, v) = scene(65, 2, -1.0, true);
+    r.params[Layout::new().b2.start] = -60.0;
+    let occ = Occupancy::full(64, v.scene_box);
+    let scene = GpuScene::upload(&ctx, &r, &v, &occ).expect("upload");
+    let m = cnerf::render::march::Marcher::new(v.scene_box, v.res, 0.5, &occ, 4096);
+    let opts = RenderOptions::default();
+    for (o, d) in [(Vec3::new(0.0, 0.0, 3.0), Vec3::NEG_Z), (Vec3::new(3.0, 0.01, 0.02), Vec3::NEG_X), (Vec3::new(2.0, 2.0, 2.0), Vec3::new(-1.0, -0.9, -1.1).normalize())] {
+        let ray = cnerf::camera::Ray { origin: o, dir: d, z_per_t: 1.0 };
+        let n = m.march(&ray, 0.5, &mut vec![]);
+        let g = cnerf::backend::wgpu::render::render_rays(&ctx, &scene, &[cnerf::backend::wgpu::render::gpu_ray(&ray, 0.5, [0.0; 3])], &opts).expect("render").out;
+        assert_eq!(g[1][1] as usize, n, "ray {d}: samples");
+        assert!(n > 90, "{n}");
+    }
+}
