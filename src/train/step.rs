@@ -65,9 +65,10 @@ pub struct StepStats {
     pub marched_samples: usize,
 }
 
-/// Loss of one ray and its gradient w.r.t. the linear prediction.
+/// Loss of one ray and its gradient w.r.t. the linear prediction: `(loss, squared error / 3,
+/// d loss / d pred)`.
 #[inline]
-fn ray_loss(loss: Loss, pred: [f32; 3], target: [f32; 3]) -> (f32, f32, [f32; 3]) {
+pub fn ray_loss(loss: Loss, pred: [f32; 3], target: [f32; 3]) -> (f32, f32, [f32; 3]) {
     let mut l = 0.0;
     let mut se = 0.0;
     let mut d = [0.0; 3];
@@ -88,6 +89,40 @@ fn ray_loss(loss: Loss, pred: [f32; 3], target: [f32; 3]) -> (f32, f32, [f32; 3]
         d[k] = dk / 3.0 * linear_to_srgb_grad(pred[k]);
     }
     (l, se, d)
+}
+
+/// One drawn training ray: the ray, its marching jitter, background and target colour.
+#[derive(Clone, Copy, Debug)]
+pub struct DrawnRay {
+    pub ray: crate::camera::Ray,
+    pub jitter: f32,
+    pub bg: [f32; 3],
+    pub target: [f32; 3],
+}
+
+/// The rays [`train_step`] draws for `seed`, in its order (task after task): the wgpu backend's
+/// step trains on exactly the CPU's rays.
+pub fn draw_rays(scene: &SceneState, cfg: &TrainConfig, seed: u64) -> Vec<DrawnRay> {
+    let frames = &scene.dataset.train;
+    let random_bg = cfg.random_background && scene.dataset.has_alpha;
+    let fixed_bg = scene.dataset.background;
+    let total_rays = cfg.rays_per_batch;
+    let mut out = Vec::with_capacity(total_rays);
+    for t in 0..TASKS {
+        let mut rng = rand_pcg::Pcg64::seed_from_u64(seed ^ (t as u64 + 1).wrapping_mul(0x9e37_79b9_7f4a_7c15));
+        let n_rays = total_rays / TASKS + usize::from(t < total_rays % TASKS);
+        for _ in 0..n_rays {
+            let f = &frames[rng.random_range(0..frames.len())];
+            let k = f.camera.intrinsics;
+            let (i, j) = (rng.random_range(0..k.width), rng.random_range(0..k.height));
+            let ray = f.camera.ray_at(i as f32 + rng.random::<f32>(), j as f32 + rng.random::<f32>());
+            let px = f.image.pixels[j * k.width + i];
+            let bg = if random_bg { [rng.random::<f32>(), rng.random::<f32>(), rng.random::<f32>()] } else { fixed_bg };
+            let target = std::array::from_fn::<f32, 3, _>(|q| px[q] * px[3] + bg[q] * (1.0 - px[3]));
+            out.push(DrawnRay { ray, jitter: rng.random::<f32>(), bg, target });
+        }
+    }
+    out
 }
 
 /// Run one step. `renderer_grad` receives the summed renderer gradient unless `frozen`.

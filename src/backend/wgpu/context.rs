@@ -105,6 +105,12 @@ impl std::fmt::Debug for GpuContext {
 impl GpuContext {
     /// Open a device. `CNERF_WGPU_NO_FLOAT_ATOMICS=1` forces the CAS-loop scatter.
     pub fn new(pick: AdapterPick) -> Result<Self, GpuError> {
+        Self::open(pick, true)
+    }
+
+    /// As [`GpuContext::new`]; `float_atomics: false` uses the CAS-loop scatter even where the
+    /// adapter has float atomics (tests cover both paths).
+    pub fn open(pick: AdapterPick, float_atomics: bool) -> Result<Self, GpuError> {
         let inst = instance();
         let mut adapters = pollster::block_on(inst.enumerate_adapters(wgpu::Backends::PRIMARY));
         adapters.sort_by_key(|a| a.get_info().device_type == wgpu::DeviceType::Cpu);
@@ -116,7 +122,7 @@ impl GpuContext {
             return Err(GpuError::NoHardwareAdapter(s.to_string()));
         }
         let no_atomics = std::env::var("CNERF_WGPU_NO_FLOAT_ATOMICS").is_ok_and(|v| v == "1");
-        let float_atomics = s.float_atomics && !no_atomics;
+        let float_atomics = s.float_atomics && !no_atomics && float_atomics;
         let features = if float_atomics { wgpu::Features::SHADER_FLOAT32_ATOMIC } else { wgpu::Features::empty() };
         let limits = adapter.limits();
         let desc = wgpu::DeviceDescriptor {
@@ -206,13 +212,19 @@ impl GpuContext {
 
     /// Copy `len` values of `buf` back to the host (blocks until the GPU is done).
     pub fn read<T: bytemuck::Pod>(&self, buf: &wgpu::Buffer, len: usize) -> Result<Vec<T>, GpuError> {
+        self.read_at(buf, 0, len)
+    }
+
+    /// Copy `len` values of `buf` from value index `at` on back to the host.
+    pub fn read_at<T: bytemuck::Pod>(&self, buf: &wgpu::Buffer, at: usize, len: usize) -> Result<Vec<T>, GpuError> {
         let bytes = (len * std::mem::size_of::<T>()) as u64;
+        let from = (at * std::mem::size_of::<T>()) as u64;
         if bytes == 0 {
             return Ok(vec![]);
         }
         let staging = self.device.create_buffer(&wgpu::BufferDescriptor { label: Some("readback"), size: bytes.next_multiple_of(4), usage: wgpu::BufferUsages::MAP_READ | wgpu::BufferUsages::COPY_DST, mapped_at_creation: false });
         let mut enc = self.encoder();
-        enc.copy_buffer_to_buffer(buf, 0, &staging, 0, bytes.next_multiple_of(4));
+        enc.copy_buffer_to_buffer(buf, from, &staging, 0, bytes.next_multiple_of(4));
         self.submit(enc);
         let (tx, rx) = std::sync::mpsc::channel();
         staging.map_async(wgpu::MapMode::Read, .., move |r| {
@@ -240,6 +252,16 @@ fn storage_usage() -> wgpu::BufferUsages {
 /// Workgroups for `items` invocations of `per_group`.
 pub fn groups(items: usize, per_group: u32) -> u32 {
     items.div_ceil(per_group as usize) as u32
+}
+
+/// A second test context that scatters with the CAS loop (`None` as for [`test_context`]).
+pub fn test_context_cas(test: &str) -> Option<Arc<GpuContext>> {
+    static CTX: OnceLock<Result<Arc<GpuContext>, String>> = OnceLock::new();
+    test_context(test)?;
+    match CTX.get_or_init(|| GpuContext::open(AdapterPick::Any, false).map(Arc::new).map_err(|e| e.to_string())) {
+        Ok(c) => Some(c.clone()),
+        Err(e) => panic!("{test}: a second device failed to open: {e}"),
+    }
 }
 
 /// A context shared by the tests of one process (any adapter, software included). Prints a

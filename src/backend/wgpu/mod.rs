@@ -6,5 +6,6 @@ pub mod context;
 pub mod layout;
 pub mod render;
 pub mod shaders;
+pub mod train;
 
-pub use context::{list_adapters, test_context, AdapterPick, AdapterSummary, GpuContext, GpuError};
+pub use context::{list_adapters, test_context, test_context_cas, AdapterPick, AdapterSummary, GpuContext, GpuError};

@@ -55,6 +55,24 @@ impl GpuScene {
     }
 }
 
+/// What the march kernels read of a scene, wherever its buffers live (a [`GpuScene`] or a scene
+/// being trained).
+#[derive(Clone, Copy)]
+pub struct SceneRefs<'a> {
+    pub res: usize,
+    pub scene_box: Aabb,
+    pub view_dependent: bool,
+    pub weights: &'a wgpu::Buffer,
+    pub volume: &'a wgpu::Buffer,
+    pub occupancy: &'a GpuOccupancy,
+}
+
+impl GpuScene {
+    pub fn refs(&self) -> SceneRefs<'_> {
+        SceneRefs { res: self.res, scene_box: self.scene_box, view_dependent: self.view_dependent, weights: &self.weights, volume: &self.volume, occupancy: &self.occupancy }
+    }
+}
+
 /// The uniform block for marching `res`-vertex volumes over `scene_box` with `occ`.
 pub fn march_params(scene_box: Aabb, res: usize, cells: usize, coarse: usize, step_per_voxel: f32, max_samples: usize, view_dependent: bool) -> GpuParams {
     let size = scene_box.size();
@@ -88,7 +106,12 @@ pub struct RayResults {
 
 /// Render arbitrary rays (with their jitter and background) through `scene`.
 pub fn render_rays(ctx: &GpuContext, scene: &GpuScene, rays: &[GpuRay], opts: &RenderOptions) -> Result<RayResults, GpuError> {
-    let occ = &scene.occupancy;
+    render_rays_refs(ctx, scene.refs(), rays, opts)
+}
+
+/// [`render_rays`] for any [`SceneRefs`].
+pub fn render_rays_refs(ctx: &GpuContext, scene: SceneRefs<'_>, rays: &[GpuRay], opts: &RenderOptions) -> Result<RayResults, GpuError> {
+    let occ = scene.occupancy;
     let mut p = march_params(scene.scene_box, scene.res, occ.cells, occ.coarse_cells, opts.step_per_voxel, opts.max_samples_per_ray, scene.view_dependent);
     p.n_rays = rays.len() as u32;
     let rbuf = ctx.buffer_init("rays", rays);
@@ -106,6 +129,11 @@ pub fn render_rays(ctx: &GpuContext, scene: &GpuScene, rays: &[GpuRay], opts: &R
 /// Render one camera view (pixel centres, black background: colour premultiplied by opacity), as
 /// [`crate::render::render_image`] does on the CPU.
 pub fn render_image(ctx: &GpuContext, scene: &GpuScene, camera: &Camera, opts: &RenderOptions) -> Result<RenderOutputs, GpuError> {
+    render_image_refs(ctx, scene.refs(), camera, opts)
+}
+
+/// [`render_image`] for any [`SceneRefs`].
+pub fn render_image_refs(ctx: &GpuContext, scene: SceneRefs<'_>, camera: &Camera, opts: &RenderOptions) -> Result<RenderOutputs, GpuError> {
     let k = camera.intrinsics;
     let n = k.width * k.height;
     let mut rays = Vec::with_capacity(n);
@@ -119,7 +147,7 @@ pub fn render_image(ctx: &GpuContext, scene: &GpuScene, camera: &Camera, opts: &
     let per = ((ctx.max_binding / 48) as usize).max(1);
     let mut out = RenderOutputs { width: k.width, height: k.height, premultiplied: Vec::with_capacity(n), opacity: Vec::with_capacity(n), z: Vec::with_capacity(n), samples: 0 };
     for (c, chunk) in rays.chunks(per).enumerate() {
-        let r = render_rays(ctx, scene, chunk, opts)?;
+        let r = render_rays_refs(ctx, scene, chunk, opts)?;
         for (i, pair) in r.out.chunks(2).enumerate() {
             let (a, b) = (pair[0], pair[1]);
             out.premultiplied.push([a[0], a[1], a[2]]);

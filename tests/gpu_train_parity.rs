@@ -1,0 +1,234 @@
+//! The wgpu training kernels against the CPU reference (`render::pipeline::ChunkWork` forward and
+//! backward, `volume::scatter_add`, `train::adam`, `volume::resample`), seeded random inputs at two
+//! sizes (below and well above a workgroup of 64), edge cases (rays that miss, opaque samples, Huber
+//! loss, frozen renderer), both scatter paths (native float atomics and the CAS loop).
+//!
+//! Tolerances: per-ray colour / opacity / loss within 2e-5 absolute; gradients (renderer and
+//! volume) within 2e-4 of the largest CPU gradient entry plus 1e-4 relative per entry (sums run in
+//! a different order: tiles and atomics on the device, z-slabs and tasks on the CPU).
+
+use cnerf::backend::wgpu::layout::GpuRay;
+use cnerf::backend::wgpu::render::gpu_ray;
+use cnerf::backend::wgpu::train::GpuTrainer;
+use cnerf::backend::wgpu::{test_context, test_context_cas, GpuContext};
+use cnerf::camera::Ray;
+use cnerf::dataset::Aabb;
+use cnerf::render::load::render_occupancy;
+use cnerf::render::march::Marcher;
+use cnerf::render::pipeline::ChunkWork;
+use cnerf::renderer::mlp::Weights;
+use cnerf::renderer::{GradMode, Layout, Renderer, RendererSpec, FEATURES};
+use cnerf::train::adam::{update_rows_fixed, AdamParams, AdamState};
+use cnerf::train::config::Loss;
+use cnerf::train::step::ray_loss;
+use cnerf::volume::{scatter_add, DenseVolume, Occupancy};
+use glam::Vec3;
+use rand::{Rng, SeedableRng};
+use std::sync::Arc;
+
+fn scene(res: usize, seed: u64, density_bias: f32) -> (Renderer, DenseVolume, Occupancy) {
+    let b = Aabb::new(Vec3::new(-1.0, -0.8, -0.6), Vec3::new(1.0, 0.9, 0.7));
+    let mut v = DenseVolume::random(res, FEATURES, b, 1.0, seed);
+    for z in 0..res {
+        for y in 0..res {
+            for x in 0..res {
+                v.data[cnerf::volume::vertex_index(res, FEATURES, x, y, z, 0)] += 3.0 * (x as f32 / (res - 1) as f32 - 0.5);
+            }
+        }
+    }
+    let mut r: Renderer = Renderer::init(RendererSpec::default(), seed + 7);
+    r.params[Layout::new().b2.start] = density_bias;
+    let occ = render_occupancy(&v, &Weights::new(&r));
+    (r, v, occ)
+}
+
+/// Seeded rays from a sphere of radius 3 towards jittered points near the box; every 7th misses.
+fn rays(n: usize, seed: u64) -> (Vec<Ray>, Vec<f32>, Vec<[f32; 3]>, Vec<[f32; 3]>) {
+    let mut rng = rand_pcg::Pcg64::seed_from_u64(seed);
+    let mut out = (vec![], vec![], vec![], vec![]);
+    for i in 0..n {
+        let o = Vec3::new(rng.random_range(-1.0..1.0), rng.random_range(-1.0..1.0), rng.random_range(-1.0..1.0)).normalize() * 3.0;
+        let aim = if i % 7 == 3 { o * 2.0 } else { Vec3::new(rng.random_range(-0.5..0.5), rng.random_range(-0.5..0.5), rng.random_range(-0.4..0.4)) };
+        out.0.push(Ray { origin: o, dir: (aim - o).normalize(), z_per_t: 1.0 });
+        out.1.push(rng.random::<f32>());
+        out.2.push([rng.random::<f32>(), rng.random::<f32>(), rng.random::<f32>()]);
+        out.3.push([rng.random::<f32>(), rng.random::<f32>(), rng.random::<f32>()]);
+    }
+    out
+}
+
+fn close_rel(name: &str, cpu: &[f32], gpu: &[f32]) {
+    assert_eq!(cpu.len(), gpu.len(), "{name}: lengths");
+    let scale = cpu.iter().fold(0.0f32, |m, v| m.max(v.abs()));
+    let mut worst = 0.0f32;
+    for (i, (a, b)) in cpu.iter().zip(gpu).enumerate() {
+        let d = (a - b).abs();
+        assert!(d <= 2e-4 * scale + 1e-4 * a.abs(), "{name}[{i}]: cpu {a} gpu {b} (scale {scale})");
+        worst = worst.max(d / scale.max(1e-30));
+    }
+    println!("{name}: {} values, max |d| / max |cpu| = {worst:.2e}", cpu.len());
+}
+
+fn pass(ctx: Arc<GpuContext>, name: &str, res: usize, n_rays: usize, density_bias: f32, loss: Loss, frozen: bool) {
+    let (r, v, occ) = scene(res, n_rays as u64 + res as u64, density_bias);
+    let (rs, jit, bgs, tgs) = rays(n_rays, 11 + n_rays as u64);
+    // CPU reference
+    let w = Weights::new(&r);
+    let marcher = Marcher::new(v.scene_box, v.res, 0.5, &occ, 4096);
+    let mut c = ChunkWork::<f32>::default();
+    for i in 0..n_rays {
+        c.push_ray(rs[i], jit[i], bgs[i]);
+    }
+    c.forward(&w, &v.data, v.res, &marcher);
+    let mut d_rgb = vec![];
+    let mut losses = vec![];
+    for (o, t) in c.outputs.iter().zip(&tgs) {
+        let (l, se, d) = ray_loss(loss, o.rgb, *t);
+        losses.push((l, se));
+        let s = 1.0 / n_rays as f32;
+        d_rgb.push([d[0] * s, d[1] * s, d[2] * s]);
+    }
+    let mut rgrad = vec![0.0f32; r.params.len()];
+    c.backward(&w, &d_rgb, &mut rgrad, if frozen { GradMode::Skip } else { GradMode::Overwrite });
+    let mut vgrad = vec![0.0f32; v.data.len()];
+    let mut touched = vec![0u32; v.vertex_count()];
+    for (p, d) in c.points.iter().zip(&c.mlp.dfeat) {
+        scatter_add(&mut vgrad, res, FEATURES, p.p_grid, d);
+        let (b, _) = cnerf::math::trilinear::trilinear_cell(p.p_grid, res);
+        for k in 0..8 {
+            let o = cnerf::math::trilinear::corner_offset(k);
+            touched[((b[2] + o[2]) * res + b[1] + o[1]) * res + b[0] + o[0]] = 1;
+        }
+    }
+    // device
+    let mut g = GpuTrainer::new(ctx, &r, &[], &[], &[(&v, &[], &[], &occ)]).expect("upload");
+    let gr: Vec<GpuRay> = (0..n_rays).map(|i| gpu_ray(&rs[i], jit[i], bgs[i])).collect();
+    let tg: Vec<[f32; 4]> = tgs.iter().map(|t| [t[0], t[1], t[2], 0.0]).collect();
+    let out = g.forward_backward(0, &gr, &tg, if loss == Loss::Huber { 1 } else { 0 }, 0.5, 4096, frozen).expect("pass");
+    assert_eq!(out.samples, c.live_count(), "{name}: live samples");
+    let mut worst = 0.0f32;
+    for i in 0..n_rays {
+        let (a, b) = (out.ray_out[2 * i], out.ray_out[2 * i + 1]);
+        let o = &c.outputs[i];
+        for (x, y) in [(a[0], o.rgb[0]), (a[1], o.rgb[1]), (a[2], o.rgb[2]), (a[3], o.opacity), (b[0], losses[i].0), (b[1], losses[i].1), (b[2], o.depth)] {
+            worst = worst.max((x - y).abs());
+        }
+    }
+    println!("{name}: {n_rays} rays, {} samples, max |d| per-ray outputs {worst:.2e}", out.samples);
+    assert!(worst <= 2e-5, "{name}: per-ray outputs differ by {worst}");
+    let gg = g.read_renderer_grad().expect("read");
+    if frozen {
+        assert!(gg.iter().all(|&x| x == 0.0), "{name}: frozen pass wrote renderer gradients");
+    } else {
+        close_rel(&format!("{name} renderer grad"), &rgrad, &gg);
+    }
+    let (gv, gt) = g.read_scene_grad(0).expect("read");
+    close_rel(&format!("{name} volume grad"), &vgrad, &gv);
+    assert_eq!(gt, touched, "{name}: touched vertices");
+}
+
+#[test]
+fn forward_backward_matches_cpu_two_sizes() {
+    let Some(ctx) = test_context("forward_backward two sizes") else { return };
+    pass(ctx.clone(), "20 rays at 9^3", 9, 20, -1.0, Loss::Mse, false);
+    pass(ctx, "400 rays at 17^3", 17, 400, 0.0, Loss::Mse, false);
+}
+
+#[test]
+fn forward_backward_edge_cases() {
+    let Some(ctx) = test_context("forward_backward edge cases") else { return };
+    // opaque: the first samples terminate the rays
+    pass(ctx.clone(), "opaque, Huber", 9, 70, 12.0, Loss::Huber, false);
+    // thin medium: samples all the way through, small gradients
+    pass(ctx.clone(), "thin (low density)", 9, 30, -4.0, Loss::Mse, false);
+    // frozen renderer: no weight gradients
+    pass(ctx.clone(), "frozen", 9, 30, -1.0, Loss::Mse, true);
+    // every ray misses: no samples at all
+    let (r, v, occ) = scene(5, 1, -1.0);
+    let mut g = GpuTrainer::new(ctx, &r, &[], &[], &[(&v, &[], &[], &occ)]).expect("upload");
+    let ray = gpu_ray(&Ray { origin: Vec3::new(5.0, 5.0, 5.0), dir: Vec3::X, z_per_t: 1.0 }, 0.5, [0.25, 0.5, 1.0]);
+    let out = g.forward_backward(0, &[ray; 3], &[[0.0; 4]; 3], 0, 0.5, 4096, false).expect("pass");
+    assert_eq!(out.samples, 0);
+    assert_eq!(&out.ray_out[0][..3], &[0.25, 0.5, 1.0]);
+    assert!(g.read_renderer_grad().unwrap().iter().all(|&x| x == 0.0));
+}
+
+#[test]
+fn cas_scatter_matches_cpu() {
+    let Some(ctx) = test_context_cas("CAS-loop scatter") else { return };
+    assert!(!ctx.float_atomics);
+    pass(ctx, "CAS scatter, 150 rays at 9^3", 9, 150, 0.0, Loss::Mse, false);
+}
+
+#[test]
+fn adam_matches_cpu_dense_and_sparse() {
+    let Some(ctx) = test_context("adam") else { return };
+    let mut rng = rand_pcg::Pcg64::seed_from_u64(3);
+    let res = 5;
+    let (r, v, occ) = scene(res, 2, -1.0);
+    let n = v.data.len();
+    let rnd = |rng: &mut rand_pcg::Pcg64, n: usize, s: f32| -> Vec<f32> { (0..n).map(|_| rng.random_range(-s..s)).collect() };
+    let (vm, vv): (Vec<f32>, Vec<f32>) = (rnd(&mut rng, n, 0.1), rnd(&mut rng, n, 0.1).iter().map(|x| x.abs()).collect());
+    let (rm, rv): (Vec<f32>, Vec<f32>) = (rnd(&mut rng, r.params.len(), 0.1), rnd(&mut rng, r.params.len(), 0.1).iter().map(|x| x.abs()).collect());
+    let g = GpuTrainer::new(ctx.clone(), &r, &rm, &rv, &[(&v, &vm, &vv, &occ)]).expect("upload");
+    // gradients: set through a pass would be indirect; write them straight into the buffers
+    let rgrad = rnd(&mut rng, r.params.len(), 1.0);
+    ctx.write(&g.renderer.grad, &rgrad);
+    let mut vgrad = vec![0.0f32; n];
+    let mut touched = vec![0u32; v.vertex_count()];
+    let rows: Vec<u32> = (0..v.vertex_count() as u32).filter(|i| i % 3 == 1).collect();
+    for &row in &rows {
+        touched[row as usize] = 1;
+        for c in 0..FEATURES {
+            vgrad[row as usize * FEATURES + c] = rng.random_range(-1.0..1.0);
+        }
+    }
+    ctx.write(&g.scenes[0].grad, &vgrad);
+    ctx.write(&g.scenes[0].touched, &touched);
+    g.adam_renderer(0.01, 3);
+    g.adam_volume(0, 0.05, 7);
+    // CPU
+    let hp = AdamParams::default();
+    let mut ra = AdamState { m: rm, v: rv, step: 2 };
+    let mut rp = r.params.clone();
+    ra.update_dense(&hp, 0.01, &mut rp, &rgrad);
+    let (mut vp, mut m2, mut v2, mut g2) = (v.data.clone(), vm, vv, vgrad);
+    update_rows_fixed::<FEATURES>(&hp, 0.05, 7, &rows, &mut vp, &mut m2, &mut v2, &mut g2);
+    let (gp, gm, gvv) = g.read_renderer().unwrap();
+    for (name, a, b) in [("renderer params", &rp, &gp), ("renderer m", &ra.m, &gm), ("renderer v", &ra.v, &gvv)] {
+        let d = a.iter().zip(b.iter()).fold(0.0f32, |m, (x, y)| m.max((x - y).abs()));
+        assert!(d <= 1e-6, "{name}: {d}");
+    }
+    let (sp, sm, sv) = g.read_scene(0).unwrap();
+    for (name, a, b) in [("volume", &vp, &sp), ("volume m", &m2, &sm), ("volume v", &v2, &sv)] {
+        let d = a.iter().zip(b.iter()).fold(0.0f32, |m, (x, y)| m.max((x - y).abs()));
+        assert!(d <= 1e-6, "{name}: {d}");
+    }
+    let (gg, gt) = g.read_scene_grad(0).unwrap();
+    assert!(gg.iter().all(|&x| x == 0.0) && gt.iter().all(|&t| t == 0), "gradient and marks cleared");
+}
+
+#[test]
+fn upsample_and_density_match_cpu() {
+    let Some(ctx) = test_context("upsample") else { return };
+    for (res, new_res) in [(3usize, 5usize), (9, 17)] {
+        let (r, v, occ) = scene(res, 4, -1.0);
+        let mut g = GpuTrainer::new(ctx.clone(), &r, &[], &[], &[(&v, &v.data, &v.data, &occ)]).expect("upload");
+        let up = v.resampled(new_res);
+        let occ2 = Occupancy::full(new_res - 1, v.scene_box);
+        g.upsample(0, new_res, true, &occ2).unwrap();
+        let (gv, gm, _) = g.read_scene(0).unwrap();
+        let d = up.data.iter().zip(&gv).fold(0.0f32, |m, (a, b)| m.max((a - b).abs()));
+        let dm = up.data.iter().zip(&gm).fold(0.0f32, |m, (a, b)| m.max((a - b).abs()));
+        assert!(d <= 1e-5 && dm <= 1e-5, "{res} -> {new_res}: {d} {dm}");
+        // density at points of the upsampled volume
+        let pts: Vec<[f32; 3]> = (0..300).map(|i| [(i % 17) as f32 * 0.93, (i % 13) as f32 * 1.21, (i % 11) as f32 * 1.5]).collect();
+        let gs = g.density_at(0, &pts).unwrap();
+        let mut m = cnerf::renderer::MlpBatch::<f32>::default();
+        m.feat = pts.iter().map(|p| cnerf::volume::gather_fixed::<f32, FEATURES>(&up.data, new_res, *p)).collect();
+        m.density_forward(&Weights::new(&r));
+        for (a, b) in m.sigma.iter().zip(&gs) {
+            assert!((a - b).abs() <= 1e-5 * a.abs().max(1.0), "sigma {a} vs {b}");
+        }
+    }
+}
