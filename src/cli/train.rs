@@ -3,7 +3,9 @@
 use crate::dataset::{load, Aabb, LoadOptions};
 use crate::renderer::load_renderer;
 use crate::train::trainer::scene_names;
-use crate::train::{train, Budget, RendererSource, TrainConfig, TrainJob};
+use crate::backend::{Backend, BackendChoice};
+use crate::train::trainer::train_on;
+use crate::train::{Budget, RendererSource, TrainConfig, TrainJob};
 use anyhow::Context;
 use clap::Args;
 use glam::Vec3;
@@ -69,6 +71,9 @@ pub struct BudgetArgs {
     /// Resume from OUT/checkpoint.
     #[arg(long)]
     pub resume: bool,
+    /// Compute backend: cpu (reference), wgpu (GPU, or a software adapter), auto (a hardware GPU if any, else cpu).
+    #[arg(long, value_enum, default_value_t = BackendChoice::Cpu)]
+    pub backend: BackendChoice,
 }
 
 impl BudgetArgs {
@@ -140,20 +145,31 @@ fn report(s: &crate::train::TrainSummary, out: &std::path::Path) {
     println!("log {}, plot {}", out.join("log.csv").display(), out.join("psnr_vs_time.png").display());
 }
 
+/// Resolve `--backend` (and say which one runs when it is a GPU).
+fn backend(choice: BackendChoice) -> anyhow::Result<Backend> {
+    let b = Backend::select(choice)?;
+    if b.is_gpu() {
+        println!("backend {}", b.describe());
+    }
+    Ok(b)
+}
+
 pub fn run_train(a: &TrainArgs) -> anyhow::Result<()> {
     let (config, budget) = a.budget.resolve()?;
+    let backend = backend(a.budget.backend)?;
     let scenes = load_scenes(&a.datasets, &a.data)?;
-    let s = train(TrainJob { scenes, config, budget, renderer: RendererSource::New, out: a.out.clone(), resume: a.budget.resume, progress: std::io::stderr().is_terminal() })?;
+    let s = train_on(TrainJob { scenes, config, budget, renderer: RendererSource::New, out: a.out.clone(), resume: a.budget.resume, progress: std::io::stderr().is_terminal() }, &backend)?;
     report(&s, &a.out);
     Ok(())
 }
 
 pub fn run_fit(a: &FitArgs) -> anyhow::Result<()> {
     let (mut config, budget) = a.budget.resolve()?;
+    let backend = backend(a.budget.backend)?;
     let renderer = load_renderer(&a.renderer).with_context(|| "loading the frozen renderer")?;
     config.view_dependent = renderer.spec.view_dependent;
     let scenes = load_scenes(std::slice::from_ref(&a.dataset), &a.data)?;
-    let s = train(TrainJob { scenes, config, budget, renderer: RendererSource::Frozen(renderer, a.renderer.canonicalize().unwrap_or(a.renderer.clone())), out: a.out.clone(), resume: a.budget.resume, progress: std::io::stderr().is_terminal() })?;
+    let s = train_on(TrainJob { scenes, config, budget, renderer: RendererSource::Frozen(renderer, a.renderer.canonicalize().unwrap_or(a.renderer.clone())), out: a.out.clone(), resume: a.budget.resume, progress: std::io::stderr().is_terminal() }, &backend)?;
     report(&s, &a.out);
     Ok(())
 }

@@ -105,6 +105,23 @@ pub fn refresh_occupancy_strided(occ: &mut Occupancy, volume: &DenseVolume, weig
     }
 }
 
+/// The jittered grid-unit points [`refresh_occupancy_strided`] evaluates in pass `pass` (same
+/// generator and order), for backends that evaluate the density elsewhere.
+pub fn occupancy_points(occ: &Occupancy, volume: &DenseVolume, pass: usize, stride: usize, phase: usize, seed: u64) -> Vec<[f32; 3]> {
+    let cells = occ.strided_count(stride, phase);
+    let chunk = 4096;
+    let mut out = Vec::with_capacity(cells);
+    for c in 0..cells.div_ceil(chunk) {
+        let mut rng = rand_pcg::Pcg64::seed_from_u64(seed ^ ((pass as u64) << 40) ^ (c as u64).wrapping_mul(0x9e37_79b9_7f4a_7c15));
+        let (a, b) = (c * chunk, ((c + 1) * chunk).min(cells));
+        out.extend((a..b).map(|i| {
+            let jitter = Vec3::new(rng.random(), rng.random(), rng.random());
+            volume.grid_from_world(occ.cell_point(phase + i * stride, jitter)).to_array()
+        }));
+    }
+    out
+}
+
 /// Density threshold for an alpha of `alpha` over one step `dt`: `-ln(1 - alpha) / dt`.
 pub fn occupancy_threshold(alpha: f32, dt: f32) -> f32 {
     -(1.0 - alpha).ln() / dt

@@ -7,7 +7,9 @@ use super::adam::{AdamParams, AdamState};
 use super::checkpoint::{self, CheckpointState};
 use super::config::{TrainConfig, Until};
 use super::scene::{occupancy_cells, occupancy_threshold, SceneState};
-use super::step::{train_step, TaskWork, TASKS};
+use super::step::{train_step, StepStats, TaskWork, TASKS};
+use crate::backend::wgpu::train::GpuTrainer;
+use crate::backend::Backend;
 use crate::dataset::Dataset;
 use crate::metrics::{plot_psnr_vs_time, score_view, LogRow, RunLog};
 use crate::render::RenderOptions;
@@ -75,6 +77,10 @@ pub struct TrainSummary {
     pub renderer_id: String,
     pub scenes: Vec<SceneSummary>,
     pub log: Vec<LogRow>,
+    /// Training MSE (display space) of every step, in order (in memory only: the loss-curve
+    /// comparison between backends reads it).
+    #[serde(skip)]
+    pub step_mse: Vec<f64>,
 }
 
 /// Whether stage `stage` is over. `Steps` / `Seconds` count from the stage's start; `Share` stages
@@ -111,7 +117,88 @@ fn eval_scene(s: &SceneState, weights: &Weights<f32>, cfg: &TrainConfig) -> f64 
     sum / s.eval_views.len() as f64
 }
 
+/// Mean PSNR of a scene's evaluation views rendered on the device.
+fn eval_scene_gpu(g: &GpuTrainer, idx: usize, s: &SceneState, cfg: &TrainConfig) -> anyhow::Result<f64> {
+    if s.eval_views.is_empty() {
+        return Ok(f64::NAN);
+    }
+    let opts = RenderOptions { step_per_voxel: cfg.step_per_voxel, ..Default::default() };
+    let bg = s.dataset.background;
+    let mut sum = 0.0;
+    for &i in &s.eval_views {
+        let f = &s.dataset.test[i];
+        let out = g.render(idx, &f.camera, &opts)?;
+        sum += crate::metrics::psnr(&crate::metrics::encode(&out.on_background(bg)), &crate::metrics::encode(&f.image.composited_on(bg)));
+    }
+    Ok(sum / s.eval_views.len() as f64)
+}
+
+/// The host copies of what lives on the device during a wgpu run are dropped (metadata stays).
+fn release_host(s: &mut SceneState) {
+    s.volume.data = Vec::new();
+    s.adam.m = Vec::new();
+    s.adam.v = Vec::new();
+    s.grad = Vec::new();
+    s.touched = Vec::new();
+}
+
+/// Read the device state back into the host structures (before checkpoints and outputs).
+fn sync_host(g: &GpuTrainer, scenes: &mut [SceneState], renderer: &mut Renderer, renderer_adam: &mut AdamState) -> anyhow::Result<()> {
+    let (p, m, v) = g.read_renderer()?;
+    renderer.params = p;
+    renderer_adam.m = m;
+    renderer_adam.v = v;
+    for (i, s) in scenes.iter_mut().enumerate() {
+        let (d, m, v) = g.read_scene(i)?;
+        s.volume.data = d;
+        s.adam.m = m;
+        s.adam.v = v;
+    }
+    Ok(())
+}
+
+/// Occupancy refresh on the device: the CPU's jittered points, densities from the device, the
+/// CPU's running-maximum update, the result uploaded.
+#[allow(clippy::too_many_arguments)]
+fn refresh_gpu(g: &mut GpuTrainer, idx: usize, s: &mut SceneState, decay: f32, threshold: f32, passes: usize, stride: usize, phase: usize, seed: u64) -> anyhow::Result<()> {
+    for pass in 0..passes {
+        let pts = super::scene::occupancy_points(&s.occupancy, &s.volume, pass, stride, phase, seed);
+        let sigma = g.density_at(idx, &pts)?;
+        s.occupancy.update_strided(&sigma, stride, phase, if pass == 0 { decay } else { 1.0 }, threshold);
+    }
+    g.set_occupancy(idx, &s.occupancy);
+    Ok(())
+}
+
+/// One training step on the device, on the rays the CPU step would draw.
+fn gpu_step(g: &mut GpuTrainer, idx: usize, s: &mut SceneState, cfg: &TrainConfig, lr_volume: f32, seed: u64, frozen: bool) -> anyhow::Result<StepStats> {
+    let drawn = super::step::draw_rays(s, cfg, seed);
+    let rays: Vec<_> = drawn.iter().map(|d| crate::backend::wgpu::render::gpu_ray(&d.ray, d.jitter, d.bg)).collect();
+    let targets: Vec<[f32; 4]> = drawn.iter().map(|d| [d.target[0], d.target[1], d.target[2], 0.0]).collect();
+    let loss_kind = match cfg.loss {
+        super::config::Loss::Mse => 0,
+        super::config::Loss::Huber => 1,
+    };
+    let out = g.forward_backward(idx, &rays, &targets, loss_kind, cfg.step_per_voxel, 4096, frozen)?;
+    s.adam.step += 1;
+    g.adam_volume(idx, lr_volume, s.adam.step);
+    let n = rays.len();
+    let (mut loss, mut mse) = (0.0f64, 0.0f64);
+    for r in 0..n {
+        loss += out.ray_out[2 * r + 1][0] as f64;
+        mse += out.ray_out[2 * r + 1][1] as f64;
+    }
+    Ok(StepStats { loss: loss / n as f64, mse: mse / n as f64, rays: n, live_samples: out.samples, marched_samples: out.samples })
+}
+
+/// [`train_on`] the CPU backend.
 pub fn train(job: TrainJob) -> anyhow::Result<TrainSummary> {
+    train_on(job, &Backend::Cpu)
+}
+
+/// Train on a backend. On wgpu the renderer, the volumes and their optimiser state stay on the
+/// device for the whole run; they are read back for checkpoints and the outputs.
+pub fn train_on(job: TrainJob, backend: &Backend) -> anyhow::Result<TrainSummary> {
     let cfg = &job.config;
     cfg.validate().map_err(|e| anyhow::anyhow!("training config: {e}"))?;
     if job.scenes.is_empty() {
@@ -149,6 +236,19 @@ pub fn train(job: TrainJob) -> anyhow::Result<TrainSummary> {
         }
         eprintln!("resumed from {} at step {} ({:.1} s)", ck_dir.display(), st.step, st.seconds);
     }
+    let mut gpu = match backend {
+        Backend::Cpu => None,
+        Backend::Wgpu(ctx) => {
+            if cfg.tv_weight > 0.0 {
+                bail!("tv_weight > 0 is not supported on the wgpu backend yet (use --backend cpu)");
+            }
+            let list: Vec<_> = scenes.iter().map(|s| (&s.volume, &s.adam.m[..], &s.adam.v[..], &s.occupancy)).collect();
+            let g = GpuTrainer::new(ctx.clone(), &renderer, &renderer_adam.m, &renderer_adam.v, &list).context("uploading the run to the device")?;
+            scenes.iter_mut().for_each(release_host);
+            Some(g)
+        }
+    };
+    let mut step_mse = Vec::new();
     let hp = AdamParams::default();
     let mut works: Vec<TaskWork> = (0..TASKS).map(|_| TaskWork::default()).collect();
     let mut rgrad = vec![0.0f32; renderer.params.len()];
@@ -186,8 +286,11 @@ pub fn train(job: TrainJob) -> anyhow::Result<TrainSummary> {
         let eval_due = secs >= next_eval || eval_marks.first().is_some_and(|&t| secs >= t) || budget_done;
         if eval_due && step > 0 {
             let t0 = Instant::now();
-            for s in &scenes {
-                let p = eval_scene(s, &weights, cfg);
+            for (idx, s) in scenes.iter().enumerate() {
+                let p = match &gpu {
+                    None => eval_scene(s, &weights, cfg),
+                    Some(g) => eval_scene_gpu(g, idx, s, cfg)?,
+                };
                 last_psnr = p;
                 log.rows.push(LogRow { seconds: secs, step, resolution: s.volume.res, train_loss: if loss_n > 0 { loss_acc / loss_n as f64 } else { f64::NAN }, test_psnr: p, scene: s.name.clone() });
                 let line = format!("{:8.1} s  step {:6}  {:4}^3  loss {:.5}  test PSNR {:6.2} dB  [{}]", secs, step, s.volume.res, loss_acc / loss_n.max(1) as f64, p, s.name);
@@ -214,7 +317,13 @@ pub fn train(job: TrainJob) -> anyhow::Result<TrainSummary> {
             st.step = step;
             st.seconds = secs;
             st.renderer_adam_step = renderer_adam.step;
+            if let Some(g) = &gpu {
+                sync_host(g, &mut scenes, &mut renderer, &mut renderer_adam)?;
+            }
             checkpoint::save(&ck_dir, &st, &renderer, &renderer_adam, &scenes)?;
+            if gpu.is_some() && !budget_done {
+                scenes.iter_mut().for_each(release_host);
+            }
             next_ck = secs + cfg.checkpoint_every_seconds;
             paused += t0.elapsed().as_secs_f64();
         }
@@ -230,11 +339,26 @@ pub fn train(job: TrainJob) -> anyhow::Result<TrainSummary> {
             st.stage_start_step = step;
             st.stage_start_seconds = secs;
             let res = cfg.stages[st.stage].resolution;
-            for s in scenes.iter_mut() {
-                s.upsample(res, cfg.optimizer_at_stage, cfg);
+            for (idx, s) in scenes.iter_mut().enumerate() {
+                match &mut gpu {
+                    None => s.upsample(res, cfg.optimizer_at_stage, cfg),
+                    Some(g) => {
+                        s.volume.res = res;
+                        s.occupancy = crate::volume::Occupancy::full(occupancy_cells(res, cfg.occupancy_cells_max), s.volume.scene_box);
+                        let carry = cfg.optimizer_at_stage == super::config::OptimizerAtStage::Carry;
+                        if !carry {
+                            s.adam.step = 0;
+                        }
+                        g.upsample(idx, res, carry, &s.occupancy)?;
+                    }
+                }
                 if step >= cfg.occupancy_warmup {
                     let dt = cfg.step_per_voxel * s.volume.voxel_size();
-                    s.refresh_occupancy(&weights, 0.0, occupancy_threshold(cfg.occupancy_alpha, dt), 2, rng.random());
+                    let (thr, seed) = (occupancy_threshold(cfg.occupancy_alpha, dt), rng.random());
+                    match &mut gpu {
+                        None => s.refresh_occupancy(&weights, 0.0, thr, 2, seed),
+                        Some(g) => refresh_gpu(g, idx, s, 0.0, thr, 2, 1, 0, seed)?,
+                    }
                 }
             }
             continue;
@@ -249,21 +373,35 @@ pub fn train(job: TrainJob) -> anyhow::Result<TrainSummary> {
         if step >= cfg.occupancy_warmup && (step - cfg.occupancy_warmup) % cfg.occupancy_every == 0 {
             let dt = cfg.step_per_voxel * s.volume.voxel_size();
             let refresh = (step - cfg.occupancy_warmup) / cfg.occupancy_every;
-            if refresh == 0 {
-                s.refresh_occupancy(&weights, cfg.occupancy_decay, occupancy_threshold(cfg.occupancy_alpha, dt), 1, rng.random());
-            } else {
+            let thr = occupancy_threshold(cfg.occupancy_alpha, dt);
+            match &mut gpu {
+                None if refresh == 0 => s.refresh_occupancy(&weights, cfg.occupancy_decay, thr, 1, rng.random()),
                 // a quarter of the cells per refresh (interleaved), so each cell every 4 refreshes
-                s.refresh_occupancy_part(&weights, cfg.occupancy_decay, occupancy_threshold(cfg.occupancy_alpha, dt), 4, refresh as usize, rng.random());
+                None => s.refresh_occupancy_part(&weights, cfg.occupancy_decay, thr, 4, refresh as usize, rng.random()),
+                Some(g) if refresh == 0 => refresh_gpu(g, current, s, cfg.occupancy_decay, thr, 1, 1, 0, rng.random())?,
+                Some(g) => refresh_gpu(g, current, s, cfg.occupancy_decay, thr, 1, 4, refresh as usize % 4, rng.random())?,
             }
         }
         let decay = cfg.lr_final_factor.powf(progress(job.budget, step, secs).clamp(0.0, 1.0) as f32);
-        let stats = train_step(s, &weights, cfg, cfg.lr_volume * decay, rng.random(), &mut works, &mut rgrad, frozen);
+        let stats = match &mut gpu {
+            None => train_step(s, &weights, cfg, cfg.lr_volume * decay, rng.random(), &mut works, &mut rgrad, frozen),
+            Some(g) => gpu_step(g, current, s, cfg, cfg.lr_volume * decay, rng.random(), frozen)?,
+        };
+        step_mse.push(stats.mse);
         if !stats.loss.is_finite() {
             bail!("training diverged at step {step}: loss is {} (lower the learning rates)", stats.loss);
         }
         if !frozen {
-            renderer_adam.update_dense(&hp, cfg.lr_renderer * decay, &mut renderer.params, &rgrad);
-            weights = Weights::new(&renderer);
+            match &gpu {
+                None => {
+                    renderer_adam.update_dense(&hp, cfg.lr_renderer * decay, &mut renderer.params, &rgrad);
+                    weights = Weights::new(&renderer);
+                }
+                Some(g) => {
+                    renderer_adam.step += 1;
+                    g.adam_renderer(cfg.lr_renderer * decay, renderer_adam.step);
+                }
+            }
         }
         step += 1;
         loss_acc += stats.mse;
@@ -285,6 +423,9 @@ pub fn train(job: TrainJob) -> anyhow::Result<TrainSummary> {
         }
     }
     bar.finish_and_clear();
+    if let Some(g) = &gpu {
+        sync_host(g, &mut scenes, &mut renderer, &mut renderer_adam)?;
+    }
     // outputs
     let renderer_file = job.out.join("renderer.safetensors");
     if !frozen {
@@ -326,6 +467,7 @@ pub fn train(job: TrainJob) -> anyhow::Result<TrainSummary> {
         renderer_id: renderer.id.clone(),
         scenes: summaries,
         log: log.rows.clone(),
+        step_mse,
     };
     crate::io::atomic_write(&job.out.join("summary.json"), serde_json::to_string_pretty(&summary)?.as_bytes())?;
     Ok(summary)

@@ -33,9 +33,14 @@ impl std::fmt::Display for AdapterSummary {
     }
 }
 
+/// Vulkan, Metal and DX12, or what `WGPU_BACKEND` names (e.g. `WGPU_BACKEND=vulkan`).
+fn backends() -> wgpu::Backends {
+    wgpu::Backends::from_env().unwrap_or(wgpu::Backends::PRIMARY)
+}
+
 fn instance() -> wgpu::Instance {
     let mut desc = wgpu::InstanceDescriptor::new_without_display_handle();
-    desc.backends = wgpu::Backends::PRIMARY;
+    desc.backends = backends();
     wgpu::Instance::new(desc)
 }
 
@@ -53,7 +58,7 @@ fn summary(a: &wgpu::Adapter) -> AdapterSummary {
 
 /// Every adapter wgpu finds (Vulkan, Metal, DX12), hardware first.
 pub fn list_adapters() -> Vec<AdapterSummary> {
-    let mut v: Vec<AdapterSummary> = pollster::block_on(instance().enumerate_adapters(wgpu::Backends::PRIMARY)).iter().map(summary).collect();
+    let mut v: Vec<AdapterSummary> = pollster::block_on(instance().enumerate_adapters(backends())).iter().map(summary).collect();
     v.sort_by_key(|a| a.software);
     v
 }
@@ -112,7 +117,7 @@ impl GpuContext {
     /// adapter has float atomics (tests cover both paths).
     pub fn open(pick: AdapterPick, float_atomics: bool) -> Result<Self, GpuError> {
         let inst = instance();
-        let mut adapters = pollster::block_on(inst.enumerate_adapters(wgpu::Backends::PRIMARY));
+        let mut adapters = pollster::block_on(inst.enumerate_adapters(backends()));
         adapters.sort_by_key(|a| a.get_info().device_type == wgpu::DeviceType::Cpu);
         let Some(adapter) = adapters.into_iter().next() else {
             return Err(GpuError::NoAdapter);

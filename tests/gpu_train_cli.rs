@@ -1,0 +1,122 @@
+//! Training, fitting and rendering end to end on wgpu (llvmpipe in CI): the loss curve of a short
+//! coarse-to-fine run against the CPU's, and the CLI with `--backend wgpu|auto`.
+//!
+//! Loss-curve tolerance: both backends train on the same rays (the CPU's generator); they differ
+//! only by f32 rounding (sums in another order), which training amplifies slowly. Over 300 steps
+//! (16^3 then 32^3, occupancy refreshes, one upsampling) every 20-step window of the training MSE
+//! agrees within 1% relative (measured on llvmpipe: 0.02%), and the final test PSNR within 0.05 dB.
+
+mod common;
+
+use assert_cmd::Command;
+use cnerf::backend::wgpu::test_context;
+use cnerf::backend::Backend;
+use cnerf::train::trainer::train_on;
+use cnerf::train::{Budget, RendererSource, TrainConfig, TrainJob};
+use std::path::{Path, PathBuf};
+
+fn cnerf() -> Command {
+    let mut c = Command::new(common::cnerf_bin());
+    c.env("XDG_RUNTIME_DIR", std::env::temp_dir());
+    c
+}
+
+fn s(p: &Path) -> &str {
+    p.to_str().expect("utf-8 temp path")
+}
+
+fn toy(root: &Path) -> PathBuf {
+    let data = root.join("toyds");
+    let scene = Path::new(env!("CARGO_MANIFEST_DIR")).join("scenes/toy.ron");
+    cnerf().args(["synth", s(&scene), "--out", s(&data), "--train", "8", "--val", "1", "--test", "2", "--width", "24", "--height", "24"]).assert().success();
+    data
+}
+
+const TINY: &str = "(stages: [(resolution: 16, until: Share(0.4)), (resolution: 32, until: Share(0.6))], rays_per_batch: 256, eval_views: 1, eval_every_seconds: 1e9, eval_at_seconds: [], checkpoint_every_seconds: 0.0)";
+
+#[test]
+fn loss_curve_matches_cpu() {
+    let Some(ctx) = test_context("loss curve") else { return };
+    let dir = tempfile::tempdir().unwrap();
+    let data = toy(dir.path());
+    let ds = cnerf::dataset::load(&data, &Default::default()).unwrap();
+    let cfg: TrainConfig = ron::from_str(TINY).unwrap();
+    let run = |backend: &Backend, out: &str| {
+        let job = TrainJob { scenes: vec![("toy".into(), ds.clone())], config: cfg.clone(), budget: Budget::Steps(300), renderer: RendererSource::New, out: dir.path().join(out), resume: false, progress: false };
+        train_on(job, backend).expect("train")
+    };
+    let cpu = run(&Backend::Cpu, "cpu");
+    let gpu = run(&Backend::Wgpu(ctx), "gpu");
+    assert_eq!(cpu.step_mse.len(), 300);
+    assert_eq!(gpu.step_mse.len(), 300);
+    let mut worst = 0.0f64;
+    for (w, (a, b)) in cpu.step_mse.chunks(20).zip(gpu.step_mse.chunks(20)).enumerate() {
+        let (ma, mb) = (a.iter().sum::<f64>() / 20.0, b.iter().sum::<f64>() / 20.0);
+        let rel = (ma - mb).abs() / ma;
+        println!("steps {:3}..{:3}: cpu mse {ma:.6} wgpu {mb:.6} ({:.2}%)", w * 20, w * 20 + 20, rel * 100.0);
+        worst = worst.max(rel);
+    }
+    let (pa, pb) = (cpu.scenes[0].final_test_psnr, gpu.scenes[0].final_test_psnr);
+    println!("final test PSNR cpu {pa:.3} dB, wgpu {pb:.3} dB; worst window {:.2}%", worst * 100.0);
+    assert!(worst <= 0.01, "loss curves differ by {:.2}% in a window", worst * 100.0);
+    assert!((pa - pb).abs() <= 0.05, "final PSNR cpu {pa} vs wgpu {pb}");
+    assert!(cpu.step_mse[290..].iter().sum::<f64>() < 0.5 * cpu.step_mse[..10].iter().sum::<f64>(), "the run must learn something");
+}
+
+#[test]
+fn cli_train_fit_render_on_wgpu() {
+    if test_context("cli train/fit/render --backend wgpu").is_none() {
+        return;
+    }
+    let dir = tempfile::tempdir().unwrap();
+    let root = dir.path();
+    let data = toy(root);
+    let cfg = root.join("tiny.ron");
+    std::fs::write(&cfg, TINY).unwrap();
+    let run = root.join("run");
+    let a = cnerf().args(["train", s(&data), "--out", s(&run), "--steps", "60", "--config", s(&cfg), "--backend", "wgpu"]).assert().success();
+    let out = String::from_utf8_lossy(&a.get_output().stdout).into_owned();
+    assert!(out.contains("backend wgpu:"), "{out}");
+    for f in ["renderer.safetensors", "volumes/toyds.safetensors", "summary.json", "log.csv"] {
+        assert!(run.join(f).is_file(), "{f} missing");
+    }
+    let fit = root.join("fit");
+    cnerf()
+        .args(["fit", "--renderer", s(&run.join("renderer.safetensors")), s(&data), "--out", s(&fit), "--steps", "30", "--config", s(&cfg), "--backend", "wgpu"])
+        .assert()
+        .success();
+    assert!(fit.join("volumes/toyds.safetensors").is_file());
+    // the same run rendered on both backends gives the same pictures
+    let (rc, rg) = (root.join("render_cpu"), root.join("render_gpu"));
+    cnerf().args(["render", s(&run), "--out", s(&rc), "--backend", "cpu"]).assert().success();
+    cnerf().args(["render", s(&run), "--out", s(&rg), "--backend", "wgpu"]).assert().success();
+    let mut views = 0;
+    for e in std::fs::read_dir(rc.join("toyds")).unwrap() {
+        let p = e.unwrap().path();
+        if p.extension().is_some_and(|x| x == "exr") {
+            let a = cnerf::io::read_exr(&p).unwrap();
+            let b = cnerf::io::read_exr(&rg.join("toyds").join(p.file_name().unwrap())).unwrap();
+            let d = a.rgba.pixels.iter().flatten().zip(b.rgba.pixels.iter().flatten()).fold(0.0f32, |m, (x, y)| m.max((x - y).abs()));
+            assert!(d <= 1e-3, "{}: cpu and wgpu renders differ by {d}", p.display());
+            views += 1;
+        }
+    }
+    assert_eq!(views, 2);
+}
+
+#[test]
+fn no_adapter_is_a_clear_error_and_auto_falls_back() {
+    let dir = tempfile::tempdir().unwrap();
+    let root = dir.path();
+    let data = toy(root);
+    let cfg = root.join("tiny.ron");
+    std::fs::write(&cfg, TINY).unwrap();
+    // WGPU_BACKEND=gl names a backend this build does not include: no adapter at all
+    let a = cnerf().env("WGPU_BACKEND", "gl").args(["train", s(&data), "--out", s(&root.join("r1")), "--steps", "5", "--config", s(&cfg), "--backend", "wgpu"]).assert().failure();
+    let err = String::from_utf8_lossy(&a.get_output().stderr).into_owned();
+    assert!(err.contains("no wgpu adapter found") && err.contains("--backend cpu"), "{err}");
+    cnerf().env("WGPU_BACKEND", "gl").args(["train", s(&data), "--out", s(&root.join("r2")), "--steps", "5", "--config", s(&cfg), "--backend", "auto"]).assert().success();
+    let a = cnerf().env("WGPU_BACKEND", "gl").args(["info", "--backends"]).assert().success();
+    let out = String::from_utf8_lossy(&a.get_output().stdout).into_owned();
+    assert!(out.contains("no adapter found") && out.contains("--backend auto -> cpu"), "{out}");
+}
