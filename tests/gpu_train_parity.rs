@@ -70,6 +70,11 @@ fn close_rel(name: &str, cpu: &[f32], gpu: &[f32]) {
 }
 
 fn pass(ctx: Arc<GpuContext>, name: &str, res: usize, n_rays: usize, density_bias: f32, loss: Loss, frozen: bool) {
+    pass_chunked(ctx, name, res, n_rays, density_bias, loss, frozen, usize::MAX)
+}
+
+#[allow(clippy::too_many_arguments)]
+fn pass_chunked(ctx: Arc<GpuContext>, name: &str, res: usize, n_rays: usize, density_bias: f32, loss: Loss, frozen: bool, chunk: usize) {
     let (r, v, occ) = scene(res, n_rays as u64 + res as u64, density_bias);
     let (rs, jit, bgs, tgs) = rays(n_rays, 11 + n_rays as u64);
     // CPU reference
@@ -102,6 +107,7 @@ fn pass(ctx: Arc<GpuContext>, name: &str, res: usize, n_rays: usize, density_bia
     }
     // device
     let mut g = GpuTrainer::new(ctx, &r, &[], &[], &[(&v, &[], &[], &occ)]).expect("upload");
+    g.chunk_rays = chunk;
     let gr: Vec<GpuRay> = (0..n_rays).map(|i| gpu_ray(&rs[i], jit[i], bgs[i])).collect();
     let tg: Vec<[f32; 4]> = tgs.iter().map(|t| [t[0], t[1], t[2], 0.0]).collect();
     let out = g.forward_backward(0, &gr, &tg, if loss == Loss::Huber { 1 } else { 0 }, 0.5, 4096, frozen).expect("pass");
@@ -151,6 +157,13 @@ fn forward_backward_edge_cases() {
     assert_eq!(out.samples, 0);
     assert_eq!(&out.ray_out[0][..3], &[0.25, 0.5, 1.0]);
     assert!(g.read_renderer_grad().unwrap().iter().all(|&x| x == 0.0));
+}
+
+#[test]
+fn chunked_pass_matches_cpu() {
+    // a batch run as chunks of 50 rays (what happens when its samples exceed one binding)
+    let Some(ctx) = test_context("chunked pass") else { return };
+    pass_chunked(ctx, "130 rays in chunks of 50", 9, 130, 0.0, Loss::Mse, false, 50);
 }
 
 #[test]

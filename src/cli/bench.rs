@@ -1,12 +1,14 @@
 //! `cnerf bench`: speed probe, FMA peak, MLP GFLOP/s, training samples/s and render ms per frame.
 
+use crate::backend::{Backend, BackendChoice};
 use crate::dataset::{load, LoadOptions};
 use crate::metrics::speed::{fma_peak, mlp_throughput, speed_probe};
 use crate::render::load::render_occupancy;
-use crate::render::{render_image, RenderOptions};
+use crate::render::RenderOptions;
 use crate::renderer::mlp::Weights;
 use crate::renderer::GradMode;
-use crate::train::{train, Budget, RendererSource, TrainConfig, TrainJob};
+use crate::train::trainer::train_on;
+use crate::train::{Budget, RendererSource, TrainConfig, TrainJob};
 use clap::Args;
 use std::path::PathBuf;
 use std::time::Instant;
@@ -22,6 +24,10 @@ pub struct BenchArgs {
     /// Frames to time for rendering (200x200 test views).
     #[arg(long, default_value_t = 5)]
     pub frames: usize,
+    /// Backends to measure, one after the other in this run (repeat the flag: `--backend cpu
+    /// --backend wgpu`); a summary table closes the output.
+    #[arg(long, value_enum, default_values_t = [BackendChoice::Cpu])]
+    pub backend: Vec<BackendChoice>,
 }
 
 pub fn run(a: &BenchArgs) -> anyhow::Result<()> {
@@ -34,12 +40,35 @@ pub fn run(a: &BenchArgs) -> anyhow::Result<()> {
     let (sps_f, gf_f) = mlp_throughput(GradMode::Skip, 2.0);
     println!("MLP forward+backward, frozen weights (GradMode::Skip): {:.2} M samples/s, {gf_f:.1} GFLOP/s", sps_f / 1e6);
     let ds = load(&a.data, &LoadOptions::default())?;
+    let mut rows = vec![];
+    for choice in &a.backend {
+        let backend = Backend::select(*choice)?;
+        println!("== backend {}", backend.describe());
+        if let Backend::Wgpu(ctx) = &backend {
+            let t = Instant::now();
+            ctx.precompile();
+            println!("shader compilation: {:.1} s (not in the timings below)", t.elapsed().as_secs_f64());
+        }
+        rows.push((backend.describe(), bench_backend(a, &backend, &ds)?));
+    }
+    if rows.len() > 1 {
+        println!("summary (same run, one after the other):");
+        for (name, (sps, ms)) in &rows {
+            println!("  {name:<70} training {:7.3} M samples/s   render {ms:8.1} ms/frame", sps / 1e6);
+        }
+    }
+    println!("speed probe (end): {:.1} GFLOP/s single thread", speed_probe());
+    Ok(())
+}
+
+/// Training throughput and render time on one backend: (live samples/s, ms per frame).
+fn bench_backend(a: &BenchArgs, backend: &Backend, ds: &crate::dataset::Dataset) -> anyhow::Result<(f64, f64)> {
     let out = tempfile::tempdir()?;
     let mut cfg = TrainConfig::default();
     cfg.eval_at_seconds.clear();
     cfg.eval_every_seconds = 1e9;
     cfg.checkpoint_every_seconds = 0.0;
-    let s = train(TrainJob { scenes: vec![("bench".into(), ds.clone())], config: cfg.clone(), budget: Budget::Seconds(a.seconds), renderer: RendererSource::New, out: out.path().to_path_buf(), resume: false, progress: false })?;
+    let s = train_on(TrainJob { scenes: vec![("bench".into(), ds.clone())], config: cfg.clone(), budget: Budget::Seconds(a.seconds), renderer: RendererSource::New, out: out.path().to_path_buf(), resume: false, progress: false }, backend)?;
     println!(
         "training: {:.2} M samples/s (forward + backward, live samples), {:.2} M marched samples/s, {:.1} steps/s, {:.0} rays/s over {:.1} s",
         s.samples_per_second / 1e6,
@@ -55,15 +84,15 @@ pub fn run(a: &BenchArgs) -> anyhow::Result<()> {
     let occ = render_occupancy(&vol, &w);
     let opts = RenderOptions::default();
     let frames: Vec<_> = ds.test.iter().take(a.frames.max(1)).collect();
-    let _ = render_image(&frames[0].camera, &w, &vol, &occ, &opts); // warm-up
+    let scene = backend.scene(&r, &w, &vol, &occ)?;
+    let _ = scene.render(&frames[0].camera, &opts)?; // warm-up (and shader compilation)
     let t = Instant::now();
     let mut samples = 0;
     for f in &frames {
-        samples += render_image(&f.camera, &w, &vol, &occ, &opts).samples;
+        samples += scene.render(&f.camera, &opts)?.samples;
     }
     let ms = t.elapsed().as_secs_f64() * 1e3 / frames.len() as f64;
     let k = frames[0].camera.intrinsics;
     println!("render: {ms:.1} ms per {}x{} frame at {}^3 ({:.0} live samples per frame, occupancy {:.1}%)", k.width, k.height, vol.res, samples as f64 / frames.len() as f64, occ.fraction() * 100.0);
-    println!("speed probe (end): {:.1} GFLOP/s single thread", speed_probe());
-    Ok(())
+    Ok((s.samples_per_second, ms))
 }

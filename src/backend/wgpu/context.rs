@@ -161,6 +161,17 @@ impl GpuContext {
             .clone()
     }
 
+    /// Compile every pipeline this device uses now (benchmarks keep compilation out of timings).
+    pub fn precompile(&self) {
+        for k in Kernel::ALL {
+            if k != Kernel::ScatterAddNative || self.float_atomics {
+                if k != Kernel::ScatterAddCas || !self.float_atomics {
+                    self.pipeline(k);
+                }
+            }
+        }
+    }
+
     /// The scatter kernel this device uses.
     pub fn scatter_kernel(&self) -> Kernel {
         if self.float_atomics { Kernel::ScatterAddNative } else { Kernel::ScatterAddCas }

@@ -87,6 +87,8 @@ pub struct GpuTrainer {
     pub renderer: GpuRendererState,
     pub scenes: Vec<GpuTrainScene>,
     scratch: Scratch,
+    /// Rays per pass (lowered when a batch's samples do not fit one binding).
+    pub chunk_rays: usize,
 }
 
 fn zeroed(ctx: &GpuContext, label: &str, floats: usize) -> Result<wgpu::Buffer, GpuError> {
@@ -137,7 +139,7 @@ impl GpuTrainer {
             dummy: zeroed(&ctx, "dummy", 4)?,
         };
         let scenes = scenes.iter().map(|(vol, m, v, occ)| GpuTrainScene::upload(&ctx, vol, m, v, occ)).collect::<Result<Vec<_>, _>>()?;
-        Ok(Self { ctx, renderer: r, scenes, scratch: Scratch::default() })
+        Ok(Self { ctx, renderer: r, scenes, scratch: Scratch::default(), chunk_rays: usize::MAX })
     }
 
     pub fn refs(&self, scene: usize) -> SceneRefs<'_> {
@@ -166,6 +168,9 @@ impl GpuTrainer {
             return Ok(());
         }
         let ctx = &self.ctx;
+        if ((n * act::STRIDE * 4) as u64) > ctx.max_binding {
+            return Err(GpuError::TooLarge { what: format!("activations of {n} samples"), bytes: (n * act::STRIDE * 4) as u64, limit: ctx.max_binding });
+        }
         let cap = n.max(256).next_power_of_two();
         let cap = if ((cap * act::STRIDE * 4) as u64) > ctx.max_binding { n.max(1) } else { cap };
         let s = &mut self.scratch;
@@ -187,8 +192,39 @@ impl GpuTrainer {
     /// Forward and backward over `rays` (with `targets`, linear RGB) on scene `scene`. Afterwards
     /// the renderer gradient (unless `frozen`) and the scene's volume gradient and touched marks
     /// hold this pass's gradients. `loss_kind`: 0 MSE, 1 Huber; the gradient is scaled by `1 / rays`.
+    /// A batch whose samples do not fit the adapter's largest binding runs in chunks of rays (the
+    /// renderer gradient accumulates over the chunks).
     #[allow(clippy::too_many_arguments)]
     pub fn forward_backward(&mut self, scene: usize, rays: &[GpuRay], targets: &[[f32; 4]], loss_kind: u32, step_per_voxel: f32, max_samples: usize, frozen: bool) -> Result<PassOutputs, GpuError> {
+        let inv = 1.0 / rays.len().max(1) as f32;
+        let mut out = PassOutputs { samples: 0, ray_out: Vec::with_capacity(2 * rays.len()) };
+        let mut chunk = self.chunk_rays.max(1).min(rays.len().max(1));
+        let mut at = 0;
+        while at < rays.len() || (rays.is_empty() && at == 0) {
+            let b = (at + chunk).min(rays.len());
+            match self.pass(scene, &rays[at..b], &targets[at..b], loss_kind, step_per_voxel, max_samples, frozen, inv, at > 0) {
+                Ok(o) => {
+                    out.samples += o.samples;
+                    out.ray_out.extend(o.ray_out);
+                    at = b;
+                    if rays.is_empty() {
+                        break;
+                    }
+                }
+                Err(GpuError::TooLarge { .. }) if chunk > 1 => {
+                    chunk = chunk.div_ceil(2);
+                    self.chunk_rays = chunk;
+                }
+                Err(e) => return Err(e),
+            }
+        }
+        Ok(out)
+    }
+
+    /// One forward + backward over a chunk (`inv_rays` scales the loss gradient; `accumulate` adds
+    /// the renderer gradient to the previous chunks').
+    #[allow(clippy::too_many_arguments)]
+    fn pass(&mut self, scene: usize, rays: &[GpuRay], targets: &[[f32; 4]], loss_kind: u32, step_per_voxel: f32, max_samples: usize, frozen: bool, inv_rays: f32, accumulate: bool) -> Result<PassOutputs, GpuError> {
         let nr = rays.len();
         self.ensure_rays(nr)?;
         let ctx = self.ctx.clone();
@@ -202,7 +238,8 @@ impl GpuTrainer {
         let mut p = march_params(sc.scene_box, sc.res, occ.cells, occ.coarse_cells, step_per_voxel, max_samples, self.renderer.view_dependent);
         p.n_rays = nr as u32;
         p.loss_kind = loss_kind;
-        p.inv_rays = 1.0 / nr.max(1) as f32;
+        p.inv_rays = inv_rays;
+        p.accumulate = accumulate as u32;
         // 1. counts and offsets
         let total = {
             let s = &self.scratch;
