@@ -41,6 +41,8 @@ pub fn run(a: &BenchArgs) -> anyhow::Result<()> {
     println!("MLP forward+backward, frozen weights (GradMode::Skip): {:.2} M samples/s, {gf_f:.1} GFLOP/s", sps_f / 1e6);
     let ds = load(&a.data, &LoadOptions::default())?;
     let mut rows = vec![];
+    // every backend renders the volume the first one trained (same work per frame)
+    let mut first_run: Option<tempfile::TempDir> = None;
     for choice in &a.backend {
         let backend = Backend::select(*choice)?;
         println!("== backend {}", backend.describe());
@@ -49,7 +51,10 @@ pub fn run(a: &BenchArgs) -> anyhow::Result<()> {
             ctx.precompile();
             println!("shader compilation: {:.1} s (not in the timings below)", t.elapsed().as_secs_f64());
         }
-        rows.push((backend.describe(), bench_backend(a, &backend, &ds)?));
+        let (sps, dir) = bench_training(a, &backend, &ds)?;
+        let run = first_run.get_or_insert(dir);
+        let ms = bench_render(a, &backend, &ds, run.path())?;
+        rows.push((backend.describe(), (sps, ms)));
     }
     if rows.len() > 1 {
         println!("summary (same run, one after the other):");
@@ -61,8 +66,8 @@ pub fn run(a: &BenchArgs) -> anyhow::Result<()> {
     Ok(())
 }
 
-/// Training throughput and render time on one backend: (live samples/s, ms per frame).
-fn bench_backend(a: &BenchArgs, backend: &Backend, ds: &crate::dataset::Dataset) -> anyhow::Result<(f64, f64)> {
+/// Training throughput on one backend: live samples/s, and the run's directory.
+fn bench_training(a: &BenchArgs, backend: &Backend, ds: &crate::dataset::Dataset) -> anyhow::Result<(f64, tempfile::TempDir)> {
     let out = tempfile::tempdir()?;
     let mut cfg = TrainConfig::default();
     cfg.eval_at_seconds.clear();
@@ -77,9 +82,14 @@ fn bench_backend(a: &BenchArgs, backend: &Backend, ds: &crate::dataset::Dataset)
         s.rays as f64 / s.train_seconds,
         s.train_seconds
     );
+    Ok((s.samples_per_second, out))
+}
+
+/// Render ms per frame of a run's volume on one backend.
+fn bench_render(a: &BenchArgs, backend: &Backend, ds: &crate::dataset::Dataset, run: &std::path::Path) -> anyhow::Result<f64> {
     // rendering at the final resolution
-    let r = crate::renderer::load_renderer(&out.path().join("renderer.safetensors"))?;
-    let (vol, _) = crate::volume::load_volume(&out.path().join("volumes/bench.safetensors"))?;
+    let r = crate::renderer::load_renderer(&run.join("renderer.safetensors"))?;
+    let (vol, _) = crate::volume::load_volume(&run.join("volumes/bench.safetensors"))?;
     let w = Weights::new(&r);
     let occ = render_occupancy(&vol, &w);
     let opts = RenderOptions::default();
@@ -94,5 +104,5 @@ fn bench_backend(a: &BenchArgs, backend: &Backend, ds: &crate::dataset::Dataset)
     let ms = t.elapsed().as_secs_f64() * 1e3 / frames.len() as f64;
     let k = frames[0].camera.intrinsics;
     println!("render: {ms:.1} ms per {}x{} frame at {}^3 ({:.0} live samples per frame, occupancy {:.1}%)", k.width, k.height, vol.res, samples as f64 / frames.len() as f64, occ.fraction() * 100.0);
-    Ok((s.samples_per_second, ms))
+    Ok(ms)
 }
