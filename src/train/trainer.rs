@@ -425,6 +425,9 @@ pub fn train_on(job: TrainJob, backend: &Backend) -> anyhow::Result<TrainSummary
     bar.finish_and_clear();
     if let Some(g) = &gpu {
         sync_host(g, &mut scenes, &mut renderer, &mut renderer_adam)?;
+        if let Some(r) = g.ctx.profile_report() {
+            eprint!("{r}");
+        }
     }
     // outputs
     let renderer_file = job.out.join("renderer.safetensors");

@@ -99,6 +99,8 @@ pub struct GpuContext {
     pub float_atomics: bool,
     pub max_binding: u64,
     pipelines: Mutex<HashMap<Kernel, wgpu::ComputePipeline>>,
+    /// `CNERF_WGPU_PROFILE=1`: every dispatch runs alone and is timed (seconds, count per kernel).
+    profile: Option<Mutex<HashMap<Kernel, (f64, u64)>>>,
 }
 
 impl std::fmt::Debug for GpuContext {
@@ -140,7 +142,8 @@ impl GpuContext {
         };
         let (device, queue) = pollster::block_on(adapter.request_device(&desc)).map_err(|e| GpuError::Device { adapter: s.to_string(), err: e.to_string() })?;
         let max_binding = limits.max_storage_buffer_binding_size.min(limits.max_buffer_size);
-        Ok(Self { device, queue, adapter: AdapterSummary { float_atomics, ..s }, float_atomics, max_binding, pipelines: Mutex::new(HashMap::new()) })
+        let profile = std::env::var("CNERF_WGPU_PROFILE").is_ok_and(|v| v == "1").then(|| Mutex::new(HashMap::new()));
+        Ok(Self { device, queue, adapter: AdapterSummary { float_atomics, ..s }, float_atomics, max_binding, pipelines: Mutex::new(HashMap::new()), profile })
     }
 
     /// The compiled pipeline of a kernel (auto layout, group 0).
@@ -211,11 +214,41 @@ impl GpuContext {
         let mut entries = vec![wgpu::BindGroupEntry { binding: 0, resource: ubuf.as_entire_binding() }];
         entries.extend(bufs.iter().map(|(b, buf)| wgpu::BindGroupEntry { binding: *b, resource: buf.as_entire_binding() }));
         let bg = self.device.create_bind_group(&wgpu::BindGroupDescriptor { label: Some(k.file()), layout: &pipe.get_bind_group_layout(0), entries: &entries });
-        let mut pass = enc.begin_compute_pass(&wgpu::ComputePassDescriptor { label: Some(k.file()), timestamp_writes: None });
-        pass.set_pipeline(&pipe);
-        pass.set_bind_group(0, &bg, &[]);
-        let x = groups.min(65535);
-        pass.dispatch_workgroups(x, groups.div_ceil(x), 1);
+        let record = |enc: &mut wgpu::CommandEncoder| {
+            let mut pass = enc.begin_compute_pass(&wgpu::ComputePassDescriptor { label: Some(k.file()), timestamp_writes: None });
+            pass.set_pipeline(&pipe);
+            pass.set_bind_group(0, &bg, &[]);
+            let x = groups.min(65535);
+            pass.dispatch_workgroups(x, groups.div_ceil(x), 1);
+        };
+        match &self.profile {
+            None => record(enc),
+            Some(prof) => {
+                // alone and timed (the caller's encoder holds only dispatches, so order is kept)
+                let mut own = self.encoder();
+                record(&mut own);
+                let t = std::time::Instant::now();
+                self.submit(own);
+                let _ = self.device.poll(wgpu::PollType::Wait { submission_index: None, timeout: None });
+                let mut m = prof.lock().expect("profile");
+                let e = m.entry(k).or_insert((0.0, 0));
+                e.0 += t.elapsed().as_secs_f64();
+                e.1 += 1;
+            }
+        }
+    }
+
+    /// Per-kernel time under `CNERF_WGPU_PROFILE=1`, slowest first.
+    pub fn profile_report(&self) -> Option<String> {
+        let m = self.profile.as_ref()?.lock().expect("profile");
+        let mut v: Vec<_> = m.iter().map(|(k, (t, n))| (*t, *n, k.file())).collect();
+        v.sort_by(|a, b| b.0.total_cmp(&a.0));
+        let total: f64 = v.iter().map(|x| x.0).sum();
+        let mut s = format!("wgpu kernel time ({total:.2} s in dispatches):\n");
+        for (t, n, f) in v {
+            s.push_str(&format!("  {f:<26} {t:8.3} s  {:5.1}%  {n} dispatches\n", 100.0 * t / total.max(1e-12)));
+        }
+        Some(s)
     }
 
     pub fn encoder(&self) -> wgpu::CommandEncoder {
