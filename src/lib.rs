@@ -12,6 +12,7 @@
 pub mod backend;
 pub mod camera;
 pub mod dataset;
+pub mod edit;
 pub mod cli;
 pub mod io;
 pub mod math;
