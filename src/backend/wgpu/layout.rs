@@ -82,4 +82,6 @@ pub mod act {
     pub const DG: usize = DH3 + COLOR_HIDDEN;
     pub const DH1: usize = DG + GEO;
     pub const STRIDE: usize = DH1 + HIDDEN;
+    // the weight-gradient kernel reads deltas and records as vec4s
+    const _: () = assert!(DZ4 % 4 == 0 && DH3 % 4 == 0 && DG % 4 == 0 && DH1 % 4 == 0 && STRIDE % 4 == 0);
 }
