@@ -4,7 +4,7 @@
 //! Loss-curve tolerance: both backends train on the same rays (the CPU's generator); they differ
 //! only by f32 rounding (sums in another order), which training amplifies slowly. Over 300 steps
 //! (16^3 then 32^3, occupancy refreshes, one upsampling) every 20-step window of the training MSE
-//! agrees within 1% relative (measured on llvmpipe: 0.02%), and the final test PSNR within 0.05 dB.
+//! agrees within 1% relative (measured on llvmpipe: 0.02-0.11%), and the final test PSNR within 0.05 dB.
 
 mod common;
 
