@@ -86,6 +86,11 @@ fn cli_train_fit_render_on_wgpu() {
         .assert()
         .success();
     assert!(fit.join("volumes/toyds.safetensors").is_file());
+    // resume on the device from the checkpoint the first run left
+    cnerf().args(["train", s(&data), "--out", s(&run), "--steps", "90", "--config", s(&cfg), "--backend", "wgpu", "--resume"]).assert().success();
+    let summary: serde_json::Value = serde_json::from_slice(&std::fs::read(run.join("summary.json")).unwrap()).unwrap();
+    assert_eq!(summary["steps"], 90, "{summary}");
+    assert_eq!(summary["scenes"][0]["resolution"], 32);
     // the same run rendered on both backends gives the same pictures
     let (rc, rg) = (root.join("render_cpu"), root.join("render_gpu"));
     cnerf().args(["render", s(&run), "--out", s(&rc), "--backend", "cpu"]).assert().success();
