@@ -42,8 +42,11 @@ fn scene(res: usize, seed: u64, density_bias: f32) -> (Renderer, DenseVolume, Oc
     (r, v, occ)
 }
 
+/// Rays, jitters, backgrounds, targets.
+type RaySet = (Vec<Ray>, Vec<f32>, Vec<[f32; 3]>, Vec<[f32; 3]>);
+
 /// Seeded rays from a sphere of radius 3 towards jittered points near the box; every 7th misses.
-fn rays(n: usize, seed: u64) -> (Vec<Ray>, Vec<f32>, Vec<[f32; 3]>, Vec<[f32; 3]>) {
+fn rays(n: usize, seed: u64) -> RaySet {
     let mut rng = rand_pcg::Pcg64::seed_from_u64(seed);
     let mut out = (vec![], vec![], vec![], vec![]);
     for i in 0..n {
@@ -113,9 +116,8 @@ fn pass_chunked(ctx: Arc<GpuContext>, name: &str, res: usize, n_rays: usize, den
     let out = g.forward_backward(0, &gr, &tg, if loss == Loss::Huber { 1 } else { 0 }, 0.5, 4096, frozen).expect("pass");
     assert_eq!(out.samples, c.live_count(), "{name}: live samples");
     let mut worst = 0.0f32;
-    for i in 0..n_rays {
+    for (i, o) in c.outputs.iter().enumerate() {
         let (a, b) = (out.ray_out[2 * i], out.ray_out[2 * i + 1]);
-        let o = &c.outputs[i];
         for (x, y) in [(a[0], o.rgb[0]), (a[1], o.rgb[1]), (a[2], o.rgb[2]), (a[3], o.opacity), (b[0], losses[i].0), (b[1], losses[i].1), (b[2], o.depth)] {
             worst = worst.max((x - y).abs());
         }

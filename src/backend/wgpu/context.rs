@@ -167,10 +167,9 @@ impl GpuContext {
     /// Compile every pipeline this device uses now (benchmarks keep compilation out of timings).
     pub fn precompile(&self) {
         for k in Kernel::ALL {
-            if k != Kernel::ScatterAddNative || self.float_atomics {
-                if k != Kernel::ScatterAddCas || !self.float_atomics {
-                    self.pipeline(k);
-                }
+            let unused = (k == Kernel::ScatterAddNative && !self.float_atomics) || (k == Kernel::ScatterAddCas && self.float_atomics);
+            if !unused {
+                self.pipeline(k);
             }
         }
     }

@@ -117,7 +117,7 @@ pub fn render_rays_refs(ctx: &GpuContext, scene: SceneRefs<'_>, rays: &[GpuRay],
     let rbuf = ctx.buffer_init("rays", rays);
     let obuf = ctx.buffer_zeroed("render out", (rays.len() * 32) as u64)?;
     let mut enc = ctx.encoder();
-    ctx.dispatch(&mut enc, Kernel::Render, &p, &[(1, &scene.weights), (2, &scene.volume), (3, &occ.fine), (4, &occ.coarse), (5, &rbuf), (6, &obuf)], groups(rays.len(), WG));
+    ctx.dispatch(&mut enc, Kernel::Render, &p, &[(1, scene.weights), (2, scene.volume), (3, &occ.fine), (4, &occ.coarse), (5, &rbuf), (6, &obuf)], groups(rays.len(), WG));
     ctx.submit(enc);
     let out = ctx.read::<[f32; 4]>(&obuf, rays.len() * 2)?;
     if let Some(i) = out.chunks(2).position(|p| p[1][3] != 0.0) {

@@ -81,6 +81,9 @@ pub struct PassOutputs {
     pub ray_out: Vec<[f32; 4]>,
 }
 
+/// Parameters and their two Adam moments, read back: `(values, m, v)`.
+pub type WithMoments = (Vec<f32>, Vec<f32>, Vec<f32>);
+
 /// The device side of a training run.
 pub struct GpuTrainer {
     pub ctx: Arc<GpuContext>,
@@ -378,7 +381,7 @@ impl GpuTrainer {
     }
 
     /// The renderer's parameters and Adam moments, read back.
-    pub fn read_renderer(&self) -> Result<(Vec<f32>, Vec<f32>, Vec<f32>), GpuError> {
+    pub fn read_renderer(&self) -> Result<WithMoments, GpuError> {
         let r = &self.renderer;
         Ok((self.ctx.read(&r.params, r.n)?, self.ctx.read(&r.m, r.n)?, self.ctx.read(&r.v, r.n)?))
     }
@@ -389,7 +392,7 @@ impl GpuTrainer {
     }
 
     /// A scene's volume and Adam moments, read back.
-    pub fn read_scene(&self, scene: usize) -> Result<(Vec<f32>, Vec<f32>, Vec<f32>), GpuError> {
+    pub fn read_scene(&self, scene: usize) -> Result<WithMoments, GpuError> {
         let s = &self.scenes[scene];
         let n = s.values();
         Ok((self.ctx.read(&s.volume, n)?, self.ctx.read(&s.m, n)?, self.ctx.read(&s.v, n)?))
