@@ -27,6 +27,10 @@ use rand::{Rng, SeedableRng};
 use std::sync::Arc;
 
 fn scene(res: usize, seed: u64, density_bias: f32) -> (Renderer, DenseVolume, Occupancy) {
+    scene_spec(res, seed, density_bias, RendererSpec::default())
+}
+
+fn scene_spec(res: usize, seed: u64, density_bias: f32, spec: RendererSpec) -> (Renderer, DenseVolume, Occupancy) {
     let b = Aabb::new(Vec3::new(-1.0, -0.8, -0.6), Vec3::new(1.0, 0.9, 0.7));
     let mut v = DenseVolume::random(res, FEATURES, b, 1.0, seed);
     for z in 0..res {
@@ -36,7 +40,7 @@ fn scene(res: usize, seed: u64, density_bias: f32) -> (Renderer, DenseVolume, Oc
             }
         }
     }
-    let mut r: Renderer = Renderer::init(RendererSpec::default(), seed + 7);
+    let mut r: Renderer = Renderer::init(spec, seed + 7);
     r.params[Layout::new().b2.start] = density_bias;
     let occ = render_occupancy(&v, &Weights::new(&r));
     (r, v, occ)
@@ -73,12 +77,12 @@ fn close_rel(name: &str, cpu: &[f32], gpu: &[f32]) {
 }
 
 fn pass(ctx: Arc<GpuContext>, name: &str, res: usize, n_rays: usize, density_bias: f32, loss: Loss, frozen: bool) {
-    pass_chunked(ctx, name, res, n_rays, density_bias, loss, frozen, usize::MAX)
+    pass_chunked(ctx, name, res, n_rays, density_bias, loss, frozen, usize::MAX, RendererSpec::default())
 }
 
 #[allow(clippy::too_many_arguments)]
-fn pass_chunked(ctx: Arc<GpuContext>, name: &str, res: usize, n_rays: usize, density_bias: f32, loss: Loss, frozen: bool, chunk: usize) {
-    let (r, v, occ) = scene(res, n_rays as u64 + res as u64, density_bias);
+fn pass_chunked(ctx: Arc<GpuContext>, name: &str, res: usize, n_rays: usize, density_bias: f32, loss: Loss, frozen: bool, chunk: usize, spec: RendererSpec) {
+    let (r, v, occ) = scene_spec(res, n_rays as u64 + res as u64, density_bias, spec);
     let (rs, jit, bgs, tgs) = rays(n_rays, 11 + n_rays as u64);
     // CPU reference
     let w = Weights::new(&r);
@@ -165,7 +169,9 @@ fn forward_backward_edge_cases() {
 fn chunked_pass_matches_cpu() {
     // a batch run as chunks of 50 rays (what happens when its samples exceed one binding)
     let Some(ctx) = test_context("chunked pass") else { return };
-    pass_chunked(ctx, "130 rays in chunks of 50", 9, 130, 0.0, Loss::Mse, false, 50);
+    pass_chunked(ctx.clone(), "130 rays in chunks of 50", 9, 130, 0.0, Loss::Mse, false, 50, RendererSpec::default());
+    // and a view-independent renderer (no SH weights, their gradient stays zero)
+    pass_chunked(ctx, "view-independent", 9, 90, 0.0, Loss::Mse, false, usize::MAX, RendererSpec { view_dependent: false });
 }
 
 #[test]
