@@ -83,7 +83,7 @@ impl Region {
             }
             Region::Sphere { center, radius } => Some(Aabb::new(Vec3::from(*center) - *radius, Vec3::from(*center) + *radius)),
             Region::Union(rs) => rs.iter().fold(None, |acc, r| aabb_union(acc, r.bounds(volume_box))),
-            Region::Intersection(rs) => rs.iter().fold(Some(volume_box), |acc, r| aabb_intersection(acc, r.bounds(volume_box))),
+            Region::Intersection(rs) => rs.iter().try_fold(volume_box, |acc, r| aabb_intersection(Some(acc), r.bounds(volume_box))),
             Region::Difference(a, _) => a.bounds(volume_box),
         };
         aabb_intersection(b, Some(volume_box))
@@ -108,7 +108,7 @@ impl Region {
                 }
             }
             Region::Sphere { center, radius } => {
-                if !finite(center) || !(radius.is_finite() && *radius > 0.0) {
+                if !(finite(center) && radius.is_finite() && *radius > 0.0) {
                     out.push(format!("{at}: Sphere needs a finite centre and a positive radius, got radius {radius}"));
                 }
             }
