@@ -427,6 +427,8 @@ pub fn train_on(job: TrainJob, backend: &Backend) -> anyhow::Result<TrainSummary
     bar.finish_and_clear();
     if let Some(g) = &gpu {
         sync_host(g, &mut scenes, &mut renderer, &mut renderer_adam)?;
+        // the host weights were not kept up to date during a device run (sparse saving reads them)
+        weights = Weights::new(&renderer);
         if let Some(r) = g.ctx.profile_report() {
             eprint!("{r}");
         }
