@@ -21,16 +21,17 @@ pub struct SamplePoint {
     pub delta: f32,
 }
 
-/// Progress of one ray's march. Positions are computed relative to the box entry point
-/// (`entry + dir * s`, `s = (k + jitter) dt`), which is found in f64: a camera far from the box
-/// (where `ulp(t)` exceeds the step) still gets evenly spaced samples over the exact interval.
+/// Progress of one ray's march. Samples sit at `u = u0 + (k + jitter) dt` in a local coordinate
+/// along the ray, at `base + dir * u`, with `t = t_base + u`. Near the box `base` is the origin and
+/// `u = t` (the plain march, which the WGSL march mirrors). For a camera so far away that `ulp(t)`
+/// exceeds a thousandth of a step, `base` is the box entry point found in f64 and `u` the distance
+/// from it: the old march lost 10 % of the opacity at 1e7.
 #[derive(Clone, Copy, Debug)]
 pub struct MarchState {
-    t0: f32,
-    /// Length of the ray's interval inside the box.
-    len: f32,
-    /// World point where the ray enters the box (`origin + dir * t0`, in f64).
-    entry: Vec3,
+    base: Vec3,
+    u0: f32,
+    u_end: f32,
+    t_base: f32,
     /// Next sample index along the ray.
     k: usize,
     jitter: f32,
@@ -69,15 +70,21 @@ impl<'a> Marcher<'a> {
     /// Where a ray enters and leaves the box; a ray that misses is `done` at once.
     pub fn start(&self, ray: &Ray, jitter: f32) -> MarchState {
         let b = &self.scene_box;
+        let done = MarchState { base: Vec3::ZERO, u0: 0.0, u_end: 0.0, t_base: 0.0, k: 0, jitter, emitted: 0, done: true };
         let f = |v: Vec3| v.as_dvec3().to_array();
         let (o, d) = (ray.origin.as_dvec3(), ray.dir.as_dvec3());
-        match ray_box_interval(f(ray.origin), f(ray.dir), f(b.min), f(b.max), 0.0) {
-            Some((t0, t1)) if (t1 - t0).is_finite() => {
-                // the entry point, clamped into the box (it lies on its surface up to rounding)
-                let entry = (o + d * t0).as_vec3().clamp(b.min, b.max);
-                MarchState { t0: t0 as f32, len: (t1 - t0) as f32, entry, k: 0, jitter, emitted: 0, done: false }
-            }
-            _ => MarchState { t0: 0.0, len: 0.0, entry: Vec3::ZERO, k: 0, jitter, emitted: 0, done: true },
+        let Some((t0, t1)) = ray_box_interval(f(ray.origin), f(ray.dir), f(b.min), f(b.max), 0.0).filter(|(a, b)| (b - a).is_finite()) else {
+            return done;
+        };
+        let far = t0 * f32::EPSILON as f64 > 1e-3 * self.dt as f64;
+        if far {
+            // the entry point, clamped into the box (it lies on its surface up to rounding)
+            let entry = (o + d * t0).as_vec3().clamp(b.min, b.max);
+            return MarchState { base: entry, u0: 0.0, u_end: (t1 - t0) as f32, t_base: t0 as f32, k: 0, jitter, emitted: 0, done: false };
+        }
+        match ray_box_interval(ray.origin.to_array(), ray.dir.to_array(), b.min.to_array(), b.max.to_array(), 0.0) {
+            Some((t0, t1)) => MarchState { base: ray.origin, u0: t0, u_end: t1, t_base: 0.0, k: 0, jitter, emitted: 0, done: false },
+            None => done,
         }
     }
 
@@ -85,7 +92,7 @@ impl<'a> Marcher<'a> {
     /// box (or hit the per-ray cap). Marching in segments lets the caller stop at termination.
     pub fn march_segment(&self, ray: &Ray, state: &mut MarchState, max: usize, out: &mut Vec<SamplePoint>) -> usize {
         let b = &self.scene_box;
-        let (t0, len, entry, jitter) = (state.t0, state.len, state.entry, state.jitter);
+        let (u0, u_end, base, t_base, jitter) = (state.u0, state.u_end, state.base, state.t_base, state.jitter);
         let start = out.len();
         let dt = self.dt;
         let occ = self.occupancy;
@@ -93,8 +100,8 @@ impl<'a> Marcher<'a> {
         let cell_size = b.size() / fine as f32;
         let block_size = cell_size * OCCUPANCY_COARSE as f32;
         let inv_dir = ray.dir.recip();
-        // Distance along the ray from the entry point to the exit of the axis-aligned cell
-        // `[lo, lo + size]` containing the current sample.
+        // Local coordinate `u` (from `base`) of the exit of the axis-aligned cell `[lo, lo + size]`
+        // containing the current sample.
         let exit = |lo: Vec3, size: Vec3| -> f32 {
             let hi = lo + size;
             let mut te = f32::INFINITY;
@@ -102,7 +109,7 @@ impl<'a> Marcher<'a> {
                 let d = ray.dir[a];
                 if d != 0.0 {
                     let plane = if d > 0.0 { hi[a] } else { lo[a] };
-                    te = te.min((plane - entry[a]) * inv_dir[a]);
+                    te = te.min((plane - base[a]) * inv_dir[a]);
                 }
             }
             te
@@ -118,13 +125,13 @@ impl<'a> Marcher<'a> {
             if emitted >= stop_at {
                 break;
             }
-            let s = (k as f32 + jitter) * dt;
-            if !(s < len) {
+            let u = u0 + (k as f32 + jitter) * dt;
+            if !(u < u_end) {
                 state.done = true;
                 break;
             }
-            let t = t0 + s;
-            let p = entry + ray.dir * s;
+            let t = t_base + u;
+            let p = base + ray.dir * u;
             let cb = occ.cell_coords(p, coarse);
             let skip_to = if !occ.coarse[(cb[2] * coarse + cb[1]) * coarse + cb[0]] {
                 Some(exit(b.min + Vec3::new(cb[0] as f32, cb[1] as f32, cb[2] as f32) * block_size, block_size))
@@ -139,7 +146,7 @@ impl<'a> Marcher<'a> {
             match skip_to {
                 Some(te) => {
                     // first sample index past the empty cell's exit (at least one step forward)
-                    let next = (te / dt - jitter).ceil();
+                    let next = ((te - u0) / dt - jitter).ceil();
                     k = if next.is_finite() && next > k as f32 { next as usize } else { k + 1 };
                 }
                 None => {
