@@ -125,3 +125,39 @@ fn no_adapter_is_a_clear_error_and_auto_falls_back() {
     let out = String::from_utf8_lossy(&a.get_output().stdout).into_owned();
     assert!(out.contains("no adapter found") && out.contains("--backend auto -> cpu"), "{out}");
 }
+
+#[test]
+fn edit_renders_on_wgpu_match_the_cpu() {
+    if test_context("cnerf edit --backend wgpu").is_none() {
+        return;
+    }
+    let dir = tempfile::tempdir().unwrap();
+    let root = dir.path();
+    let data = toy(root);
+    let cfg = root.join("tiny.ron");
+    std::fs::write(&cfg, TINY).unwrap();
+    let run = root.join("run");
+    cnerf().args(["train", s(&data), "--out", s(&run), "--steps", "40", "--config", s(&cfg)]).assert().success();
+    for backend in ["cpu", "wgpu"] {
+        let script = root.join(format!("edit_{backend}.ron"));
+        std::fs::write(
+            &script,
+            format!(
+                r#"Edit(renderer: "run/renderer.safetensors", inputs: {{ "toy": File("run/volumes/toyds.safetensors") }},
+                    operations: [Copy(volume: "toy", region: Sphere(center: (0.0, 0.0, 0.1), radius: 0.15), to: [(translate: (0.15, 0.0, 0.0))])],
+                    renders: [(volumes: ["toy"], out: "out_{backend}", views: Orbit(views: 2, width: 24, height: 20))])"#
+            ),
+        )
+        .unwrap();
+        let a = cnerf().args(["edit", s(&script), "--backend", backend]).assert().success();
+        if backend == "wgpu" {
+            assert!(String::from_utf8_lossy(&a.get_output().stdout).contains("backend wgpu:"));
+        }
+    }
+    for v in ["orbit_000", "orbit_001"] {
+        let a = cnerf::io::read_exr(&root.join(format!("out_cpu/{v}.exr"))).unwrap();
+        let b = cnerf::io::read_exr(&root.join(format!("out_wgpu/{v}.exr"))).unwrap();
+        let d = a.rgba.pixels.iter().flatten().zip(b.rgba.pixels.iter().flatten()).fold(0.0f32, |m, (x, y)| m.max((x - y).abs()));
+        assert!(d <= 1e-3, "{v}: cpu and wgpu edit renders differ by {d}");
+    }
+}

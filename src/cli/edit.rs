@@ -1,6 +1,7 @@
 //! `cnerf edit SCRIPT.ron`: plan (all problems reported together, nothing written on failure), apply,
 //! write the output volumes and renders.
 
+use crate::backend::{Backend, BackendChoice};
 use crate::edit::{execute, plan_file};
 use clap::Args;
 use std::path::PathBuf;
@@ -13,6 +14,10 @@ pub struct EditArgs {
     /// Only parse and validate the script (loads the inputs, writes nothing).
     #[arg(long)]
     pub check: bool,
+    /// Backend for the renders: cpu, wgpu or auto (renders of several volumes together are
+    /// composited on the CPU).
+    #[arg(long, value_enum, default_value_t = BackendChoice::Cpu)]
+    pub backend: BackendChoice,
 }
 
 pub fn run(a: &EditArgs) -> anyhow::Result<()> {
@@ -31,7 +36,11 @@ pub fn run(a: &EditArgs) -> anyhow::Result<()> {
         println!("plan OK ({:.2} s)", t0.elapsed().as_secs_f64());
         return Ok(());
     }
-    let report = execute(&plan)?;
+    let backend = Backend::select(a.backend)?;
+    if backend.is_gpu() {
+        println!("backend {}", backend.describe());
+    }
+    let report = execute(&plan, &backend)?;
     for (i, op) in report.operations.iter().enumerate() {
         println!("operations[{i}] {:7} {:9} vertices", op.kind, op.vertices);
     }

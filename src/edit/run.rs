@@ -5,6 +5,7 @@
 use super::apply::{clear, paste, EditContext};
 use super::plan::{default_pivot, EditError, Plan};
 use super::script::{Operation, RenderRequest, SplitName, Views};
+use crate::backend::Backend;
 use crate::camera::Camera;
 use crate::dataset::{load, Aabb, LoadOptions, Split};
 use crate::io::{write_exr, write_png, RgbaImage};
@@ -122,24 +123,32 @@ fn all_cameras(plan: &Plan, volumes: &BTreeMap<String, DenseVolume>) -> Result<V
         .collect()
 }
 
-/// Render the volumes of `r` together (identity placements: edits work in world space).
-pub fn render_request(r: &RenderRequest, cams: &[(String, Camera)], volumes: &BTreeMap<String, DenseVolume>, plan: &Plan) -> Result<(usize, f64), EditError> {
+/// Render the volumes of `r` together (identity placements: edits work in world space). One volume
+/// renders on `backend`; several are composited by depth on the CPU.
+pub fn render_request(r: &RenderRequest, cams: &[(String, Camera)], volumes: &BTreeMap<String, DenseVolume>, plan: &Plan, backend: &Backend) -> Result<(usize, f64), EditError> {
     let occ: Vec<_> = r.volumes.iter().map(|n| render_occupancy(&volumes[n], &plan.weights)).collect();
     let placed: Vec<PlacedVolume> = r.volumes.iter().zip(&occ).map(|(n, o)| PlacedVolume { volume: &volumes[n], occupancy: o, world_from_volume: Similarity::IDENTITY }).collect();
     std::fs::create_dir_all(&r.out).map_err(|e| output_error(&r.out, e))?;
     let opts = RenderOptions::default();
+    let single = match placed.as_slice() {
+        [one] => Some(backend.scene(&plan.renderer, &plan.weights, one.volume, one.occupancy).map_err(|e| output_error(&r.out, e))?),
+        _ => None,
+    };
     let mut ms = 0.0;
     for (name, cam) in cams {
         let t0 = Instant::now();
-        let out = render_image_multi(cam, &plan.weights, &placed, &opts);
+        let out = match &single {
+            Some(sc) => sc.render(cam, &opts).map_err(|e| output_error(&r.out, e))?,
+            None => render_image_multi(cam, &plan.weights, &placed, &opts),
+        };
         ms += t0.elapsed().as_secs_f64() * 1e3;
         write_view(&r.out, name, &out, r.background.colour())?;
     }
     Ok((cams.len(), ms / cams.len().max(1) as f64))
 }
 
-/// Run a plan: operations, then the renders' cameras, then outputs, then renders.
-pub fn execute(plan: &Plan) -> Result<EditReport, EditError> {
+/// Run a plan: operations, then the renders' cameras, then outputs, then renders (on `backend`).
+pub fn execute(plan: &Plan, backend: &Backend) -> Result<EditReport, EditError> {
     let mut volumes = plan.volumes.clone();
     let mut report = EditReport { operations: apply_operations(plan, &mut volumes), ..Default::default() };
     for v in volumes.values() {
@@ -154,7 +163,7 @@ pub fn execute(plan: &Plan) -> Result<EditReport, EditError> {
         report.outputs.push(o.file.clone());
     }
     for (r, c) in plan.script.renders.iter().zip(&cams) {
-        let (frames, ms) = render_request(r, c, &volumes, plan)?;
+        let (frames, ms) = render_request(r, c, &volumes, plan, backend)?;
         report.renders.push((r.out.clone(), frames, ms));
     }
     Ok(report)
