@@ -28,6 +28,9 @@ pub enum EditError {
     Output { path: String, what: String },
 }
 
+/// Largest resolution of an `Empty` input (memory: `R^3 * F * 4` bytes, 8.6 GB at 512).
+pub const EMPTY_RESOLUTION_MAX: usize = 512;
+
 /// A validated script with its inputs loaded.
 #[derive(Clone, Debug)]
 pub struct Plan {
@@ -167,8 +170,8 @@ pub fn plan(script: EditScript, base: &Path, script_path: &Path) -> Result<Plan,
             }
             Input::Empty { resolution, min, max } => {
                 let (lo, hi) = (Vec3::from(*min), Vec3::from(*max));
-                if !(2..=1024).contains(resolution) {
-                    problems.push(format!("{at}: resolution {resolution} out of range 2..=1024"));
+                if !(2..=EMPTY_RESOLUTION_MAX).contains(resolution) {
+                    problems.push(format!("{at}: resolution {resolution} out of range 2..={EMPTY_RESOLUTION_MAX} (a {EMPTY_RESOLUTION_MAX}^3 volume of {FEATURES} features takes {:.1} GB)", (EMPTY_RESOLUTION_MAX.pow(3) * FEATURES * 4) as f64 / 1e9));
                 } else if !(lo.is_finite() && hi.is_finite() && lo.cmplt(hi).all()) {
                     problems.push(format!("{at}: Empty needs finite min < max on every axis"));
                 } else {
