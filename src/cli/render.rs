@@ -199,14 +199,7 @@ pub fn run(a: &RenderArgs) -> anyhow::Result<()> {
             Views::Split { split, data } => {
                 let ds_path = scene_dataset(&set, scene, data.as_deref())?;
                 let ds = load_split(&ds_path, *split, &data_args)?;
-                ds.split(*split)
-                    .iter()
-                    .enumerate()
-                    .map(|(i, f)| {
-                        let name = f.file.file_stem().map(|s| s.to_string_lossy().into_owned()).unwrap_or_else(|| format!("{}_{i:03}", split_name(*split)));
-                        (name, Camera { intrinsics: resized(f.camera.intrinsics, a.width, a.height), ..f.camera })
-                    })
-                    .collect()
+                split_cameras(&ds, *split, a)
             }
             Views::Orbit(o) => o.cameras(scene.volume.scene_box).into_iter().enumerate().map(|(i, c)| (format!("orbit_{i:03}"), c)).collect(),
             Views::Path(cams) => cams.iter().enumerate().map(|(i, c)| (format!("frame_{i:05}"), *c)).collect(),
@@ -228,6 +221,18 @@ pub fn run(a: &RenderArgs) -> anyhow::Result<()> {
         println!("mean {:.1} ms/frame over {frames} frames -> {}", total_ms / frames as f64, a.out.display());
     }
     Ok(())
+}
+
+/// The named cameras of a dataset split, resized to `--width` / `--height`.
+fn split_cameras(ds: &crate::dataset::Dataset, split: Split, a: &RenderArgs) -> Vec<(String, Camera)> {
+    ds.split(split)
+        .iter()
+        .enumerate()
+        .map(|(i, f)| {
+            let name = f.file.file_stem().map(|s| s.to_string_lossy().into_owned()).unwrap_or_else(|| format!("{}_{i:03}", split_name(split)));
+            (name, Camera { intrinsics: resized(f.camera.intrinsics, a.width, a.height), ..f.camera })
+        })
+        .collect()
 }
 
 /// Parse the `--place` transforms (one per volume, identity where missing).
@@ -259,14 +264,7 @@ fn render_together(a: &RenderArgs, set: &RenderSet, views: &Views, data_args: &D
                 None => set.scenes[0].dataset.clone().with_context(|| format!("scene `{}`: no dataset known: pass --data DATASET", set.scenes[0].name))?,
             };
             let ds = load_split(&ds_path, *split, data_args)?;
-            ds.split(*split)
-                .iter()
-                .enumerate()
-                .map(|(i, f)| {
-                    let name = f.file.file_stem().map(|s| s.to_string_lossy().into_owned()).unwrap_or_else(|| format!("{}_{i:03}", split_name(*split)));
-                    (name, Camera { intrinsics: resized(f.camera.intrinsics, a.width, a.height), ..f.camera })
-                })
-                .collect()
+            split_cameras(&ds, *split, a)
         }
         Views::Orbit(o) => o.cameras(world_box(&placed)).into_iter().enumerate().map(|(i, c)| (format!("orbit_{i:03}"), c)).collect(),
         Views::Path(cams) => cams.iter().enumerate().map(|(i, c)| (format!("frame_{i:05}"), *c)).collect(),

@@ -48,7 +48,22 @@ pub struct RenderOutputs {
     pub samples: usize,
 }
 
+/// One chunk's pixels: premultiplied colour, opacity, z, live samples.
+pub type ChunkPixels = (Vec<[f32; 3]>, Vec<f32>, Vec<f32>, usize);
+
 impl RenderOutputs {
+    /// Concatenate chunks of consecutive pixels (row-major order).
+    pub fn from_chunks(width: usize, height: usize, parts: Vec<ChunkPixels>) -> Self {
+        let mut out = RenderOutputs { width, height, premultiplied: vec![], opacity: vec![], z: vec![], samples: 0 };
+        for (rgb, op, z, s) in parts {
+            out.premultiplied.extend(rgb);
+            out.opacity.extend(op);
+            out.z.extend(z);
+            out.samples += s;
+        }
+        out
+    }
+
     /// Straight-alpha RGBA (for PNG / EXR outputs that compositing tools read).
     pub fn rgba(&self) -> RgbaImage {
         let pixels = self
@@ -73,7 +88,7 @@ pub fn render_image(camera: &Camera, weights: &Weights<f32>, volume: &DenseVolum
     let marcher = Marcher::new(volume.scene_box, volume.res, opts.step_per_voxel, occupancy, opts.max_samples_per_ray);
     let n = k.width * k.height;
     let chunks: Vec<(usize, usize)> = (0..n).step_by(RAYS_PER_CHUNK).map(|a| (a, (a + RAYS_PER_CHUNK).min(n))).collect();
-    let parts: Vec<(Vec<[f32; 3]>, Vec<f32>, Vec<f32>, usize)> = chunks
+    let parts: Vec<ChunkPixels> = chunks
         .par_iter()
         .map(|&(a, b)| {
             WORK.with_borrow_mut(|work| {
@@ -100,12 +115,5 @@ pub fn render_image(camera: &Camera, weights: &Weights<f32>, volume: &DenseVolum
             })
         })
         .collect();
-    let mut out = RenderOutputs { width: k.width, height: k.height, premultiplied: vec![], opacity: vec![], z: vec![], samples: 0 };
-    for (rgb, op, z, s) in parts {
-        out.premultiplied.extend(rgb);
-        out.opacity.extend(op);
-        out.z.extend(z);
-        out.samples += s;
-    }
-    out
+    RenderOutputs::from_chunks(k.width, k.height, parts)
 }

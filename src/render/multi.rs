@@ -9,7 +9,7 @@
 //! view direction in the volume's frame, so a rotated object keeps its view-dependent look.
 
 use super::composite::{composite_colors, scan_step};
-use super::image::{RenderOptions, RenderOutputs, DEPTH_OPACITY_FLOOR};
+use super::image::{ChunkPixels, RenderOptions, RenderOutputs, DEPTH_OPACITY_FLOOR};
 use super::march::{Marcher, SamplePoint};
 use crate::camera::{Camera, Ray};
 use crate::dataset::Aabb;
@@ -74,7 +74,7 @@ pub fn render_image_multi(camera: &Camera, weights: &Weights<f32>, placed: &[Pla
     let nv = placed.len();
     let n = k.width * k.height;
     let chunks: Vec<(usize, usize)> = (0..n).step_by(RAYS_PER_CHUNK).map(|a| (a, (a + RAYS_PER_CHUNK).min(n))).collect();
-    let parts: Vec<(Vec<[f32; 3]>, Vec<f32>, Vec<f32>, usize)> = chunks
+    let parts: Vec<ChunkPixels> = chunks
         .par_iter()
         .map(|&(a, b)| {
             let mut m = MlpBatch::<f32>::default();
@@ -141,12 +141,5 @@ pub fn render_image_multi(camera: &Camera, weights: &Weights<f32>, placed: &[Pla
             (rgb, op, z, live)
         })
         .collect();
-    let mut out = RenderOutputs { width: k.width, height: k.height, premultiplied: vec![], opacity: vec![], z: vec![], samples: 0 };
-    for (rgb, op, z, s) in parts {
-        out.premultiplied.extend(rgb);
-        out.opacity.extend(op);
-        out.z.extend(z);
-        out.samples += s;
-    }
-    out
+    RenderOutputs::from_chunks(k.width, k.height, parts)
 }
