@@ -5,7 +5,6 @@ use super::train::{Background as DataBackground, DataArgs};
 use crate::backend::{Backend, BackendChoice};
 use crate::camera::{Camera, Intrinsics};
 use crate::dataset::{load, LoadOptions, Split};
-use crate::io::{write_exr, write_png, RgbaImage};
 use crate::render::camera_path::{load_camera_path, Orbit, UpAxis};
 use crate::render::load::{load_render_set, LoadedScene, RenderSet};
 use crate::edit::Transform;
@@ -140,17 +139,6 @@ fn resized(k: Intrinsics, width: Option<usize>, height: Option<usize>) -> Intrin
     Intrinsics { width: w, height: h, fx: k.fx * sx, fy: k.fy * sy, cx: k.cx * sx, cy: k.cy * sy }
 }
 
-fn write_view(dir: &Path, view: &str, out: &crate::render::RenderOutputs, bg: Option<[f32; 3]>) -> anyhow::Result<()> {
-    let rgba = out.rgba();
-    let png = match bg {
-        None => rgba.clone(),
-        Some(bg) => RgbaImage { width: out.width, height: out.height, pixels: out.on_background(bg).into_iter().map(|c| [c[0], c[1], c[2], 1.0]).collect() },
-    };
-    write_png(&dir.join(format!("{view}.png")), &png)?;
-    write_exr(&dir.join(format!("{view}.exr")), &rgba, Some(&out.z))?;
-    Ok(())
-}
-
 pub fn run(a: &RenderArgs) -> anyhow::Result<()> {
     for (flag, v) in [("--width", a.width), ("--height", a.height), ("--orbit", a.orbit)] {
         if v == Some(0) {
@@ -211,7 +199,7 @@ pub fn run(a: &RenderArgs) -> anyhow::Result<()> {
             let t0 = Instant::now();
             let out = renderer.render(cam, &opts).with_context(|| format!("rendering {}/{view}", scene.name))?;
             let ms = t0.elapsed().as_secs_f64() * 1e3;
-            write_view(&dir, view, &out, a.background.colour())?;
+            out.write_view(&dir, view, a.background.colour())?;
             println!("{}/{view}  {}x{}  {ms:8.1} ms  {} samples", scene.name, out.width, out.height, out.samples);
             total_ms += ms;
             frames += 1;
@@ -276,7 +264,7 @@ fn render_together(a: &RenderArgs, set: &RenderSet, views: &Views, data_args: &D
         let t0 = Instant::now();
         let out = render_image_multi(cam, &set.weights, &placed, opts);
         let ms = t0.elapsed().as_secs_f64() * 1e3;
-        write_view(&dir, view, &out, a.background.colour())?;
+        out.write_view(&dir, view, a.background.colour())?;
         println!("together/{view}  {}x{}  {ms:8.1} ms  {} samples", out.width, out.height, out.samples);
         total_ms += ms;
     }

@@ -35,6 +35,14 @@ impl Aabb {
     pub fn contains(&self, p: Vec3) -> bool {
         p.cmpge(self.min).all() && p.cmple(self.max).all()
     }
+    /// The smallest box holding both.
+    pub fn union(&self, other: &Aabb) -> Aabb {
+        Aabb::new(self.min.min(other.min), self.max.max(other.max))
+    }
+    /// Corner `k` (bit 0: x at max, bit 1: y, bit 2: z).
+    pub fn corner(&self, k: usize) -> Vec3 {
+        Vec3::select(glam::BVec3::new(k & 1 != 0, k & 2 != 0, k & 4 != 0), self.max, self.min)
+    }
 }
 
 /// One posed image.

@@ -12,7 +12,9 @@ use super::region::Region;
 use super::transform::Similarity;
 use crate::dataset::Aabb;
 use crate::renderer::mlp::Weights;
-use crate::renderer::{MlpBatch, FEATURES};
+use crate::render::prune::vertex_densities;
+use crate::renderer::mlp::densities;
+use crate::renderer::FEATURES;
 use crate::volume::{gather_fixed, vertex_index, DenseVolume};
 use glam::Vec3;
 use rayon::prelude::*;
@@ -64,14 +66,6 @@ fn sample(v: &DenseVolume, p: Vec3) -> [f32; FEATURES] {
     gather_fixed::<f32, FEATURES>(&v.data, v.res, g.to_array())
 }
 
-/// Densities of a batch of features (the renderer's density head).
-pub fn densities(weights: &Weights<f32>, feats: &[[f32; FEATURES]]) -> Vec<f32> {
-    let mut m = MlpBatch::default();
-    m.feat.extend_from_slice(feats);
-    m.density_forward(weights);
-    m.sigma
-}
-
 /// Inclusive vertex index range per axis covering world box `b` (clamped to the grid), or `None`.
 fn vertex_range(v: &DenseVolume, b: Aabb) -> Option<[(usize, usize); 3]> {
     let lo = v.grid_from_world(b.min);
@@ -88,41 +82,18 @@ fn vertex_range(v: &DenseVolume, b: Aabb) -> Option<[(usize, usize); 3]> {
     Some(out)
 }
 
-/// World AABB of box `b` under `s`.
-pub fn placed_bounds(b: Aabb, s: &Similarity) -> Aabb {
-    let mut lo = Vec3::splat(f32::INFINITY);
-    let mut hi = Vec3::splat(f32::NEG_INFINITY);
-    for k in 0..8 {
-        let c = Vec3::new(if k & 1 == 0 { b.min.x } else { b.max.x }, if k & 2 == 0 { b.min.y } else { b.max.y }, if k & 4 == 0 { b.min.z } else { b.max.z });
-        let q = s.apply(c);
-        lo = lo.min(q);
-        hi = hi.max(q);
-    }
-    Aabb::new(lo, hi)
-}
-
 /// Set every vertex of `v` inside (`inside = true`) or outside the region to the empty feature.
 /// Returns the number of vertices cleared.
 pub fn clear(v: &mut DenseVolume, region: &Region, inside: bool, ctx: &EditContext) -> usize {
     let res = v.res;
     let slab = res * res * FEATURES;
-    let need_density = region.needs_density();
+    let sig = if region.needs_density() { vertex_densities(v, ctx.weights) } else { vec![0.0; res * res * res] };
     let snapshot = &*v;
     let masks: Vec<Vec<bool>> = (0..res)
         .into_par_iter()
         .map(|z| {
-            let mut pts = Vec::with_capacity(res * res);
-            let mut feats = Vec::new();
-            for y in 0..res {
-                for x in 0..res {
-                    pts.push(vertex_position(snapshot, x, y, z));
-                    if need_density {
-                        feats.push(feature_at(snapshot, x, y, z));
-                    }
-                }
-            }
-            let sig = if need_density { densities(ctx.weights, &feats) } else { vec![0.0; pts.len()] };
-            pts.iter().zip(&sig).map(|(&p, &s)| region.contains(p, s) == inside).collect()
+            let sig = &sig[z * res * res..(z + 1) * res * res];
+            (0..res * res).map(|i| region.contains(vertex_position(snapshot, i % res, i / res, z), sig[i]) == inside).collect()
         })
         .collect();
     let mut n = 0;
@@ -142,7 +113,7 @@ pub fn clear(v: &mut DenseVolume, region: &Region, inside: bool, ctx: &EditConte
 /// destination vertices written.
 pub fn paste(dst: &mut DenseVolume, src: &DenseVolume, region: &Region, dst_from_src: &Similarity, blend: Blend, ctx: &EditContext) -> usize {
     let Some(src_bounds) = region.bounds(src.scene_box) else { return 0 };
-    let Some([(x0, x1), (y0, y1), (z0, z1)]) = vertex_range(dst, placed_bounds(src_bounds, dst_from_src)) else { return 0 };
+    let Some([(x0, x1), (y0, y1), (z0, z1)]) = vertex_range(dst, dst_from_src.apply_box(src_bounds)) else { return 0 };
     let need_src_density = region.needs_density() || blend != Blend::Replace;
     let res = dst.res;
     let slab = res * res * FEATURES;

@@ -3,7 +3,6 @@
 //! destination box, degenerate transform, …) is collected and reported together, before any work
 //! and before anything is written.
 
-use super::apply::placed_bounds;
 use crate::renderer::empty::{empty_feature, EmptyFeature, EMPTY_DENSITY_MAX};
 use super::script::{EditScript, Input, Operation, Views};
 use super::transform::Transform;
@@ -108,7 +107,7 @@ fn check_placement(at: &str, region: &Region, t: &Transform, src: Option<&DenseV
     }
     let (Some(src), Some(dst)) = (src, dst) else { return };
     let Some(b) = region.bounds(src.scene_box) else { return };
-    let placed = placed_bounds(b, &t.similarity(b.centre()));
+    let placed = t.similarity(b.centre()).apply_box(b);
     let tol = Vec3::splat(0.5 * dst.voxel_size());
     if !(placed.min.cmpge(dst.scene_box.min - tol).all() && placed.max.cmple(dst.scene_box.max + tol).all()) {
         problems.push(format!(

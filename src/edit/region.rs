@@ -29,7 +29,7 @@ pub enum Region {
 
 fn aabb_union(a: Option<Aabb>, b: Option<Aabb>) -> Option<Aabb> {
     match (a, b) {
-        (Some(a), Some(b)) => Some(Aabb::new(a.min.min(b.min), a.max.max(b.max))),
+        (Some(a), Some(b)) => Some(a.union(&b)),
         (a, None) => a,
         (None, b) => b,
     }

@@ -8,11 +8,10 @@ use super::script::{Operation, RenderRequest, SplitName, Views};
 use crate::backend::Backend;
 use crate::camera::Camera;
 use crate::dataset::{load, Aabb, LoadOptions, Split};
-use crate::io::{write_exr, write_png, RgbaImage};
 use crate::render::camera_path::Orbit;
 use crate::render::load::render_occupancy;
 use crate::render::multi::{render_image_multi, PlacedVolume};
-use crate::render::{RenderOptions, RenderOutputs};
+use crate::render::RenderOptions;
 use crate::render::prune::save_volume_auto;
 use crate::volume::{DenseVolume, Similarity, VolumeMeta};
 use std::collections::BTreeMap;
@@ -71,20 +70,6 @@ fn output_error(path: &Path, what: impl std::fmt::Display) -> EditError {
     EditError::Output { path: path.display().to_string(), what: what.to_string() }
 }
 
-/// Write one view as `<name>.png` (on `bg`, or straight alpha) and `<name>.exr` (RGBA + Z).
-pub fn write_view(dir: &Path, name: &str, out: &RenderOutputs, bg: Option<[f32; 3]>) -> Result<(), EditError> {
-    let rgba = out.rgba();
-    let png = match bg {
-        None => rgba.clone(),
-        Some(bg) => RgbaImage { width: out.width, height: out.height, pixels: out.on_background(bg).into_iter().map(|c| [c[0], c[1], c[2], 1.0]).collect() },
-    };
-    let p = dir.join(format!("{name}.png"));
-    write_png(&p, &png).map_err(|e| output_error(&p, e))?;
-    let e = dir.join(format!("{name}.exr"));
-    write_exr(&e, &rgba, Some(&out.z)).map_err(|err| output_error(&e, err))?;
-    Ok(())
-}
-
 /// Cameras of a render request; an orbit circles `world` (the union of the rendered boxes).
 fn cameras(r: &RenderRequest, world: Aabb) -> Result<Vec<(String, Camera)>, EditError> {
     Ok(match &r.views {
@@ -117,7 +102,7 @@ fn all_cameras(plan: &Plan, volumes: &BTreeMap<String, DenseVolume>) -> Result<V
         .renders
         .iter()
         .map(|r| {
-            let world = r.volumes.iter().map(|n| volumes[n].scene_box).reduce(|a, b| Aabb::new(a.min.min(b.min), a.max.max(b.max))).expect("planned: at least one volume");
+            let world = r.volumes.iter().map(|n| volumes[n].scene_box).reduce(|a, b| a.union(&b)).expect("planned: at least one volume");
             cameras(r, world)
         })
         .collect()
@@ -142,7 +127,7 @@ pub fn render_request(r: &RenderRequest, cams: &[(String, Camera)], volumes: &BT
             None => render_image_multi(cam, &plan.weights, &placed, &opts),
         };
         ms += t0.elapsed().as_secs_f64() * 1e3;
-        write_view(&r.out, name, &out, r.background.colour())?;
+        out.write_view(&r.out, name, r.background.colour()).map_err(|e| output_error(&r.out, e))?;
     }
     Ok((cams.len(), ms / cams.len().max(1) as f64))
 }

@@ -3,7 +3,9 @@
 use super::march::Marcher;
 use super::pipeline::ChunkWork;
 use crate::camera::Camera;
-use crate::io::RgbaImage;
+use crate::io::exr_io::ExrError;
+use crate::io::png_io::PngError;
+use crate::io::{write_exr, write_png, RgbaImage};
 use crate::renderer::mlp::Weights;
 use crate::volume::{DenseVolume, Occupancy};
 use rayon::prelude::*;
@@ -33,6 +35,15 @@ impl Default for RenderOptions {
 }
 
 /// What a render produces, per pixel (row-major, row 0 at the top).
+/// Why a rendered view could not be written (the errors name the file).
+#[derive(Debug, thiserror::Error)]
+pub enum ViewWriteError {
+    #[error(transparent)]
+    Png(#[from] PngError),
+    #[error(transparent)]
+    Exr(#[from] ExrError),
+}
+
 #[derive(Clone, Debug)]
 pub struct RenderOutputs {
     pub width: usize,
@@ -74,6 +85,19 @@ impl RenderOutputs {
             .map(|p| [p[0].min(1.0), p[1].min(1.0), p[2].min(1.0), p[3]])
             .collect();
         RgbaImage { width: self.width, height: self.height, pixels }
+    }
+
+    /// Write `<name>.png` (8-bit sRGB on `bg`, or straight alpha when `None`) and `<name>.exr`
+    /// (linear straight RGBA + `Z`) into `dir`.
+    pub fn write_view(&self, dir: &std::path::Path, name: &str, bg: Option<[f32; 3]>) -> Result<(), ViewWriteError> {
+        let rgba = self.rgba();
+        let png = match bg {
+            None => rgba.clone(),
+            Some(bg) => RgbaImage { width: self.width, height: self.height, pixels: self.on_background(bg).into_iter().map(|c| [c[0], c[1], c[2], 1.0]).collect() },
+        };
+        write_png(&dir.join(format!("{name}.png")), &png)?;
+        write_exr(&dir.join(format!("{name}.exr")), &rgba, Some(&self.z))?;
+        Ok(())
     }
 
     /// Colour composited on `bg` (linear): `premultiplied + (1 - opacity) bg`.

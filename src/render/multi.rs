@@ -17,7 +17,6 @@ use crate::math::sh::sh_encode;
 use crate::renderer::mlp::Weights;
 use crate::renderer::{MlpBatch, FEATURES};
 use crate::volume::{gather_fixed, DenseVolume, Occupancy, Similarity};
-use glam::Vec3;
 use rayon::prelude::*;
 
 /// A volume with its occupancy grid and where it sits in the world.
@@ -31,27 +30,19 @@ pub struct PlacedVolume<'a> {
 impl PlacedVolume<'_> {
     /// World AABB of the placed volume's box.
     pub fn world_box(&self) -> Aabb {
-        let b = self.volume.scene_box;
-        let mut lo = Vec3::splat(f32::INFINITY);
-        let mut hi = Vec3::splat(f32::NEG_INFINITY);
-        for k in 0..8 {
-            let c = Vec3::new(if k & 1 == 0 { b.min.x } else { b.max.x }, if k & 2 == 0 { b.min.y } else { b.max.y }, if k & 4 == 0 { b.min.z } else { b.max.z });
-            let q = self.world_from_volume.apply(c);
-            lo = lo.min(q);
-            hi = hi.max(q);
-        }
-        Aabb::new(lo, hi)
+        self.world_from_volume.apply_box(self.volume.scene_box)
     }
 }
 
 /// Union of the world boxes of `placed`.
 pub fn world_box(placed: &[PlacedVolume]) -> Aabb {
-    placed.iter().map(|p| p.world_box()).reduce(|a, b| Aabb::new(a.min.min(b.min), a.max.max(b.max))).unwrap_or(Aabb::cube(1.0))
+    placed.iter().map(|p| p.world_box()).reduce(|a, b| a.union(&b)).unwrap_or(Aabb::cube(1.0))
 }
 
 const RAYS_PER_CHUNK: usize = 128;
 
-/// One merged sample: ray, distance along the world ray, optical-depth factor `delta / s`.
+/// One merged sample: distance along the world ray, and the step in the volume's own units
+/// (`delta / s`), which its optical depth is measured in.
 #[derive(Clone, Copy)]
 struct Merged {
     t: f32,

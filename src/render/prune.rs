@@ -4,8 +4,8 @@
 
 use super::load::RENDER_OCCUPANCY_ALPHA;
 use crate::renderer::empty::empty_feature;
-use crate::renderer::mlp::Weights;
-use crate::renderer::{MlpBatch, Renderer, FEATURES};
+use crate::renderer::mlp::{densities, Weights};
+use crate::renderer::{Renderer, FEATURES};
 use crate::train::scene::occupancy_threshold;
 use crate::volume::{occupied_bricks, save_sparse_volume, save_volume, DenseVolume, SparseVolume, VolumeFileError, VolumeMeta, VolumeStorage};
 use rayon::prelude::*;
@@ -24,11 +24,9 @@ pub fn vertex_densities(v: &DenseVolume, w: &Weights<f32>) -> Vec<f32> {
     (0..v.res)
         .into_par_iter()
         .flat_map_iter(|z| {
-            let mut m = MlpBatch::<f32>::default();
             let base = z * slab * FEATURES;
-            m.feat.extend(v.data[base..base + slab * FEATURES].chunks_exact(FEATURES).map(|c| <[f32; FEATURES]>::try_from(c).expect("F values")));
-            m.density_forward(w);
-            m.sigma
+            let feats: Vec<[f32; FEATURES]> = v.data[base..base + slab * FEATURES].chunks_exact(FEATURES).map(|c| <[f32; FEATURES]>::try_from(c).expect("F values")).collect();
+            densities(w, &feats)
         })
         .collect()
 }

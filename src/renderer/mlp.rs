@@ -111,6 +111,15 @@ impl<T: Real> Weights<T> {
     }
 }
 
+/// The density head on a batch of features: `sigma` per feature (a one-off batch; hot paths keep
+/// their own [`MlpBatch`]).
+pub fn densities<T: Real>(w: &Weights<T>, feats: &[[T; FEATURES]]) -> Vec<T> {
+    let mut m = MlpBatch::default();
+    m.feat.extend_from_slice(feats);
+    m.density_forward(w);
+    m.sigma
+}
+
 /// Forward context for a batch of samples. Buffers keep their capacity between uses.
 #[derive(Clone, Debug, Default)]
 pub struct MlpBatch<T> {

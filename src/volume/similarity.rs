@@ -1,6 +1,7 @@
 //! Where a volume sits in the world: a similarity `p_world = rotation (scale p_volume) + translation`
 //! (the edit language's placements and multi-volume rendering both use it).
 
+use crate::dataset::Aabb;
 use glam::{Quat, Vec3};
 
 /// `p_dst = rotation (scale p_src) + translation`.
@@ -44,6 +45,12 @@ impl Similarity {
     pub fn inverse(&self) -> Self {
         let r = self.rotation.inverse();
         Self { scale: 1.0 / self.scale, rotation: r, translation: -(r * self.translation) / self.scale }
+    }
+
+    /// The axis-aligned box holding box `b` mapped by this similarity (its 8 corners).
+    pub fn apply_box(&self, b: Aabb) -> Aabb {
+        let c0 = self.apply(b.corner(0));
+        (1..8).map(|k| self.apply(b.corner(k))).fold(Aabb::new(c0, c0), |acc, q| acc.union(&Aabb::new(q, q)))
     }
 
     pub fn is_identity(&self) -> bool {
