@@ -102,6 +102,24 @@ pub struct DrawnRay {
     pub target: [f32; 3],
 }
 
+/// The generator of ray task `t` in the step with `seed`.
+fn task_rng(seed: u64, t: usize) -> rand_pcg::Pcg64 {
+    rand_pcg::Pcg64::seed_from_u64(seed ^ (t as u64 + 1).wrapping_mul(0x9e37_79b9_7f4a_7c15))
+}
+
+/// One training ray: a random train frame and pixel, jittered within the pixel, with its
+/// background (random per ray when `random_bg`) and the pixel composited on it as the target.
+fn draw_ray(rng: &mut rand_pcg::Pcg64, frames: &[crate::dataset::Frame], random_bg: bool, fixed_bg: [f32; 3]) -> DrawnRay {
+    let f = &frames[rng.random_range(0..frames.len())];
+    let k = f.camera.intrinsics;
+    let (i, j) = (rng.random_range(0..k.width), rng.random_range(0..k.height));
+    let ray = f.camera.ray_at(i as f32 + rng.random::<f32>(), j as f32 + rng.random::<f32>());
+    let px = f.image.pixels[j * k.width + i];
+    let bg = if random_bg { [rng.random::<f32>(), rng.random::<f32>(), rng.random::<f32>()] } else { fixed_bg };
+    let target = std::array::from_fn::<f32, 3, _>(|q| px[q] * px[3] + bg[q] * (1.0 - px[3]));
+    DrawnRay { ray, jitter: rng.random::<f32>(), bg, target }
+}
+
 /// The rays [`train_step`] draws for `seed`, in its order (task after task): the wgpu backend's
 /// step trains on exactly the CPU's rays.
 pub fn draw_rays(scene: &SceneState, cfg: &TrainConfig, seed: u64) -> Vec<DrawnRay> {
@@ -111,17 +129,10 @@ pub fn draw_rays(scene: &SceneState, cfg: &TrainConfig, seed: u64) -> Vec<DrawnR
     let total_rays = cfg.rays_per_batch;
     let mut out = Vec::with_capacity(total_rays);
     for t in 0..TASKS {
-        let mut rng = rand_pcg::Pcg64::seed_from_u64(seed ^ (t as u64 + 1).wrapping_mul(0x9e37_79b9_7f4a_7c15));
+        let mut rng = task_rng(seed, t);
         let n_rays = total_rays / TASKS + usize::from(t < total_rays % TASKS);
         for _ in 0..n_rays {
-            let f = &frames[rng.random_range(0..frames.len())];
-            let k = f.camera.intrinsics;
-            let (i, j) = (rng.random_range(0..k.width), rng.random_range(0..k.height));
-            let ray = f.camera.ray_at(i as f32 + rng.random::<f32>(), j as f32 + rng.random::<f32>());
-            let px = f.image.pixels[j * k.width + i];
-            let bg = if random_bg { [rng.random::<f32>(), rng.random::<f32>(), rng.random::<f32>()] } else { fixed_bg };
-            let target = std::array::from_fn::<f32, 3, _>(|q| px[q] * px[3] + bg[q] * (1.0 - px[3]));
-            out.push(DrawnRay { ray, jitter: rng.random::<f32>(), bg, target });
+            out.push(draw_ray(&mut rng, frames, random_bg, fixed_bg));
         }
     }
     out
@@ -154,7 +165,7 @@ pub fn train_step(
     let bounds_ref = &bounds;
     // 1. rays, forward, backward
     works.par_iter_mut().enumerate().for_each(|(t, w)| {
-        let mut rng = rand_pcg::Pcg64::seed_from_u64(seed ^ (t as u64 + 1).wrapping_mul(0x9e37_79b9_7f4a_7c15));
+        let mut rng = task_rng(seed, t);
         let n_rays = total_rays / TASKS + usize::from(t < total_rays % TASKS);
         w.grad.clear();
         w.grad.resize(nparams, 0.0);
@@ -174,14 +185,9 @@ pub fn train_step(
             c.clear();
             targets.clear();
             for _ in 0..m {
-                let f = &frames[rng.random_range(0..frames.len())];
-                let k = f.camera.intrinsics;
-                let (i, j) = (rng.random_range(0..k.width), rng.random_range(0..k.height));
-                let ray = f.camera.ray_at(i as f32 + rng.random::<f32>(), j as f32 + rng.random::<f32>());
-                let px = f.image.pixels[j * k.width + i];
-                let bg = if random_bg { [rng.random::<f32>(), rng.random::<f32>(), rng.random::<f32>()] } else { fixed_bg };
-                targets.push(std::array::from_fn::<f32, 3, _>(|q| px[q] * px[3] + bg[q] * (1.0 - px[3])));
-                c.push_ray(ray, rng.random::<f32>(), bg);
+                let d = draw_ray(&mut rng, frames, random_bg, fixed_bg);
+                targets.push(d.target);
+                c.push_ray(d.ray, d.jitter, d.bg);
             }
             c.forward(weights, volume, res, &marcher);
             w.marched += c.marched;
