@@ -6,7 +6,7 @@ fn main() {
     let (v, _) = cnerf::volume::load_volume(std::path::Path::new(&a[1])).unwrap();
     let w = cnerf::renderer::mlp::Weights::new(&r);
     let mut d = cnerf::render::prune::vertex_densities(&v, &w);
-    let th = cnerf::render::prune::prune_threshold(&v);
+    let th = cnerf::render::prune::prune_threshold(v.voxel_size());
     let above = d.iter().filter(|&&x| x > th).count();
     d.sort_by(f32::total_cmp);
     let q = |p: f64| d[((d.len() - 1) as f64 * p) as usize];

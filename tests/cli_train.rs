@@ -111,3 +111,31 @@ fn quality_floor_on_the_toy() {
     assert!(psnr > 27.0, "test PSNR {psnr:.2} dB is below the floor (constant image: {constant:.2} dB)");
     assert!(psnr > constant + 8.0);
 }
+
+/// Sparse training (only the bricks near occupied cells from 32^3 on) holds a fraction of the
+/// dense training's memory and reaches the same test PSNR at equal steps (fixed seed, so both
+/// runs see the same rays until the first pruning).
+#[test]
+fn sparse_training_matches_dense_at_equal_steps() {
+    let t = tempfile::tempdir().unwrap();
+    let a = t.path().join("a");
+    toy(&a, 48, 40);
+    let mut runs = vec![];
+    for (name, sparse) in [("dense", "None"), ("sparse", "Some((from_resolution: 32, dilation: 1))")] {
+        let cfg = t.path().join(format!("{name}.ron"));
+        std::fs::write(&cfg, format!("(stages: [(resolution: 16, until: Share(0.2)), (resolution: 32, until: Share(0.3)), (resolution: 64, until: Share(0.5))], rays_per_batch: 1024, eval_views: 3, eval_every_seconds: 1000.0, seed: 3, sparse: {sparse})")).unwrap();
+        let run = t.path().join(name);
+        cnerf().args(["train", a.to_str().unwrap(), "--out", run.to_str().unwrap(), "--steps", "500", "--config", cfg.to_str().unwrap()]).assert().success();
+        runs.push(summary(&run)["scenes"][0].clone());
+    }
+    let (d, s) = (&runs[0], &runs[1]);
+    let kept = s["trained_bricks_kept"].as_f64().unwrap();
+    let (pd, ps) = (d["final_test_psnr"].as_f64().unwrap(), s["final_test_psnr"].as_f64().unwrap());
+    let (bd, bs) = (d["training_bytes"].as_f64().unwrap(), s["training_bytes"].as_f64().unwrap());
+    eprintln!("toy at 64^3, 500 steps: dense {pd:.2} dB in {:.1} MB; sparse {ps:.2} dB in {:.1} MB ({:.1}% of the bricks)", bd / 1e6, bs / 1e6, kept * 100.0);
+    assert_eq!(d["trained_bricks_kept"].as_f64().unwrap(), 1.0);
+    assert!(kept < 0.7, "sparse training kept {:.1}% of the bricks", kept * 100.0);
+    assert!(bs < 0.75 * bd, "sparse training holds {bs} bytes against dense {bd}");
+    assert!(ps > pd - 0.3, "sparse {ps:.2} dB against dense {pd:.2} dB at equal steps");
+    assert!(ps > 27.0, "sparse training below the toy's quality floor: {ps:.2} dB");
+}

@@ -43,7 +43,7 @@ fn compare(name: &str, r: &Renderer, v: &DenseVolume, occ: &Occupancy, cam: &Cam
     let Some(ctx) = test_context(name) else { return };
     let w = Weights::new(r);
     let opts = RenderOptions::default();
-    let cpu = cpu_render(cam, &w, v, occ, &opts);
+    let cpu = cpu_render(cam, &w, &v.view(), occ, &opts);
     let scene = GpuScene::upload(&ctx, r, v, occ).expect("upload");
     let gpu = render_image(&ctx, &scene, cam, &opts).expect("render");
     let span = v.scene_box.size().length();
@@ -74,7 +74,7 @@ fn compare(name: &str, r: &Renderer, v: &DenseVolume, occ: &Occupancy, cam: &Cam
 fn render_matches_cpu_small_and_large() {
     for (w, h, res, seed) in [(5usize, 5usize, 9usize, 1u64), (40, 30, 17, 2)] {
         let (r, v) = scene(res, seed, -1.0, true);
-        let occ = render_occupancy(&v, &Weights::new(&r));
+        let occ = render_occupancy(&v.view(), &Weights::new(&r));
         compare(&format!("render {w}x{h} at {res}^3"), &r, &v, &occ, &camera(w, h, Vec3::new(2.5, -2.0, 1.2)));
     }
 }

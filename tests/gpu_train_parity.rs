@@ -42,7 +42,7 @@ fn scene_spec(res: usize, seed: u64, density_bias: f32, spec: RendererSpec) -> (
     }
     let mut r: Renderer = Renderer::init(spec, seed + 7);
     r.params[Layout::new().b2.start] = density_bias;
-    let occ = render_occupancy(&v, &Weights::new(&r));
+    let occ = render_occupancy(&v.view(), &Weights::new(&r));
     (r, v, occ)
 }
 
@@ -91,7 +91,7 @@ fn pass_chunked(ctx: Arc<GpuContext>, name: &str, res: usize, n_rays: usize, den
     for i in 0..n_rays {
         c.push_ray(rs[i], jit[i], bgs[i]);
     }
-    c.forward(&w, &v.data, v.res, &marcher);
+    c.forward(&w, &v.view(), &marcher);
     let mut d_rgb = vec![];
     let mut losses = vec![];
     for (o, t) in c.outputs.iter().zip(&tgs) {

@@ -46,7 +46,7 @@ fn render(dens: &[f32], col: &[[f32; 3]], rays: &[Ray], dt: f32, max_samples: us
     for ray in rays {
         work.push_ray(*ray, 0.5, bg);
     }
-    work.forward(&w, &vol.data, dens.len(), &m);
+    work.forward(&w, &vol.view(), &m);
     let mut grad = vec![0.0f32; r.params.len()];
     let d = vec![[1.0f32, -1.0, 0.5]; rays.len()];
     work.backward(&w, &d, &mut grad, GradMode::Overwrite);
@@ -355,7 +355,7 @@ fn worst_case_magnitudes_stay_finite() {
             let o = Vec3::new(3.0 * a.cos(), 3.0 * a.sin(), (i as f32 * 0.37).sin());
             work.push_ray(Ray { origin: o, dir: (Vec3::new(0.1, -0.2, 0.05) - o).normalize(), z_per_t: 1.0 }, 0.5, [1.0; 3]);
         }
-        work.forward(&w, &v.data, 5, &m);
+        work.forward(&w, &v.view(), &m);
         assert!(work.outputs.iter().all(|o| o.rgb.iter().all(|c| c.is_finite()) && o.opacity.is_finite() && o.depth.is_finite()), "trial {trial}");
         let mut grad = vec![0.0f32; r.params.len()];
         work.backward(&w, &vec![[1.0, -1.0, 1.0]; 32], &mut grad, GradMode::Overwrite);
@@ -387,7 +387,7 @@ fn gradients_match_finite_differences_in_awkward_geometry() {
         for ray in &rays {
             wk.push_ray(*ray, 0.5, [0.2, 0.4, 0.6]);
         }
-        wk.forward(&w, vol, RES, &m);
+        wk.forward(&w, &cnerf::volume::GridView::dense(vol, RES, cnerf::renderer::FEATURES, b), &m);
         wk.outputs.iter().map(|o| (0..3).map(|k| u[k] * o.rgb[k]).sum::<f64>()).sum()
     };
     let mut wk = ChunkWork::<f64>::default();
@@ -395,7 +395,7 @@ fn gradients_match_finite_differences_in_awkward_geometry() {
     for ray in &rays {
         wk.push_ray(*ray, 0.5, [0.2, 0.4, 0.6]);
     }
-    wk.forward(&w, &vol, RES, &m);
+    wk.forward(&w, &cnerf::volume::GridView::dense(&vol, RES, cnerf::renderer::FEATURES, b), &m);
     let mut grad = vec![0.0; r.params.len()];
     wk.backward(&w, &vec![u; rays.len()], &mut grad, GradMode::Skip);
     let mut gvol = vec![0.0; vol.len()];

@@ -13,7 +13,7 @@ use crate::camera::Camera;
 use crate::render::{RenderOptions, RenderOutputs};
 use crate::renderer::mlp::Weights;
 use crate::renderer::Renderer;
-use crate::volume::{DenseVolume, Occupancy};
+use crate::volume::{GridView, Occupancy};
 use std::sync::Arc;
 
 /// What the user asked for.
@@ -61,17 +61,18 @@ impl Backend {
     }
 
     /// Prepare a scene for rendering (uploads it on wgpu).
-    pub fn scene<'a>(&self, renderer: &'a Renderer, weights: &'a Weights<f32>, volume: &'a DenseVolume, occupancy: &'a Occupancy) -> Result<SceneRenderer<'a>, wgpu::GpuError> {
+    pub fn scene<'a>(&self, renderer: &'a Renderer, weights: &'a Weights<f32>, volume: GridView<'a, f32>, occupancy: &'a Occupancy) -> Result<SceneRenderer<'a>, wgpu::GpuError> {
         Ok(match self {
             Backend::Cpu => SceneRenderer::Cpu { weights, volume, occupancy },
-            Backend::Wgpu(c) => SceneRenderer::Wgpu { ctx: c.clone(), scene: Box::new(wgpu::render::GpuScene::upload(c, renderer, volume, occupancy)?) },
+            // the device renders the dense layout (a sparse volume is densified for the upload)
+            Backend::Wgpu(c) => SceneRenderer::Wgpu { ctx: c.clone(), scene: Box::new(wgpu::render::GpuScene::upload(c, renderer, &volume.to_dense(), occupancy)?) },
         })
     }
 }
 
 /// A scene ready to render on one backend.
 pub enum SceneRenderer<'a> {
-    Cpu { weights: &'a Weights<f32>, volume: &'a DenseVolume, occupancy: &'a Occupancy },
+    Cpu { weights: &'a Weights<f32>, volume: GridView<'a, f32>, occupancy: &'a Occupancy },
     Wgpu { ctx: Arc<wgpu::GpuContext>, scene: Box<wgpu::render::GpuScene> },
 }
 

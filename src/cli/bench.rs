@@ -115,10 +115,10 @@ fn bench_render(a: &BenchArgs, backend: &Backend, ds: &crate::dataset::Dataset, 
     let r = crate::renderer::load_renderer(&run.join("renderer.safetensors"))?;
     let (vol, _) = crate::volume::load_volume(&run.join("volumes/bench.safetensors"))?;
     let w = Weights::new(&r);
-    let occ = render_occupancy(&vol, &w);
+    let occ = render_occupancy(&vol.view(), &w);
     let opts = RenderOptions::default();
     let frames: Vec<_> = ds.test.iter().take(a.frames.max(1)).collect();
-    let scene = backend.scene(&r, &w, &vol, &occ)?;
+    let scene = backend.scene(&r, &w, vol.view(), &occ)?;
     let _ = scene.render(&frames[0].camera, &opts)?; // warm-up (and shader compilation)
     let t = Instant::now();
     let mut samples = 0;

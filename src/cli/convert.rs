@@ -1,7 +1,7 @@
 //! `cnerf convert VOLUME --renderer R --out FILE [--storage auto|dense|sparse]`: rewrite a volume
 //! file dense or sparse (only the bricks near density; the rest the renderer's empty feature).
 
-use crate::render::prune::{prune, save_volume_auto};
+use crate::render::prune::{prune, save_dense_volume_auto};
 use crate::renderer::load_renderer;
 use crate::renderer::mlp::Weights;
 use crate::volume::{load_volume_with_format, save_sparse_volume, save_volume, VolumeStorage};
@@ -43,7 +43,7 @@ pub fn run(a: &ConvertArgs) -> anyhow::Result<()> {
     let w = Weights::new(&r);
     crate::io::create_dir_all_for(&a.out)?;
     let to = match a.storage {
-        Storage::Auto => save_volume_auto(&a.out, &v, &meta, &r, &w)?,
+        Storage::Auto => save_dense_volume_auto(&a.out, &v, &meta, &r, &w)?,
         Storage::Dense => {
             save_volume(&a.out, &v, &meta)?;
             VolumeStorage::Dense

@@ -63,7 +63,7 @@ pub fn run(a: &EvalArgs) -> anyhow::Result<()> {
         let ds_path = scene_dataset(&set, scene, a.data.as_deref())?;
         let ds = load_split(&ds_path, a.split, &a.data_args)?;
         for frame in ds.split(a.split) {
-            let (s, _) = score_view(frame, &set.weights, &scene.volume, &scene.occupancy, &opts, ds.background, true);
+            let (s, _) = score_view(frame, &set.weights, &scene.volume.view(), &scene.occupancy, &opts, ds.background, true);
             let ssim = s.ssim.unwrap_or(f64::NAN);
             println!("{:<16} {:<16} {:>6.2} dB {:>7.4}", scene.name, s.view, s.psnr, ssim);
             views.push(EvalView { scene: scene.name.clone(), view: s.view, psnr: s.psnr, ssim });

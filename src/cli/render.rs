@@ -189,12 +189,12 @@ pub fn run(a: &RenderArgs) -> anyhow::Result<()> {
                 let ds = load_split(&ds_path, *split, &data_args)?;
                 split_cameras(&ds, *split, a)
             }
-            Views::Orbit(o) => o.cameras(scene.volume.scene_box).into_iter().enumerate().map(|(i, c)| (format!("orbit_{i:03}"), c)).collect(),
+            Views::Orbit(o) => o.cameras(scene.volume.scene_box()).into_iter().enumerate().map(|(i, c)| (format!("orbit_{i:03}"), c)).collect(),
             Views::Path(cams) => cams.iter().enumerate().map(|(i, c)| (format!("frame_{i:05}"), *c)).collect(),
         };
         let dir = a.out.join(&scene.name);
         std::fs::create_dir_all(&dir).with_context(|| format!("creating {}", dir.display()))?;
-        let renderer = backend.scene(&set.renderer, &set.weights, &scene.volume, &scene.occupancy).with_context(|| format!("scene `{}`", scene.name))?;
+        let renderer = backend.scene(&set.renderer, &set.weights, scene.volume.view(), &scene.occupancy).with_context(|| format!("scene `{}`", scene.name))?;
         for (view, cam) in &cams {
             let t0 = Instant::now();
             let out = renderer.render(cam, &opts).with_context(|| format!("rendering {}/{view}", scene.name))?;
@@ -237,14 +237,14 @@ fn placements(a: &RenderArgs, set: &RenderSet) -> anyhow::Result<Vec<Similarity>
             if let Some(p) = t.problem() {
                 bail!("--place #{} `{text}`: degenerate transform: {p}", i + 1);
             }
-            Ok(t.similarity(sc.volume.scene_box.centre()))
+            Ok(t.similarity(sc.volume.scene_box().centre()))
         })
         .collect()
 }
 
 fn render_together(a: &RenderArgs, set: &RenderSet, views: &Views, data_args: &DataArgs, opts: &RenderOptions) -> anyhow::Result<()> {
     let sims = placements(a, set)?;
-    let placed: Vec<PlacedVolume> = set.scenes.iter().zip(&sims).map(|(sc, s)| PlacedVolume { volume: &sc.volume, occupancy: &sc.occupancy, world_from_volume: *s }).collect();
+    let placed: Vec<PlacedVolume> = set.scenes.iter().zip(&sims).map(|(sc, s)| PlacedVolume { volume: sc.volume.view(), occupancy: &sc.occupancy, world_from_volume: *s }).collect();
     let cams: Vec<(String, Camera)> = match views {
         Views::Split { split, data } => {
             let ds_path = match data {

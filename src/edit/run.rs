@@ -12,7 +12,7 @@ use crate::render::camera_path::Orbit;
 use crate::render::load::render_occupancy;
 use crate::render::multi::{render_image_multi, PlacedVolume};
 use crate::render::RenderOptions;
-use crate::render::prune::save_volume_auto;
+use crate::render::prune::save_dense_volume_auto;
 use crate::volume::{DenseVolume, Similarity, VolumeMeta};
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
@@ -111,8 +111,8 @@ fn all_cameras(plan: &Plan, volumes: &BTreeMap<String, DenseVolume>) -> Result<V
 /// Render the volumes of `r` together (identity placements: edits work in world space). One volume
 /// renders on `backend`; several are composited by depth on the CPU.
 pub fn render_request(r: &RenderRequest, cams: &[(String, Camera)], volumes: &BTreeMap<String, DenseVolume>, plan: &Plan, backend: &Backend) -> Result<(usize, f64), EditError> {
-    let occ: Vec<_> = r.volumes.iter().map(|n| render_occupancy(&volumes[n], &plan.weights)).collect();
-    let placed: Vec<PlacedVolume> = r.volumes.iter().zip(&occ).map(|(n, o)| PlacedVolume { volume: &volumes[n], occupancy: o, world_from_volume: Similarity::IDENTITY }).collect();
+    let occ: Vec<_> = r.volumes.iter().map(|n| render_occupancy(&volumes[n].view(), &plan.weights)).collect();
+    let placed: Vec<PlacedVolume> = r.volumes.iter().zip(&occ).map(|(n, o)| PlacedVolume { volume: volumes[n].view(), occupancy: o, world_from_volume: Similarity::IDENTITY }).collect();
     std::fs::create_dir_all(&r.out).map_err(|e| output_error(&r.out, e))?;
     let opts = RenderOptions::default();
     let single = match placed.as_slice() {
@@ -144,7 +144,7 @@ pub fn execute(plan: &Plan, backend: &Backend) -> Result<EditReport, EditError> 
     let cams = all_cameras(plan, &volumes)?;
     for o in &plan.script.outputs {
         crate::io::create_dir_all_for(&o.file).map_err(|e| output_error(&o.file, e))?;
-        save_volume_auto(&o.file, &volumes[&o.volume], &VolumeMeta { renderer_id: plan.renderer.id.clone() }, &plan.renderer, &plan.weights).map_err(|e| output_error(&o.file, e))?;
+        save_dense_volume_auto(&o.file, &volumes[&o.volume], &VolumeMeta { renderer_id: plan.renderer.id.clone() }, &plan.renderer, &plan.weights).map_err(|e| output_error(&o.file, e))?;
         report.outputs.push(o.file.clone());
     }
     for (r, c) in plan.script.renders.iter().zip(&cams) {

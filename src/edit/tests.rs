@@ -211,7 +211,7 @@ fn cleared_volume_renders_nothing() {
     let mut v = DenseVolume::random(17, FEATURES, Aabb::cube(1.0), 1.0, 5);
     clear(&mut v, &Region::All, true, &ctx(&w, &r));
     let occ = crate::volume::Occupancy::full(8, v.scene_box);
-    let out = render_image(&camera(), &w, &v, &occ, &RenderOptions::default());
+    let out = render_image(&camera(), &w, &v.view(), &occ, &RenderOptions::default());
     let max_op = out.opacity.iter().copied().fold(0.0, f32::max);
     // at most EMPTY_DENSITY_MAX over the box diagonal
     assert!(max_op <= 1.0 - (-EMPTY_DENSITY_MAX * 2.0 * 3f32.sqrt()).exp() + 1e-6, "opacity {max_op}");
@@ -223,10 +223,10 @@ fn one_placed_volume_renders_like_the_single_volume_path() {
     let w = Weights::new(&r);
     let e = empty_feature(&r).feature;
     let v = ball_volume(&r, 21, Aabb::cube(1.0), Vec3::new(0.1, 0.0, 0.0), 0.5, dense_feature(&r, e, 50.0));
-    let occ = render_occupancy(&v, &w);
+    let occ = render_occupancy(&v.view(), &w);
     let opts = RenderOptions::default();
-    let single = render_image(&camera(), &w, &v, &occ, &opts);
-    let multi = render_image_multi(&camera(), &w, &[PlacedVolume { volume: &v, occupancy: &occ, world_from_volume: Similarity::IDENTITY }], &opts);
+    let single = render_image(&camera(), &w, &v.view(), &occ, &opts);
+    let multi = render_image_multi(&camera(), &w, &[PlacedVolume { volume: v.view(), occupancy: &occ, world_from_volume: Similarity::IDENTITY }], &opts);
     assert!(single.opacity.iter().any(|&a| a > 0.9), "the ball must be visible");
     assert!(max_abs_diff(&single.premultiplied, &multi.premultiplied) < 1e-4);
     assert!(single.opacity.iter().zip(&multi.opacity).all(|(a, b)| (a - b).abs() < 1e-4));
@@ -249,13 +249,13 @@ fn rendering_together_matches_inserting() {
     };
     for (aligned, a_box, a_res) in [(true, Aabb::cube(1.0), 33), (false, Aabb::new(Vec3::new(0.02, -0.48, -0.46), Vec3::new(0.02 + 0.9375, -0.48 + 0.9375, -0.46 + 0.9375)), 16)] {
         let a = ball_volume(&r, a_res, a_box, Vec3::new(0.45, 0.0, 0.05), 0.3, dense_feature(&r, e, 80.0));
-        let (oa, ob) = (render_occupancy(&a, &w), render_occupancy(&b, &w));
-        let placed = [PlacedVolume { volume: &b, occupancy: &ob, world_from_volume: Similarity::IDENTITY }, PlacedVolume { volume: &a, occupancy: &oa, world_from_volume: Similarity::IDENTITY }];
+        let (oa, ob) = (render_occupancy(&a.view(), &w), render_occupancy(&b.view(), &w));
+        let placed = [PlacedVolume { volume: b.view(), occupancy: &ob, world_from_volume: Similarity::IDENTITY }, PlacedVolume { volume: a.view(), occupancy: &oa, world_from_volume: Similarity::IDENTITY }];
         let together = render_image_multi(&camera(), &w, &placed, &opts);
         let mut merged = b.clone();
         paste(&mut merged, &a, &Region::All, &Similarity::IDENTITY, Blend::Over, &cx);
-        let om = render_occupancy(&merged, &w);
-        let inserted = render_image(&camera(), &w, &merged, &om, &opts);
+        let om = render_occupancy(&merged.view(), &w);
+        let inserted = render_image(&camera(), &w, &merged.view(), &om, &opts);
         assert!(together.opacity.iter().filter(|&&o| o > 0.9).count() > 100, "both balls visible");
         let (d, p) = (max_abs_diff(&together.premultiplied, &inserted.premultiplied), psnr(&together.premultiplied, &inserted.premultiplied));
         if aligned {
@@ -283,8 +283,8 @@ fn sparse_volume_renders_like_the_dense_one() {
     assert!(s.kept_fraction() < 0.6, "most bricks are empty: kept {}", s.kept_fraction());
     let d = s.to_dense();
     let opts = RenderOptions::default();
-    let a = render_image(&camera(), &w, &v, &render_occupancy(&v, &w), &opts);
-    let b = render_image(&camera(), &w, &d, &render_occupancy(&d, &w), &opts);
+    let a = render_image(&camera(), &w, &v.view(), &render_occupancy(&v.view(), &w), &opts);
+    let b = render_image(&camera(), &w, &d.view(), &render_occupancy(&d.view(), &w), &opts);
     assert!(a.opacity.iter().filter(|&&o| o > 0.9).count() > 50, "the ball is visible");
     let diff = max_abs_diff(&a.premultiplied, &b.premultiplied);
     assert!(diff < 2e-3, "dense vs sparse: max abs {diff}");

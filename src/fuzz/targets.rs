@@ -284,7 +284,7 @@ fn seeds_volume(dir: &Path) -> Vec<Vec<u8>> {
 }
 
 /// Render a 3x3 view of `volume` with `renderer` from outside the box; every output must be finite.
-fn render_check(renderer: &Renderer, volume: &DenseVolume, occupancy: &crate::volume::Occupancy) {
+fn render_check(renderer: &Renderer, volume: &crate::volume::GridView<'_, f32>, occupancy: &crate::volume::Occupancy) {
     let w = Weights::new(renderer);
     let b = volume.scene_box;
     let eye = b.centre() + Vec3::new(0.3, -2.0, 0.7) * b.size().max_element().max(1e-3);
@@ -299,7 +299,7 @@ fn volume_file(dir: &Path, input: &[u8]) -> Result<(), String> {
     std::fs::write(&p, input).map_err(s)?;
     let set = crate::render::load::load_volumes(std::slice::from_ref(&p), &dir.join("r.safetensors")).map_err(s)?;
     for sc in &set.scenes {
-        render_check(&set.renderer, &sc.volume, &sc.occupancy);
+        render_check(&set.renderer, &sc.volume.view(), &sc.occupancy);
     }
     Ok(())
 }
@@ -318,8 +318,8 @@ fn renderer_file(dir: &Path, input: &[u8]) -> Result<(), String> {
     std::fs::write(&p, input).map_err(s)?;
     let r = crate::renderer::load_renderer(&p).map_err(s)?;
     let v = DenseVolume::random(4, FEATURES, Aabb::cube(1.0), 1.0, 7);
-    let occ = crate::render::load::render_occupancy(&v, &Weights::new(&r));
-    render_check(&r, &v, &occ);
+    let occ = crate::render::load::render_occupancy(&v.view(), &Weights::new(&r));
+    render_check(&r, &v.view(), &occ);
     Ok(())
 }
 
@@ -403,7 +403,7 @@ fn camera_path(dir: &Path, input: &[u8]) -> Result<(), String> {
         let ray = c.ray_at(0.5 * k.width as f32, 0.5 * k.height as f32);
         assert!(ray.origin.is_finite() && ray.dir.is_finite(), "non-finite ray from an accepted camera path: {ray:?}");
         let small = Camera { intrinsics: crate::render::camera_path::intrinsics_from_fov_y(3, 2, 2.0 * (0.5 * k.height as f32 / k.fy).atan()), ..*c };
-        let out = render_image(&small, &w, &v, &occ, &RenderOptions::default());
+        let out = render_image(&small, &w, &v.view(), &occ, &RenderOptions::default());
         assert!(out.premultiplied.iter().flatten().all(|x| x.is_finite()), "non-finite render from an accepted camera path");
     }
     Ok(())

@@ -4,7 +4,7 @@ use super::{encode, psnr, ssim};
 use crate::dataset::Frame;
 use crate::render::{render_image, RenderOptions, RenderOutputs};
 use crate::renderer::mlp::Weights;
-use crate::volume::{DenseVolume, Occupancy};
+use crate::volume::{GridView, Occupancy};
 use serde::Serialize;
 
 #[derive(Clone, Debug, Serialize)]
@@ -15,7 +15,7 @@ pub struct ViewScore {
 }
 
 /// Render `frame` and compare with its image composited on `bg` (both encoded to sRGB).
-pub fn score_view(frame: &Frame, weights: &Weights<f32>, volume: &DenseVolume, occ: &Occupancy, opts: &RenderOptions, bg: [f32; 3], with_ssim: bool) -> (ViewScore, RenderOutputs) {
+pub fn score_view(frame: &Frame, weights: &Weights<f32>, volume: &GridView<'_, f32>, occ: &Occupancy, opts: &RenderOptions, bg: [f32; 3], with_ssim: bool) -> (ViewScore, RenderOutputs) {
     let out = render_image(&frame.camera, weights, volume, occ, opts);
     let pred = encode(&out.on_background(bg));
     let gt = encode(&frame.image.composited_on(bg));

@@ -210,7 +210,7 @@ pub fn convergence(steps: &[usize], rays: usize) -> Vec<ConvergenceRow> {
             for ray in &bundle {
                 work.push_ray(*ray, 0.5, [1.0; 3]);
             }
-            work.forward(&w, &vol.data, res, &m);
+            work.forward(&w, &vol.view(), &m);
             ms = ms.min(t.elapsed().as_secs_f64() * 1e3);
         }
         let mut sum = 0.0;

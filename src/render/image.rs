@@ -7,7 +7,7 @@ use crate::io::exr_io::ExrError;
 use crate::io::png_io::PngError;
 use crate::io::{write_exr, write_png, RgbaImage};
 use crate::renderer::mlp::Weights;
-use crate::volume::{DenseVolume, Occupancy};
+use crate::volume::{GridView, Occupancy};
 use rayon::prelude::*;
 
 /// Rays per parallel work item: small enough that a chunk's activations stay in cache.
@@ -107,7 +107,7 @@ impl RenderOutputs {
 }
 
 /// Render one camera view of `volume`.
-pub fn render_image(camera: &Camera, weights: &Weights<f32>, volume: &DenseVolume, occupancy: &Occupancy, opts: &RenderOptions) -> RenderOutputs {
+pub fn render_image(camera: &Camera, weights: &Weights<f32>, volume: &GridView<'_, f32>, occupancy: &Occupancy, opts: &RenderOptions) -> RenderOutputs {
     let k = camera.intrinsics;
     let marcher = Marcher::new(volume.scene_box, volume.res, opts.step_per_voxel, occupancy, opts.max_samples_per_ray);
     let n = k.width * k.height;
@@ -126,7 +126,7 @@ pub fn render_image(camera: &Camera, weights: &Weights<f32>, volume: &DenseVolum
                     z_per_t.push(ray.z_per_t);
                 }
             }
-            work.forward(weights, &volume.data, volume.res, &marcher);
+            work.forward(weights, volume, &marcher);
             let rgb = work.outputs.iter().map(|o| o.rgb).collect();
             let op = work.outputs.iter().map(|o| o.opacity).collect();
             let z = work

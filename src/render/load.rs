@@ -11,7 +11,7 @@ use crate::renderer::mlp::Weights;
 use crate::renderer::{load_renderer, Renderer};
 use crate::train::scene::{occupancy_cells, occupancy_threshold, refresh_occupancy};
 use crate::train::trainer::is_run_dir;
-use crate::volume::{load_volume, DenseVolume, Occupancy, VolumeFileError};
+use crate::volume::{load_volume_any, GridView, Occupancy, Volume, VolumeFileError};
 use serde::Deserialize;
 use std::path::{Path, PathBuf};
 
@@ -52,7 +52,8 @@ pub enum LoadError {
 #[derive(Clone, Debug)]
 pub struct LoadedScene {
     pub name: String,
-    pub volume: DenseVolume,
+    /// As stored: a sparse file stays sparse in memory.
+    pub volume: Volume,
     /// Rebuilt from the volume's density ([`render_occupancy`]).
     pub occupancy: Occupancy,
     /// The dataset the volume was trained on, when known and present.
@@ -92,7 +93,7 @@ struct RunScene {
 /// Occupancy for rendering, rebuilt from the density: every cell starts occupied, then
 /// [`RENDER_OCCUPANCY_PASSES`] jittered density samples per cell (no decay, seed 0) against the
 /// threshold of alpha [`RENDER_OCCUPANCY_ALPHA`] over half a voxel.
-pub fn render_occupancy(volume: &DenseVolume, weights: &Weights<f32>) -> Occupancy {
+pub fn render_occupancy(volume: &GridView<'_, f32>, weights: &Weights<f32>) -> Occupancy {
     let mut occ = Occupancy::full(occupancy_cells(volume.res, RENDER_OCCUPANCY_CELLS_MAX), volume.scene_box);
     let threshold = occupancy_threshold(RENDER_OCCUPANCY_ALPHA, 0.5 * volume.voxel_size());
     refresh_occupancy(&mut occ, volume, weights, 0.0, threshold, RENDER_OCCUPANCY_PASSES, 0);
@@ -121,9 +122,9 @@ fn load_checked_renderer(path: &Path) -> Result<Renderer, LoadError> {
 
 fn load_scene(name: String, path: &Path, dataset: Option<PathBuf>, renderer: &Renderer, renderer_file: &Path, weights: &Weights<f32>) -> Result<LoadedScene, LoadError> {
     existing(path)?;
-    let (volume, meta) = load_volume(path).map_err(LoadError::Volume)?;
-    if volume.channels != crate::renderer::FEATURES {
-        return Err(LoadError::Channels { path: path.display().to_string(), channels: volume.channels });
+    let (volume, meta) = load_volume_any(path).map_err(LoadError::Volume)?;
+    if volume.channels() != crate::renderer::FEATURES {
+        return Err(LoadError::Channels { path: path.display().to_string(), channels: volume.channels() });
     }
     if meta.renderer_id != renderer.id {
         return Err(LoadError::RendererMismatch {
@@ -133,7 +134,7 @@ fn load_scene(name: String, path: &Path, dataset: Option<PathBuf>, renderer: &Re
             renderer_id: renderer.id.clone(),
         });
     }
-    let occupancy = render_occupancy(&volume, weights);
+    let occupancy = render_occupancy(&volume.view(), weights);
     Ok(LoadedScene { name, volume, occupancy, dataset, volume_file: path.to_path_buf() })
 }
 
@@ -215,7 +216,7 @@ mod tests {
     use super::*;
     use crate::dataset::Aabb;
     use crate::renderer::{save_renderer, RendererSpec, FEATURES};
-    use crate::volume::{save_volume, VolumeMeta};
+    use crate::volume::{save_volume, DenseVolume, VolumeMeta};
 
     #[test]
     fn volumes_with_renderer_and_mismatch() {

@@ -16,13 +16,13 @@ use crate::dataset::Aabb;
 use crate::math::sh::sh_encode;
 use crate::renderer::mlp::Weights;
 use crate::renderer::{MlpBatch, FEATURES};
-use crate::volume::{gather_fixed, DenseVolume, Occupancy, Similarity};
+use crate::volume::{GridView, Occupancy, Similarity};
 use rayon::prelude::*;
 
 /// A volume with its occupancy grid and where it sits in the world.
 #[derive(Clone, Copy, Debug)]
 pub struct PlacedVolume<'a> {
-    pub volume: &'a DenseVolume,
+    pub volume: GridView<'a, f32>,
     pub occupancy: &'a Occupancy,
     pub world_from_volume: Similarity,
 }
@@ -54,7 +54,7 @@ pub fn render_image_multi(camera: &Camera, weights: &Weights<f32>, placed: &[Pla
     if let [one] = placed {
         if one.world_from_volume.is_identity() {
             // the single-volume path marches in segments and stops at termination
-            return super::image::render_image(camera, weights, one.volume, one.occupancy, opts);
+            return super::image::render_image(camera, weights, &one.volume, one.occupancy, opts);
         }
     }
     let k = camera.intrinsics;
@@ -83,7 +83,7 @@ pub fn render_image_multi(camera: &Camera, weights: &Weights<f32>, placed: &[Pla
                     pts.clear();
                     mar.march(&local, 0.5, &mut pts);
                     let vol = p.volume;
-                    m.feat.extend(pts.iter().map(|q| gather_fixed::<f32, FEATURES>(&vol.data, vol.res, q.p_grid)));
+                    m.feat.extend(pts.iter().map(|q| vol.gather_fixed::<FEATURES>(q.p_grid)));
                     m.ray_of.extend(std::iter::repeat_n((r * nv + v) as u32, pts.len()));
                     meta.extend(pts.iter().map(|q| Merged { t: q.t, delta_local: q.delta / s.scale }));
                     // colour reads the direction in the volume's frame

@@ -12,7 +12,7 @@ use crate::math::sh::sh_encode;
 use crate::math::Real;
 use crate::renderer::mlp::Weights;
 use crate::renderer::{GradMode, MlpBatch, COLOR_HIDDEN, FEATURES};
-use crate::volume::gather_fixed;
+use crate::volume::{Corners, GridView};
 
 /// Samples marched per ray between termination checks.
 pub const SEGMENT: usize = 32;
@@ -26,6 +26,8 @@ pub struct ChunkWork<T> {
     pub bg: Vec<[T; 3]>,
     /// Live samples (up to termination), ray after ray: `live_start[r]..live_start[r+1]`.
     pub points: Vec<SamplePoint>,
+    /// Per live sample (matching `points`): its corner rows and trilinear weights in the grid.
+    pub corners: Vec<Corners<T>>,
     pub live_start: Vec<u32>,
     pub mlp: MlpBatch<T>,
     pub outputs: Vec<Composited<T>>,
@@ -66,9 +68,10 @@ impl<T: Real> ChunkWork<T> {
 
     /// Forward: march each ray in segments of [`SEGMENT`] samples, evaluating features and density
     /// as it goes and stopping at `T < T_MIN`; then colour and compositing -> `outputs`.
-    pub fn forward(&mut self, w: &Weights<T>, volume: &[T], res: usize, marcher: &Marcher) {
+    pub fn forward(&mut self, w: &Weights<T>, grid: &GridView<'_, T>, marcher: &Marcher) {
         let rays = self.ray_count();
         self.points.clear();
+        self.corners.clear();
         self.live_start.clear();
         self.live_start.push(0);
         self.trans.clear();
@@ -91,7 +94,8 @@ impl<T: Real> ChunkWork<T> {
                     continue;
                 }
                 self.marched += b - a;
-                m.feat.extend(self.points[a..b].iter().map(|p| gather_fixed::<T, FEATURES>(volume, res, [T::c(p.p_grid[0] as f64), T::c(p.p_grid[1] as f64), T::c(p.p_grid[2] as f64)])));
+                self.corners.extend(self.points[a..b].iter().map(|p| grid.corners([T::c(p.p_grid[0] as f64), T::c(p.p_grid[1] as f64), T::c(p.p_grid[2] as f64)])));
+                m.feat.extend(self.corners[a..b].iter().map(|c| grid.gather_corners::<FEATURES>(c)));
                 m.ray_of.extend(std::iter::repeat_n(r as u32, b - a));
                 m.density_forward_from(w, a);
                 let mut end = b;
@@ -110,6 +114,7 @@ impl<T: Real> ChunkWork<T> {
                 }
                 if end < b {
                     self.points.truncate(end);
+                    self.corners.truncate(end);
                     m.truncate(end);
                     break;
                 }
@@ -165,8 +170,21 @@ mod tests {
     use crate::dataset::Aabb;
     use crate::render::march::Marcher;
     use crate::renderer::{Renderer, RendererSpec};
-    use crate::volume::{scatter_add, DenseVolume, Occupancy};
+    use crate::volume::{DenseVolume, Occupancy, SparseVolume};
     use glam::Vec3;
+
+    /// The exact transpose of the gather: `grad[row_k] += w_k dfeat` for every live sample.
+    fn scatter_rows(wk: &ChunkWork<f64>, len: usize) -> Vec<f64> {
+        let mut g = vec![0.0; len];
+        for (c, d) in wk.corners.iter().zip(&wk.mlp.dfeat) {
+            for k in 0..8 {
+                for ch in 0..FEATURES {
+                    g[c.rows[k] as usize * FEATURES + ch] += c.w[k] * d[ch];
+                }
+            }
+        }
+        g
+    }
 
     /// The whole pipeline for a few rays: loss = sum_r <u_r, rgb_r>; gradients w.r.t. volume values
     /// and renderer parameters against central differences, all in f64.
@@ -194,20 +212,30 @@ mod tests {
         let loss = |r: &Renderer<f64>, vol: &[f64]| -> f64 {
             let mut wk = ChunkWork::default();
             setup(&mut wk);
-            wk.forward(&Weights::new(r), vol, res, &marcher);
+            wk.forward(&Weights::new(r), &GridView::dense(vol, res, FEATURES, b), &marcher);
             wk.outputs.iter().zip(&u).map(|(o, u)| (0..3).map(|k| o.rgb[k] * u[k]).sum::<f64>()).sum()
         };
         let mut wk = ChunkWork::default();
         setup(&mut wk);
         let w = Weights::new(&r);
-        wk.forward(&w, &vol, res, &marcher);
+        wk.forward(&w, &GridView::dense(&vol, res, FEATURES, b), &marcher);
         assert!(wk.live_count() >= 20, "{}", wk.live_count());
         let mut grad = vec![0.0; r.params.len()];
         wk.backward(&w, &u, &mut grad, GradMode::Overwrite);
-        let mut gvol = vec![0.0; vol.len()];
-        for (p, d) in wk.points.iter().zip(&wk.mlp.dfeat) {
-            scatter_add(&mut gvol, res, FEATURES, [p.p_grid[0] as f64, p.p_grid[1] as f64, p.p_grid[2] as f64], d);
-        }
+        let gvol = scatter_rows(&wk, vol.len());
+        // the same rays through the brick layout of the same grid: same outputs, and the gradient
+        // scattered by rows is the dense one, moved to the bricks
+        let bricked = SparseVolume::full(&vol32, &[0.0; FEATURES]);
+        let bvol: Vec<f64> = bricked.data.iter().map(|&v| v as f64).collect();
+        let mut bk = ChunkWork::default();
+        setup(&mut bk);
+        bk.forward(&w, &GridView { data: &bvol, bricks: Some(&bricked.index), ..GridView::dense(&vol, res, FEATURES, b) }, &marcher);
+        assert!(bk.outputs.iter().zip(&wk.outputs).all(|(a, c)| (0..3).all(|k| (a.rgb[k] - c.rgb[k]).abs() < 1e-12)));
+        let mut bgrad = vec![0.0; r.params.len()];
+        bk.backward(&w, &u, &mut bgrad, GradMode::Overwrite);
+        let gb: Vec<f32> = scatter_rows(&bk, bvol.len()).iter().map(|&g| g as f32).collect();
+        let gd = bricked.rows_to_dense(&gb);
+        assert!(gd.iter().zip(&gvol).all(|(a, c)| (*a as f64 - c).abs() < 1e-6 * (1.0 + c.abs())));
         let h = 1e-6;
         let mut checked = 0;
         for idx in (0..vol.len()).step_by(37) {

@@ -7,7 +7,7 @@ use crate::renderer::empty::empty_feature;
 use crate::renderer::mlp::{densities, Weights};
 use crate::renderer::{Renderer, FEATURES};
 use crate::train::scene::occupancy_threshold;
-use crate::volume::{occupied_bricks, save_sparse_volume, save_volume, DenseVolume, SparseVolume, VolumeFileError, VolumeMeta, VolumeStorage};
+use crate::volume::{dilate_bricks, save_sparse_volume, save_volume, DenseVolume, GridView, SparseVolume, VolumeFileError, VolumeMeta, VolumeStorage, BRICK3};
 use rayon::prelude::*;
 use std::path::Path;
 
@@ -18,39 +18,72 @@ pub const PRUNE_THRESHOLD_FRACTION: f32 = 1.0;
 /// Bricks kept around each occupied brick, per direction.
 pub const PRUNE_DILATION: usize = 1;
 
-/// The renderer's density at every vertex (dense vertex order).
-pub fn vertex_densities(v: &DenseVolume, w: &Weights<f32>) -> Vec<f32> {
-    let slab = v.res * v.res;
-    (0..v.res)
-        .into_par_iter()
-        .flat_map_iter(|z| {
-            let base = z * slab * FEATURES;
-            let feats: Vec<[f32; FEATURES]> = v.data[base..base + slab * FEATURES].chunks_exact(FEATURES).map(|c| <[f32; FEATURES]>::try_from(c).expect("F values")).collect();
+/// The renderer's density at every row of a grid (for a dense grid: every vertex, dense vertex
+/// order).
+pub fn row_densities(v: &GridView<'_, f32>, w: &Weights<f32>) -> Vec<f32> {
+    assert_eq!(v.channels, FEATURES);
+    v.data
+        .par_chunks(4096 * FEATURES)
+        .flat_map_iter(|chunk| {
+            let feats: Vec<[f32; FEATURES]> = chunk.chunks_exact(FEATURES).map(|c| <[f32; FEATURES]>::try_from(c).expect("F values")).collect();
             densities(w, &feats)
         })
         .collect()
 }
 
-/// Density below which a vertex does not keep its brick: a tenth of the density at which half a
-/// voxel step reaches alpha [`RENDER_OCCUPANCY_ALPHA`].
-pub fn prune_threshold(v: &DenseVolume) -> f32 {
-    PRUNE_THRESHOLD_FRACTION * occupancy_threshold(RENDER_OCCUPANCY_ALPHA, 0.5 * v.voxel_size())
+/// The renderer's density at every vertex (dense vertex order).
+pub fn vertex_densities(v: &DenseVolume, w: &Weights<f32>) -> Vec<f32> {
+    row_densities(&v.view(), w)
 }
 
-/// The sparse form of `v`: bricks near density above [`prune_threshold`], the rest the renderer's
-/// empty feature.
+/// Density below which a vertex does not keep its brick: the density at which half a voxel step
+/// reaches alpha [`RENDER_OCCUPANCY_ALPHA`], times [`PRUNE_THRESHOLD_FRACTION`].
+pub fn prune_threshold(voxel_size: f32) -> f32 {
+    PRUNE_THRESHOLD_FRACTION * occupancy_threshold(RENDER_OCCUPANCY_ALPHA, 0.5 * voxel_size)
+}
+
+/// The stored bricks of `s` near density above [`prune_threshold`] (dilated by
+/// [`PRUNE_DILATION`]), the rest the renderer's current empty feature.
+pub fn prune_sparse(s: &SparseVolume, renderer: &Renderer<f32>, w: &Weights<f32>) -> SparseVolume {
+    let sigma = row_densities(&s.view(), w);
+    let thr = prune_threshold(s.voxel_size());
+    let mut hit = vec![false; s.index.len()];
+    for slot in 1..s.slots() {
+        hit[s.brick_of_slot[slot] as usize] = (0..BRICK3).any(|local| {
+            let row = slot * BRICK3 + local;
+            sigma[row] > thr && s.vertex_of_row(row).is_some_and(|p| p.iter().all(|&c| c < s.res))
+        });
+    }
+    let mut out = s.subset(&dilate_bricks(&hit, s.bricks_per_axis, PRUNE_DILATION));
+    out.set_empty_feature(&empty_feature(renderer).feature);
+    out
+}
+
+/// The sparse form of a dense `v`: [`prune_sparse`] of all its bricks.
 pub fn prune(v: &DenseVolume, renderer: &Renderer<f32>, w: &Weights<f32>) -> SparseVolume {
-    let keep = occupied_bricks(v.res, &vertex_densities(v, w), prune_threshold(v), PRUNE_DILATION);
-    SparseVolume::from_dense(v, &keep, &empty_feature(renderer).feature)
+    prune_sparse(&SparseVolume::full(v, &[0.0; FEATURES]), renderer, w)
 }
 
-/// Save `v` sparse when that keeps at most [`SPARSE_MAX_KEPT`] of its bricks, else dense.
-pub fn save_volume_auto(path: &Path, v: &DenseVolume, meta: &VolumeMeta, renderer: &Renderer<f32>, w: &Weights<f32>) -> Result<VolumeStorage, VolumeFileError> {
+/// Save `s` sparse when pruning keeps at most [`SPARSE_MAX_KEPT`] of its bricks, else dense.
+pub fn save_volume_auto(path: &Path, s: &SparseVolume, meta: &VolumeMeta, renderer: &Renderer<f32>, w: &Weights<f32>) -> Result<VolumeStorage, VolumeFileError> {
+    if s.channels == FEATURES {
+        let p = prune_sparse(s, renderer, w);
+        if p.kept_fraction() <= SPARSE_MAX_KEPT {
+            save_sparse_volume(path, &p, meta)?;
+            return Ok(VolumeStorage::Sparse { kept: p.kept_fraction() });
+        }
+    }
+    save_volume(path, &s.to_dense(), meta)?;
+    Ok(VolumeStorage::Dense)
+}
+
+/// [`save_volume_auto`] of a dense volume.
+pub fn save_dense_volume_auto(path: &Path, v: &DenseVolume, meta: &VolumeMeta, renderer: &Renderer<f32>, w: &Weights<f32>) -> Result<VolumeStorage, VolumeFileError> {
     if v.channels == FEATURES {
-        let s = prune(v, renderer, w);
-        if s.kept_fraction() <= SPARSE_MAX_KEPT {
-            save_sparse_volume(path, &s, meta)?;
-            return Ok(VolumeStorage::Sparse { kept: s.kept_fraction() });
+        let p = prune(v, renderer, w);
+        if p.kept_fraction() <= SPARSE_MAX_KEPT {
+            save_sparse_volume(path, &p, meta)?;
+            return Ok(VolumeStorage::Sparse { kept: p.kept_fraction() });
         }
     }
     save_volume(path, v, meta)?;

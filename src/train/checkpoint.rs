@@ -12,7 +12,7 @@ use super::adam::AdamState;
 use super::scene::SceneState;
 use crate::io::tensors::{read_tensors, write_tensors, Tensor, TensorFile};
 use crate::renderer::{load_renderer, save_renderer, Renderer};
-use crate::volume::{load_volume, save_volume, VolumeMeta};
+use crate::volume::{load_volume_any, save_sparse_volume, SparseVolume, Volume, VolumeMeta};
 use anyhow::Context;
 use serde::{Deserialize, Serialize};
 use std::path::Path;
@@ -59,7 +59,9 @@ pub fn save(dir: &Path, state: &CheckpointState, renderer: &Renderer, renderer_a
         save_renderer(&sub.join("renderer.safetensors"), renderer)?;
         write_tensors(&sub.join("renderer_adam.safetensors"), &moments_file(renderer_adam))?;
         for s in scenes {
-            save_volume(&sub.join(format!("{}.safetensors", s.name)), &s.volume, &VolumeMeta { renderer_id: renderer.id.clone() })?;
+            // the training layout as it is (every stored brick, the empty one's feature), so a
+            // resume continues exactly
+            save_sparse_volume(&sub.join(format!("{}.safetensors", s.name)), &s.volume, &VolumeMeta { renderer_id: renderer.id.clone() })?;
             write_tensors(&sub.join(format!("{}_adam.safetensors", s.name)), &moments_file(&s.adam))?;
         }
         let state = CheckpointState { dir: Some(name.clone()), ..state.clone() };
@@ -104,14 +106,17 @@ pub fn load(dir: &Path, scenes: &mut [SceneState]) -> anyhow::Result<(Checkpoint
     let radam = read_moments(&files.join("renderer_adam.safetensors"), renderer.params.len())?;
     for s in scenes.iter_mut() {
         let vp = files.join(format!("{}.safetensors", s.name));
-        let (v, _) = load_volume(&vp)?;
+        let v = match load_volume_any(&vp)?.0 {
+            Volume::Sparse(v) => v,
+            Volume::Dense(v) => SparseVolume::full(&v, &vec![0.0; v.channels]),
+        };
         if v.channels != s.volume.channels || v.scene_box != s.volume.scene_box {
             anyhow::bail!("{}: checkpoint volume has {} channels over {:?}, this run needs {} over {:?}", vp.display(), v.channels, v.scene_box, s.volume.channels, s.volume.scene_box);
         }
         let n = v.data.len();
         s.adam = read_moments(&files.join(format!("{}_adam.safetensors", s.name)), n)?;
         s.grad = vec![0.0; n];
-        s.touched = vec![false; v.vertex_count()];
+        s.touched = vec![false; v.rows()];
         s.volume = v;
     }
     Ok((state, renderer, radam))

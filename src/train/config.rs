@@ -38,6 +38,25 @@ pub enum Loss {
     Huber,
 }
 
+/// Sparse training: which upsamplings keep only the bricks near occupied space.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Sparsity {
+    /// Upsampling to a stage of at least this many vertices per axis keeps only the bricks under
+    /// occupied occupancy cells; the others read the renderer's empty feature from then on and
+    /// cost no memory, gradient or optimiser work. Coarser stages stay dense (their occupancy is
+    /// still being learnt).
+    pub from_resolution: usize,
+    /// Bricks kept around each occupied one, per direction.
+    pub dilation: usize,
+}
+
+impl Default for Sparsity {
+    fn default() -> Self {
+        Self { from_resolution: 64, dilation: 1 }
+    }
+}
+
 /// The whole training configuration.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
@@ -65,6 +84,8 @@ pub struct TrainConfig {
     pub occupancy_warmup: u64,
     pub occupancy_decay: f32,
     pub occupancy_alpha: f32,
+    /// Sparse training (`None`: every brick at every stage, the dense volume in brick layout).
+    pub sparse: Option<Sparsity>,
     /// Multi-scene: steps on one scene before drawing the next.
     pub steps_per_round: u64,
     /// Evaluation: every this many training seconds, and additionally at these seconds.
@@ -103,6 +124,7 @@ impl Default for TrainConfig {
             occupancy_warmup: 64,
             occupancy_decay: 0.9,
             occupancy_alpha: 0.005,
+            sparse: Some(Sparsity::default()),
             steps_per_round: 32,
             eval_every_seconds: 10.0,
             eval_at_seconds: vec![15.0, 60.0, 120.0, 300.0, 600.0],

@@ -5,7 +5,7 @@ use super::config::{OptimizerAtStage, TrainConfig};
 use crate::dataset::Dataset;
 use crate::renderer::mlp::Weights;
 use crate::renderer::{MlpBatch, FEATURES};
-use crate::volume::{gather_fixed, resample, DenseVolume, Occupancy};
+use crate::volume::{dilate_bricks, resample_rows, GridView, Occupancy, SparseVolume, BRICK};
 use glam::Vec3;
 use rand::{Rng, SeedableRng};
 use rayon::prelude::*;
@@ -13,12 +13,14 @@ use rayon::prelude::*;
 pub struct SceneState {
     pub name: String,
     pub dataset: Dataset,
-    pub volume: DenseVolume,
+    /// The volume in brick layout: every brick while training is dense, only the bricks near
+    /// occupied cells once a stage has pruned ([`super::config::Sparsity`]).
+    pub volume: SparseVolume,
     /// Adam moments of the volume (same layout as `volume.data`).
     pub adam: AdamState,
     /// Gradient buffer; entries are zero except during a step.
     pub grad: Vec<f32>,
-    /// Per vertex: touched by the current step.
+    /// Per row of `volume.data`: touched by the current step.
     pub touched: Vec<bool>,
     pub occupancy: Occupancy,
     /// Indices of the test frames used for the PSNR curve.
@@ -31,41 +33,63 @@ pub fn occupancy_cells(res: usize, max: usize) -> usize {
 }
 
 impl SceneState {
-    pub fn new(name: String, dataset: Dataset, volume: DenseVolume, cfg: &TrainConfig) -> Self {
-        let n = volume.data.len();
+    pub fn new(name: String, dataset: Dataset, volume: SparseVolume, cfg: &TrainConfig) -> Self {
         let occupancy = Occupancy::full(occupancy_cells(volume.res, cfg.occupancy_cells_max), volume.scene_box);
         let views = dataset.test.len().max(1);
         let k = cfg.eval_views.min(dataset.test.len());
         let eval_views = (0..k).map(|i| i * views / k.max(1)).collect();
-        let vc = volume.vertex_count();
-        Self { name, dataset, volume, adam: AdamState::new(n), grad: vec![0.0; n], touched: vec![false; vc], occupancy, eval_views }
+        let mut s = Self { name, dataset, volume, adam: AdamState::new(0), grad: Vec::new(), touched: Vec::new(), occupancy, eval_views };
+        s.reset_buffers();
+        s
     }
 
-    /// Upsample to `res` for the next coarse-to-fine stage.
-    pub fn upsample(&mut self, res: usize, mode: OptimizerAtStage, cfg: &TrainConfig) {
-        let old = self.volume.res;
-        self.volume = self.volume.resampled(res);
+    /// Bytes held for this volume: features, gradient, Adam's moments, touched flags, brick index.
+    pub fn training_bytes(&self) -> usize {
+        self.volume.bytes() + 4 * (self.grad.len() + self.adam.m.len() + self.adam.v.len()) + self.touched.len()
+    }
+
+    /// Fresh optimiser state, gradient and touched flags for the current volume layout.
+    pub fn reset_buffers(&mut self) {
         let n = self.volume.data.len();
-        match mode {
-            OptimizerAtStage::Reset => self.adam = AdamState::new(n),
-            OptimizerAtStage::Carry => {
-                self.adam.m = resample(&self.adam.m, old, FEATURES, res);
-                self.adam.v = resample(&self.adam.v, old, FEATURES, res).into_iter().map(|v| v.max(0.0)).collect();
-            }
-        }
+        self.adam = AdamState::new(n);
         self.grad = vec![0.0; n];
-        self.touched = vec![false; self.volume.vertex_count()];
+        self.touched = vec![false; self.volume.rows()];
+    }
+
+    /// Upsample to `res` for the next coarse-to-fine stage. When `prune` is set, only the bricks
+    /// of the new grid near an occupied occupancy cell (dilated by `prune` bricks) are kept; the
+    /// others read `empty`, the renderer's empty feature.
+    pub fn upsample(&mut self, res: usize, mode: OptimizerAtStage, cfg: &TrainConfig, prune: Option<usize>, empty: &[f32]) {
+        let nb = res.div_ceil(BRICK);
+        let keep = match prune {
+            Some(dilation) => dilate_bricks(&bricks_under_occupied_cells(&self.occupancy, res), nb, dilation),
+            None => vec![true; nb * nb * nb],
+        };
+        let src = self.volume.view();
+        let new = SparseVolume::resampled_from(&src, res, &keep, empty);
+        let adam = match mode {
+            OptimizerAtStage::Reset => AdamState::new(new.data.len()),
+            OptimizerAtStage::Carry => AdamState {
+                m: resample_rows(&src.with_data(&self.adam.m), &new),
+                v: resample_rows(&src.with_data(&self.adam.v), &new).into_iter().map(|v| v.max(0.0)).collect(),
+                step: self.adam.step,
+            },
+        };
+        self.volume = new;
+        self.grad = vec![0.0; self.volume.data.len()];
+        self.touched = vec![false; self.volume.rows()];
+        self.adam = adam;
         self.occupancy = Occupancy::full(occupancy_cells(res, cfg.occupancy_cells_max), self.volume.scene_box);
     }
 
     /// Refresh the occupancy grid from the current density: one jittered sample per cell per pass.
     pub fn refresh_occupancy(&mut self, weights: &Weights<f32>, decay: f32, threshold: f32, passes: usize, seed: u64) {
-        refresh_occupancy(&mut self.occupancy, &self.volume, weights, decay, threshold, passes, seed);
+        refresh_occupancy(&mut self.occupancy, &self.volume.view(), weights, decay, threshold, passes, seed);
     }
 
     /// Refresh one of `stride` interleaved subsets of the cells (`phase` picks which).
     pub fn refresh_occupancy_part(&mut self, weights: &Weights<f32>, decay: f32, threshold: f32, stride: usize, phase: usize, seed: u64) {
-        refresh_occupancy_strided(&mut self.occupancy, &self.volume, weights, decay, threshold, 1, stride, phase % stride, seed);
+        refresh_occupancy_strided(&mut self.occupancy, &self.volume.view(), weights, decay, threshold, 1, stride, phase % stride, seed);
     }
 }
 
@@ -74,13 +98,13 @@ thread_local! {
 }
 
 /// Density at one jittered point per cell, folded into the occupancy grid `passes` times.
-pub fn refresh_occupancy(occ: &mut Occupancy, volume: &DenseVolume, weights: &Weights<f32>, decay: f32, threshold: f32, passes: usize, seed: u64) {
+pub fn refresh_occupancy(occ: &mut Occupancy, volume: &GridView<'_, f32>, weights: &Weights<f32>, decay: f32, threshold: f32, passes: usize, seed: u64) {
     refresh_occupancy_strided(occ, volume, weights, decay, threshold, passes, 1, 0, seed);
 }
 
 /// [`refresh_occupancy`] over the cells `phase, phase + stride, ...` only.
 #[allow(clippy::too_many_arguments)]
-pub fn refresh_occupancy_strided(occ: &mut Occupancy, volume: &DenseVolume, weights: &Weights<f32>, decay: f32, threshold: f32, passes: usize, stride: usize, phase: usize, seed: u64) {
+pub fn refresh_occupancy_strided(occ: &mut Occupancy, volume: &GridView<'_, f32>, weights: &Weights<f32>, decay: f32, threshold: f32, passes: usize, stride: usize, phase: usize, seed: u64) {
     let cells = occ.strided_count(stride, phase);
     for pass in 0..passes {
         let chunk = 4096;
@@ -94,7 +118,7 @@ pub fn refresh_occupancy_strided(occ: &mut Occupancy, volume: &DenseVolume, weig
                 m.feat.extend((a..b).map(|i| {
                     let jitter = Vec3::new(rng.random(), rng.random(), rng.random());
                     let g = volume.grid_from_world(occ_ref.cell_point(phase + i * stride, jitter));
-                    gather_fixed::<f32, FEATURES>(&volume.data, volume.res, [g.x, g.y, g.z])
+                    volume.gather_fixed::<FEATURES>([g.x, g.y, g.z])
                 }));
                 m.density_forward(weights);
                 m.sigma.clone()
@@ -107,7 +131,7 @@ pub fn refresh_occupancy_strided(occ: &mut Occupancy, volume: &DenseVolume, weig
 
 /// The jittered grid-unit points [`refresh_occupancy_strided`] evaluates in pass `pass` (same
 /// generator and order), for backends that evaluate the density elsewhere.
-pub fn occupancy_points(occ: &Occupancy, volume: &DenseVolume, pass: usize, stride: usize, phase: usize, seed: u64) -> Vec<[f32; 3]> {
+pub fn occupancy_points(occ: &Occupancy, volume: &GridView<'_, f32>, pass: usize, stride: usize, phase: usize, seed: u64) -> Vec<[f32; 3]> {
     let cells = occ.strided_count(stride, phase);
     let chunk = 4096;
     let mut out = Vec::with_capacity(cells);
@@ -125,4 +149,49 @@ pub fn occupancy_points(occ: &Occupancy, volume: &DenseVolume, pass: usize, stri
 /// Density threshold for an alpha of `alpha` over one step `dt`: `-ln(1 - alpha) / dt`.
 pub fn occupancy_threshold(alpha: f32, dt: f32) -> f32 {
     -(1.0 - alpha).ln() / dt
+}
+
+/// Bricks of a grid of `res` vertices over the occupancy's box holding a vertex of an occupied cell
+/// (a cell spans grid units `[i (R-1)/c, (i+1)(R-1)/c]` on each axis; its vertices are those from the
+/// floor of the low end to the ceiling of the high end).
+pub fn bricks_under_occupied_cells(occ: &Occupancy, res: usize) -> Vec<bool> {
+    let (c, nb) = (occ.cells, res.div_ceil(BRICK));
+    let scale = (res - 1) as f32 / c as f32;
+    let span = |i: usize| -> (usize, usize) {
+        let lo = ((i as f32 * scale).floor() as usize).min(res - 1);
+        let hi = (((i + 1) as f32 * scale).ceil() as usize).min(res - 1);
+        (lo / BRICK, hi / BRICK)
+    };
+    let mut hit = vec![false; nb * nb * nb];
+    for (i, _) in occ.occupied.iter().enumerate().filter(|(_, &o)| o) {
+        let (x, y, z) = (span(i % c), span((i / c) % c), span(i / (c * c)));
+        for bz in z.0..=z.1 {
+            for by in y.0..=y.1 {
+                for bx in x.0..=x.1 {
+                    hit[(bz * nb + by) * nb + bx] = true;
+                }
+            }
+        }
+    }
+    hit
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::dataset::Aabb;
+
+    #[test]
+    fn occupied_cells_mark_the_bricks_under_them() {
+        let mut occ = Occupancy::full(8, Aabb::cube(1.0));
+        let mut sigma = vec![0.0; 512];
+        sigma[(3 * 8 + 2) * 8 + 1] = 5.0; // cell (1, 2, 3)
+        occ.update(&sigma, 0.0, 1.0);
+        let hit = bricks_under_occupied_cells(&occ, 33); // 4 grid units per cell, 9 bricks per axis
+        // cell 1 spans grid units 4..8 on x: bricks 1 and 2; cell 2 on y: 8..12, bricks 2 and 3; cell 3 on z: 12..16, bricks 3 and 4
+        let nb = 9;
+        let marked: Vec<usize> = hit.iter().enumerate().filter(|(_, &h)| h).map(|(b, _)| b).collect();
+        let want: Vec<usize> = [(1, 2, 3), (2, 2, 3), (1, 3, 3), (2, 3, 3), (1, 2, 4), (2, 2, 4), (1, 3, 4), (2, 3, 4)].iter().map(|&(x, y, z)| (z * nb + y) * nb + x).collect::<std::collections::BTreeSet<_>>().into_iter().collect();
+        assert_eq!(marked, want);
+    }
 }

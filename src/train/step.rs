@@ -3,19 +3,20 @@
 //! 1. `TASKS` fixed tasks draw their rays (own seeded RNG), march, run forward + backward in
 //!    mini-batches, accumulate renderer gradients in their own buffer and keep (sample point,
 //!    feature gradient) records.
-//! 2. The volume is split into z-slabs, one per worker; each worker scatters every record's corners
-//!    that fall in its slab (tasks in order, so sums are deterministic), applies the TV term, and
-//!    runs sparse Adam on the vertices it touched.
+//! 2. The volume's rows (brick slots, [`crate::volume::SparseVolume`]) are split into ranges, one per
+//!    worker; each worker scatters every record's corners that fall in its range (tasks in order, so
+//!    sums are deterministic), then applies the TV term, then runs sparse Adam on the rows it touched.
+//!    Corners in the empty slot (absent bricks) are not trained: empty space stays the empty feature.
 
 use super::adam::{update_rows_fixed, AdamParams};
 use super::config::{Loss, TrainConfig};
 use super::scene::SceneState;
 use crate::math::srgb::{linear_to_srgb, linear_to_srgb_grad};
-use crate::math::trilinear::{corner_offset, trilinear_cell, trilinear_weights};
 use crate::render::march::Marcher;
 use crate::render::pipeline::ChunkWork;
 use crate::renderer::mlp::Weights;
 use crate::renderer::{GradMode, FEATURES};
+use crate::volume::{Corners, BRICK3};
 use rand::{Rng, SeedableRng};
 use rayon::prelude::*;
 
@@ -32,23 +33,17 @@ pub struct TaskWork {
     chunk: ChunkWork<f32>,
     pub grad: Vec<f32>,
     /// Per live sample: where its gradient goes, and the gradient.
-    recs: Vec<ScatterRec>,
+    recs: Vec<Corners<f32>>,
     dfeat: Vec<[f32; FEATURES]>,
-    /// Per z-slab: indices into `recs` of the samples with a corner in that slab.
+    /// Per row range: indices into `recs` of the samples with a corner in that range.
     buckets: Vec<Vec<u32>>,
-    /// Scatter phase: vertices touched in the slab this task's index owns.
+    /// Scatter phase: rows (relative to the range) touched in the range this task's index owns.
     rows: Vec<u32>,
     loss: f64,
     mse: f64,
     marched: usize,
-}
-
-/// Scatter target of one sample: base vertex (flat vertex index), its z, and the 8 corner weights.
-#[derive(Clone, Copy, Debug, Default)]
-struct ScatterRec {
-    base: u32,
-    bz: u32,
-    w: [f32; 8],
+    /// Samples through forward and backward (those wholly in empty bricks included).
+    live: usize,
 }
 
 /// What a step did.
@@ -138,6 +133,19 @@ pub fn draw_rays(scene: &SceneState, cfg: &TrainConfig, seed: u64) -> Vec<DrawnR
     out
 }
 
+/// `buf` cut at the row bounds (`width` values per row): one mutable slice per range, range `p`
+/// covering rows `bounds[p]..bounds[p+1]`.
+fn split_rows<'a, T>(buf: &'a mut [T], bounds: &[usize], width: usize) -> Vec<&'a mut [T]> {
+    let mut rest = &mut buf[bounds[0] * width..];
+    let mut out = Vec::with_capacity(bounds.len() - 1);
+    for p in 0..bounds.len() - 1 {
+        let (a, b) = rest.split_at_mut((bounds[p + 1] - bounds[p]) * width);
+        out.push(a);
+        rest = b;
+    }
+    out
+}
+
 /// Run one step. `renderer_grad` receives the summed renderer gradient unless `frozen`.
 #[allow(clippy::too_many_arguments)]
 pub fn train_step(
@@ -156,12 +164,14 @@ pub fn train_step(
     let frames = &scene.dataset.train;
     let random_bg = cfg.random_background && scene.dataset.has_alpha;
     let fixed_bg = scene.dataset.background;
-    let volume = &scene.volume.data;
+    let grid = scene.volume.view();
     let mode = if frozen { GradMode::Skip } else { GradMode::Accumulate };
     let nparams = renderer_grad.len();
     let total_rays = cfg.rays_per_batch;
-    let parts = rayon::current_num_threads().clamp(1, res.min(TASKS));
-    let bounds: Vec<usize> = (0..=parts).map(|p| p * res / parts).collect();
+    // row ranges: whole brick slots, the empty slot 0 in none
+    let slots = scene.volume.slots();
+    let parts = rayon::current_num_threads().clamp(1, (slots - 1).clamp(1, TASKS));
+    let bounds: Vec<usize> = (0..=parts).map(|p| (1 + p * (slots - 1) / parts) * BRICK3).collect();
     let bounds_ref = &bounds;
     // 1. rays, forward, backward
     works.par_iter_mut().enumerate().for_each(|(t, w)| {
@@ -176,6 +186,7 @@ pub fn train_step(
         w.loss = 0.0;
         w.mse = 0.0;
         w.marched = 0;
+        w.live = 0;
         let mut targets = Vec::with_capacity(MINI_BATCH);
         let mut d_rgb = Vec::with_capacity(MINI_BATCH);
         let mut done = 0;
@@ -189,7 +200,7 @@ pub fn train_step(
                 targets.push(d.target);
                 c.push_ray(d.ray, d.jitter, d.bg);
             }
-            c.forward(weights, volume, res, &marcher);
+            c.forward(weights, &grid, &marcher);
             w.marched += c.marched;
             d_rgb.clear();
             for (o, tg) in c.outputs.iter().zip(&targets) {
@@ -200,101 +211,106 @@ pub fn train_step(
                 d_rgb.push([d[0] * s, d[1] * s, d[2] * s]);
             }
             c.backward(weights, &d_rgb, &mut w.grad, mode);
-            for p in &c.points {
-                let (b, f) = trilinear_cell(p.p_grid, res);
+            for (cn, d) in c.corners.iter().zip(&c.mlp.dfeat) {
+                // rows in the empty slot take no gradient
+                let (lo, hi) = cn.rows.iter().filter(|&&r| r as usize >= BRICK3).fold((u32::MAX, 0), |(lo, hi), &r| (lo.min(r), hi.max(r)));
+                if lo > hi {
+                    continue;
+                }
                 let i = w.recs.len() as u32;
-                w.recs.push(ScatterRec { base: ((b[2] * res + b[1]) * res + b[0]) as u32, bz: b[2] as u32, w: trilinear_weights(f) });
-                // the slab(s) holding z = b2 and b2 + 1
+                w.recs.push(*cn);
+                w.dfeat.push(*d);
                 for (part, bucket) in w.buckets.iter_mut().enumerate() {
-                    if b[2] + 1 >= bounds_ref[part] && b[2] < bounds_ref[part + 1] {
+                    if (hi as usize) >= bounds_ref[part] && (lo as usize) < bounds_ref[part + 1] {
                         bucket.push(i);
                     }
                 }
             }
-            w.dfeat.extend_from_slice(&c.mlp.dfeat);
+            w.live += c.corners.len();
             done += m;
         }
     });
-    // 2. scatter + TV + sparse Adam, one z-slab per worker
+    // 2. scatter, then TV, then sparse Adam, one row range per worker
     scene.adam.step += 1;
     let adam_step = scene.adam.step;
     let hp = AdamParams::default();
-    let slab = res * res * FEATURES;
-    let plane = res * res;
-    let mut slices = Vec::with_capacity(parts);
-    {
-        let (mut g, mut d, mut m, mut v, mut tch) =
-            (&mut scene.grad[..], &mut scene.volume.data[..], &mut scene.adam.m[..], &mut scene.adam.v[..], &mut scene.touched[..]);
-        for p in 0..parts {
-            let nz = bounds[p + 1] - bounds[p];
-            let (g0, g1) = g.split_at_mut(nz * slab);
-            let (d0, d1) = d.split_at_mut(nz * slab);
-            let (m0, m1) = m.split_at_mut(nz * slab);
-            let (v0, v1) = v.split_at_mut(nz * slab);
-            let (t0, t1) = tch.split_at_mut(nz * plane);
-            slices.push((bounds[p], bounds[p + 1], g0, d0, m0, v0, t0));
-            (g, d, m, v, tch) = (g1, d1, m1, v1, t1);
-        }
-    }
+    let f = FEATURES;
     let mut row_bufs: Vec<Vec<u32>> = works.iter_mut().take(parts).map(|w| std::mem::take(&mut w.rows)).collect();
     let works_ref = &*works;
-    let tv = cfg.tv_weight;
-    let out_of_range = std::sync::atomic::AtomicBool::new(false);
-    let out_of_range = &out_of_range;
-    slices.into_par_iter().zip(row_bufs.par_iter_mut()).for_each(|((z0, z1, grad, data, m, v, touched), rows)| {
-        rows.clear();
-        let part = bounds.iter().position(|&b| b == z0).expect("slab bound");
-        let strides: [usize; 8] = std::array::from_fn(|k| {
-            let o = corner_offset(k);
-            (o[2] * res + o[1]) * res + o[0]
-        });
-        let first = z0 * plane;
-        for w in works_ref {
-            for &i in &w.buckets[part] {
-                let rec = &w.recs[i as usize];
-                let d = &w.dfeat[i as usize];
-                let bz = rec.bz as usize;
-                for k in 0..8 {
-                    let z = bz + (k >> 2);
-                    if z < z0 || z >= z1 {
-                        continue;
-                    }
-                    let vtx = rec.base as usize + strides[k] - first;
-                    if !touched[vtx] {
-                        touched[vtx] = true;
-                        rows.push(vtx as u32);
-                    }
-                    let wk = rec.w[k];
-                    let dst: &mut [f32; FEATURES] = (&mut grad[vtx * FEATURES..(vtx + 1) * FEATURES]).try_into().expect("F values");
-                    for c in 0..FEATURES {
-                        dst[c] = wk.mul_add(d[c], dst[c]);
-                    }
-                }
-            }
-        }
-        if tv > 0.0 {
-            // TV toward the +x / +y neighbours (and +z inside the slab) of each touched vertex.
-            for &r in rows.iter() {
-                let r = r as usize;
-                let (x, y, zl) = (r % res, (r / res) % res, r / plane);
-                for (ok, nb) in [(x + 1 < res, r + 1), (y + 1 < res, r + res), (zl + 1 < z1 - z0, r + plane)] {
-                    if ok {
+    {
+        // 2a. scatter
+        let grads = split_rows(&mut scene.grad[..], &bounds, f);
+        let touched = split_rows(&mut scene.touched[..], &bounds, 1);
+        grads.into_par_iter().zip(touched).zip(row_bufs.par_iter_mut()).enumerate().for_each(|(part, ((grad, touched), rows))| {
+            rows.clear();
+            let (r0, r1) = (bounds[part], bounds[part + 1]);
+            for w in works_ref {
+                for &i in &w.buckets[part] {
+                    let rec = &w.recs[i as usize];
+                    let d = &w.dfeat[i as usize];
+                    for k in 0..8 {
+                        let row = rec.rows[k] as usize;
+                        if row < r0 || row >= r1 {
+                            continue;
+                        }
+                        let local = row - r0;
+                        if !touched[local] {
+                            touched[local] = true;
+                            rows.push(local as u32);
+                        }
+                        let wk = rec.w[k];
+                        let dst: &mut [f32; FEATURES] = (&mut grad[local * f..(local + 1) * f]).try_into().expect("F values");
                         for c in 0..FEATURES {
-                            grad[r * FEATURES + c] += tv * 2.0 * (data[r * FEATURES + c] - data[nb * FEATURES + c]) / 3.0;
+                            dst[c] = wk.mul_add(d[c], dst[c]);
                         }
                     }
                 }
             }
-        }
-        update_rows_fixed::<FEATURES>(&hp, lr_volume, adam_step, rows, data, m, v, grad);
-        for &r in rows.iter() {
-            touched[r as usize] = false;
-        }
-        // divergence guard: the values just updated must stay finite and in range
-        if rows.iter().any(|&r| crate::math::first_out_of_range(&data[r as usize * FEATURES..(r as usize + 1) * FEATURES]).is_some()) {
-            out_of_range.store(true, std::sync::atomic::Ordering::Relaxed);
-        }
-    });
+        });
+    }
+    let tv = cfg.tv_weight;
+    if tv > 0.0 {
+        // 2b. TV toward the +x / +y / +z neighbours of each touched vertex (absent neighbours read
+        // the empty feature)
+        let vol = &scene.volume;
+        let grid = vol.view();
+        let grads = split_rows(&mut scene.grad[..], &bounds, f);
+        grads.into_par_iter().zip(row_bufs.par_iter()).enumerate().for_each(|(part, (grad, rows))| {
+            for &r in rows.iter() {
+                let local = r as usize;
+                let Some([x, y, z]) = vol.vertex_of_row(bounds[part] + local) else { continue };
+                let me = (bounds[part] + local) * f;
+                for (ok, (nx, ny, nz)) in [(x + 1 < res, (x + 1, y, z)), (y + 1 < res, (x, y + 1, z)), (z + 1 < res, (x, y, z + 1))] {
+                    if ok && x < res && y < res && z < res {
+                        let nb = grid.row(nx, ny, nz) as usize * f;
+                        for c in 0..f {
+                            grad[local * f + c] += tv * 2.0 * (vol.data[me + c] - vol.data[nb + c]) / 3.0;
+                        }
+                    }
+                }
+            }
+        });
+    }
+    // 2c. sparse Adam on the touched rows
+    let out_of_range = std::sync::atomic::AtomicBool::new(false);
+    {
+        let out_of_range = &out_of_range;
+        let grads = split_rows(&mut scene.grad[..], &bounds, f);
+        let datas = split_rows(&mut scene.volume.data[..], &bounds, f);
+        let ms = split_rows(&mut scene.adam.m[..], &bounds, f);
+        let vs = split_rows(&mut scene.adam.v[..], &bounds, f);
+        let touched = split_rows(&mut scene.touched[..], &bounds, 1);
+        grads.into_par_iter().zip(datas).zip(ms).zip(vs).zip(touched).zip(row_bufs.par_iter()).for_each(|(((((grad, data), m), v), touched), rows)| {
+            update_rows_fixed::<FEATURES>(&hp, lr_volume, adam_step, rows, data, m, v, grad);
+            for &r in rows.iter() {
+                touched[r as usize] = false;
+            }
+            // divergence guard: the values just updated must stay finite and in range
+            if rows.iter().any(|&r| crate::math::first_out_of_range(&data[r as usize * f..(r as usize + 1) * f]).is_some()) {
+                out_of_range.store(true, std::sync::atomic::Ordering::Relaxed);
+            }
+        });
+    }
     for (w, r) in works.iter_mut().zip(row_bufs) {
         w.rows = r;
     }
@@ -311,7 +327,7 @@ pub fn train_step(
     for w in works.iter() {
         s.loss += w.loss;
         s.mse += w.mse;
-        s.live_samples += w.recs.len();
+        s.live_samples += w.live;
         s.marched_samples += w.marched;
     }
     s.loss /= total_rays as f64;

@@ -15,7 +15,7 @@ use crate::metrics::{plot_psnr_vs_time, score_view, LogRow, RunLog};
 use crate::render::RenderOptions;
 use crate::renderer::mlp::Weights;
 use crate::renderer::{save_renderer, Renderer, RendererSpec};
-use crate::volume::{DenseVolume, VolumeMeta};
+use crate::volume::{DenseVolume, SparseVolume, VolumeMeta};
 use anyhow::{bail, Context};
 use indicatif::{ProgressBar, ProgressStyle};
 use rand::{Rng, SeedableRng};
@@ -60,6 +60,11 @@ pub struct SceneSummary {
     pub occupied_fraction: f32,
     /// How the volume file stores its features (sparse: the fraction of bricks kept).
     pub storage: crate::volume::VolumeStorage,
+    /// Fraction of the bricks the training held at the end (1: dense training).
+    pub trained_bricks_kept: f64,
+    /// Bytes the training held for this volume at the end: features, gradient, Adam's two
+    /// moments and the brick index.
+    pub training_bytes: usize,
 }
 
 #[derive(Clone, Debug, Serialize)]
@@ -115,7 +120,7 @@ fn eval_scene(s: &SceneState, weights: &Weights<f32>, cfg: &TrainConfig) -> f64 
         return f64::NAN;
     }
     let opts = RenderOptions { step_per_voxel: cfg.step_per_voxel, ..Default::default() };
-    let sum: f64 = s.eval_views.iter().map(|&i| score_view(&s.dataset.test[i], weights, &s.volume, &s.occupancy, &opts, s.dataset.background, false).0.psnr).sum();
+    let sum: f64 = s.eval_views.iter().map(|&i| score_view(&s.dataset.test[i], weights, &s.volume.view(), &s.occupancy, &opts, s.dataset.background, false).0.psnr).sum();
     sum / s.eval_views.len() as f64
 }
 
@@ -137,7 +142,7 @@ fn eval_scene_gpu(g: &GpuTrainer, idx: usize, s: &SceneState, cfg: &TrainConfig)
 
 /// The host copies of what lives on the device during a wgpu run are dropped (metadata stays).
 fn release_host(s: &mut SceneState) {
-    s.volume.data = Vec::new();
+    s.volume = SparseVolume::empty(s.volume.res, s.volume.channels, s.volume.scene_box, &vec![0.0; s.volume.channels]);
     s.adam.m = Vec::new();
     s.adam.v = Vec::new();
     s.grad = Vec::new();
@@ -151,10 +156,12 @@ fn sync_host(g: &GpuTrainer, scenes: &mut [SceneState], renderer: &mut Renderer,
     renderer_adam.m = m;
     renderer_adam.v = v;
     for (i, s) in scenes.iter_mut().enumerate() {
+        // the device trains the dense layout: every brick kept
         let (d, m, v) = g.read_scene(i)?;
-        s.volume.data = d;
-        s.adam.m = m;
-        s.adam.v = v;
+        let (res, ch, b) = (s.volume.res, s.volume.channels, s.volume.scene_box);
+        s.volume = SparseVolume::full(&DenseVolume { res, channels: ch, scene_box: b, data: d }, &vec![0.0; ch]);
+        s.adam.m = s.volume.dense_to_rows(&m);
+        s.adam.v = s.volume.dense_to_rows(&v);
     }
     Ok(())
 }
@@ -164,7 +171,7 @@ fn sync_host(g: &GpuTrainer, scenes: &mut [SceneState], renderer: &mut Renderer,
 #[allow(clippy::too_many_arguments)]
 fn refresh_gpu(g: &mut GpuTrainer, idx: usize, s: &mut SceneState, decay: f32, threshold: f32, passes: usize, stride: usize, phase: usize, seed: u64) -> anyhow::Result<()> {
     for pass in 0..passes {
-        let pts = super::scene::occupancy_points(&s.occupancy, &s.volume, pass, stride, phase, seed);
+        let pts = super::scene::occupancy_points(&s.occupancy, &s.volume.view(), pass, stride, phase, seed);
         let sigma = g.density_at(idx, &pts)?;
         s.occupancy.update_strided(&sigma, stride, phase, if pass == 0 { decay } else { 1.0 }, threshold);
     }
@@ -218,7 +225,7 @@ pub fn train_on(job: TrainJob, backend: &Backend) -> anyhow::Result<TrainSummary
         .enumerate()
         .map(|(i, (name, ds))| {
             let v = DenseVolume::random(res0, crate::renderer::FEATURES, ds.scene_box, cfg.init_scale, cfg.seed.wrapping_add(1 + i as u64));
-            SceneState::new(name, ds, v, cfg)
+            SceneState::new(name, ds, SparseVolume::full(&v, &[0.0; crate::renderer::FEATURES]), cfg)
         })
         .collect();
     std::fs::create_dir_all(&job.out).with_context(|| format!("creating {}", job.out.display()))?;
@@ -244,7 +251,9 @@ pub fn train_on(job: TrainJob, backend: &Backend) -> anyhow::Result<TrainSummary
             if cfg.tv_weight > 0.0 {
                 bail!("tv_weight > 0 is not supported on the wgpu backend yet (use --backend cpu)");
             }
-            let list: Vec<_> = scenes.iter().map(|s| (&s.volume, &s.adam.m[..], &s.adam.v[..], &s.occupancy)).collect();
+            // the device trains the dense layout (a resumed sparse volume is densified)
+            let dense: Vec<_> = scenes.iter().map(|s| (s.volume.to_dense(), s.volume.rows_to_dense(&s.adam.m), s.volume.rows_to_dense(&s.adam.v))).collect();
+            let list: Vec<_> = scenes.iter().zip(&dense).map(|(s, (v, m, vv))| (v, &m[..], &vv[..], &s.occupancy)).collect();
             let g = GpuTrainer::new(ctx.clone(), &renderer, &renderer_adam.m, &renderer_adam.v, &list).context("uploading the run to the device")?;
             scenes.iter_mut().for_each(release_host);
             Some(g)
@@ -348,11 +357,16 @@ pub fn train_on(job: TrainJob, backend: &Backend) -> anyhow::Result<TrainSummary
             st.stage_start_step = step;
             st.stage_start_seconds = secs;
             let res = cfg.stages[st.stage].resolution;
+            // sparse from this stage on (before the occupancy warm-up every cell is occupied, and
+            // every brick is kept)
+            let prune = cfg.sparse.filter(|sp| res >= sp.from_resolution).map(|sp| sp.dilation);
+            let empty = crate::renderer::empty::empty_feature(&renderer).feature;
             for (idx, s) in scenes.iter_mut().enumerate() {
                 match &mut gpu {
-                    None => s.upsample(res, cfg.optimizer_at_stage, cfg),
+                    None => s.upsample(res, cfg.optimizer_at_stage, cfg, prune, &empty),
                     Some(g) => {
-                        s.volume.res = res;
+                        // the device trains the dense layout; the host keeps only the geometry
+                        s.volume = SparseVolume::empty(res, s.volume.channels, s.volume.scene_box, &empty);
                         s.occupancy = crate::volume::Occupancy::full(occupancy_cells(res, cfg.occupancy_cells_max), s.volume.scene_box);
                         let carry = cfg.optimizer_at_stage == super::config::OptimizerAtStage::Carry;
                         if !carry {
@@ -380,6 +394,10 @@ pub fn train_on(job: TrainJob, backend: &Backend) -> anyhow::Result<TrainSummary
         round_left -= 1;
         let s = &mut scenes[current];
         if step >= cfg.occupancy_warmup && (step - cfg.occupancy_warmup) % cfg.occupancy_every == 0 {
+            if !frozen && gpu.is_none() && s.volume.brick_count() < s.volume.index.len() {
+                // absent bricks read the empty feature of the renderer as it is now
+                s.volume.set_empty_feature(&crate::renderer::empty::empty_feature(&renderer).feature);
+            }
             let dt = cfg.step_per_voxel * s.volume.voxel_size();
             let refresh = (step - cfg.occupancy_warmup) / cfg.occupancy_every;
             let thr = occupancy_threshold(cfg.occupancy_alpha, dt);
@@ -470,7 +488,7 @@ pub fn train_on(job: TrainJob, backend: &Backend) -> anyhow::Result<TrainSummary
     let mut summaries = vec![];
     for s in &scenes {
         let vf = job.out.join("volumes").join(format!("{}.safetensors", s.name));
-        // sparse where it keeps at most half the bricks (checkpoints stay dense, for exact resumes)
+        // sparse where it keeps at most half the bricks (checkpoints keep the training layout)
         let storage = crate::render::prune::save_volume_auto(&vf, &s.volume, &VolumeMeta { renderer_id: renderer.id.clone() }, &renderer, &weights)?;
         let last = log.rows.iter().rev().find(|r| r.scene == s.name).map(|r| r.test_psnr).unwrap_or(f64::NAN);
         summaries.push(SceneSummary {
@@ -481,6 +499,8 @@ pub fn train_on(job: TrainJob, backend: &Backend) -> anyhow::Result<TrainSummary
             resolution: s.volume.res,
             occupied_fraction: s.occupancy.fraction(),
             storage,
+            trained_bricks_kept: s.volume.kept_fraction(),
+            training_bytes: s.training_bytes(),
         });
     }
     log.write_csv(&job.out.join("log.csv")).with_context(|| format!("writing {}", job.out.join("log.csv").display()))?;

@@ -6,8 +6,8 @@
 //!
 //! [`load_volume`] reads either and returns the dense grid.
 
-use super::sparse::{SparseVolume, ABSENT as ABSENT_BRICK, BRICK};
-use super::DenseVolume;
+use super::sparse::{SparseVolume, BRICK, BRICK3, EMPTY_SLOT};
+use super::{DenseVolume, Volume};
 use crate::dataset::Aabb;
 use crate::io::tensors::{read_tensors, write_tensors, Tensor, TensorFile, TensorFileError};
 use glam::Vec3;
@@ -49,7 +49,7 @@ pub fn save_volume(path: &Path, v: &DenseVolume, meta: &VolumeMeta) -> Result<()
 
 /// Save only the stored bricks of a sparse volume.
 pub fn save_sparse_volume(path: &Path, v: &SparseVolume, meta: &VolumeMeta) -> Result<(), VolumeFileError> {
-    check_box_and_values(path, v.scene_box, &[&v.data, &v.empty])?;
+    check_box_and_values(path, v.scene_box, &[&v.data])?;
     let mut f = TensorFile::default();
     f.metadata.insert("format".into(), SPARSE_VOLUME_FORMAT.into());
     f.metadata.insert("resolution".into(), v.res.to_string());
@@ -59,17 +59,14 @@ pub fn save_sparse_volume(path: &Path, v: &SparseVolume, meta: &VolumeMeta) -> R
     f.metadata.insert("box_max".into(), vec3_str(v.scene_box.max));
     f.metadata.insert("renderer_id".into(), meta.renderer_id.clone());
     let nb = v.bricks_per_axis;
-    let mut coords = vec![0.0f32; v.brick_count() * 3];
-    for (b, &slot) in v.index.iter().enumerate() {
-        if slot != ABSENT_BRICK {
-            let s = slot as usize * 3;
-            coords[s..s + 3].copy_from_slice(&[(b % nb) as f32, ((b / nb) % nb) as f32, (b / (nb * nb)) as f32]);
-        }
-    }
+    let coords: Vec<f32> = v.brick_of_slot[1..].iter().flat_map(|&b| {
+        let b = b as usize;
+        [(b % nb) as f32, ((b / nb) % nb) as f32, (b / (nb * nb)) as f32]
+    }).collect();
     let n = v.brick_count();
     f.tensors.insert("brick_coords".into(), Tensor { shape: vec![n, 3], data: coords });
-    f.tensors.insert("features".into(), Tensor { shape: vec![n, BRICK, BRICK, BRICK, v.channels], data: v.data.clone() });
-    f.tensors.insert("empty".into(), Tensor { shape: vec![v.channels], data: v.empty.clone() });
+    f.tensors.insert("features".into(), Tensor { shape: vec![n, BRICK, BRICK, BRICK, v.channels], data: v.data[BRICK3 * v.channels..].to_vec() });
+    f.tensors.insert("empty".into(), Tensor { shape: vec![v.channels], data: v.empty_feature().to_vec() });
     write_tensors(path, &f)
 }
 
@@ -87,37 +84,30 @@ fn load_sparse(path: &Path, mut f: TensorFile, res: usize, channels: usize, scen
     let coords = f.take(path, "brick_coords", &[n, 3])?;
     let data = f.take(path, "features", &[n, BRICK, BRICK, BRICK, channels])?;
     let empty = f.take(path, "empty", &[channels])?;
-    let mut index = vec![ABSENT_BRICK; nb * nb * nb];
-    for (slot, c) in coords.chunks_exact(3).enumerate() {
+    let mut index = vec![EMPTY_SLOT; nb * nb * nb];
+    let mut brick_of_slot = vec![u32::MAX];
+    for (i, c) in coords.chunks_exact(3).enumerate() {
         let ok = c.iter().all(|&x| x >= 0.0 && x.fract() == 0.0 && (x as usize) < nb);
         if !ok {
-            return Err(content(format!("brick {slot} has coordinates {c:?} outside 0..{nb}")));
+            return Err(content(format!("brick {i} has coordinates {c:?} outside 0..{nb}")));
         }
         let b = ((c[2] as usize) * nb + c[1] as usize) * nb + c[0] as usize;
-        if index[b] != ABSENT_BRICK {
+        if index[b] != EMPTY_SLOT {
             return Err(content(format!("brick {c:?} is stored twice")));
         }
-        index[b] = slot as u32;
+        index[b] = brick_of_slot.len() as u32;
+        brick_of_slot.push(b as u32);
     }
-    Ok(SparseVolume { res, channels, scene_box, bricks_per_axis: nb, index, data, empty })
+    let mut all = Vec::with_capacity((n + 1) * BRICK3 * channels);
+    for _ in 0..BRICK3 {
+        all.extend_from_slice(&empty);
+    }
+    all.extend_from_slice(&data);
+    Ok(SparseVolume { res, channels, scene_box, bricks_per_axis: nb, index, brick_of_slot, data: all })
 }
 
-/// Load a volume file, dense or sparse (returned as the dense grid it stands for).
-pub fn load_volume(path: &Path) -> Result<(DenseVolume, VolumeMeta), VolumeFileError> {
-    let (v, meta, _) = load_volume_with_format(path)?;
-    Ok((v, meta))
-}
-
-/// How a volume file stores its features.
-#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize)]
-pub enum VolumeStorage {
-    Dense,
-    /// Only occupied bricks; `kept` of the grid's bricks.
-    Sparse { kept: f64 },
-}
-
-/// [`load_volume`], also saying how the file stored the features.
-pub fn load_volume_with_format(path: &Path) -> Result<(DenseVolume, VolumeMeta, VolumeStorage), VolumeFileError> {
+/// Load a volume file of either format, keeping its storage (a sparse file stays sparse in memory).
+pub fn load_volume_any(path: &Path) -> Result<(Volume, VolumeMeta), VolumeFileError> {
     let mut f = read_tensors(path)?;
     let content = |what: String| TensorFileError::Content { path: path.display().to_string(), what };
     let format = f.meta(path, "format")?.to_string();
@@ -137,18 +127,35 @@ pub fn load_volume_with_format(path: &Path) -> Result<(DenseVolume, VolumeMeta, 
     let renderer_id = f.meta(path, "renderer_id")?.to_string();
     if format == SPARSE_VOLUME_FORMAT {
         let s = load_sparse(path, f, res, channels, Aabb::new(lo, hi))?;
-        check_box_and_values(path, s.scene_box, &[&s.data, &s.empty])?;
-        let kept = s.kept_fraction();
-        return Ok((s.to_dense(), VolumeMeta { renderer_id }, VolumeStorage::Sparse { kept }));
+        check_box_and_values(path, s.scene_box, &[&s.data])?;
+        return Ok((Volume::Sparse(s), VolumeMeta { renderer_id }));
     }
     let data = f.take(path, "features", &[res, res, res, channels])?;
     let v = DenseVolume { res, channels, scene_box: Aabb::new(lo, hi), data };
     check_volume(path, &v)?;
-    Ok((v, VolumeMeta { renderer_id }, VolumeStorage::Dense))
+    Ok((Volume::Dense(v), VolumeMeta { renderer_id }))
 }
 
-/// What every volume file must satisfy (checked before writing and after reading): a box with a
-/// finite positive size, and features within `±VALUE_ABS_MAX` (so rendering cannot overflow).
+pub fn load_volume(path: &Path) -> Result<(DenseVolume, VolumeMeta), VolumeFileError> {
+    let (v, meta, _) = load_volume_with_format(path)?;
+    Ok((v, meta))
+}
+
+/// How a volume file stores its features.
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize)]
+pub enum VolumeStorage {
+    Dense,
+    /// Only occupied bricks; `kept` of the grid's bricks.
+    Sparse { kept: f64 },
+}
+
+/// [`load_volume`], also saying how the file stored the features.
+pub fn load_volume_with_format(path: &Path) -> Result<(DenseVolume, VolumeMeta, VolumeStorage), VolumeFileError> {
+    let (v, meta) = load_volume_any(path)?;
+    let storage = v.storage();
+    Ok((v.into_dense(), meta, storage))
+}
+
 pub fn check_volume(path: &Path, v: &DenseVolume) -> Result<(), VolumeFileError> {
     check_box_and_values(path, v.scene_box, &[&v.data])
 }

@@ -8,12 +8,14 @@ mod grid;
 mod occupancy;
 mod similarity;
 mod sparse;
+mod view;
 
-pub use file::{check_volume, load_volume, load_volume_with_format, save_sparse_volume, save_volume, VolumeFileError, VolumeMeta, VolumeStorage};
+pub use file::{check_volume, load_volume, load_volume_any, load_volume_with_format, save_sparse_volume, save_volume, VolumeFileError, VolumeMeta, VolumeStorage};
 pub use grid::{gather, gather_fixed, resample, scatter_add, vertex_index};
 pub use occupancy::{Occupancy, COARSE as OCCUPANCY_COARSE};
 pub use similarity::Similarity;
-pub use sparse::{occupied_bricks, SparseVolume, ABSENT as ABSENT_BRICK, BRICK};
+pub use sparse::{dilate_bricks, occupied_bricks, resample_rows, SparseVolume, BRICK, BRICK3, EMPTY_SLOT};
+pub use view::{Corners, GridView};
 
 use crate::dataset::Aabb;
 use glam::Vec3;
@@ -64,6 +66,11 @@ impl DenseVolume {
         self.scene_box.size().min_element() / (self.res - 1) as f32
     }
 
+    /// The read-only view sampling and rendering use.
+    pub fn view(&self) -> GridView<'_, f32> {
+        GridView::dense(&self.data, self.res, self.channels, self.scene_box)
+    }
+
     /// Trilinear features at a world point (clamped into the box).
     pub fn sample_world(&self, p_in_world: Vec3, out: &mut [f32]) {
         let g = self.grid_from_world(p_in_world);
@@ -83,5 +90,65 @@ impl DenseVolume {
     /// Bytes of feature storage.
     pub fn bytes(&self) -> usize {
         self.data.len() * 4
+    }
+}
+
+/// A feature volume in either storage.
+#[derive(Clone, Debug, PartialEq)]
+pub enum Volume {
+    Dense(DenseVolume),
+    Sparse(SparseVolume),
+}
+
+impl Volume {
+    pub fn view(&self) -> GridView<'_, f32> {
+        match self {
+            Volume::Dense(v) => v.view(),
+            Volume::Sparse(v) => v.view(),
+        }
+    }
+
+    pub fn res(&self) -> usize {
+        self.view().res
+    }
+
+    pub fn channels(&self) -> usize {
+        self.view().channels
+    }
+
+    pub fn scene_box(&self) -> Aabb {
+        self.view().scene_box
+    }
+
+    /// The dense grid (a copy for a sparse volume).
+    pub fn to_dense(&self) -> std::borrow::Cow<'_, DenseVolume> {
+        match self {
+            Volume::Dense(v) => std::borrow::Cow::Borrowed(v),
+            Volume::Sparse(v) => std::borrow::Cow::Owned(v.to_dense()),
+        }
+    }
+
+    /// The dense grid, consuming the volume.
+    pub fn into_dense(self) -> DenseVolume {
+        match self {
+            Volume::Dense(v) => v,
+            Volume::Sparse(v) => v.to_dense(),
+        }
+    }
+
+    /// How the features are stored.
+    pub fn storage(&self) -> VolumeStorage {
+        match self {
+            Volume::Dense(_) => VolumeStorage::Dense,
+            Volume::Sparse(v) => VolumeStorage::Sparse { kept: v.kept_fraction() },
+        }
+    }
+
+    /// Bytes of feature storage.
+    pub fn bytes(&self) -> usize {
+        match self {
+            Volume::Dense(v) => v.bytes(),
+            Volume::Sparse(v) => v.bytes(),
+        }
     }
 }

@@ -2,19 +2,24 @@
 //! occupied ones are stored; every vertex of an absent brick holds the renderer's empty feature.
 //!
 //! Brick `(bx, by, bz)` holds vertices `[bx B, bx B + B) x ...`; slot layout inside a brick is
-//! `((lz B + ly) B + lx) F + c`. A brick is kept when one of its vertices has density above a
-//! threshold, dilated by one brick in every direction, so interpolation next to anything visible
-//! reads the same vertices as the dense grid.
+//! `((lz B + ly) B + lx) F + c`. Slot 0 is the **empty brick**: every vertex holds the empty
+//! feature, and every absent brick's index entry is 0, so a read never branches on absence
+//! ([`super::GridView`]). Stored bricks are slots `1..`. A brick is kept when it is near anything
+//! visible (a vertex denser than a threshold, or an occupied occupancy cell), dilated by one brick in
+//! every direction, so interpolation next to anything visible reads the same vertices as the dense
+//! grid.
 
-use super::{vertex_index, DenseVolume};
+use super::{vertex_index, DenseVolume, GridView};
 use crate::dataset::Aabb;
-use crate::math::trilinear::{corner_offset, trilinear_cell, trilinear_weights};
+use rayon::prelude::*;
 
 /// Vertices per brick edge: 4 keeps 18-23 % of the bricks of the trained table and toy at 128^3
 /// where 8 keeps 36-38 % (same test PSNR), for an index of `(R/4)^3` entries.
 pub const BRICK: usize = 4;
-/// Index entry of an absent brick.
-pub const ABSENT: u32 = u32::MAX;
+/// Vertices per brick.
+pub const BRICK3: usize = BRICK * BRICK * BRICK;
+/// The slot every absent brick maps to (it holds the empty feature).
+pub const EMPTY_SLOT: u32 = 0;
 
 #[derive(Clone, Debug, PartialEq)]
 pub struct SparseVolume {
@@ -23,48 +28,96 @@ pub struct SparseVolume {
     pub scene_box: Aabb,
     /// Bricks per axis, `ceil(res / BRICK)`.
     pub bricks_per_axis: usize,
-    /// Slot of brick `(bz nb + by) nb + bx`, or [`ABSENT`].
+    /// Slot of brick `(bz nb + by) nb + bx`; [`EMPTY_SLOT`] for an absent brick.
     pub index: Vec<u32>,
-    /// `slots * BRICK^3 * channels` values.
+    /// Brick number of each slot (`u32::MAX` for the empty slot 0).
+    pub brick_of_slot: Vec<u32>,
+    /// `slots * BRICK^3 * channels` values, slot 0 first (the empty feature at every vertex).
     pub data: Vec<f32>,
-    /// The feature of every vertex in an absent brick.
-    pub empty: Vec<f32>,
 }
-
-const BRICK3: usize = BRICK * BRICK * BRICK;
 
 impl SparseVolume {
     /// Keep the bricks marked in `keep` (one flag per brick, index order of [`SparseVolume::index`]).
     pub fn from_dense(v: &DenseVolume, keep: &[bool], empty: &[f32]) -> Self {
         let nb = v.res.div_ceil(BRICK);
         assert_eq!(keep.len(), nb * nb * nb);
-        assert_eq!(empty.len(), v.channels);
+        let mut s = Self::layout(v.res, v.channels, v.scene_box, keep, empty);
         let f = v.channels;
-        let mut index = vec![ABSENT; keep.len()];
-        let mut data = Vec::new();
-        for (b, _) in keep.iter().enumerate().filter(|(_, &k)| k) {
-            index[b] = (data.len() / (BRICK3 * f)) as u32;
-            let (bx, by, bz) = (b % nb, (b / nb) % nb, b / (nb * nb));
-            for lz in 0..BRICK {
-                for ly in 0..BRICK {
-                    for lx in 0..BRICK {
-                        let (x, y, z) = (bx * BRICK + lx, by * BRICK + ly, bz * BRICK + lz);
-                        if x < v.res && y < v.res && z < v.res {
-                            let i = vertex_index(v.res, f, x, y, z, 0);
-                            data.extend_from_slice(&v.data[i..i + f]);
-                        } else {
-                            data.extend_from_slice(empty); // padding past the grid's last vertex
-                        }
-                    }
-                }
+        let dense = v.view();
+        s.fill_bricks(|x, y, z, out| {
+            if x < v.res && y < v.res && z < v.res {
+                let r = dense.row(x, y, z) as usize * f;
+                out.copy_from_slice(&v.data[r..r + f]);
+            } else {
+                out.copy_from_slice(empty); // padding past the grid's last vertex
             }
-        }
-        Self { res: v.res, channels: f, scene_box: v.scene_box, bricks_per_axis: nb, index, data, empty: empty.to_vec() }
+        });
+        s
     }
 
-    /// Stored bricks.
+    /// Every brick kept: the brick layout of a dense grid (`empty` fills only slot 0 and padding).
+    pub fn full(v: &DenseVolume, empty: &[f32]) -> Self {
+        let nb = v.res.div_ceil(BRICK);
+        Self::from_dense(v, &vec![true; nb * nb * nb], empty)
+    }
+
+    /// No brick stored: every vertex reads `empty`.
+    pub fn empty(res: usize, channels: usize, scene_box: Aabb, empty: &[f32]) -> Self {
+        let nb = res.div_ceil(BRICK);
+        Self::layout(res, channels, scene_box, &vec![false; nb * nb * nb], empty)
+    }
+
+    /// Index and slots for the kept bricks (in brick order), the empty brick filled, the kept ones zero.
+    fn layout(res: usize, channels: usize, scene_box: Aabb, keep: &[bool], empty: &[f32]) -> Self {
+        assert!(res >= 2, "a grid needs at least 2 vertices per axis");
+        assert_eq!(empty.len(), channels);
+        let nb = res.div_ceil(BRICK);
+        let mut index = vec![EMPTY_SLOT; nb * nb * nb];
+        let mut brick_of_slot = vec![u32::MAX];
+        for (b, _) in keep.iter().enumerate().filter(|(_, &k)| k) {
+            index[b] = brick_of_slot.len() as u32;
+            brick_of_slot.push(b as u32);
+        }
+        let mut data = vec![0.0; brick_of_slot.len() * BRICK3 * channels];
+        for row in data[..BRICK3 * channels].chunks_exact_mut(channels) {
+            row.copy_from_slice(empty);
+        }
+        Self { res, channels, scene_box, bricks_per_axis: nb, index, brick_of_slot, data }
+    }
+
+    /// Fill every stored vertex (slots 1..) from `f(x, y, z, out)`, in parallel over slots.
+    /// Vertices past the grid's last one (padding) get called too, with coordinates `>= res`.
+    pub fn fill_bricks(&mut self, f: impl Fn(usize, usize, usize, &mut [f32]) + Sync) {
+        let (nb, ch) = (self.bricks_per_axis, self.channels);
+        let bos = &self.brick_of_slot;
+        self.data.par_chunks_mut(BRICK3 * ch).enumerate().skip(1).for_each(|(slot, brick)| {
+            let b = bos[slot] as usize;
+            let (bx, by, bz) = (b % nb, (b / nb) % nb, b / (nb * nb));
+            for (local, out) in brick.chunks_exact_mut(ch).enumerate() {
+                let (lx, ly, lz) = (local % BRICK, (local / BRICK) % BRICK, local / (BRICK * BRICK));
+                f(bx * BRICK + lx, by * BRICK + ly, bz * BRICK + lz, out);
+            }
+        });
+    }
+
+    /// The read-only view sampling and rendering use.
+    pub fn view(&self) -> GridView<'_, f32> {
+        GridView { data: &self.data, res: self.res, channels: self.channels, scene_box: self.scene_box, bricks: Some(&self.index) }
+    }
+
+    /// Slots, the empty one included.
+    pub fn slots(&self) -> usize {
+        self.brick_of_slot.len()
+    }
+
+    /// Stored bricks (the empty slot not counted).
     pub fn brick_count(&self) -> usize {
-        self.data.len() / (BRICK3 * self.channels)
+        self.slots() - 1
+    }
+
+    /// Rows of `data` (vertices stored, the empty brick's included).
+    pub fn rows(&self) -> usize {
+        self.slots() * BRICK3
     }
 
     /// Fraction of the bricks that are stored.
@@ -72,70 +125,133 @@ impl SparseVolume {
         self.brick_count() as f64 / self.index.len().max(1) as f64
     }
 
+    /// Which bricks are stored, one flag per brick.
+    pub fn kept(&self) -> Vec<bool> {
+        self.index.iter().map(|&s| s != EMPTY_SLOT).collect()
+    }
+
     /// Bytes of feature storage (bricks and index).
     pub fn bytes(&self) -> usize {
-        self.data.len() * 4 + self.index.len() * 4
+        self.data.len() * 4 + self.index.len() * 4 + self.brick_of_slot.len() * 4
+    }
+
+    /// The feature every vertex of an absent brick holds.
+    pub fn empty_feature(&self) -> &[f32] {
+        &self.data[..self.channels]
+    }
+
+    /// Replace the empty feature (the renderer it belongs to changed).
+    pub fn set_empty_feature(&mut self, empty: &[f32]) {
+        for row in self.data[..BRICK3 * self.channels].chunks_exact_mut(self.channels) {
+            row.copy_from_slice(empty);
+        }
+    }
+
+    /// World-space edge length of one voxel (the smallest over the axes).
+    pub fn voxel_size(&self) -> f32 {
+        self.view().voxel_size()
+    }
+
+    /// Vertex coordinates of a stored row (slots 1..), `None` for the empty slot.
+    #[inline]
+    pub fn vertex_of_row(&self, row: usize) -> Option<[usize; 3]> {
+        let (slot, local) = (row / BRICK3, row % BRICK3);
+        let b = *self.brick_of_slot.get(slot).filter(|&&b| b != u32::MAX)? as usize;
+        let nb = self.bricks_per_axis;
+        Some([(b % nb) * BRICK + local % BRICK, ((b / nb) % nb) * BRICK + (local / BRICK) % BRICK, (b / (nb * nb)) * BRICK + local / (BRICK * BRICK)])
     }
 
     /// The features of vertex `(x, y, z)`.
     #[inline]
     pub fn vertex(&self, x: usize, y: usize, z: usize) -> &[f32] {
-        let nb = self.bricks_per_axis;
-        let slot = self.index[((z / BRICK) * nb + y / BRICK) * nb + x / BRICK];
-        if slot == ABSENT {
-            return &self.empty;
-        }
-        let local = ((z % BRICK) * BRICK + y % BRICK) * BRICK + x % BRICK;
-        let o = (slot as usize * BRICK3 + local) * self.channels;
+        let o = self.view().row(x, y, z) as usize * self.channels;
         &self.data[o..o + self.channels]
     }
 
     /// Trilinear features at grid-unit point `g` (clamped into the grid), as the dense `gather`.
     pub fn gather(&self, g: [f32; 3], out: &mut [f32]) {
-        let (b, f) = trilinear_cell(g, self.res);
-        let w = trilinear_weights(f);
-        out[..self.channels].fill(0.0);
-        for (k, wk) in w.iter().enumerate() {
-            let o = corner_offset(k);
-            let src = self.vertex(b[0] + o[0], b[1] + o[1], b[2] + o[2]);
-            for c in 0..self.channels {
-                out[c] += wk * src[c];
-            }
-        }
+        self.view().gather(g, out)
     }
 
     /// The dense grid this volume stands for.
     pub fn to_dense(&self) -> DenseVolume {
         let (r, f) = (self.res, self.channels);
         let mut v = DenseVolume::filled(r, f, self.scene_box, 0.0);
-        for z in 0..r {
+        v.data.par_chunks_mut(r * r * f).enumerate().for_each(|(z, slab)| {
             for y in 0..r {
                 for x in 0..r {
-                    let i = vertex_index(r, f, x, y, z, 0);
-                    v.data[i..i + f].copy_from_slice(self.vertex(x, y, z));
+                    let i = vertex_index(r, f, x, y, 0, 0);
+                    slab[i..i + f].copy_from_slice(self.vertex(x, y, z));
                 }
             }
-        }
+        });
         v
+    }
+
+    /// An array in this volume's row layout (`rows * channels` values, e.g. Adam moments) as a dense
+    /// grid; absent vertices read slot 0's values.
+    pub fn rows_to_dense(&self, values: &[f32]) -> Vec<f32> {
+        Self { data: values.to_vec(), ..self.clone_layout() }.to_dense().data
+    }
+
+    /// A dense array (`res^3 * channels`) in this volume's row layout (the empty slot's rows zero).
+    pub fn dense_to_rows(&self, dense: &[f32]) -> Vec<f32> {
+        let (r, f) = (self.res, self.channels);
+        let mut s = self.clone_layout();
+        s.data = vec![0.0; self.data.len()];
+        s.fill_bricks(|x, y, z, out| {
+            if x < r && y < r && z < r {
+                let i = vertex_index(r, f, x, y, z, 0);
+                out.copy_from_slice(&dense[i..i + f]);
+            } else {
+                out.fill(0.0);
+            }
+        });
+        s.data
+    }
+
+    /// The same bricks with no data (for re-filling).
+    fn clone_layout(&self) -> Self {
+        Self { data: Vec::new(), index: self.index.clone(), brick_of_slot: self.brick_of_slot.clone(), ..*self }
+    }
+
+    /// Trilinear resampling (align-corners, as `grid::resample`) of `src` (any layout, same box) onto
+    /// the bricks `keep` of a grid of `new_res` vertices; absent bricks read `empty`.
+    pub fn resampled_from(src: &GridView<'_, f32>, new_res: usize, keep: &[bool], empty: &[f32]) -> Self {
+        let mut s = Self::layout(new_res, src.channels, src.scene_box, keep, empty);
+        s.data = resample_rows(src, &s);
+        s.set_empty_feature(empty);
+        s
+    }
+
+    /// A copy holding only the bricks in `keep` that are stored here (the others read the empty
+    /// feature).
+    pub fn subset(&self, keep: &[bool]) -> Self {
+        let keep: Vec<bool> = keep.iter().zip(&self.index).map(|(&k, &s)| k && s != EMPTY_SLOT).collect();
+        let mut s = Self::layout(self.res, self.channels, self.scene_box, &keep, self.empty_feature());
+        let f = self.channels;
+        let bricks = BRICK3 * f;
+        for slot in 1..s.slots() {
+            let old = self.index[s.brick_of_slot[slot] as usize] as usize;
+            s.data[slot * bricks..(slot + 1) * bricks].copy_from_slice(&self.data[old * bricks..(old + 1) * bricks]);
+        }
+        s
     }
 }
 
-/// Bricks holding a vertex with `density > threshold` (`density` per vertex, dense vertex order),
-/// dilated by `dilate` bricks.
-pub fn occupied_bricks(res: usize, density: &[f32], threshold: f32, dilate: usize) -> Vec<bool> {
-    let nb = res.div_ceil(BRICK);
-    let mut hit = vec![false; nb * nb * nb];
-    for z in 0..res {
-        for y in 0..res {
-            for x in 0..res {
-                if density[(z * res + y) * res + x] > threshold {
-                    hit[((z / BRICK) * nb + y / BRICK) * nb + x / BRICK] = true;
-                }
-            }
-        }
-    }
+/// `src` resampled at every row of `dst`'s layout (`dst.rows() * channels` values): vertex `x'` of
+/// `dst` reads `src` at `x' (R_src - 1) / (R_dst - 1)`; padding vertices read the clamped edge.
+pub fn resample_rows(src: &GridView<'_, f32>, dst: &SparseVolume) -> Vec<f32> {
+    let scale = (src.res - 1) as f32 / (dst.res - 1) as f32;
+    let mut out = SparseVolume { data: vec![0.0; dst.data.len()], ..dst.clone_layout() };
+    out.fill_bricks(|x, y, z, o| src.gather([x as f32 * scale, y as f32 * scale, z as f32 * scale], o));
+    out.data
+}
+
+/// Dilate a brick mask by `d` bricks in every direction (`nb^3` flags).
+pub fn dilate_bricks(hit: &[bool], nb: usize, d: usize) -> Vec<bool> {
     let mut keep = vec![false; hit.len()];
-    let d = dilate as isize;
+    let d = d as isize;
     for bz in 0..nb as isize {
         for by in 0..nb as isize {
             for bx in 0..nb as isize {
@@ -158,10 +274,27 @@ pub fn occupied_bricks(res: usize, density: &[f32], threshold: f32, dilate: usiz
     keep
 }
 
+/// Bricks holding a vertex with `density > threshold` (`density` per vertex, dense vertex order),
+/// dilated by `dilate` bricks.
+pub fn occupied_bricks(res: usize, density: &[f32], threshold: f32, dilate: usize) -> Vec<bool> {
+    let nb = res.div_ceil(BRICK);
+    let mut hit = vec![false; nb * nb * nb];
+    for z in 0..res {
+        for y in 0..res {
+            for x in 0..res {
+                if density[(z * res + y) * res + x] > threshold {
+                    hit[((z / BRICK) * nb + y / BRICK) * nb + x / BRICK] = true;
+                }
+            }
+        }
+    }
+    dilate_bricks(&hit, nb, dilate)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::volume::gather;
+    use crate::volume::{gather, resample};
 
     #[test]
     fn kept_bricks_read_like_the_dense_grid_and_absent_ones_read_empty() {
@@ -175,6 +308,7 @@ mod tests {
         let empty = [9.0, 8.0, 7.0];
         let s = SparseVolume::from_dense(&v, &keep, &empty);
         assert_eq!(s.brick_count(), 8);
+        assert_eq!(s.empty_feature(), empty);
         assert!((s.kept_fraction() - 8.0 / (nb * nb * nb) as f64).abs() < 1e-12);
         let (mut a, mut b) = ([0.0; 3], [0.0; 3]);
         // bricks (0..2)^3 are kept: vertices 0..2B-1 on every axis
@@ -189,5 +323,28 @@ mod tests {
         let d = s.to_dense();
         assert_eq!(&d.data[..3], &v.data[..3]);
         assert_eq!(&d.data[d.data.len() - 3..], &empty);
+        // rows <-> vertices
+        for row in [BRICK3, BRICK3 + 5, 3 * BRICK3 + 63] {
+            let [x, y, z] = s.vertex_of_row(row).unwrap();
+            assert_eq!(s.view().row(x, y, z) as usize, row);
+        }
+        assert_eq!(s.vertex_of_row(3), None, "the empty slot has no vertex");
+    }
+
+    #[test]
+    fn layout_round_trips_and_resampling_matches_the_dense_resample() {
+        let res = 9;
+        let v = DenseVolume::random(res, 2, Aabb::cube(1.0), 1.0, 5);
+        let full = SparseVolume::full(&v, &[0.0, 0.0]);
+        assert_eq!(full.to_dense(), v);
+        assert_eq!(full.rows_to_dense(&full.dense_to_rows(&v.data)), v.data);
+        let up = SparseVolume::resampled_from(&full.view(), 17, &vec![true; 125], &[0.0, 0.0]);
+        let dense_up = resample(&v.data, res, 2, 17);
+        assert!(up.to_dense().data.iter().zip(&dense_up).all(|(a, b)| (a - b).abs() < 1e-6));
+        // a subset keeps exactly the chosen bricks
+        let keep: Vec<bool> = (0..full.index.len()).map(|b| b % 2 == 0).collect();
+        let sub = full.subset(&keep);
+        assert_eq!(sub.kept(), keep);
+        assert_eq!(sub.vertex(0, 0, 0), v.data[..2].to_vec().as_slice());
     }
 }
