@@ -53,21 +53,20 @@ pub fn adam_one(hp: &AdamParams, lr_c1: f32, c2: f32, p: &mut f32, m: &mut f32, 
     *p -= lr_c1 * *m / ((*v * c2).sqrt() + hp.eps);
 }
 
-/// Sparse update over rows of `W` values: each listed row `r` updates `params[r*W..(r+1)*W]` from
-/// `grad` and then zeroes that gradient. `step` must already count this update.
+/// Sparse update over rows of `W` values: listed row `rows[i]` updates `params[r*W..(r+1)*W]`
+/// (and its moments) from the gradient `grads[i]`. `step` must already count this update.
 #[allow(clippy::too_many_arguments)]
-pub fn update_rows_fixed<const W: usize>(hp: &AdamParams, lr: f32, step: u64, rows: &[u32], params: &mut [f32], m: &mut [f32], v: &mut [f32], grad: &mut [f32]) {
+pub fn update_rows_compact<const W: usize>(hp: &AdamParams, lr: f32, step: u64, rows: &[u32], grads: &[[f32; W]], params: &mut [f32], m: &mut [f32], v: &mut [f32]) {
     let t = step.max(1) as i32;
     let (a, c2) = (lr / (1.0 - hp.beta1.powi(t)), 1.0 / (1.0 - hp.beta2.powi(t)));
-    let (pr, mr, vr, gr) = (params.as_chunks_mut::<W>().0, m.as_chunks_mut::<W>().0, v.as_chunks_mut::<W>().0, grad.as_chunks_mut::<W>().0);
-    for &r in rows {
+    let (pr, mr, vr) = (params.as_chunks_mut::<W>().0, m.as_chunks_mut::<W>().0, v.as_chunks_mut::<W>().0);
+    for (&r, g) in rows.iter().zip(grads) {
         let r = r as usize;
-        let (p, m, v, g) = (&mut pr[r], &mut mr[r], &mut vr[r], &mut gr[r]);
+        let (p, m, v) = (&mut pr[r], &mut mr[r], &mut vr[r]);
         for i in 0..W {
             m[i] = hp.beta1 * m[i] + (1.0 - hp.beta1) * g[i];
             v[i] = hp.beta2 * v[i] + (1.0 - hp.beta2) * g[i] * g[i];
             p[i] -= a * m[i] / ((v[i] * c2).sqrt() + hp.eps);
-            g[i] = 0.0;
         }
     }
 }
@@ -86,13 +85,16 @@ mod tests {
     }
 
     #[test]
-    fn sparse_rows_update_only_listed_rows_and_clear_grads() {
+    fn sparse_rows_update_only_listed_rows_with_their_gradients() {
         let hp = AdamParams::default();
         let mut p = vec![0.0; 6];
         let (mut m, mut v) = (vec![0.0; 6], vec![0.0; 6]);
-        let mut g = vec![1.0; 6];
-        update_rows_fixed::<2>(&hp, 0.5, 1, &[1], &mut p, &mut m, &mut v, &mut g);
-        assert_eq!(g, [1.0, 1.0, 0.0, 0.0, 1.0, 1.0]);
-        assert!(p[0] == 0.0 && (p[2] + 0.5).abs() < 1e-5 && p[4] == 0.0);
+        update_rows_compact::<2>(&hp, 0.5, 1, &[2, 1], &[[-1.0, -1.0], [1.0, 1.0]], &mut p, &mut m, &mut v);
+        assert!(p[0] == 0.0 && (p[2] + 0.5).abs() < 1e-5 && (p[4] - 0.5).abs() < 1e-5);
+        // the same as the dense update on those rows
+        let mut s = AdamState::new(2);
+        let mut q = vec![0.0; 2];
+        s.update_dense(&hp, 0.5, &mut q, &[-1.0, -1.0]);
+        assert_eq!(&p[4..6], &q[..]);
     }
 }

@@ -115,8 +115,7 @@ pub fn load(dir: &Path, scenes: &mut [SceneState]) -> anyhow::Result<(Checkpoint
         }
         let n = v.data.len();
         s.adam = read_moments(&files.join(format!("{}_adam.safetensors", s.name)), n)?;
-        s.grad = vec![0.0; n];
-        s.touched = vec![false; v.rows()];
+        s.touched = vec![super::scene::UNTOUCHED; v.rows()];
         s.volume = v;
     }
     Ok((state, renderer, radam))

@@ -10,6 +10,9 @@ use glam::Vec3;
 use rand::{Rng, SeedableRng};
 use rayon::prelude::*;
 
+/// A row no gradient reached in the current step.
+pub const UNTOUCHED: u32 = u32::MAX;
+
 pub struct SceneState {
     pub name: String,
     pub dataset: Dataset,
@@ -18,10 +21,9 @@ pub struct SceneState {
     pub volume: SparseVolume,
     /// Adam moments of the volume (same layout as `volume.data`).
     pub adam: AdamState,
-    /// Gradient buffer; entries are zero except during a step.
-    pub grad: Vec<f32>,
-    /// Per row of `volume.data`: touched by the current step.
-    pub touched: Vec<bool>,
+    /// Per row of `volume.data`: where its gradient sits in the step's compact gradient list, or
+    /// [`UNTOUCHED`] (always, outside a step).
+    pub touched: Vec<u32>,
     pub occupancy: Occupancy,
     /// Indices of the test frames used for the PSNR curve.
     pub eval_views: Vec<usize>,
@@ -38,22 +40,22 @@ impl SceneState {
         let views = dataset.test.len().max(1);
         let k = cfg.eval_views.min(dataset.test.len());
         let eval_views = (0..k).map(|i| i * views / k.max(1)).collect();
-        let mut s = Self { name, dataset, volume, adam: AdamState::new(0), grad: Vec::new(), touched: Vec::new(), occupancy, eval_views };
+        let mut s = Self { name, dataset, volume, adam: AdamState::new(0), touched: Vec::new(), occupancy, eval_views };
         s.reset_buffers();
         s
     }
 
-    /// Bytes held for this volume: features, gradient, Adam's moments, touched flags, brick index.
+    /// Bytes held for this volume: features, Adam's moments, the per-row gradient slots and the
+    /// brick index (the step's compact gradients come on top, a few MB).
     pub fn training_bytes(&self) -> usize {
-        self.volume.bytes() + 4 * (self.grad.len() + self.adam.m.len() + self.adam.v.len()) + self.touched.len()
+        self.volume.bytes() + 4 * (self.adam.m.len() + self.adam.v.len() + self.touched.len())
     }
 
     /// Fresh optimiser state, gradient and touched flags for the current volume layout.
     pub fn reset_buffers(&mut self) {
         let n = self.volume.data.len();
         self.adam = AdamState::new(n);
-        self.grad = vec![0.0; n];
-        self.touched = vec![false; self.volume.rows()];
+        self.touched = vec![UNTOUCHED; self.volume.rows()];
     }
 
     /// Upsample to `res` for the next coarse-to-fine stage. When `prune` is set, only the bricks
@@ -76,8 +78,7 @@ impl SceneState {
             },
         };
         self.volume = new;
-        self.grad = vec![0.0; self.volume.data.len()];
-        self.touched = vec![false; self.volume.rows()];
+        self.touched = vec![UNTOUCHED; self.volume.rows()];
         self.adam = adam;
         self.occupancy = Occupancy::full(occupancy_cells(res, cfg.occupancy_cells_max), self.volume.scene_box);
     }

@@ -8,9 +8,9 @@
 //!    sums are deterministic), then applies the TV term, then runs sparse Adam on the rows it touched.
 //!    Corners in the empty slot (absent bricks) are not trained: empty space stays the empty feature.
 
-use super::adam::{update_rows_fixed, AdamParams};
+use super::adam::{update_rows_compact, AdamParams};
 use super::config::{Loss, TrainConfig};
-use super::scene::SceneState;
+use super::scene::{SceneState, UNTOUCHED};
 use crate::math::srgb::{linear_to_srgb, linear_to_srgb_grad};
 use crate::render::march::Marcher;
 use crate::render::pipeline::ChunkWork;
@@ -37,8 +37,10 @@ pub struct TaskWork {
     dfeat: Vec<[f32; FEATURES]>,
     /// Per row range: indices into `recs` of the samples with a corner in that range.
     buckets: Vec<Vec<u32>>,
-    /// Scatter phase: rows (relative to the range) touched in the range this task's index owns.
+    /// Scatter phase: rows (relative to the range) touched in the range this task's index owns,
+    /// and their gradients (`cgrad[i]` belongs to `rows[i]`).
     rows: Vec<u32>,
+    cgrad: Vec<[f32; FEATURES]>,
     loss: f64,
     mse: f64,
     marched: usize,
@@ -230,19 +232,20 @@ pub fn train_step(
             done += m;
         }
     });
-    // 2. scatter, then TV, then sparse Adam, one row range per worker
+    // 2. scatter, then TV, then sparse Adam, one row range per worker; each range's gradient is a
+    // compact list, one entry per touched row, in the order rows were first touched
     scene.adam.step += 1;
     let adam_step = scene.adam.step;
     let hp = AdamParams::default();
     let f = FEATURES;
-    let mut row_bufs: Vec<Vec<u32>> = works.iter_mut().take(parts).map(|w| std::mem::take(&mut w.rows)).collect();
+    let mut bufs: Vec<(Vec<u32>, Vec<[f32; FEATURES]>)> = works.iter_mut().take(parts).map(|w| (std::mem::take(&mut w.rows), std::mem::take(&mut w.cgrad))).collect();
     let works_ref = &*works;
     {
         // 2a. scatter
-        let grads = split_rows(&mut scene.grad[..], &bounds, f);
         let touched = split_rows(&mut scene.touched[..], &bounds, 1);
-        grads.into_par_iter().zip(touched).zip(row_bufs.par_iter_mut()).enumerate().for_each(|(part, ((grad, touched), rows))| {
+        touched.into_par_iter().zip(bufs.par_iter_mut()).enumerate().for_each(|(part, (slot, (rows, cgrad)))| {
             rows.clear();
+            cgrad.clear();
             let (r0, r1) = (bounds[part], bounds[part + 1]);
             for w in works_ref {
                 for &i in &w.buckets[part] {
@@ -254,12 +257,15 @@ pub fn train_step(
                             continue;
                         }
                         let local = row - r0;
-                        if !touched[local] {
-                            touched[local] = true;
+                        let mut ci = slot[local];
+                        if ci == UNTOUCHED {
+                            ci = rows.len() as u32;
+                            slot[local] = ci;
                             rows.push(local as u32);
+                            cgrad.push([0.0; FEATURES]);
                         }
                         let wk = rec.w[k];
-                        let dst: &mut [f32; FEATURES] = (&mut grad[local * f..(local + 1) * f]).try_into().expect("F values");
+                        let dst = &mut cgrad[ci as usize];
                         for c in 0..FEATURES {
                             dst[c] = wk.mul_add(d[c], dst[c]);
                         }
@@ -274,17 +280,18 @@ pub fn train_step(
         // the empty feature)
         let vol = &scene.volume;
         let grid = vol.view();
-        let grads = split_rows(&mut scene.grad[..], &bounds, f);
-        grads.into_par_iter().zip(row_bufs.par_iter()).enumerate().for_each(|(part, (grad, rows))| {
-            for &r in rows.iter() {
-                let local = r as usize;
-                let Some([x, y, z]) = vol.vertex_of_row(bounds[part] + local) else { continue };
-                let me = (bounds[part] + local) * f;
+        bufs.par_iter_mut().enumerate().for_each(|(part, (rows, cgrad))| {
+            for (&r, g) in rows.iter().zip(cgrad.iter_mut()) {
+                let row = bounds[part] + r as usize;
+                let Some([x, y, z]) = vol.vertex_of_row(row) else { continue };
+                if x >= res || y >= res || z >= res {
+                    continue;
+                }
                 for (ok, (nx, ny, nz)) in [(x + 1 < res, (x + 1, y, z)), (y + 1 < res, (x, y + 1, z)), (z + 1 < res, (x, y, z + 1))] {
-                    if ok && x < res && y < res && z < res {
+                    if ok {
                         let nb = grid.row(nx, ny, nz) as usize * f;
                         for c in 0..f {
-                            grad[local * f + c] += tv * 2.0 * (vol.data[me + c] - vol.data[nb + c]) / 3.0;
+                            g[c] += tv * 2.0 * (vol.data[row * f + c] - vol.data[nb + c]) / 3.0;
                         }
                     }
                 }
@@ -295,15 +302,14 @@ pub fn train_step(
     let out_of_range = std::sync::atomic::AtomicBool::new(false);
     {
         let out_of_range = &out_of_range;
-        let grads = split_rows(&mut scene.grad[..], &bounds, f);
         let datas = split_rows(&mut scene.volume.data[..], &bounds, f);
         let ms = split_rows(&mut scene.adam.m[..], &bounds, f);
         let vs = split_rows(&mut scene.adam.v[..], &bounds, f);
         let touched = split_rows(&mut scene.touched[..], &bounds, 1);
-        grads.into_par_iter().zip(datas).zip(ms).zip(vs).zip(touched).zip(row_bufs.par_iter()).for_each(|(((((grad, data), m), v), touched), rows)| {
-            update_rows_fixed::<FEATURES>(&hp, lr_volume, adam_step, rows, data, m, v, grad);
+        datas.into_par_iter().zip(ms).zip(vs).zip(touched).zip(bufs.par_iter()).for_each(|((((data, m), v), slot), (rows, cgrad))| {
+            update_rows_compact::<FEATURES>(&hp, lr_volume, adam_step, rows, cgrad, data, m, v);
             for &r in rows.iter() {
-                touched[r as usize] = false;
+                slot[r as usize] = UNTOUCHED;
             }
             // divergence guard: the values just updated must stay finite and in range
             if rows.iter().any(|&r| crate::math::first_out_of_range(&data[r as usize * f..(r as usize + 1) * f]).is_some()) {
@@ -311,8 +317,9 @@ pub fn train_step(
             }
         });
     }
-    for (w, r) in works.iter_mut().zip(row_bufs) {
+    for (w, (r, g)) in works.iter_mut().zip(bufs) {
         w.rows = r;
+        w.cgrad = g;
     }
     // renderer gradient: tasks summed in order
     if !frozen {

@@ -145,7 +145,6 @@ fn release_host(s: &mut SceneState) {
     s.volume = SparseVolume::empty(s.volume.res, s.volume.channels, s.volume.scene_box, &vec![0.0; s.volume.channels]);
     s.adam.m = Vec::new();
     s.adam.v = Vec::new();
-    s.grad = Vec::new();
     s.touched = Vec::new();
 }
 

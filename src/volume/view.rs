@@ -81,10 +81,21 @@ impl<'a, T: Real> GridView<'a, T> {
                 let (sy, sz) = (self.res as u32, (self.res * self.res) as u32);
                 [base, base + 1, base + sy, base + sy + 1, base + sz, base + sz + 1, base + sz + sy, base + sz + sy + 1]
             }
-            Some(_) => std::array::from_fn(|k| {
-                let o = corner_offset(k);
-                self.row(b[0] + o[0], b[1] + o[1], b[2] + o[2])
-            }),
+            Some(index) => {
+                let nb = self.res.div_ceil(BRICK);
+                let l = [b[0] % BRICK, b[1] % BRICK, b[2] % BRICK];
+                if l[0] < BRICK - 1 && l[1] < BRICK - 1 && l[2] < BRICK - 1 {
+                    // the cell lies inside one brick (27 of 64 cells): one index lookup
+                    let slot = index[((b[2] / BRICK) * nb + b[1] / BRICK) * nb + b[0] / BRICK] as usize;
+                    let base = (slot * BRICK3 + (l[2] * BRICK + l[1]) * BRICK + l[0]) as u32;
+                    let (sy, sz) = (BRICK as u32, (BRICK * BRICK) as u32);
+                    return [base, base + 1, base + sy, base + sy + 1, base + sz, base + sz + 1, base + sz + sy, base + sz + sy + 1];
+                }
+                std::array::from_fn(|k| {
+                    let o = corner_offset(k);
+                    self.row(b[0] + o[0], b[1] + o[1], b[2] + o[2])
+                })
+            }
         }
     }
 
