@@ -2,8 +2,8 @@
 //! density and colour. One renderer serves every scene's volume.
 //!
 //! ```text
-//! f (F=16) --L1 relu--> h1 (64) --L2--> g (16) ; sigma = density_activation(g[0])
-//! [g (16), SH3(d) (16)] --L3 relu--> h3 (64) --L4 sigmoid--> rgb (3)
+//! f (F = FEATURES, 16) --L1 relu--> h1 (HIDDEN, 32) --L2--> g (GEO, 16) ; sigma = density_activation(g[0])
+//! [g (16), SH3(d) (16)] --L3 relu--> h3 (COLOR_HIDDEN, 64) --L4 sigmoid--> rgb (3)
 //! ```
 //! Density depends on the feature alone; colour on the feature (through `g`) and the view direction.
 //! The SH part of L3 is constant along a ray, so it is folded into a per-ray bias
@@ -22,8 +22,27 @@ use crate::math::sh::SH_COEFFS;
 use crate::math::Real;
 use std::ops::Range;
 
-/// Feature channels per voxel.
-pub const FEATURES: usize = 16;
+/// Feature channels per voxel (`F`): 16 unless the build sets `CNERF_FEATURES` (a multiple of 4 in
+/// 4..=64, e.g. `CNERF_FEATURES=8 cargo build --release`). The width is fixed at compile time so the
+/// CPU kernels unroll over it; volume and renderer files record it, and a build refuses files of
+/// another width. The wgpu kernels are written for 16.
+pub const FEATURES: usize = features_from_build(option_env!("CNERF_FEATURES"));
+
+/// `CNERF_FEATURES` parsed at compile time (a bad value is a compile error).
+const fn features_from_build(v: Option<&str>) -> usize {
+    let Some(s) = v else { return 16 };
+    let b = s.as_bytes();
+    assert!(!b.is_empty(), "CNERF_FEATURES: expected a number");
+    let mut n = 0;
+    let mut i = 0;
+    while i < b.len() {
+        assert!(b[i].is_ascii_digit(), "CNERF_FEATURES: expected a number");
+        n = n * 10 + (b[i] - b'0') as usize;
+        i += 1;
+    }
+    assert!(n >= 4 && n <= 64 && n % 4 == 0, "CNERF_FEATURES: expected a multiple of 4 in 4..=64");
+    n
+}
 /// Width of the density MLP's hidden layer.
 pub const HIDDEN: usize = 32;
 /// Width of the density output (`g[0]` is raw density; all of `g` feeds the colour head).
@@ -147,5 +166,20 @@ impl<T: Real> Renderer<T> {
 
     pub fn is_finite(&self) -> bool {
         self.params.iter().all(|v| v.is_finite())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::features_from_build;
+
+    #[test]
+    fn the_feature_width_comes_from_the_build() {
+        assert_eq!(features_from_build(None), 16);
+        assert_eq!(features_from_build(Some("8")), 8);
+        assert_eq!(features_from_build(Some("32")), 32);
+        for bad in ["", "x", "6", "0", "68", "-8"] {
+            assert!(std::panic::catch_unwind(|| features_from_build(Some(bad))).is_err(), "{bad:?} accepted");
+        }
     }
 }

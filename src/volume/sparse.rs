@@ -219,8 +219,8 @@ impl SparseVolume {
     /// the bricks `keep` of a grid of `new_res` vertices; absent bricks read `empty`.
     pub fn resampled_from(src: &GridView<'_, f32>, new_res: usize, keep: &[bool], empty: &[f32]) -> Self {
         let mut s = Self::layout(new_res, src.channels, src.scene_box, keep, empty);
-        s.data = resample_rows(src, &s);
-        s.set_empty_feature(empty);
+        let scale = (src.res - 1) as f32 / (new_res - 1) as f32;
+        s.fill_bricks(|x, y, z, o| src.gather([x as f32 * scale, y as f32 * scale, z as f32 * scale], o));
         s
     }
 

@@ -118,6 +118,9 @@ impl GpuContext {
     /// As [`GpuContext::new`]; `float_atomics: false` uses the CAS-loop scatter even where the
     /// adapter has float atomics (tests cover both paths).
     pub fn open(pick: AdapterPick, float_atomics: bool) -> Result<Self, GpuError> {
+        if !super::shaders::WIDTHS_SUPPORTED {
+            return Err(GpuError::Unsupported(format!("a feature width of {} (this build's CNERF_FEATURES; the kernels are written for 16)", crate::renderer::FEATURES)));
+        }
         let inst = instance();
         let mut adapters = pollster::block_on(inst.enumerate_adapters(backends()));
         adapters.sort_by_key(|a| a.get_info().device_type == wgpu::DeviceType::Cpu);

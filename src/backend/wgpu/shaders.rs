@@ -17,8 +17,9 @@ pub const REDUCE_WG: u32 = 256;
 /// A per-ray count marking a march loop the adapter cut short (see `shaders/lib/mlp.wgsl`).
 pub const CUT_COUNT: u32 = 0x4000_0000;
 
-// The vec4 code in shaders/lib/{mlp,grid}.wgsl is written for these widths.
-const _: () = assert!(FEATURES == 16 && HIDDEN == 32 && GEO == 16 && COLOR_HIDDEN == 64 && SH_COEFFS == 16);
+/// The vec4 code in shaders/lib/{mlp,grid}.wgsl is written for these widths; a build with another
+/// feature width (`CNERF_FEATURES`) has no wgpu backend.
+pub const WIDTHS_SUPPORTED: bool = FEATURES == 16 && HIDDEN == 32 && GEO == 16 && COLOR_HIDDEN == 64 && SH_COEFFS == 16;
 
 /// Every kernel (closed set).
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
