@@ -9,6 +9,7 @@ use crate::renderer::{Renderer, FEATURES};
 use crate::train::scene::occupancy_threshold;
 use crate::volume::{dilate_bricks, save_sparse_volume, save_volume, DenseVolume, GridView, SparseVolume, VolumeFileError, VolumeMeta, VolumeStorage, BRICK3};
 use rayon::prelude::*;
+use std::borrow::Cow;
 use std::path::Path;
 
 /// Largest fraction of kept bricks at which a volume is stored sparse.
@@ -64,28 +65,31 @@ pub fn prune(v: &DenseVolume, renderer: &Renderer<f32>, w: &Weights<f32>) -> Spa
     prune_sparse(&SparseVolume::full(v, &[0.0; FEATURES]), renderer, w)
 }
 
+/// Save `pruned` when it keeps at most [`SPARSE_MAX_KEPT`] of its bricks, else the dense grid
+/// `dense()` gives.
+fn save_sparse_or_dense<'a>(path: &Path, pruned: &SparseVolume, meta: &VolumeMeta, dense: impl FnOnce() -> Cow<'a, DenseVolume>) -> Result<VolumeStorage, VolumeFileError> {
+    if pruned.kept_fraction() <= SPARSE_MAX_KEPT {
+        save_sparse_volume(path, pruned, meta)?;
+        return Ok(VolumeStorage::Sparse { kept: pruned.kept_fraction() });
+    }
+    save_volume(path, &dense(), meta)?;
+    Ok(VolumeStorage::Dense)
+}
+
 /// Save `s` sparse when pruning keeps at most [`SPARSE_MAX_KEPT`] of its bricks, else dense.
 pub fn save_volume_auto(path: &Path, s: &SparseVolume, meta: &VolumeMeta, renderer: &Renderer<f32>, w: &Weights<f32>) -> Result<VolumeStorage, VolumeFileError> {
-    if s.channels == FEATURES {
-        let p = prune_sparse(s, renderer, w);
-        if p.kept_fraction() <= SPARSE_MAX_KEPT {
-            save_sparse_volume(path, &p, meta)?;
-            return Ok(VolumeStorage::Sparse { kept: p.kept_fraction() });
-        }
+    if s.channels != FEATURES {
+        save_volume(path, &s.to_dense(), meta)?;
+        return Ok(VolumeStorage::Dense);
     }
-    save_volume(path, &s.to_dense(), meta)?;
-    Ok(VolumeStorage::Dense)
+    save_sparse_or_dense(path, &prune_sparse(s, renderer, w), meta, || Cow::Owned(s.to_dense()))
 }
 
 /// [`save_volume_auto`] of a dense volume.
 pub fn save_dense_volume_auto(path: &Path, v: &DenseVolume, meta: &VolumeMeta, renderer: &Renderer<f32>, w: &Weights<f32>) -> Result<VolumeStorage, VolumeFileError> {
-    if v.channels == FEATURES {
-        let p = prune(v, renderer, w);
-        if p.kept_fraction() <= SPARSE_MAX_KEPT {
-            save_sparse_volume(path, &p, meta)?;
-            return Ok(VolumeStorage::Sparse { kept: p.kept_fraction() });
-        }
+    if v.channels != FEATURES {
+        save_volume(path, v, meta)?;
+        return Ok(VolumeStorage::Dense);
     }
-    save_volume(path, v, meta)?;
-    Ok(VolumeStorage::Dense)
+    save_sparse_or_dense(path, &prune(v, renderer, w), meta, || Cow::Borrowed(v))
 }

@@ -113,7 +113,7 @@ impl Default for TrainConfig {
             rays_per_batch: 2048,
             lr_volume: 0.05,
             lr_renderer: 3e-3,
-            lr_final_factor: 0.1,
+            lr_final_factor: 0.02,
             loss: Loss::Mse,
             tv_weight: 0.0,
             step_per_voxel: 0.5,

@@ -62,8 +62,8 @@ pub struct SceneSummary {
     pub storage: crate::volume::VolumeStorage,
     /// Fraction of the bricks the training held at the end (1: dense training).
     pub trained_bricks_kept: f64,
-    /// Bytes the training held for this volume at the end: features, gradient, Adam's two
-    /// moments and the brick index.
+    /// Bytes the training held for this volume at the end: features, Adam's two moments, the
+    /// per-row gradient slots and the brick index.
     pub training_bytes: usize,
 }
 
