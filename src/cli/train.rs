@@ -145,7 +145,7 @@ fn report(s: &crate::train::TrainSummary, out: &std::path::Path) {
             crate::volume::VolumeStorage::Sparse { kept } => format!("sparse, {:.1}% of bricks", kept * 100.0),
         };
         println!("  {:<16} {:>4}^3  test PSNR {:6.2} dB  occupied {:4.1}%  ({storage}) -> {}", sc.name, sc.resolution, sc.final_test_psnr, sc.occupied_fraction * 100.0, sc.volume_file);
-        println!("  {:<16} trained on {:.1}% of the bricks: {:.1} MB of features, gradient and optimiser state", "", sc.trained_bricks_kept * 100.0, sc.training_bytes as f64 / 1e6);
+        println!("  {:<16} trained on {:.1}% of the bricks: {:.1} MB of features, optimiser state and gradient slots", "", sc.trained_bricks_kept * 100.0, sc.training_bytes as f64 / 1e6);
     }
     println!("log {}, plot {}", out.join("log.csv").display(), out.join("psnr_vs_time.png").display());
 }
