@@ -247,7 +247,7 @@ fn upsample_and_density_match_cpu() {
         let pts: Vec<[f32; 3]> = (0..300).map(|i| [(i % 17) as f32 * 0.93, (i % 13) as f32 * 1.21, (i % 11) as f32 * 1.5]).collect();
         let gs = g.density_at(0, &pts).unwrap();
         let mut m = cnerf::renderer::MlpBatch::<f32>::default();
-        m.feat = pts.iter().map(|p| cnerf::volume::gather_fixed::<f32, FEATURES>(&up.data, new_res, *p)).collect();
+        m.feat = pts.iter().map(|p| up.view().gather_fixed::<FEATURES>(*p)).collect();
         m.density_forward(&Weights::new(&r));
         for (a, b) in m.sigma.iter().zip(&gs) {
             assert!((a - b).abs() <= 1e-5 * a.abs().max(1.0), "sigma {a} vs {b}");

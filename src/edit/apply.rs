@@ -15,7 +15,7 @@ use crate::renderer::mlp::Weights;
 use crate::render::prune::vertex_densities;
 use crate::renderer::mlp::densities;
 use crate::renderer::FEATURES;
-use crate::volume::{gather_fixed, vertex_index, DenseVolume};
+use crate::volume::{vertex_index, DenseVolume};
 use glam::Vec3;
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
@@ -63,7 +63,7 @@ fn sample(v: &DenseVolume, p: Vec3) -> [f32; FEATURES] {
     let r = g.round();
     let snap = (g - r).abs().cmplt(Vec3::splat(SNAP));
     g = Vec3::select(snap, r, g);
-    gather_fixed::<f32, FEATURES>(&v.data, v.res, g.to_array())
+    v.view().gather_fixed::<FEATURES>(g.to_array())
 }
 
 /// Inclusive vertex index range per axis covering world box `b` (clamped to the grid), or `None`.

@@ -38,23 +38,6 @@ pub fn gather<T: Real>(data: &[T], res: usize, channels: usize, g: [T; 3], out: 
     }
 }
 
-/// [`gather`] with the channel count fixed at compile time (the hot path: loops fully unrolled).
-#[inline(always)]
-pub fn gather_fixed<T: Real, const F: usize>(data: &[T], res: usize, g: [T; 3]) -> [T; F] {
-    let (b, f) = trilinear_cell(g, res);
-    let w = trilinear_weights(f);
-    let base = vertex_index(res, F, b[0], b[1], b[2], 0);
-    let strides = corner_strides(res, F);
-    let mut out = [T::zero(); F];
-    for k in 0..8 {
-        let src: &[T; F] = data[base + strides[k]..base + strides[k] + F].try_into().expect("F values");
-        for c in 0..F {
-            out[c] = w[k].mul_add(src[c], out[c]);
-        }
-    }
-    out
-}
-
 /// The exact transpose of [`gather`]: `grad[corner_k, c] += w_k * d_out[c]`.
 #[inline]
 pub fn scatter_add<T: Real>(grad: &mut [T], res: usize, channels: usize, g: [T; 3], d_out: &[T]) {
@@ -123,7 +106,7 @@ mod tests {
         let v = affine_grid(5);
         let mut a = [0.0; 2];
         gather(&v, 5, 2, [1.3, 2.2, 3.9], &mut a);
-        let b: [f64; 2] = gather_fixed(&v, 5, [1.3, 2.2, 3.9]);
+        let b: [f64; 2] = crate::volume::GridView::dense(&v, 5, 2, crate::dataset::Aabb::cube(1.0)).gather_fixed([1.3, 2.2, 3.9]);
         assert!((a[0] - b[0]).abs() < 1e-12 && (a[1] - b[1]).abs() < 1e-12);
     }
 

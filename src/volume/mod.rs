@@ -11,10 +11,10 @@ mod sparse;
 mod view;
 
 pub use file::{check_volume, load_volume, load_volume_any, load_volume_with_format, save_sparse_volume, save_volume, VolumeFileError, VolumeMeta, VolumeStorage};
-pub use grid::{gather, gather_fixed, resample, scatter_add, vertex_index};
+pub use grid::{gather, resample, scatter_add, vertex_index};
 pub use occupancy::{Occupancy, COARSE as OCCUPANCY_COARSE};
 pub use similarity::Similarity;
-pub use sparse::{dilate_bricks, occupied_bricks, resample_rows, SparseVolume, BRICK, BRICK3, EMPTY_SLOT};
+pub use sparse::{dilate_bricks, resample_rows, SparseVolume, BRICK, BRICK3, EMPTY_SLOT};
 pub use view::{Corners, GridView};
 
 use crate::dataset::Aabb;
@@ -58,12 +58,12 @@ impl DenseVolume {
     /// World point -> continuous grid units in `[0, R-1]^3` (unclamped).
     #[inline]
     pub fn grid_from_world(&self, p_in_world: Vec3) -> Vec3 {
-        (p_in_world - self.scene_box.min) / self.scene_box.size() * (self.res - 1) as f32
+        self.view().grid_from_world(p_in_world)
     }
 
     /// World-space edge length of one voxel (the smallest over the axes).
     pub fn voxel_size(&self) -> f32 {
-        self.scene_box.size().min_element() / (self.res - 1) as f32
+        self.view().voxel_size()
     }
 
     /// The read-only view sampling and rendering use.

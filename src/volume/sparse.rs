@@ -175,17 +175,7 @@ impl SparseVolume {
 
     /// The dense grid this volume stands for.
     pub fn to_dense(&self) -> DenseVolume {
-        let (r, f) = (self.res, self.channels);
-        let mut v = DenseVolume::filled(r, f, self.scene_box, 0.0);
-        v.data.par_chunks_mut(r * r * f).enumerate().for_each(|(z, slab)| {
-            for y in 0..r {
-                for x in 0..r {
-                    let i = vertex_index(r, f, x, y, 0, 0);
-                    slab[i..i + f].copy_from_slice(self.vertex(x, y, z));
-                }
-            }
-        });
-        v
+        self.view().to_dense()
     }
 
     /// An array in this volume's row layout (`rows * channels` values, e.g. Adam moments) as a dense
@@ -219,9 +209,15 @@ impl SparseVolume {
     /// the bricks `keep` of a grid of `new_res` vertices; absent bricks read `empty`.
     pub fn resampled_from(src: &GridView<'_, f32>, new_res: usize, keep: &[bool], empty: &[f32]) -> Self {
         let mut s = Self::layout(new_res, src.channels, src.scene_box, keep, empty);
-        let scale = (src.res - 1) as f32 / (new_res - 1) as f32;
-        s.fill_bricks(|x, y, z, o| src.gather([x as f32 * scale, y as f32 * scale, z as f32 * scale], o));
+        s.fill_resampled(src);
         s
+    }
+
+    /// Fill every stored vertex by trilinear resampling of `src` (align-corners: vertex `x'` reads
+    /// `src` at `x' (R_src - 1) / (R - 1)`; padding vertices read the clamped edge).
+    fn fill_resampled(&mut self, src: &GridView<'_, f32>) {
+        let scale = (src.res - 1) as f32 / (self.res - 1) as f32;
+        self.fill_bricks(|x, y, z, o| src.gather([x as f32 * scale, y as f32 * scale, z as f32 * scale], o));
     }
 
     /// A copy holding only the bricks in `keep` that are stored here (the others read the empty
@@ -242,9 +238,8 @@ impl SparseVolume {
 /// `src` resampled at every row of `dst`'s layout (`dst.rows() * channels` values): vertex `x'` of
 /// `dst` reads `src` at `x' (R_src - 1) / (R_dst - 1)`; padding vertices read the clamped edge.
 pub fn resample_rows(src: &GridView<'_, f32>, dst: &SparseVolume) -> Vec<f32> {
-    let scale = (src.res - 1) as f32 / (dst.res - 1) as f32;
     let mut out = SparseVolume { data: vec![0.0; dst.data.len()], ..dst.clone_layout() };
-    out.fill_bricks(|x, y, z, o| src.gather([x as f32 * scale, y as f32 * scale, z as f32 * scale], o));
+    out.fill_resampled(src);
     out.data
 }
 
@@ -274,23 +269,6 @@ pub fn dilate_bricks(hit: &[bool], nb: usize, d: usize) -> Vec<bool> {
     keep
 }
 
-/// Bricks holding a vertex with `density > threshold` (`density` per vertex, dense vertex order),
-/// dilated by `dilate` bricks.
-pub fn occupied_bricks(res: usize, density: &[f32], threshold: f32, dilate: usize) -> Vec<bool> {
-    let nb = res.div_ceil(BRICK);
-    let mut hit = vec![false; nb * nb * nb];
-    for z in 0..res {
-        for y in 0..res {
-            for x in 0..res {
-                if density[(z * res + y) * res + x] > threshold {
-                    hit[((z / BRICK) * nb + y / BRICK) * nb + x / BRICK] = true;
-                }
-            }
-        }
-    }
-    dilate_bricks(&hit, nb, dilate)
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -301,9 +279,9 @@ mod tests {
         let res = 21; // not a multiple of the brick size: the last bricks are padded
         let v = DenseVolume::random(res, 3, Aabb::cube(1.0), 1.0, 4);
         let nb = res.div_ceil(BRICK);
-        let mut density = vec![0.0; res * res * res];
-        density[(res + 1) * res + 1] = 1.0; // one dense vertex, (1, 1, 1), in brick (0, 0, 0)
-        let keep = occupied_bricks(res, &density, 0.5, 1);
+        let mut hit = vec![false; nb * nb * nb];
+        hit[0] = true; // one occupied brick, (0, 0, 0)
+        let keep = dilate_bricks(&hit, nb, 1);
         assert_eq!(keep.iter().filter(|&&k| k).count(), 8, "brick (0,0,0) dilated by one: 2x2x2 bricks");
         let empty = [9.0, 8.0, 7.0];
         let s = SparseVolume::from_dense(&v, &keep, &empty);

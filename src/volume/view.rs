@@ -129,16 +129,19 @@ impl<'a, T: Real> GridView<'a, T> {
 
     /// The dense grid (f32) this view stands for.
     pub fn to_dense(&self) -> super::DenseVolume {
+        use rayon::prelude::*;
         let (r, f) = (self.res, self.channels);
-        let mut data = Vec::with_capacity(r * r * r * f);
-        for z in 0..r {
+        let mut data = vec![0.0f32; r * r * r * f];
+        data.par_chunks_mut(r * r * f).enumerate().for_each(|(z, slab)| {
             for y in 0..r {
                 for x in 0..r {
-                    let o = self.row(x, y, z) as usize * f;
-                    data.extend(self.data[o..o + f].iter().map(|v| v.to_f32().unwrap_or(f32::NAN)));
+                    let (o, i) = (self.row(x, y, z) as usize * f, (y * r + x) * f);
+                    for c in 0..f {
+                        slab[i + c] = self.data[o + c].to_f32().unwrap_or(f32::NAN);
+                    }
                 }
             }
-        }
+        });
         super::DenseVolume { res: r, channels: f, scene_box: self.scene_box, data }
     }
 
