@@ -2,7 +2,7 @@
 //! the machine's FMA peak, and the renderer MLP's throughput.
 
 use crate::math::sh::sh_encode;
-use crate::renderer::kernels::gemm_rows;
+use crate::renderer::kernels::{gemm_rows, gemm_rows_dot, transpose};
 use crate::renderer::mlp::Weights;
 use crate::renderer::{GradMode, MlpBatch, Renderer, RendererSpec};
 use rayon::prelude::*;
@@ -121,10 +121,15 @@ fn layer_rate<const K: usize, const O: usize>(n: usize, crate_gemm: bool, reps: 
     let b: Vec<[f32; O]> = (0..K).map(|k| std::array::from_fn(|o| ((k * 7 + o) % 5) as f32 * 0.02)).collect();
     let bias: [f32; O] = std::array::from_fn(|o| o as f32 * 0.01);
     let mut c = vec![[0.0f32; O]; n];
+    // narrow outputs use the dot form on the transposed weights, as the MLP does
+    let mut bt = vec![[0.0f32; K]; O];
+    transpose::<f32, K, O>(&b, &mut bt);
     let t = Instant::now();
     for _ in 0..reps {
         if crate_gemm {
             gemm_crate_layer(std::hint::black_box(&a), &b, &bias, &mut c);
+        } else if O < 8 {
+            gemm_rows_dot(std::hint::black_box(&a), &bt, |_| bias, &mut c);
         } else {
             gemm_rows(std::hint::black_box(&a), &b, |_| bias, &mut c);
         }

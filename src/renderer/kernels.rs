@@ -12,6 +12,13 @@ const ROWS: usize = 4;
 /// `init(n)` gives the starting row (a bias, or zeros).
 #[inline]
 pub fn gemm_rows<T: Real, const K: usize, const O: usize>(a: &[[T; K]], b: &[[T; O]], init: impl Fn(usize) -> [T; O], c: &mut [[T; O]]) {
+    gemm_rows_then(a, b, init, |_, _| {}, c);
+}
+
+/// [`gemm_rows`] with an epilogue: `post(n, row)` runs on each output row while it is still in
+/// registers (an activation, or a backward mask), saving a second pass over `c`.
+#[inline(never)]
+pub fn gemm_rows_then<T: Real, const K: usize, const O: usize>(a: &[[T; K]], b: &[[T; O]], init: impl Fn(usize) -> [T; O], post: impl Fn(usize, &mut [T; O]), c: &mut [[T; O]]) {
     debug_assert_eq!(b.len(), K);
     debug_assert_eq!(a.len(), c.len());
     let n = a.len();
@@ -28,6 +35,9 @@ pub fn gemm_rows<T: Real, const K: usize, const O: usize>(a: &[[T; K]], b: &[[T;
                 }
             }
         }
+        for (j, accj) in acc.iter_mut().enumerate() {
+            post(r + j, accj);
+        }
         c[r..r + ROWS].copy_from_slice(&acc);
         r += ROWS;
     }
@@ -39,12 +49,70 @@ pub fn gemm_rows<T: Real, const K: usize, const O: usize>(a: &[[T; K]], b: &[[T;
                 acc[o] = s.mul_add(b[k][o], acc[o]);
             }
         }
+        post(r, &mut acc);
         c[r] = acc;
     }
 }
 
-/// `dw[k] += sum_n x[n][k] * dy[n]` (weight gradient in input-major layout: `x`: N x K, `dy`: N x O).
+/// Lanes of the dot-product kernel's partial sums (one AVX2 register of f32).
+const LANES: usize = 8;
+/// Rows the dot-product kernel keeps in flight.
+const DOT_ROWS: usize = 8;
+
+/// `c[n][o] = init(n)[o] + <a[n], bt[o]>` for every row `n`, with `bt` the weight matrix in
+/// *output-major* layout (O rows of K): the form for narrow outputs (O = 3), where [`gemm_rows`]
+/// cannot vectorise over the output width. Each dot product keeps [`LANES`] partial sums, summed
+/// pairwise at the end; [`DOT_ROWS`] rows run interleaved so the sums' latencies overlap.
+#[inline(never)]
+pub fn gemm_rows_dot<T: Real, const K: usize, const O: usize>(a: &[[T; K]], bt: &[[T; K]], init: impl Fn(usize) -> [T; O], c: &mut [[T; O]]) {
+    debug_assert_eq!(bt.len(), O);
+    debug_assert_eq!(a.len(), c.len());
+    let kfull = K / LANES * LANES;
+    for (blk, (ab, cb)) in a.chunks(DOT_ROWS).zip(c.chunks_mut(DOT_ROWS)).enumerate() {
+        let mut acc = [[[T::zero(); LANES]; O]; DOT_ROWS];
+        for (j, an) in ab.iter().enumerate() {
+            for o in 0..O {
+                for k0 in (0..kfull).step_by(LANES) {
+                    for l in 0..LANES {
+                        acc[j][o][l] = an[k0 + l].mul_add(bt[o][k0 + l], acc[j][o][l]);
+                    }
+                }
+            }
+        }
+        for (j, (an, cn)) in ab.iter().zip(cb.iter_mut()).enumerate() {
+            let mut out = init(blk * DOT_ROWS + j);
+            for o in 0..O {
+                let v = acc[j][o];
+                let s4 = [v[0] + v[4], v[1] + v[5], v[2] + v[6], v[3] + v[7]];
+                let mut s = (s4[0] + s4[2]) + (s4[1] + s4[3]);
+                for k in kfull..K {
+                    s = an[k].mul_add(bt[o][k], s);
+                }
+                out[o] = out[o] + s;
+            }
+            *cn = out;
+        }
+    }
+}
+
+/// `dw[k][o] += sum_n x[n][k] * dy[n][o]` for an output that is wide (O > 16) or narrow (O = 3),
+/// computed as its transpose `dy^T x` (O x K) and added back. [`gemm_at_b_acc`] keeps `4 x O`
+/// accumulators in registers, which spill for wide O (measured 13x slower for 16 x 32) and do not
+/// vectorise for narrow O; the transpose puts K or a register-sized width on the vector axis.
 #[inline]
+pub fn gemm_at_b_acc_wide<T: Real, const K: usize, const O: usize>(x: &[[T; K]], dy: &[[T; O]], dw: &mut [[T; O]]) {
+    debug_assert_eq!(dw.len(), K);
+    let mut t = [[T::zero(); K]; O];
+    gemm_at_b_acc(dy, x, &mut t);
+    for (k, row) in dw.iter_mut().enumerate() {
+        for o in 0..O {
+            row[o] = row[o] + t[o][k];
+        }
+    }
+}
+
+/// `dw[k] += sum_n x[n][k] * dy[n]` (weight gradient in input-major layout: `x`: N x K, `dy`: N x O).
+#[inline(never)]
 pub fn gemm_at_b_acc<T: Real, const K: usize, const O: usize>(x: &[[T; K]], dy: &[[T; O]], dw: &mut [[T; O]]) {
     debug_assert_eq!(dw.len(), K);
     debug_assert_eq!(x.len(), dy.len());
@@ -127,14 +195,29 @@ mod tests {
         // dw = a^T c
         let mut dw = vec![[1.0; 7]; 5];
         gemm_at_b_acc(&a, &c, &mut dw);
+        let mut dw2 = vec![[1.0; 7]; 5];
+        gemm_at_b_acc_wide(&a, &c, &mut dw2);
         for k in 0..5 {
             for j in 0..7 {
                 let s: f64 = (0..11).map(|n| a[n][k] * c[n][j]).sum();
                 assert!((dw[k][j] - 1.0 - s).abs() < 1e-12);
+                assert!((dw2[k][j] - 1.0 - s).abs() < 1e-12);
             }
         }
         let mut t = vec![[0.0; 5]; 7];
         transpose::<f64, 5, 7>(&b, &mut t);
         assert_eq!(t[3][2], b[2][3]);
+        // the dot form (output-major weights) on a width with a lane remainder (K = 37) and a
+        // partial block of rows (19)
+        let a: Vec<[f64; 37]> = (0..19).map(|n| std::array::from_fn(|k| ((n * 37 + k) as f64 * 0.21).sin())).collect();
+        let bt: Vec<[f64; 37]> = (0..3).map(|o| std::array::from_fn(|k| ((o * 37 + k) as f64 * 0.53).cos())).collect();
+        let mut c = vec![[0.0; 3]; 19];
+        gemm_rows_dot(&a, &bt, |n| [n as f64; 3], &mut c);
+        for n in 0..19 {
+            for o in 0..3 {
+                let s: f64 = (0..37).map(|k| a[n][k] * bt[o][k]).sum();
+                assert!((c[n][o] - n as f64 - s).abs() < 1e-12);
+            }
+        }
     }
 }

@@ -2,7 +2,7 @@
 //! architecture). Forward fills an [`MlpBatch`] (the context); backward consumes it with a
 //! [`GradMode`] for the weight gradients and always produces the feature gradients (for the volume).
 
-use super::kernels::{col_sum_acc, gemm_at_b_acc, gemm_rows, transpose};
+use super::kernels::{col_sum_acc, gemm_at_b_acc, gemm_at_b_acc_wide, gemm_rows, gemm_rows_dot, gemm_rows_then, transpose};
 use super::{Layout, Renderer, COLOR_HIDDEN, FEATURES, GEO, HIDDEN};
 use crate::math::activation::{density_activation, density_activation_grad, relu, relu_grad_from_output, sigmoid, sigmoid_grad_from_output};
 use crate::math::sh::SH_COEFFS;
@@ -35,12 +35,19 @@ fn row<T: Copy, const N: usize>(s: &[T]) -> [T; N] {
     std::array::from_fn(|i| s[i])
 }
 
-/// `d *= relu'(h)` row by row, with `h` the layer's (post-relu) output.
-fn relu_backward<T: Real, const N: usize>(d: &mut [[T; N]], h: &[[T; N]]) {
-    for (dr, hr) in d.iter_mut().zip(h) {
-        for o in 0..N {
-            dr[o] = dr[o] * relu_grad_from_output(hr[o]);
-        }
+/// `d *= relu'(h)` on one row, with `h` the layer's (post-relu) output.
+#[inline(always)]
+fn relu_backward_row<T: Real, const N: usize>(d: &mut [T; N], h: &[T; N]) {
+    for o in 0..N {
+        d[o] = d[o] * relu_grad_from_output(h[o]);
+    }
+}
+
+/// `relu` on one row (a [`gemm_rows_then`] epilogue).
+#[inline(always)]
+fn relu_row<T: Real, const N: usize>(_: usize, h: &mut [T; N]) {
+    for v in h.iter_mut() {
+        *v = relu(*v);
     }
 }
 
@@ -55,7 +62,6 @@ pub struct Weights<T> {
     w3g: Vec<[T; COLOR_HIDDEN]>,
     w3s: Vec<[T; COLOR_HIDDEN]>,
     b3: [T; COLOR_HIDDEN],
-    w4: Vec<[T; 3]>,
     b4: [T; 3],
     w1t: Vec<[T; FEATURES]>,
     w2t: Vec<[T; HIDDEN]>,
@@ -88,7 +94,6 @@ impl<T: Real> Weights<T> {
             w3g,
             w3s: rows::<T, COLOR_HIDDEN>(&p[l.w3s.clone()]).to_vec(),
             b3: row(&p[l.b3.clone()]),
-            w4,
             b4: row(&p[l.b4.clone()]),
             w1t,
             w2t,
@@ -159,12 +164,7 @@ impl<T: Real> MlpBatch<T> {
         self.h1.resize(n, [T::zero(); HIDDEN]);
         self.g.resize(n, [T::zero(); GEO]);
         self.sigma.resize(n, T::zero());
-        gemm_rows(&self.feat[start..], &w.w1, |_| w.b1, &mut self.h1[start..]);
-        for h in self.h1[start..].iter_mut() {
-            for v in h.iter_mut() {
-                *v = relu(*v);
-            }
-        }
+        gemm_rows_then(&self.feat[start..], &w.w1, |_| w.b1, relu_row, &mut self.h1[start..]);
         gemm_rows(&self.h1[start..], &w.w2, |_| w.b2, &mut self.g[start..]);
         for (s, g) in self.sigma[start..].iter_mut().zip(&self.g[start..]) {
             *s = density_activation(g[0]);
@@ -186,13 +186,8 @@ impl<T: Real> MlpBatch<T> {
         self.h3.resize(n, [T::zero(); COLOR_HIDDEN]);
         self.rgb.resize(n, [T::zero(); 3]);
         let (ray_of, ray_bias) = (&self.ray_of, &self.ray_bias);
-        gemm_rows(&self.g, &w.w3g, |i| ray_bias[ray_of[i] as usize], &mut self.h3);
-        for h in self.h3.iter_mut() {
-            for v in h.iter_mut() {
-                *v = relu(*v);
-            }
-        }
-        gemm_rows(&self.h3, &w.w4, |_| w.b4, &mut self.rgb);
+        gemm_rows_then(&self.g, &w.w3g, |i| ray_bias[ray_of[i] as usize], relu_row, &mut self.h3);
+        gemm_rows_dot(&self.h3, &w.w4t, |_| w.b4, &mut self.rgb);
         for c in self.rgb.iter_mut() {
             for v in c.iter_mut() {
                 *v = sigmoid(*v);
@@ -213,14 +208,15 @@ impl<T: Real> MlpBatch<T> {
         self.dz4.clear();
         self.dz4.extend(drgb.iter().zip(&self.rgb).map(|(d, s)| std::array::from_fn(|k| d[k] * sigmoid_grad_from_output(s[k]))));
         if want_w {
-            gemm_at_b_acc(&self.h3, &self.dz4, rows_mut::<T, 3>(&mut grad[l.w4.clone()]));
+            // narrow (O = 3) and wide (O > 16) weight gradients go through their transposes
+            gemm_at_b_acc_wide(&self.h3, &self.dz4, rows_mut::<T, 3>(&mut grad[l.w4.clone()]));
             col_sum_acc(&self.dz4, rows_mut::<T, 3>(&mut grad[l.b4.clone()]).first_mut().unwrap());
         }
         self.dh3.resize(n, [T::zero(); COLOR_HIDDEN]);
-        gemm_rows(&self.dz4, &w.w4t, |_| [T::zero(); COLOR_HIDDEN], &mut self.dh3);
-        relu_backward(&mut self.dh3, &self.h3);
+        let h3 = &self.h3;
+        gemm_rows_then(&self.dz4, &w.w4t, |_| [T::zero(); COLOR_HIDDEN], |i, d| relu_backward_row(d, &h3[i]), &mut self.dh3);
         if want_w {
-            gemm_at_b_acc(&self.g, &self.dh3, rows_mut::<T, COLOR_HIDDEN>(&mut grad[l.w3g.clone()]));
+            gemm_at_b_acc_wide(&self.g, &self.dh3, rows_mut::<T, COLOR_HIDDEN>(&mut grad[l.w3g.clone()]));
             // per-ray sums of dh3 give the bias and SH-weight gradients
             self.dray.clear();
             self.dray.resize(self.ray_bias.len(), [T::zero(); COLOR_HIDDEN]);
@@ -232,24 +228,22 @@ impl<T: Real> MlpBatch<T> {
             }
             col_sum_acc(&self.dray, rows_mut::<T, COLOR_HIDDEN>(&mut grad[l.b3.clone()]).first_mut().unwrap());
             if w.view_dependent {
-                gemm_at_b_acc(&self.sh, &self.dray, rows_mut::<T, COLOR_HIDDEN>(&mut grad[l.w3s.clone()]));
+                gemm_at_b_acc_wide(&self.sh, &self.dray, rows_mut::<T, COLOR_HIDDEN>(&mut grad[l.w3s.clone()]));
             }
         }
         // g receives the colour path and the density path
         self.dg.resize(n, [T::zero(); GEO]);
-        gemm_rows(&self.dh3, &w.w3gt, |_| [T::zero(); GEO], &mut self.dg);
-        for i in 0..n {
-            self.dg[i][0] = self.dg[i][0] + dsigma[i] * density_activation_grad(self.g[i][0]);
-        }
+        let g = &self.g;
+        gemm_rows_then(&self.dh3, &w.w3gt, |_| [T::zero(); GEO], |i, d| d[0] = d[0] + dsigma[i] * density_activation_grad(g[i][0]), &mut self.dg);
         if want_w {
             gemm_at_b_acc(&self.h1, &self.dg, rows_mut::<T, GEO>(&mut grad[l.w2.clone()]));
             col_sum_acc(&self.dg, rows_mut::<T, GEO>(&mut grad[l.b2.clone()]).first_mut().unwrap());
         }
         self.dh1.resize(n, [T::zero(); HIDDEN]);
-        gemm_rows(&self.dg, &w.w2t, |_| [T::zero(); HIDDEN], &mut self.dh1);
-        relu_backward(&mut self.dh1, &self.h1);
+        let h1 = &self.h1;
+        gemm_rows_then(&self.dg, &w.w2t, |_| [T::zero(); HIDDEN], |i, d| relu_backward_row(d, &h1[i]), &mut self.dh1);
         if want_w {
-            gemm_at_b_acc(&self.feat, &self.dh1, rows_mut::<T, HIDDEN>(&mut grad[l.w1.clone()]));
+            gemm_at_b_acc_wide(&self.feat, &self.dh1, rows_mut::<T, HIDDEN>(&mut grad[l.w1.clone()]));
             col_sum_acc(&self.dh1, rows_mut::<T, HIDDEN>(&mut grad[l.b1.clone()]).first_mut().unwrap());
         }
         self.dfeat.resize(n, [T::zero(); FEATURES]);

@@ -62,6 +62,27 @@ pub struct StepStats {
     pub marched_samples: usize,
     /// A volume value updated by this step is non-finite or beyond `math::VALUE_ABS_MAX`.
     pub volume_out_of_range: bool,
+    /// Wall-clock seconds of the step's phases.
+    pub phases: StepPhases,
+}
+
+/// Wall-clock seconds spent in each phase of a step (summed over steps by the trainer).
+#[derive(Clone, Copy, Debug, Default, serde::Serialize)]
+pub struct StepPhases {
+    /// Drawing rays, marching, gather, MLP forward and backward, compositing, loss.
+    pub rays: f64,
+    /// Scattering the feature gradients into the touched rows (and the TV term).
+    pub scatter: f64,
+    /// Sparse Adam on the touched rows, and summing the tasks' renderer gradients.
+    pub adam: f64,
+}
+
+impl std::ops::AddAssign for StepPhases {
+    fn add_assign(&mut self, o: Self) {
+        self.rays += o.rays;
+        self.scatter += o.scatter;
+        self.adam += o.adam;
+    }
 }
 
 /// Loss of one ray and its gradient w.r.t. the linear prediction: `(loss, squared error / 3,
@@ -175,6 +196,8 @@ pub fn train_step(
     let parts = rayon::current_num_threads().clamp(1, (slots - 1).clamp(1, TASKS));
     let bounds: Vec<usize> = (0..=parts).map(|p| (1 + p * (slots - 1) / parts) * BRICK3).collect();
     let bounds_ref = &bounds;
+    let mut phases = StepPhases::default();
+    let t0 = std::time::Instant::now();
     // 1. rays, forward, backward
     works.par_iter_mut().enumerate().for_each(|(t, w)| {
         let mut rng = task_rng(seed, t);
@@ -232,6 +255,8 @@ pub fn train_step(
             done += m;
         }
     });
+    let t1 = std::time::Instant::now();
+    phases.rays = (t1 - t0).as_secs_f64();
     // 2. scatter, then TV, then sparse Adam, one row range per worker; each range's gradient is a
     // compact list, one entry per touched row, in the order rows were first touched
     scene.adam.step += 1;
@@ -298,6 +323,8 @@ pub fn train_step(
             }
         });
     }
+    let t2 = std::time::Instant::now();
+    phases.scatter = (t2 - t1).as_secs_f64();
     // 2c. sparse Adam on the touched rows
     let out_of_range = std::sync::atomic::AtomicBool::new(false);
     {
@@ -330,7 +357,8 @@ pub fn train_step(
             }
         }
     }
-    let mut s = StepStats { rays: total_rays, volume_out_of_range: out_of_range.load(std::sync::atomic::Ordering::Relaxed), ..Default::default() };
+    phases.adam = t2.elapsed().as_secs_f64();
+    let mut s = StepStats { rays: total_rays, phases, volume_out_of_range: out_of_range.load(std::sync::atomic::Ordering::Relaxed), ..Default::default() };
     for w in works.iter() {
         s.loss += w.loss;
         s.mse += w.mse;

@@ -7,7 +7,7 @@ use super::adam::{AdamParams, AdamState};
 use super::checkpoint::{self, CheckpointState};
 use super::config::{TrainConfig, Until};
 use super::scene::{occupancy_cells, occupancy_threshold, SceneState};
-use super::step::{train_step, StepStats, TaskWork, TASKS};
+use super::step::{train_step, StepPhases, StepStats, TaskWork, TASKS};
 use crate::backend::wgpu::train::GpuTrainer;
 use crate::backend::Backend;
 use crate::dataset::Dataset;
@@ -67,6 +67,25 @@ pub struct SceneSummary {
     pub training_bytes: usize,
 }
 
+/// Where one coarse-to-fine stage's training time went (this run's part of it, on resume).
+#[derive(Clone, Debug, Default, Serialize)]
+pub struct StageSummary {
+    pub resolution: usize,
+    pub steps: u64,
+    /// Training-clock seconds in the stage (evaluation excluded).
+    pub seconds: f64,
+    pub live_samples: u64,
+    pub marched_samples: u64,
+    /// Live samples per training second of the stage.
+    pub samples_per_second: f64,
+    /// Seconds in the phases of the steps (CPU backend; zero on wgpu).
+    pub step_phases: StepPhases,
+    /// Seconds refreshing the occupancy grid and the empty feature.
+    pub occupancy_seconds: f64,
+    /// Seconds in the renderer's Adam update and weight unpacking.
+    pub renderer_update_seconds: f64,
+}
+
 #[derive(Clone, Debug, Serialize)]
 pub struct TrainSummary {
     pub budget: Budget,
@@ -83,6 +102,8 @@ pub struct TrainSummary {
     pub renderer_file: String,
     pub renderer_id: String,
     pub scenes: Vec<SceneSummary>,
+    /// Per stage reached in this run, in order.
+    pub stages: Vec<StageSummary>,
     pub log: Vec<LogRow>,
     /// Training MSE (display space) of every step, in order (in memory only: the loss-curve
     /// comparison between backends reads it).
@@ -196,7 +217,7 @@ fn gpu_step(g: &mut GpuTrainer, idx: usize, s: &mut SceneState, cfg: &TrainConfi
         loss += out.ray_out[2 * r + 1][0] as f64;
         mse += out.ray_out[2 * r + 1][1] as f64;
     }
-    Ok(StepStats { loss: loss / n as f64, mse: mse / n as f64, rays: n, live_samples: out.samples, marched_samples: out.samples, volume_out_of_range: false })
+    Ok(StepStats { loss: loss / n as f64, mse: mse / n as f64, rays: n, live_samples: out.samples, marched_samples: out.samples, volume_out_of_range: false, phases: Default::default() })
 }
 
 /// [`train_on`] the CPU backend.
@@ -292,8 +313,13 @@ pub fn train_on(job: TrainJob, backend: &Backend) -> anyhow::Result<TrainSummary
     let mut paused = 0.0f64;
     let mut secs;
     let mut step = st.step;
+    let mut stages: Vec<StageSummary> = vec![StageSummary { resolution: cfg.stages[st.stage].resolution, ..Default::default() }];
+    let mut stage_clock = clock_base;
     loop {
         secs = clock_base + clock.elapsed().as_secs_f64() - paused;
+        if let Some(cur) = stages.last_mut() {
+            cur.seconds = secs - stage_clock;
+        }
         // evaluation and checkpoints (clock paused)
         let budget_done = match job.budget {
             Budget::Seconds(b) => secs >= b,
@@ -356,6 +382,8 @@ pub fn train_on(job: TrainJob, backend: &Backend) -> anyhow::Result<TrainSummary
             st.stage_start_step = step;
             st.stage_start_seconds = secs;
             let res = cfg.stages[st.stage].resolution;
+            stages.push(StageSummary { resolution: res, ..Default::default() });
+            stage_clock = secs;
             // sparse from this stage on (before the occupancy warm-up every cell is occupied, and
             // every brick is kept)
             let prune = cfg.sparse.filter(|sp| res >= sp.from_resolution).map(|sp| sp.dilation);
@@ -392,6 +420,7 @@ pub fn train_on(job: TrainJob, backend: &Backend) -> anyhow::Result<TrainSummary
         }
         round_left -= 1;
         let s = &mut scenes[current];
+        let t_occ = Instant::now();
         if step >= cfg.occupancy_warmup && (step - cfg.occupancy_warmup) % cfg.occupancy_every == 0 {
             if !frozen && gpu.is_none() && s.volume.brick_count() < s.volume.index.len() {
                 // absent bricks read the empty feature of the renderer as it is now
@@ -408,6 +437,7 @@ pub fn train_on(job: TrainJob, backend: &Backend) -> anyhow::Result<TrainSummary
                 Some(g) => refresh_gpu(g, current, s, cfg.occupancy_decay, thr, 1, 4, refresh as usize % 4, rng.random())?,
             }
         }
+        let occ_seconds = t_occ.elapsed().as_secs_f64();
         let decay = cfg.lr_final_factor.powf(progress(job.budget, step, secs).clamp(0.0, 1.0) as f32);
         let stats = match &mut gpu {
             None => train_step(s, &weights, cfg, cfg.lr_volume * decay, rng.random(), &mut works, &mut rgrad, frozen),
@@ -425,6 +455,7 @@ pub fn train_on(job: TrainJob, backend: &Backend) -> anyhow::Result<TrainSummary
                 kept(&ck_dir)
             );
         }
+        let t_update = Instant::now();
         if !frozen {
             match &gpu {
                 None => {
@@ -448,6 +479,14 @@ pub fn train_on(job: TrainJob, backend: &Backend) -> anyhow::Result<TrainSummary
                     g.adam_renderer(cfg.lr_renderer * decay, renderer_adam.step);
                 }
             }
+        }
+        if let Some(cur) = stages.last_mut() {
+            cur.steps += 1;
+            cur.live_samples += stats.live_samples as u64;
+            cur.marched_samples += stats.marched_samples as u64;
+            cur.step_phases += stats.phases;
+            cur.occupancy_seconds += occ_seconds;
+            cur.renderer_update_seconds += t_update.elapsed().as_secs_f64();
         }
         step += 1;
         loss_acc += stats.mse;
@@ -506,6 +545,9 @@ pub fn train_on(job: TrainJob, backend: &Backend) -> anyhow::Result<TrainSummary
     let title = format!("{} — test PSNR vs training time", scenes.iter().map(|s| s.name.as_str()).collect::<Vec<_>>().join(", "));
     plot_psnr_vs_time(&job.out.join("psnr_vs_time.png"), &log.rows, &title)?;
     let train_seconds = secs - clock_base;
+    for g in &mut stages {
+        g.samples_per_second = g.live_samples as f64 / g.seconds.max(1e-9);
+    }
     let summary = TrainSummary {
         budget: job.budget,
         steps: step,
@@ -522,6 +564,7 @@ pub fn train_on(job: TrainJob, backend: &Backend) -> anyhow::Result<TrainSummary
         },
         renderer_id: renderer.id.clone(),
         scenes: summaries,
+        stages,
         log: log.rows.clone(),
         step_mse,
     };
