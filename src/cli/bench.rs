@@ -106,17 +106,18 @@ fn bench_training(a: &BenchArgs, backend: &Backend, ds: &crate::dataset::Dataset
         s.rays as f64 / s.train_seconds,
         s.train_seconds
     );
-    println!("  stage  steps  seconds  M samples/s  samples/ray  ms per step: rays (march+MLP)  scatter  adam  occupancy  renderer");
+    println!("  stage  steps  seconds  M samples/s  samples/ray  rows/step  ms per step: rays (march+MLP)  scatter  adam  occupancy  renderer");
     for g in &s.stages {
         let n = g.steps.max(1) as f64;
         let ms = |x: f64| 1e3 * x / n;
         println!(
-            "  {:>4}^3 {:6} {:8.1} {:12.2} {:12.1} {:29.2} {:8.2} {:5.2} {:10.2} {:9.2}",
+            "  {:>4}^3 {:6} {:8.1} {:12.2} {:12.1} {:10.0} {:29.2} {:8.2} {:5.2} {:10.2} {:9.2}",
             g.resolution,
             g.steps,
             g.seconds,
             g.samples_per_second / 1e6,
             g.live_samples as f64 / (n * s.rays as f64 / s.steps.max(1) as f64),
+            g.touched_rows as f64 / n,
             ms(g.step_phases.rays),
             ms(g.step_phases.scatter),
             ms(g.step_phases.adam),

@@ -14,8 +14,12 @@ use crate::renderer::mlp::Weights;
 use crate::renderer::{GradMode, MlpBatch, COLOR_HIDDEN, FEATURES};
 use crate::volume::{Corners, GridView};
 
-/// Samples marched per ray between termination checks.
-pub const SEGMENT: usize = 32;
+/// Samples marched per ray before the first termination check; each further segment doubles, up
+/// to [`SEGMENT_MAX`]. Most rays end within a few samples of the first surface, so short first
+/// segments waste little density work past termination; long later ones keep the batches large.
+pub const SEGMENT_FIRST: usize = 8;
+/// The longest segment.
+pub const SEGMENT_MAX: usize = 32;
 
 /// Buffers and results for one chunk of rays.
 #[derive(Clone, Debug, Default)]
@@ -66,7 +70,7 @@ impl<T: Real> ChunkWork<T> {
         self.points.len()
     }
 
-    /// Forward: march each ray in segments of [`SEGMENT`] samples, evaluating features and density
+    /// Forward: march each ray in segments ([`SEGMENT_FIRST`] samples, doubling), evaluating features and density
     /// as it goes and stopping at `T < T_MIN`; then colour and compositing -> `outputs`.
     pub fn forward(&mut self, w: &Weights<T>, grid: &GridView<'_, T>, marcher: &Marcher) {
         let rays = self.ray_count();
@@ -86,9 +90,11 @@ impl<T: Real> ChunkWork<T> {
             let ray = self.rays[r];
             let mut st = marcher.start(&ray, self.jitter[r]);
             let mut tau_sum = T::zero();
+            let mut segment = SEGMENT_FIRST;
             while !st.done {
                 let a = self.points.len();
-                marcher.march_segment(&ray, &mut st, SEGMENT, &mut self.points);
+                marcher.march_segment(&ray, &mut st, segment, &mut self.points);
+                segment = (segment * 2).min(SEGMENT_MAX);
                 let b = self.points.len();
                 if a == b {
                     continue;

@@ -53,6 +53,9 @@ pub fn adam_one(hp: &AdamParams, lr_c1: f32, c2: f32, p: &mut f32, m: &mut f32, 
     *p -= lr_c1 * *m / ((*v * c2).sqrt() + hp.eps);
 }
 
+/// Rows ahead of the current one whose parameters and moments are prefetched.
+const PREFETCH_AHEAD: usize = 8;
+
 /// Sparse update over rows of `W` values: listed row `rows[i]` updates `params[r*W..(r+1)*W]`
 /// (and its moments) from the gradient `grads[i]`. `step` must already count this update.
 #[allow(clippy::too_many_arguments)]
@@ -60,7 +63,16 @@ pub fn update_rows_compact<const W: usize>(hp: &AdamParams, lr: f32, step: u64, 
     let t = step.max(1) as i32;
     let (a, c2) = (lr / (1.0 - hp.beta1.powi(t)), 1.0 / (1.0 - hp.beta2.powi(t)));
     let (pr, mr, vr) = (params.as_chunks_mut::<W>().0, m.as_chunks_mut::<W>().0, v.as_chunks_mut::<W>().0);
-    for (&r, g) in rows.iter().zip(grads) {
+    for (i, (&r, g)) in rows.iter().zip(grads).enumerate() {
+        // the rows are scattered: fetch the ones a few iterations ahead while this one computes
+        if let Some(&ahead) = rows.get(i + PREFETCH_AHEAD) {
+            let a = ahead as usize;
+            if a < pr.len() {
+                super::prefetch::prefetch(pr[a].as_ptr());
+                super::prefetch::prefetch(mr[a].as_ptr());
+                super::prefetch::prefetch(vr[a].as_ptr());
+            }
+        }
         let r = r as usize;
         let (p, m, v) = (&mut pr[r], &mut mr[r], &mut vr[r]);
         for i in 0..W {

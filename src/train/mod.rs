@@ -6,6 +6,7 @@ pub mod checkpoint;
 pub mod config;
 pub mod scene;
 pub mod step;
+mod prefetch;
 pub mod trainer;
 
 pub use config::{Stage, TrainConfig, Until};

@@ -95,7 +95,8 @@ impl SceneState {
 }
 
 thread_local! {
-    static OCC_WORK: std::cell::RefCell<MlpBatch<f32>> = std::cell::RefCell::new(MlpBatch::default());
+    /// Per thread: the density batch, and which of the chunk's cells it holds.
+    static OCC_WORK: std::cell::RefCell<(MlpBatch<f32>, Vec<u32>)> = std::cell::RefCell::new(Default::default());
 }
 
 /// Density at one jittered point per cell, folded into the occupancy grid `passes` times.
@@ -107,22 +108,37 @@ pub fn refresh_occupancy(occ: &mut Occupancy, volume: &GridView<'_, f32>, weight
 #[allow(clippy::too_many_arguments)]
 pub fn refresh_occupancy_strided(occ: &mut Occupancy, volume: &GridView<'_, f32>, weights: &Weights<f32>, decay: f32, threshold: f32, passes: usize, stride: usize, phase: usize, seed: u64) {
     let cells = occ.strided_count(stride, phase);
+    // cells whose point reads only absent bricks see the empty feature: one density for them all
+    // (slot 0 of a brick layout holds the empty feature at every vertex)
+    let sigma_empty = match volume.bricks {
+        Some(_) => crate::renderer::mlp::densities(weights, &[std::array::from_fn(|c| volume.data[c])])[0],
+        None => 0.0,
+    };
     for pass in 0..passes {
         let chunk = 4096;
         let occ_ref = &*occ;
         let sigma: Vec<f32> = (0..cells.div_ceil(chunk))
             .into_par_iter()
-            .map(|c| OCC_WORK.with_borrow_mut(|m| {
+            .map(|c| OCC_WORK.with_borrow_mut(|(m, at)| {
                 let mut rng = rand_pcg::Pcg64::seed_from_u64(seed ^ ((pass as u64) << 40) ^ (c as u64).wrapping_mul(0x9e37_79b9_7f4a_7c15));
                 let (a, b) = (c * chunk, ((c + 1) * chunk).min(cells));
                 m.feat.clear();
-                m.feat.extend((a..b).map(|i| {
+                at.clear();
+                for i in a..b {
                     let jitter = Vec3::new(rng.random(), rng.random(), rng.random());
                     let g = volume.grid_from_world(occ_ref.cell_point(phase + i * stride, jitter));
-                    volume.gather_fixed::<FEATURES>([g.x, g.y, g.z])
-                }));
+                    let cn = volume.corners([g.x, g.y, g.z]);
+                    if !volume.all_empty(&cn) {
+                        at.push((i - a) as u32);
+                        m.feat.push(volume.gather_corners::<FEATURES>(&cn));
+                    }
+                }
                 m.density_forward(weights);
-                m.sigma.clone()
+                let mut out = vec![sigma_empty; b - a];
+                for (&j, &s) in at.iter().zip(&m.sigma) {
+                    out[j as usize] = s;
+                }
+                out
             }))
             .flatten()
             .collect();

@@ -62,6 +62,8 @@ pub struct StepStats {
     pub marched_samples: usize,
     /// A volume value updated by this step is non-finite or beyond `math::VALUE_ABS_MAX`.
     pub volume_out_of_range: bool,
+    /// Volume rows (vertices) the step's Adam updated.
+    pub touched_rows: usize,
     /// Wall-clock seconds of the step's phases.
     pub phases: StepPhases,
 }
@@ -193,7 +195,8 @@ pub fn train_step(
     let total_rays = cfg.rays_per_batch;
     // row ranges: whole brick slots, the empty slot 0 in none
     let slots = scene.volume.slots();
-    let parts = rayon::current_num_threads().clamp(1, (slots - 1).clamp(1, TASKS));
+    // more ranges than threads, so rayon balances scenes whose occupied bricks sit unevenly
+    let parts = (slots - 1).clamp(1, TASKS);
     let bounds: Vec<usize> = (0..=parts).map(|p| (1 + p * (slots - 1) / parts) * BRICK3).collect();
     let bounds_ref = &bounds;
     let mut phases = StepPhases::default();
@@ -344,6 +347,7 @@ pub fn train_step(
             }
         });
     }
+    let touched_rows = bufs.iter().map(|(r, _)| r.len()).sum();
     for (w, (r, g)) in works.iter_mut().zip(bufs) {
         w.rows = r;
         w.cgrad = g;
@@ -358,7 +362,7 @@ pub fn train_step(
         }
     }
     phases.adam = t2.elapsed().as_secs_f64();
-    let mut s = StepStats { rays: total_rays, phases, volume_out_of_range: out_of_range.load(std::sync::atomic::Ordering::Relaxed), ..Default::default() };
+    let mut s = StepStats { rays: total_rays, phases, touched_rows, volume_out_of_range: out_of_range.load(std::sync::atomic::Ordering::Relaxed), ..Default::default() };
     for w in works.iter() {
         s.loss += w.loss;
         s.mse += w.mse;

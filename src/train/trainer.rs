@@ -76,6 +76,8 @@ pub struct StageSummary {
     pub seconds: f64,
     pub live_samples: u64,
     pub marched_samples: u64,
+    /// Volume rows (vertices) updated by Adam, summed over the stage's steps.
+    pub touched_rows: u64,
     /// Live samples per training second of the stage.
     pub samples_per_second: f64,
     /// Seconds in the phases of the steps (CPU backend; zero on wgpu).
@@ -217,7 +219,7 @@ fn gpu_step(g: &mut GpuTrainer, idx: usize, s: &mut SceneState, cfg: &TrainConfi
         loss += out.ray_out[2 * r + 1][0] as f64;
         mse += out.ray_out[2 * r + 1][1] as f64;
     }
-    Ok(StepStats { loss: loss / n as f64, mse: mse / n as f64, rays: n, live_samples: out.samples, marched_samples: out.samples, volume_out_of_range: false, phases: Default::default() })
+    Ok(StepStats { loss: loss / n as f64, mse: mse / n as f64, rays: n, live_samples: out.samples, marched_samples: out.samples, volume_out_of_range: false, touched_rows: 0, phases: Default::default() })
 }
 
 /// [`train_on`] the CPU backend.
@@ -484,6 +486,7 @@ pub fn train_on(job: TrainJob, backend: &Backend) -> anyhow::Result<TrainSummary
             cur.steps += 1;
             cur.live_samples += stats.live_samples as u64;
             cur.marched_samples += stats.marched_samples as u64;
+            cur.touched_rows += stats.touched_rows as u64;
             cur.step_phases += stats.phases;
             cur.occupancy_seconds += occ_seconds;
             cur.renderer_update_seconds += t_update.elapsed().as_secs_f64();

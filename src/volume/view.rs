@@ -99,6 +99,13 @@ impl<'a, T: Real> GridView<'a, T> {
         }
     }
 
+    /// Whether every corner of `c` is in the empty brick (slot 0 of a brick layout), so the gather
+    /// is the empty feature whatever the weights. Never true for a dense grid.
+    #[inline(always)]
+    pub fn all_empty(&self, c: &Corners<T>) -> bool {
+        self.bricks.is_some() && c.rows.iter().all(|&r| (r as usize) < BRICK3)
+    }
+
     /// Corner rows and weights at grid-unit point `g` (clamped into the grid).
     #[inline(always)]
     pub fn corners(&self, g: [T; 3]) -> Corners<T> {

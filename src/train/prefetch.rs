@@ -1,0 +1,15 @@
+//! Software prefetch for the scattered row accesses of the sparse update (a hint only: no effect
+//! on results, a no-op off x86-64).
+
+/// Ask the CPU to bring the cache line holding `p` into L1 (reading `p` is not required to be valid
+/// memory: prefetches never fault).
+#[inline(always)]
+pub fn prefetch<T>(p: *const T) {
+    #[cfg(target_arch = "x86_64")]
+    // SAFETY: `_mm_prefetch` is a hint; it does not dereference `p` architecturally and never faults.
+    unsafe {
+        core::arch::x86_64::_mm_prefetch::<{ core::arch::x86_64::_MM_HINT_T0 }>(p as *const i8);
+    }
+    #[cfg(not(target_arch = "x86_64"))]
+    let _ = p;
+}
