@@ -19,9 +19,10 @@ fn march_start(o: vec3<f32>, d: vec3<f32>, jitter: f32) -> March {
     return March(hit.x, hit.y, 0u, jitter, 0u, hit.z == 0.0, 0.0, vec3<f32>(0.0));
 }
 
-// Integer cell coordinates of a world point at a level with n cells per axis (clamped).
-fn cell_coords(p: vec3<f32>, n: u32) -> vec3<u32> {
-    let g = (p - P.box_min.xyz) / P.box_size.xyz * f32(n);
+// Integer cell coordinates of a world point at a level with n cells per axis and `scale` cells per
+// world unit (clamped).
+fn cell_coords(p: vec3<f32>, scale: vec3<f32>, n: u32) -> vec3<u32> {
+    let g = (p - P.box_min.xyz) * scale;
     let m = f32(n - 1u);
     return vec3<u32>(clamp(g, vec3<f32>(0.0), vec3<f32>(m)));
 }
@@ -59,14 +60,14 @@ fn march_next(st: ptr<function, March>, o: vec3<f32>, d: vec3<f32>) -> bool {
             return false;
         }
         let p = o + d * t;
-        let cb = cell_coords(p, P.occ_coarse);
+        let cb = cell_coords(p, P.occ_scale_coarse.xyz, P.occ_coarse);
         var skip = false;
         var te = 0.0;
         if (occ_coarse[(cb.z * P.occ_coarse + cb.y) * P.occ_coarse + cb.x] == 0u) {
             skip = true;
             te = cell_exit(o, d, inv_d, P.box_min.xyz + vec3<f32>(cb) * block_size, block_size);
         } else {
-            let c = cell_coords(p, P.occ_cells);
+            let c = cell_coords(p, P.occ_scale_fine.xyz, P.occ_cells);
             if (occ_fine[(c.z * P.occ_cells + c.y) * P.occ_cells + c.x] == 0u) {
                 skip = true;
                 te = cell_exit(o, d, inv_d, P.box_min.xyz + vec3<f32>(c) * cell_size, cell_size);

@@ -100,6 +100,7 @@ impl<'a> Marcher<'a> {
         let cell_size = b.size() / fine as f32;
         let block_size = cell_size * OCCUPANCY_COARSE as f32;
         let inv_dir = ray.dir.recip();
+        let (fine_scale, coarse_scale) = (occ.cell_scale(fine), occ.cell_scale(coarse));
         // Local coordinate `u` (from `base`) of the exit of the axis-aligned cell `[lo, lo + size]`
         // containing the current sample.
         let exit = |lo: Vec3, size: Vec3| -> f32 {
@@ -132,11 +133,11 @@ impl<'a> Marcher<'a> {
             }
             let t = t_base + u;
             let p = base + ray.dir * u;
-            let cb = occ.cell_coords(p, coarse);
+            let cb = occ.cell_coords_scaled(p, coarse_scale, coarse);
             let skip_to = if !occ.coarse[(cb[2] * coarse + cb[1]) * coarse + cb[0]] {
                 Some(exit(b.min + Vec3::new(cb[0] as f32, cb[1] as f32, cb[2] as f32) * block_size, block_size))
             } else {
-                let c = occ.cell_coords(p, fine);
+                let c = occ.cell_coords_scaled(p, fine_scale, fine);
                 if !occ.occupied[(c[2] * fine + c[1]) * fine + c[0]] {
                     Some(exit(b.min + Vec3::new(c[0] as f32, c[1] as f32, c[2] as f32) * cell_size, cell_size))
                 } else {

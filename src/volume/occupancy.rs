@@ -46,10 +46,24 @@ impl Occupancy {
         }
     }
 
-    /// Integer cell coordinates of a world point at a level with `n` cells per axis (clamped).
+    /// Cells per world unit at a level with `n` cells per axis: `n / box size` (the march and its
+    /// WGSL mirror multiply by this instead of dividing per sample).
+    #[inline(always)]
+    pub fn cell_scale(&self, n: usize) -> Vec3 {
+        Vec3::splat(n as f32) / self.scene_box.size()
+    }
+
+    /// Integer cell coordinates of a world point at a level with `n` cells per axis (clamped):
+    /// `floor((p - box min) * cell_scale(n))`.
     #[inline(always)]
     pub fn cell_coords(&self, p_in_world: Vec3, n: usize) -> [usize; 3] {
-        let g = (p_in_world - self.scene_box.min) / self.scene_box.size() * n as f32;
+        self.cell_coords_scaled(p_in_world, self.cell_scale(n), n)
+    }
+
+    /// [`Occupancy::cell_coords`] with the scale precomputed.
+    #[inline(always)]
+    pub fn cell_coords_scaled(&self, p_in_world: Vec3, scale: Vec3, n: usize) -> [usize; 3] {
+        let g = (p_in_world - self.scene_box.min) * scale;
         let m = (n - 1) as f32;
         [g.x.clamp(0.0, m) as usize, g.y.clamp(0.0, m) as usize, g.z.clamp(0.0, m) as usize]
     }
