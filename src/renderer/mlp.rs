@@ -233,8 +233,10 @@ impl<T: Real> MlpBatch<T> {
         }
         // g receives the colour path and the density path
         self.dg.resize(n, [T::zero(); GEO]);
-        let g = &self.g;
-        gemm_rows_then(&self.dh3, &w.w3gt, |_| [T::zero(); GEO], |i, d| d[0] = d[0] + dsigma[i] * density_activation_grad(g[i][0]), &mut self.dg);
+        // d sigma / d g0 = density_activation_grad(g0) = exp(min(g0, X_MAX)), which is sigma itself
+        let sigma = &self.sigma;
+        debug_assert!(self.g.first().is_none_or(|g| density_activation_grad(g[0]) == sigma[0]));
+        gemm_rows_then(&self.dh3, &w.w3gt, |_| [T::zero(); GEO], |i, d| d[0] = d[0] + dsigma[i] * sigma[i], &mut self.dg);
         if want_w {
             gemm_at_b_acc(&self.h1, &self.dg, rows_mut::<T, GEO>(&mut grad[l.w2.clone()]));
             col_sum_acc(&self.dg, rows_mut::<T, GEO>(&mut grad[l.b2.clone()]).first_mut().unwrap());
