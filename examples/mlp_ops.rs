@@ -98,9 +98,9 @@ fn main() {
         let mut dw = vec![[0.0f32; 32]; 16];
         time("dW1 16x32", 512, n, reps, || gemm_at_b_acc(std::hint::black_box(&f16), &h32, &mut dw));
         let mut dw = vec![[0.0f32; 32]; 16];
-        time("dW1 wide", 512, n, reps, || gemm_at_b_acc_wide(std::hint::black_box(&f16), &h32, &mut dw));
+        time("dW1 wide", 512, n, reps, || gemm_at_b_acc_transposed(std::hint::black_box(&f16), &h32, &mut dw));
         let mut dw = vec![[0.0f32; 64]; 16];
-        time("dW3g wide", 1024, n, reps, || gemm_at_b_acc_wide(std::hint::black_box(&f16), &h64, &mut dw));
+        time("dW3g wide", 1024, n, reps, || gemm_at_b_acc_transposed(std::hint::black_box(&f16), &h64, &mut dw));
         let mut dw = vec![[0.0f32; 16]; 32];
         time("dW1^T via (dh1, feat) 32x16", 512, n, reps, || gemm_at_b_acc(std::hint::black_box(&h32), &f16, &mut dw));
         let mut dw = vec![[0.0f32; 16]; 64];

@@ -100,7 +100,7 @@ pub fn gemm_rows_dot<T: Real, const K: usize, const O: usize>(a: &[[T; K]], bt: 
 /// accumulators in registers, which spill for wide O (measured 13x slower for 16 x 32) and do not
 /// vectorise for narrow O; the transpose puts K or a register-sized width on the vector axis.
 #[inline]
-pub fn gemm_at_b_acc_wide<T: Real, const K: usize, const O: usize>(x: &[[T; K]], dy: &[[T; O]], dw: &mut [[T; O]]) {
+pub fn gemm_at_b_acc_transposed<T: Real, const K: usize, const O: usize>(x: &[[T; K]], dy: &[[T; O]], dw: &mut [[T; O]]) {
     debug_assert_eq!(dw.len(), K);
     let mut t = [[T::zero(); K]; O];
     gemm_at_b_acc(dy, x, &mut t);
@@ -196,7 +196,7 @@ mod tests {
         let mut dw = vec![[1.0; 7]; 5];
         gemm_at_b_acc(&a, &c, &mut dw);
         let mut dw2 = vec![[1.0; 7]; 5];
-        gemm_at_b_acc_wide(&a, &c, &mut dw2);
+        gemm_at_b_acc_transposed(&a, &c, &mut dw2);
         for k in 0..5 {
             for j in 0..7 {
                 let s: f64 = (0..11).map(|n| a[n][k] * c[n][j]).sum();

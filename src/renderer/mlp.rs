@@ -2,7 +2,7 @@
 //! architecture). Forward fills an [`MlpBatch`] (the context); backward consumes it with a
 //! [`GradMode`] for the weight gradients and always produces the feature gradients (for the volume).
 
-use super::kernels::{col_sum_acc, gemm_at_b_acc, gemm_at_b_acc_wide, gemm_rows, gemm_rows_dot, gemm_rows_then, transpose};
+use super::kernels::{col_sum_acc, gemm_at_b_acc, gemm_at_b_acc_transposed, gemm_rows, gemm_rows_dot, gemm_rows_then, transpose};
 use super::{Layout, Renderer, COLOR_HIDDEN, FEATURES, GEO, HIDDEN};
 use crate::math::activation::{density_activation, density_activation_grad, relu, relu_grad_from_output, sigmoid, sigmoid_grad_from_output};
 use crate::math::sh::SH_COEFFS;
@@ -209,14 +209,14 @@ impl<T: Real> MlpBatch<T> {
         self.dz4.extend(drgb.iter().zip(&self.rgb).map(|(d, s)| std::array::from_fn(|k| d[k] * sigmoid_grad_from_output(s[k]))));
         if want_w {
             // narrow (O = 3) and wide (O > 16) weight gradients go through their transposes
-            gemm_at_b_acc_wide(&self.h3, &self.dz4, rows_mut::<T, 3>(&mut grad[l.w4.clone()]));
+            gemm_at_b_acc_transposed(&self.h3, &self.dz4, rows_mut::<T, 3>(&mut grad[l.w4.clone()]));
             col_sum_acc(&self.dz4, rows_mut::<T, 3>(&mut grad[l.b4.clone()]).first_mut().unwrap());
         }
         self.dh3.resize(n, [T::zero(); COLOR_HIDDEN]);
         let h3 = &self.h3;
         gemm_rows_then(&self.dz4, &w.w4t, |_| [T::zero(); COLOR_HIDDEN], |i, d| relu_backward_row(d, &h3[i]), &mut self.dh3);
         if want_w {
-            gemm_at_b_acc_wide(&self.g, &self.dh3, rows_mut::<T, COLOR_HIDDEN>(&mut grad[l.w3g.clone()]));
+            gemm_at_b_acc_transposed(&self.g, &self.dh3, rows_mut::<T, COLOR_HIDDEN>(&mut grad[l.w3g.clone()]));
             // per-ray sums of dh3 give the bias and SH-weight gradients
             self.dray.clear();
             self.dray.resize(self.ray_bias.len(), [T::zero(); COLOR_HIDDEN]);
@@ -228,7 +228,7 @@ impl<T: Real> MlpBatch<T> {
             }
             col_sum_acc(&self.dray, rows_mut::<T, COLOR_HIDDEN>(&mut grad[l.b3.clone()]).first_mut().unwrap());
             if w.view_dependent {
-                gemm_at_b_acc_wide(&self.sh, &self.dray, rows_mut::<T, COLOR_HIDDEN>(&mut grad[l.w3s.clone()]));
+                gemm_at_b_acc_transposed(&self.sh, &self.dray, rows_mut::<T, COLOR_HIDDEN>(&mut grad[l.w3s.clone()]));
             }
         }
         // g receives the colour path and the density path
@@ -245,7 +245,7 @@ impl<T: Real> MlpBatch<T> {
         let h1 = &self.h1;
         gemm_rows_then(&self.dg, &w.w2t, |_| [T::zero(); HIDDEN], |i, d| relu_backward_row(d, &h1[i]), &mut self.dh1);
         if want_w {
-            gemm_at_b_acc_wide(&self.feat, &self.dh1, rows_mut::<T, HIDDEN>(&mut grad[l.w1.clone()]));
+            gemm_at_b_acc_transposed(&self.feat, &self.dh1, rows_mut::<T, HIDDEN>(&mut grad[l.w1.clone()]));
             col_sum_acc(&self.dh1, rows_mut::<T, HIDDEN>(&mut grad[l.b1.clone()]).first_mut().unwrap());
         }
         self.dfeat.resize(n, [T::zero(); FEATURES]);

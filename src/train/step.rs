@@ -16,7 +16,7 @@ use crate::render::march::Marcher;
 use crate::render::pipeline::ChunkWork;
 use crate::renderer::mlp::Weights;
 use crate::renderer::{GradMode, FEATURES};
-use crate::volume::{Corners, BRICK3};
+use crate::volume::{in_empty_slot, Corners, BRICK3};
 use rand::{Rng, SeedableRng};
 use rayon::prelude::*;
 
@@ -241,7 +241,7 @@ pub fn train_step(
             c.backward(weights, &d_rgb, &mut w.grad, mode);
             for (cn, d) in c.corners.iter().zip(&c.mlp.dfeat) {
                 // rows in the empty slot take no gradient
-                let (lo, hi) = cn.rows.iter().filter(|&&r| r as usize >= BRICK3).fold((u32::MAX, 0), |(lo, hi), &r| (lo.min(r), hi.max(r)));
+                let (lo, hi) = cn.rows.iter().filter(|&&r| !in_empty_slot(r)).fold((u32::MAX, 0), |(lo, hi), &r| (lo.min(r), hi.max(r)));
                 if lo > hi {
                     continue;
                 }

@@ -7,6 +7,14 @@
 use crate::dataset::Aabb;
 use glam::Vec3;
 
+/// Cells per world unit at a level with `n` cells per axis over `scene_box`: `n / box size`. The
+/// CPU march and its WGSL mirror (which gets these values in its uniform block) both multiply by
+/// it, so they classify samples alike.
+#[inline(always)]
+pub fn cell_scale(scene_box: Aabb, n: usize) -> Vec3 {
+    Vec3::splat(n as f32) / scene_box.size()
+}
+
 #[derive(Clone, Debug)]
 pub struct Occupancy {
     pub cells: usize,
@@ -46,11 +54,10 @@ impl Occupancy {
         }
     }
 
-    /// Cells per world unit at a level with `n` cells per axis: `n / box size` (the march and its
-    /// WGSL mirror multiply by this instead of dividing per sample).
+    /// [`cell_scale`] of this grid's box.
     #[inline(always)]
     pub fn cell_scale(&self, n: usize) -> Vec3 {
-        Vec3::splat(n as f32) / self.scene_box.size()
+        cell_scale(self.scene_box, n)
     }
 
     /// Integer cell coordinates of a world point at a level with `n` cells per axis (clamped):

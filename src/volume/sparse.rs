@@ -21,6 +21,13 @@ pub const BRICK3: usize = BRICK * BRICK * BRICK;
 /// The slot every absent brick maps to (it holds the empty feature).
 pub const EMPTY_SLOT: u32 = 0;
 
+/// Whether a row of a brick layout lies in the empty slot (it reads the empty feature and takes no
+/// gradient).
+#[inline(always)]
+pub fn in_empty_slot(row: u32) -> bool {
+    row as usize / BRICK3 == EMPTY_SLOT as usize
+}
+
 #[derive(Clone, Debug, PartialEq)]
 pub struct SparseVolume {
     pub res: usize,

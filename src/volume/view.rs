@@ -6,7 +6,7 @@
 //! - brick layout ([`super::SparseVolume`]): `row = slot B^3 + (lz B + ly) B + lx`, with
 //!   `slot = index[brick]`; slot 0 is the empty brick every absent brick maps to.
 
-use super::sparse::{BRICK, BRICK3};
+use super::sparse::{in_empty_slot, BRICK, BRICK3};
 use crate::dataset::Aabb;
 use crate::math::trilinear::{corner_offset, trilinear_cell, trilinear_weights};
 use crate::math::Real;
@@ -103,7 +103,7 @@ impl<'a, T: Real> GridView<'a, T> {
     /// is the empty feature whatever the weights. Never true for a dense grid.
     #[inline(always)]
     pub fn all_empty(&self, c: &Corners<T>) -> bool {
-        self.bricks.is_some() && c.rows.iter().all(|&r| (r as usize) < BRICK3)
+        self.bricks.is_some() && c.rows.iter().all(|&r| in_empty_slot(r))
     }
 
     /// Corner rows and weights at grid-unit point `g` (clamped into the grid).
