@@ -57,6 +57,16 @@ impl Default for Sparsity {
     }
 }
 
+/// Where in its pixel a training ray passes.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+pub enum PixelSampling {
+    /// A uniform random point of the pixel: learns the unfiltered scene.
+    Jitter,
+    /// The pixel centre, as views are rendered: learns what a centre ray must return for a
+    /// box-filtered (anti-aliased) image, so edges match the ground truth's filtering.
+    Centre,
+}
+
 /// The whole training configuration.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
@@ -75,6 +85,8 @@ pub struct TrainConfig {
     pub step_per_voxel: f32,
     /// Random backgrounds for datasets with alpha (so empty space is learnt as empty).
     pub random_background: bool,
+    /// Where in its pixel a training ray passes.
+    pub pixel_sampling: PixelSampling,
     /// Colour depends on view direction.
     pub view_dependent: bool,
     /// Occupancy: cells per axis at most, refresh interval (steps), warm-up (steps), decay, and the
@@ -118,6 +130,7 @@ impl Default for TrainConfig {
             tv_weight: 0.0,
             step_per_voxel: 0.5,
             random_background: true,
+            pixel_sampling: PixelSampling::Centre,
             view_dependent: true,
             occupancy_cells_max: 64,
             occupancy_every: 16,

@@ -9,7 +9,7 @@
 //!    Corners in the empty slot (absent bricks) are not trained: empty space stays the empty feature.
 
 use super::adam::{update_rows_compact, AdamParams};
-use super::config::{Loss, TrainConfig};
+use super::config::{Loss, PixelSampling, TrainConfig};
 use super::scene::{SceneState, UNTOUCHED};
 use crate::math::srgb::{linear_to_srgb, linear_to_srgb_grad};
 use crate::render::march::Marcher;
@@ -127,13 +127,19 @@ fn task_rng(seed: u64, t: usize) -> rand_pcg::Pcg64 {
     rand_pcg::Pcg64::seed_from_u64(seed ^ (t as u64 + 1).wrapping_mul(0x9e37_79b9_7f4a_7c15))
 }
 
-/// One training ray: a random train frame and pixel, jittered within the pixel, with its
+/// One training ray: a random train frame and pixel, through a random point of the pixel or its
+/// centre (`pixel`), with its
 /// background (random per ray when `random_bg`) and the pixel composited on it as the target.
-fn draw_ray(rng: &mut rand_pcg::Pcg64, frames: &[crate::dataset::Frame], random_bg: bool, fixed_bg: [f32; 3]) -> DrawnRay {
+fn draw_ray(rng: &mut rand_pcg::Pcg64, frames: &[crate::dataset::Frame], random_bg: bool, fixed_bg: [f32; 3], pixel: PixelSampling) -> DrawnRay {
     let f = &frames[rng.random_range(0..frames.len())];
     let k = f.camera.intrinsics;
     let (i, j) = (rng.random_range(0..k.width), rng.random_range(0..k.height));
-    let ray = f.camera.ray_at(i as f32 + rng.random::<f32>(), j as f32 + rng.random::<f32>());
+    let (u, v) = (rng.random::<f32>(), rng.random::<f32>());
+    let (u, v) = match pixel {
+        PixelSampling::Jitter => (u, v),
+        PixelSampling::Centre => (0.5, 0.5),
+    };
+    let ray = f.camera.ray_at(i as f32 + u, j as f32 + v);
     let px = f.image.pixels[j * k.width + i];
     let bg = if random_bg { [rng.random::<f32>(), rng.random::<f32>(), rng.random::<f32>()] } else { fixed_bg };
     let target = std::array::from_fn::<f32, 3, _>(|q| px[q] * px[3] + bg[q] * (1.0 - px[3]));
@@ -152,7 +158,7 @@ pub fn draw_rays(scene: &SceneState, cfg: &TrainConfig, seed: u64) -> Vec<DrawnR
         let mut rng = task_rng(seed, t);
         let n_rays = total_rays / TASKS + usize::from(t < total_rays % TASKS);
         for _ in 0..n_rays {
-            out.push(draw_ray(&mut rng, frames, random_bg, fixed_bg));
+            out.push(draw_ray(&mut rng, frames, random_bg, fixed_bg, cfg.pixel_sampling));
         }
     }
     out
@@ -224,7 +230,7 @@ pub fn train_step(
             c.clear();
             targets.clear();
             for _ in 0..m {
-                let d = draw_ray(&mut rng, frames, random_bg, fixed_bg);
+                let d = draw_ray(&mut rng, frames, random_bg, fixed_bg, cfg.pixel_sampling);
                 targets.push(d.target);
                 c.push_ray(d.ray, d.jitter, d.bg);
             }
@@ -377,6 +383,31 @@ pub fn train_step(
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// Fractional pixel coordinates of the drawn rays (projected back through the camera).
+    fn drawn_pixel_fractions(pixel: PixelSampling) -> Vec<(f32, f32)> {
+        use crate::camera::{Camera, Intrinsics};
+        let camera = Camera { intrinsics: Intrinsics::from_fov_x(8, 6, 0.7), world_from_camera: glam::Mat4::IDENTITY };
+        let image = crate::io::RgbaImage { width: 8, height: 6, pixels: vec![[0.5, 0.5, 0.5, 1.0]; 48] };
+        let frames = [crate::dataset::Frame { camera, image, file: "f.png".into() }];
+        let mut rng = task_rng(7, 0);
+        (0..64)
+            .map(|_| {
+                let d = draw_ray(&mut rng, &frames, false, [1.0; 3], pixel);
+                let (u, v, _) = camera.project(d.ray.origin + 3.0 * d.ray.dir);
+                (u.fract(), v.fract())
+            })
+            .collect()
+    }
+
+    #[test]
+    fn centre_sampling_hits_pixel_centres_and_jitter_spreads() {
+        for (u, v) in drawn_pixel_fractions(PixelSampling::Centre) {
+            assert!((u - 0.5).abs() < 1e-3 && (v - 0.5).abs() < 1e-3, "centre ray at fraction ({u}, {v})");
+        }
+        let off = drawn_pixel_fractions(PixelSampling::Jitter).iter().filter(|(u, v)| (u - 0.5).abs() > 0.05 || (v - 0.5).abs() > 0.05).count();
+        assert!(off > 48, "jittered rays should mostly miss the centre: {off} of 64");
+    }
 
     #[test]
     fn loss_gradients_match_fd() {
