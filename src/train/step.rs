@@ -127,23 +127,55 @@ fn task_rng(seed: u64, t: usize) -> rand_pcg::Pcg64 {
     rand_pcg::Pcg64::seed_from_u64(seed ^ (t as u64 + 1).wrapping_mul(0x9e37_79b9_7f4a_7c15))
 }
 
-/// One training ray: a random train frame and pixel, through a random point of the pixel or its
-/// centre (`pixel`), with its
-/// background (random per ray when `random_bg`) and the pixel composited on it as the target.
-fn draw_ray(rng: &mut rand_pcg::Pcg64, frames: &[crate::dataset::Frame], random_bg: bool, fixed_bg: [f32; 3], pixel: PixelSampling) -> DrawnRay {
-    let f = &frames[rng.random_range(0..frames.len())];
-    let k = f.camera.intrinsics;
+/// A drawn training pixel, before its ray and target are built: split from [`PixelDraw::ray`] so
+/// a mini-batch can draw all its pixels, prefetch their image rows, then read them.
+#[derive(Clone, Copy, Debug)]
+struct PixelDraw {
+    frame: usize,
+    i: usize,
+    j: usize,
+    /// Where in the pixel the ray passes (pixel units, in [0, 1)).
+    u: f32,
+    v: f32,
+    bg: [f32; 3],
+    jitter: f32,
+}
+
+/// One training pixel: a random train frame and pixel, a point in it (random, or its centre by
+/// `pixel`), its background (random per ray when `random_bg`) and marching jitter.
+fn draw_pixel(rng: &mut rand_pcg::Pcg64, frames: &[crate::dataset::Frame], random_bg: bool, fixed_bg: [f32; 3], pixel: PixelSampling) -> PixelDraw {
+    let frame = rng.random_range(0..frames.len());
+    let k = frames[frame].camera.intrinsics;
     let (i, j) = (rng.random_range(0..k.width), rng.random_range(0..k.height));
     let (u, v) = (rng.random::<f32>(), rng.random::<f32>());
     let (u, v) = match pixel {
         PixelSampling::Jitter => (u, v),
         PixelSampling::Centre => (0.5, 0.5),
     };
-    let ray = f.camera.ray_at(i as f32 + u, j as f32 + v);
-    let px = f.image.pixels[j * k.width + i];
     let bg = if random_bg { [rng.random::<f32>(), rng.random::<f32>(), rng.random::<f32>()] } else { fixed_bg };
-    let target = std::array::from_fn::<f32, 3, _>(|q| px[q] * px[3] + bg[q] * (1.0 - px[3]));
-    DrawnRay { ray, jitter: rng.random::<f32>(), bg, target }
+    PixelDraw { frame, i, j, u, v, bg, jitter: rng.random::<f32>() }
+}
+
+impl PixelDraw {
+    /// The image value this draw reads (for a prefetch).
+    fn pixel<'a>(&self, frames: &'a [crate::dataset::Frame]) -> &'a [f32; 4] {
+        let f = &frames[self.frame];
+        &f.image.pixels[self.j * f.camera.intrinsics.width + self.i]
+    }
+
+    /// The ray, and the pixel composited on the background as the target.
+    fn ray(&self, frames: &[crate::dataset::Frame]) -> DrawnRay {
+        let ray = frames[self.frame].camera.ray_at(self.i as f32 + self.u, self.j as f32 + self.v);
+        let px = *self.pixel(frames);
+        let bg = self.bg;
+        let target = std::array::from_fn::<f32, 3, _>(|q| px[q] * px[3] + bg[q] * (1.0 - px[3]));
+        DrawnRay { ray, jitter: self.jitter, bg, target }
+    }
+}
+
+#[cfg(test)]
+fn draw_ray(rng: &mut rand_pcg::Pcg64, frames: &[crate::dataset::Frame], random_bg: bool, fixed_bg: [f32; 3], pixel: PixelSampling) -> DrawnRay {
+    draw_pixel(rng, frames, random_bg, fixed_bg, pixel).ray(frames)
 }
 
 /// The rays [`train_step`] draws for `seed`, in its order (task after task): the wgpu backend's
@@ -158,7 +190,7 @@ pub fn draw_rays(scene: &SceneState, cfg: &TrainConfig, seed: u64) -> Vec<DrawnR
         let mut rng = task_rng(seed, t);
         let n_rays = total_rays / TASKS + usize::from(t < total_rays % TASKS);
         for _ in 0..n_rays {
-            out.push(draw_ray(&mut rng, frames, random_bg, fixed_bg, cfg.pixel_sampling));
+            out.push(draw_pixel(&mut rng, frames, random_bg, fixed_bg, cfg.pixel_sampling).ray(frames));
         }
     }
     out
@@ -221,6 +253,7 @@ pub fn train_step(
         w.mse = 0.0;
         w.marched = 0;
         w.live = 0;
+        let mut draws = Vec::with_capacity(MINI_BATCH);
         let mut targets = Vec::with_capacity(MINI_BATCH);
         let mut d_rgb = Vec::with_capacity(MINI_BATCH);
         let mut done = 0;
@@ -229,8 +262,16 @@ pub fn train_step(
             let c = &mut w.chunk;
             c.clear();
             targets.clear();
+            // draw the mini-batch's pixels and prefetch them (the images are larger than the
+            // caches), then build the rays and targets
+            draws.clear();
             for _ in 0..m {
-                let d = draw_ray(&mut rng, frames, random_bg, fixed_bg, cfg.pixel_sampling);
+                let d = draw_pixel(&mut rng, frames, random_bg, fixed_bg, cfg.pixel_sampling);
+                super::prefetch::prefetch(d.pixel(frames));
+                draws.push(d);
+            }
+            for d in &draws {
+                let d = d.ray(frames);
                 targets.push(d.target);
                 c.push_ray(d.ray, d.jitter, d.bg);
             }
@@ -284,7 +325,9 @@ pub fn train_step(
             for w in works_ref {
                 for &i in &w.buckets[part] {
                     let rec = &w.recs[i as usize];
-                    let d = &w.dfeat[i as usize];
+                    // a local copy: LLVM keeps the loop below scalar when it reads `d` through a
+                    // reference it cannot prove distinct from `cgrad`
+                    let d: [f32; FEATURES] = w.dfeat[i as usize];
                     for k in 0..8 {
                         let row = rec.rows[k] as usize;
                         if row < r0 || row >= r1 {
@@ -300,9 +343,11 @@ pub fn train_step(
                         }
                         let wk = rec.w[k];
                         let dst = &mut cgrad[ci as usize];
+                        let mut acc = *dst;
                         for c in 0..FEATURES {
-                            dst[c] = wk.mul_add(d[c], dst[c]);
+                            acc[c] = wk.mul_add(d[c], acc[c]);
                         }
+                        *dst = acc;
                     }
                 }
             }
