@@ -1,5 +1,6 @@
 // Mirrors src/render/march.rs: samples at t_k = t_enter + (k + jitter) dt for t_k < t_exit; a sample
-// in an empty coarse block or cell jumps to the first index past that block's / cell's exit.
+// in an empty coarse block or cell jumps to the first index past that block's / cell's exit (the CPU
+// leaves a whole empty cube at once, by the cell's free distance: the same samples are kept).
 // Reads `P`, `occ_fine` and `occ_coarse` (one u32 per cell / block, 0 = empty).
 
 struct March {
@@ -60,14 +61,16 @@ fn march_next(st: ptr<function, March>, o: vec3<f32>, d: vec3<f32>) -> bool {
             return false;
         }
         let p = o + d * t;
-        let cb = cell_coords(p, P.occ_scale_coarse.xyz, P.occ_coarse);
+        // the block is the cell's (not classified from p on its own), so a sample is kept exactly
+        // when its cell is occupied, as on the CPU
+        let c = cell_coords(p, P.occ_scale_fine.xyz, P.occ_cells);
+        let cb = c / OCC_COARSE;
         var skip = false;
         var te = 0.0;
         if (occ_coarse[(cb.z * P.occ_coarse + cb.y) * P.occ_coarse + cb.x] == 0u) {
             skip = true;
             te = cell_exit(o, d, inv_d, P.box_min.xyz + vec3<f32>(cb) * block_size, block_size);
         } else {
-            let c = cell_coords(p, P.occ_scale_fine.xyz, P.occ_cells);
             if (occ_fine[(c.z * P.occ_cells + c.y) * P.occ_cells + c.x] == 0u) {
                 skip = true;
                 te = cell_exit(o, d, inv_d, P.box_min.xyz + vec3<f32>(c) * cell_size, cell_size);

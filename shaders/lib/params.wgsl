@@ -7,7 +7,6 @@ struct Params {
     grid_per_world: vec4<f32>,
     // occupancy cells per world unit, fine and coarse (mirror: `Occupancy::cell_scale`)
     occ_scale_fine: vec4<f32>,
-    occ_scale_coarse: vec4<f32>,
     res: u32,
     occ_cells: u32,
     occ_coarse: u32,

@@ -2,12 +2,15 @@
 //!
 //! Samples sit at `t_k = t_enter + (k + jitter) dt` for `t_k < t_exit`, each standing for a segment of
 //! length `dt`; samples in unoccupied cells are skipped. `dt` is tied to the voxel size of the current
-//! resolution (`dt = step_per_voxel * voxel`).
+//! resolution (`dt = step_per_voxel * voxel`). An empty cell is left together with the whole empty
+//! cube around it that its free distance ([`crate::volume::Occupancy::free`]) guarantees, in one
+//! step. The samples kept are exactly those of a plain march in occupied cells (the WGSL march
+//! reaches the same set with its two-level skip: empty coarse blocks, then empty cells).
 
 use crate::camera::Ray;
 use crate::dataset::Aabb;
 use crate::math::ray_box::ray_box_interval;
-use crate::volume::{Occupancy, OCCUPANCY_COARSE};
+use crate::volume::Occupancy;
 use glam::Vec3;
 
 /// One sample along a ray.
@@ -96,11 +99,10 @@ impl<'a> Marcher<'a> {
         let start = out.len();
         let dt = self.dt;
         let occ = self.occupancy;
-        let (fine, coarse) = (occ.cells, occ.coarse_cells);
+        let fine = occ.cells;
         let cell_size = b.size() / fine as f32;
-        let block_size = cell_size * OCCUPANCY_COARSE as f32;
         let inv_dir = ray.dir.recip();
-        let (fine_scale, coarse_scale) = (occ.cell_scale(fine), occ.cell_scale(coarse));
+        let fine_scale = occ.cell_scale(fine);
         // Local coordinate `u` (from `base`) of the exit of the axis-aligned cell `[lo, lo + size]`
         // containing the current sample.
         let exit = |lo: Vec3, size: Vec3| -> f32 {
@@ -133,15 +135,14 @@ impl<'a> Marcher<'a> {
             }
             let t = t_base + u;
             let p = base + ray.dir * u;
-            let cb = occ.cell_coords_scaled(p, coarse_scale, coarse);
-            let skip_to = if !occ.coarse[(cb[2] * coarse + cb[1]) * coarse + cb[0]] {
-                Some(exit(b.min + Vec3::new(cb[0] as f32, cb[1] as f32, cb[2] as f32) * block_size, block_size))
-            } else {
-                let c = occ.cell_coords_scaled(p, fine_scale, fine);
-                if !occ.occupied[(c[2] * fine + c[1]) * fine + c[0]] {
-                    Some(exit(b.min + Vec3::new(c[0] as f32, c[1] as f32, c[2] as f32) * cell_size, cell_size))
-                } else {
-                    None
+            let c = occ.cell_coords_scaled(p, fine_scale, fine);
+            let skip_to = match occ.free[(c[2] * fine + c[1]) * fine + c[0]] {
+                0 => None,
+                // every cell within Chebyshev distance `free - 1` is empty: leave that cube
+                d => {
+                    let h = (d - 1) as f32;
+                    let lo = Vec3::new(c[0] as f32 - h, c[1] as f32 - h, c[2] as f32 - h);
+                    Some(exit(b.min + lo * cell_size, cell_size * (2.0 * h + 1.0)))
                 }
             };
             match skip_to {
@@ -204,6 +205,31 @@ mod tests {
             let got_t: Vec<f32> = got.iter().map(|s| s.t).collect();
             assert_eq!(got_t, want);
         }
+        // sparse occupancy (free distances up to the cap): many rays, same samples as a plain march
+        let mut occ3 = Occupancy::full(32, b);
+        let s3: Vec<f32> = (0..32 * 32 * 32).map(|i| if (i * 7919 + 5) % 499 == 0 { 1.0 } else { 0.0 }).collect();
+        occ3.update(&s3, 0.0, 0.5);
+        assert!(occ3.free.iter().any(|&d| d > 4), "the sparse grid should have large free distances");
+        let m3 = Marcher::new(b, 128, 0.5, &occ3, 100_000);
+        let mut rng = 12345u64;
+        let mut next = || {
+            rng = rng.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+            (rng >> 40) as f32 / (1u64 << 24) as f32 * 2.0 - 1.0
+        };
+        let mut kept = 0;
+        for _ in 0..300 {
+            let o = Vec3::new(next(), next(), next()).normalize() * 3.0;
+            let d = (Vec3::new(next(), next(), next()) * 0.6 - o).normalize();
+            let ray = Ray { origin: o, dir: d, z_per_t: 1.0 };
+            let mut got = vec![];
+            m3.march(&ray, 0.37, &mut got);
+            let Some((t0, t1)) = crate::math::ray_box::ray_box_interval(o.to_array(), d.to_array(), [-1.0; 3], [1.0; 3], 0.0) else { continue };
+            let want: Vec<f32> = (0..).map(|k| t0 + (k as f32 + 0.37) * m3.dt).take_while(|&t| t < t1).filter(|&t| occ3.is_occupied(o + d * t)).collect();
+            let got_t: Vec<f32> = got.iter().map(|s| s.t).collect();
+            assert_eq!(got_t, want);
+            kept += got_t.len();
+        }
+        assert!(kept > 100, "the rays should cross occupied cells: {kept} samples");
         // segments concatenate to the full march
         let ray = Ray { origin: Vec3::new(-1.5, -0.3, 0.2), dir: Vec3::new(1.0, 0.13, -0.05).normalize(), z_per_t: 1.0 };
         let mut all = vec![];

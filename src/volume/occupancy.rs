@@ -26,7 +26,14 @@ pub struct Occupancy {
     /// Coarse level for skipping: blocks of `COARSE^3` cells, occupied if any cell in it is.
     pub coarse: Vec<bool>,
     pub coarse_cells: usize,
+    /// Per cell, the Chebyshev distance (in cells) to the nearest occupied cell, capped at
+    /// [`FREE_MAX`]; 0 for an occupied cell. Cells outside the grid count as empty. Every cell `j`
+    /// with `max_a |j_a - i_a| < free[i]` is empty: the CPU march skips that whole cube at once.
+    pub free: Vec<u8>,
 }
+
+/// Cap of [`Occupancy::free`] (cells).
+pub const FREE_MAX: u8 = 16;
 
 /// Cells per axis in one coarse block.
 pub const COARSE: usize = 8;
@@ -36,7 +43,13 @@ impl Occupancy {
     pub fn full(cells: usize, scene_box: Aabb) -> Self {
         let n = cells * cells * cells;
         let cc = cells.div_ceil(COARSE);
-        Self { cells, scene_box, density: vec![f32::INFINITY; n], occupied: vec![true; n], coarse: vec![true; cc * cc * cc], coarse_cells: cc }
+        Self { cells, scene_box, density: vec![f32::INFINITY; n], occupied: vec![true; n], coarse: vec![true; cc * cc * cc], coarse_cells: cc, free: vec![0; n] }
+    }
+
+    /// Rebuild the coarse level and the free distances from the cells.
+    fn rebuild_levels(&mut self) {
+        self.rebuild_coarse();
+        chebyshev_free(&self.occupied, self.cells, &mut self.free);
     }
 
     /// Rebuild the coarse level from the cells.
@@ -114,7 +127,7 @@ impl Occupancy {
             *m = prev.max(s);
             self.occupied[i] = *m > threshold;
         }
-        self.rebuild_coarse();
+        self.rebuild_levels();
     }
 
     /// Number of cells `phase, phase + stride, ...`.
@@ -129,9 +142,100 @@ impl Occupancy {
     }
 }
 
+/// [`Occupancy::free`] of an `n^3` grid: `free = 0` on occupied cells, then [`FREE_MAX`] rounds of
+/// `free(i) = min(free(i), 1 + min over the 3^3 neighbourhood of i)`, the neighbourhood minimum taken
+/// as three separable 3-tap minima (x, then y, then z; outside the grid reads as [`FREE_MAX`]).
+/// Round `r` makes every distance below `r` exact, which is the Chebyshev distance transform capped.
+pub fn chebyshev_free(occupied: &[bool], n: usize, free: &mut Vec<u8>) {
+    let len = n * n * n;
+    free.clear();
+    free.extend(occupied.iter().map(|&o| if o { 0 } else { FREE_MAX }));
+    let (mut a, mut b) = (vec![0u8; len], vec![0u8; len]);
+    for round in 0..FREE_MAX {
+        // a = min along x, b = min of a along y, a = min of b along z
+        for (src, dst) in free.chunks_exact(n).zip(a.chunks_exact_mut(n)) {
+            min3_row(src, dst);
+        }
+        for (src, dst) in a.chunks_exact(n * n).zip(b.chunks_exact_mut(n * n)) {
+            min3_rows(src, dst, n);
+        }
+        min3_rows(&b, &mut a, n * n);
+        let mut changed = false;
+        for (f, &m) in free.iter_mut().zip(&a) {
+            let v = (*f).min(m.saturating_add(1)).min(FREE_MAX);
+            changed |= v != *f;
+            *f = v;
+        }
+        if !changed || round + 1 == FREE_MAX {
+            break;
+        }
+    }
+}
+
+/// `dst[x] = min(src[x - 1], src[x], src[x + 1])`, missing neighbours read as [`FREE_MAX`].
+fn min3_row(src: &[u8], dst: &mut [u8]) {
+    let n = src.len();
+    for x in 0..n {
+        let l = if x > 0 { src[x - 1] } else { FREE_MAX };
+        let r = if x + 1 < n { src[x + 1] } else { FREE_MAX };
+        dst[x] = src[x].min(l).min(r);
+    }
+}
+
+/// The same along rows of `width` values: `dst[row y] = min(src[y - 1], src[y], src[y + 1])`
+/// element-wise (vectorised over the row).
+fn min3_rows(src: &[u8], dst: &mut [u8], width: usize) {
+    let rows = src.len() / width;
+    for y in 0..rows {
+        let d = &mut dst[y * width..(y + 1) * width];
+        d.copy_from_slice(&src[y * width..(y + 1) * width]);
+        for ny in [y.wrapping_sub(1), y + 1] {
+            if ny < rows {
+                for (o, &v) in d.iter_mut().zip(&src[ny * width..(ny + 1) * width]) {
+                    *o = (*o).min(v);
+                }
+            }
+        }
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// Brute force: the Chebyshev distance to the nearest occupied cell, capped.
+    fn free_brute(occ: &[bool], n: usize) -> Vec<u8> {
+        let idx = |x: usize, y: usize, z: usize| (z * n + y) * n + x;
+        let mut out = vec![FREE_MAX; n * n * n];
+        for z in 0..n {
+            for y in 0..n {
+                for x in 0..n {
+                    for zz in 0..n {
+                        for yy in 0..n {
+                            for xx in 0..n {
+                                if occ[idx(xx, yy, zz)] {
+                                    let d = x.abs_diff(xx).max(y.abs_diff(yy)).max(z.abs_diff(zz)).min(FREE_MAX as usize) as u8;
+                                    let o = &mut out[idx(x, y, z)];
+                                    *o = (*o).min(d);
+                                }
+                            }
+                        }
+                    }
+                }
+            }
+        }
+        out
+    }
+
+    #[test]
+    fn free_distances_match_brute_force() {
+        for (n, every) in [(7usize, 29usize), (12, 97), (20, 1601), (24, 100_000)] {
+            let occ: Vec<bool> = (0..n * n * n).map(|i| (i * 7919 + 13) % every == 0).collect();
+            let mut free = vec![];
+            chebyshev_free(&occ, n, &mut free);
+            assert_eq!(free, free_brute(&occ, n), "n = {n}, every {every}");
+        }
+    }
 
     #[test]
     fn cells_and_update() {

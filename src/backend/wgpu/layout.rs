@@ -13,9 +13,8 @@ pub struct GpuParams {
     pub box_max: [f32; 4],
     pub box_size: [f32; 4],
     pub grid_per_world: [f32; 4],
-    /// Occupancy cells per world unit, fine and coarse level (`Occupancy::cell_scale`).
+    /// Occupancy cells per world unit (`Occupancy::cell_scale`); the coarse block is the cell / `OCC_COARSE`.
     pub occ_scale_fine: [f32; 4],
-    pub occ_scale_coarse: [f32; 4],
     pub res: u32,
     pub occ_cells: u32,
     pub occ_coarse: u32,
@@ -57,7 +56,7 @@ pub fn params_fields() -> (Vec<(&'static str, usize)>, usize) {
         ($t:ty; $($f:ident),*) => { vec![$((stringify!($f), std::mem::offset_of!($t, $f))),*] };
     }
     (
-        fields!(GpuParams; box_min, box_max, box_size, grid_per_world, occ_scale_fine, occ_scale_coarse, res, occ_cells, occ_coarse, new_res, n_rays, n_items, max_samples, view_dependent, dt, loss_kind, inv_rays, upsample_scale, row_width, sparse, n_tiles, tile, lr_c1, c2, beta1, beta2, eps, ray_base, accumulate, pad0),
+        fields!(GpuParams; box_min, box_max, box_size, grid_per_world, occ_scale_fine, res, occ_cells, occ_coarse, new_res, n_rays, n_items, max_samples, view_dependent, dt, loss_kind, inv_rays, upsample_scale, row_width, sparse, n_tiles, tile, lr_c1, c2, beta1, beta2, eps, ray_base, accumulate, pad0),
         std::mem::size_of::<GpuParams>(),
     )
 }

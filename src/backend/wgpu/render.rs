@@ -84,7 +84,6 @@ pub fn march_params(scene_box: Aabb, res: usize, cells: usize, coarse: usize, st
         box_size: size.extend(0.0).to_array(),
         grid_per_world: gpw.extend(0.0).to_array(),
         occ_scale_fine: crate::volume::occupancy_cell_scale(scene_box, cells).extend(0.0).to_array(),
-        occ_scale_coarse: crate::volume::occupancy_cell_scale(scene_box, coarse).extend(0.0).to_array(),
         res: res as u32,
         occ_cells: cells as u32,
         occ_coarse: coarse as u32,
