@@ -160,25 +160,35 @@ pub fn chebyshev_free(occupied: &[bool], n: usize, free: &mut Vec<u8>) {
             min3_rows(src, dst, n);
         }
         min3_rows(&b, &mut a, n * n);
-        let mut changed = false;
+        let mut changed = 0u8;
         for (f, &m) in free.iter_mut().zip(&a) {
             let v = (*f).min(m.saturating_add(1)).min(FREE_MAX);
-            changed |= v != *f;
+            changed |= v ^ *f;
             *f = v;
         }
+        let changed = changed != 0;
         if !changed || round + 1 == FREE_MAX {
             break;
         }
     }
 }
 
-/// `dst[x] = min(src[x - 1], src[x], src[x + 1])`, missing neighbours read as [`FREE_MAX`].
+/// `dst[x] = min(src[x - 1], src[x], src[x + 1])`, missing neighbours read as [`FREE_MAX`] (the
+/// interior as one branch-free loop, so it vectorises).
 fn min3_row(src: &[u8], dst: &mut [u8]) {
     let n = src.len();
-    for x in 0..n {
-        let l = if x > 0 { src[x - 1] } else { FREE_MAX };
-        let r = if x + 1 < n { src[x + 1] } else { FREE_MAX };
-        dst[x] = src[x].min(l).min(r);
+    if n < 3 {
+        for x in 0..n {
+            let l = if x > 0 { src[x - 1] } else { FREE_MAX };
+            let r = if x + 1 < n { src[x + 1] } else { FREE_MAX };
+            dst[x] = src[x].min(l).min(r);
+        }
+        return;
+    }
+    dst[0] = src[0].min(src[1]);
+    dst[n - 1] = src[n - 1].min(src[n - 2]);
+    for (d, w) in dst[1..n - 1].iter_mut().zip(src.windows(3)) {
+        *d = w[0].min(w[1]).min(w[2]);
     }
 }
 
