@@ -68,7 +68,7 @@ fn main(@builtin(local_invocation_index) lid: u32, @builtin(workgroup_id) wid: v
         act[a + ACT_DH1 / 4u + i] = v;
     }
     // dfeat[f] = <W1[f], dh1>
-    for (var i = 0u; i < 4u; i++) {
+    for (var i = 0u; i < FEAT4; i++) {
         var v = vec4<f32>(0.0);
         for (var c = 0u; c < 4u; c++) {
             let row = V_W1 + (4u * i + c) * 8u;
@@ -78,6 +78,6 @@ fn main(@builtin(local_invocation_index) lid: u32, @builtin(workgroup_id) wid: v
             }
             v[c] = acc;
         }
-        dfeat[s * 4u + i] = v;
+        dfeat[s * FEAT4 + i] = v;
     }
 }

@@ -18,7 +18,7 @@ fn main(@builtin(local_invocation_index) lid: u32, @builtin(workgroup_id) wid: v
     let z = i / (n * n);
     let g = vec3<f32>(f32(x) * P.upsample_scale, f32(y) * P.upsample_scale, f32(z) * P.upsample_scale);
     let f = gather(g, P.res);
-    for (var c = 0u; c < 4u; c++) {
-        dst[i * 4u + c] = f[c];
+    for (var c = 0u; c < FEAT4; c++) {
+        dst[i * FEAT4 + c] = f[c];
     }
 }

@@ -44,10 +44,10 @@ struct DensityOut {
 }
 
 // f -> h1 = relu(b1 + f W1) -> g = b2 + h1 W2; sigma = density_activation(g[0].x).
-fn density_forward(f_in: array<vec4<f32>, 4>) -> DensityOut {
+fn density_forward(f_in: Feature) -> DensityOut {
     var f = f_in;
     var h = array<vec4<f32>, 8>(WT4[V_B1 + 0u], WT4[V_B1 + 1u], WT4[V_B1 + 2u], WT4[V_B1 + 3u], WT4[V_B1 + 4u], WT4[V_B1 + 5u], WT4[V_B1 + 6u], WT4[V_B1 + 7u]);
-    for (var i = 0u; i < 4u; i++) {
+    for (var i = 0u; i < FEAT4; i++) {
         let x = f[i];
         h[0] += mv(V_W1 + 32u * i + 0u, 8u, x);
         h[1] += mv(V_W1 + 32u * i + 1u, 8u, x);

@@ -119,7 +119,7 @@ impl GpuContext {
     /// adapter has float atomics (tests cover both paths).
     pub fn open(pick: AdapterPick, float_atomics: bool) -> Result<Self, GpuError> {
         if !super::shaders::WIDTHS_SUPPORTED {
-            return Err(GpuError::Unsupported(format!("a feature width of {} (this build's CNERF_FEATURES; the kernels are written for 16)", crate::renderer::FEATURES)));
+            return Err(GpuError::Unsupported(format!("a feature width of {} (this build's CNERF_FEATURES; the kernels need a multiple of 4 and the default MLP widths)", crate::renderer::FEATURES)));
         }
         let inst = instance();
         let mut adapters = pollster::block_on(inst.enumerate_adapters(backends()));
