@@ -5,7 +5,7 @@ struct Params {
     box_max: vec4<f32>,
     box_size: vec4<f32>,
     grid_per_world: vec4<f32>,
-    // occupancy cells per world unit, fine and coarse (mirror: `Occupancy::cell_scale`)
+    // occupancy cells per world unit (mirror: `Occupancy::cell_scale`); a block is a cell / OCC_COARSE
     occ_scale_fine: vec4<f32>,
     res: u32,
     occ_cells: u32,

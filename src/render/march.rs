@@ -169,6 +169,16 @@ impl<'a> Marcher<'a> {
 mod tests {
     use super::*;
 
+    /// Sample distances of `m`'s march of `ray` (in the box [-1, 1]^3), and those of a plain march
+    /// that tests every sample's cell: `(got, want)`, or `None` when the ray misses the box.
+    fn march_and_plain(m: &Marcher, ray: &Ray, jitter: f32) -> Option<(Vec<f32>, Vec<f32>)> {
+        let mut got = vec![];
+        m.march(ray, jitter, &mut got);
+        let (t0, t1) = crate::math::ray_box::ray_box_interval(ray.origin.to_array(), ray.dir.to_array(), [-1.0; 3], [1.0; 3], 0.0)?;
+        let want = (0..).map(|k| t0 + (k as f32 + jitter) * m.dt).take_while(|&t| t < t1).filter(|&t| m.occupancy.is_occupied(ray.origin + ray.dir * t)).collect();
+        Some((got.iter().map(|s| s.t).collect(), want))
+    }
+
     #[test]
     fn marches_inside_the_box_and_skips_empty_cells() {
         let b = Aabb::cube(1.0);
@@ -194,15 +204,7 @@ mod tests {
         let m2 = Marcher::new(b, 64, 0.5, &occ2, 10_000);
         for (o, d) in [(Vec3::new(-1.5, -0.3, 0.2), Vec3::new(1.0, 0.13, -0.05)), (Vec3::new(0.3, 2.0, -0.4), Vec3::new(-0.2, -1.0, 0.31))] {
             let ray = Ray { origin: o, dir: d.normalize(), z_per_t: 1.0 };
-            let mut got = vec![];
-            m2.march(&ray, 0.3, &mut got);
-            let (t0, t1) = crate::math::ray_box::ray_box_interval(o.to_array(), ray.dir.to_array(), [-1.0; 3], [1.0; 3], 0.0).unwrap();
-            let want: Vec<f32> = (0..)
-                .map(|k| t0 + (k as f32 + 0.3) * m2.dt)
-                .take_while(|&t| t < t1)
-                .filter(|&t| occ2.is_occupied(ray.origin + ray.dir * t))
-                .collect();
-            let got_t: Vec<f32> = got.iter().map(|s| s.t).collect();
+            let (got_t, want) = march_and_plain(&m2, &ray, 0.3).unwrap();
             assert_eq!(got_t, want);
         }
         // sparse occupancy (free distances up to the cap): many rays, same samples as a plain march
@@ -221,11 +223,7 @@ mod tests {
             let o = Vec3::new(next(), next(), next()).normalize() * 3.0;
             let d = (Vec3::new(next(), next(), next()) * 0.6 - o).normalize();
             let ray = Ray { origin: o, dir: d, z_per_t: 1.0 };
-            let mut got = vec![];
-            m3.march(&ray, 0.37, &mut got);
-            let Some((t0, t1)) = crate::math::ray_box::ray_box_interval(o.to_array(), d.to_array(), [-1.0; 3], [1.0; 3], 0.0) else { continue };
-            let want: Vec<f32> = (0..).map(|k| t0 + (k as f32 + 0.37) * m3.dt).take_while(|&t| t < t1).filter(|&t| occ3.is_occupied(o + d * t)).collect();
-            let got_t: Vec<f32> = got.iter().map(|s| s.t).collect();
+            let Some((got_t, want)) = march_and_plain(&m3, &ray, 0.37) else { continue };
             assert_eq!(got_t, want);
             kept += got_t.len();
         }

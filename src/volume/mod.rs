@@ -12,7 +12,7 @@ mod view;
 
 pub use file::{check_volume, load_volume, load_volume_any, load_volume_with_format, save_sparse_volume, save_volume, VolumeFileError, VolumeMeta, VolumeStorage};
 pub use grid::{gather, resample, scatter_add, vertex_index};
-pub use occupancy::{chebyshev_free, cell_scale as occupancy_cell_scale, Occupancy, COARSE as OCCUPANCY_COARSE};
+pub use occupancy::{cell_scale as occupancy_cell_scale, Occupancy};
 pub use similarity::Similarity;
 pub use sparse::{dilate_bricks, in_empty_slot, resample_rows, SparseVolume, BRICK, BRICK3, EMPTY_SLOT};
 pub use view::{Corners, GridView};

@@ -23,9 +23,6 @@ pub struct Occupancy {
     pub density: Vec<f32>,
     /// `density > threshold`, one byte per cell for fast lookup.
     pub occupied: Vec<bool>,
-    /// Coarse level for skipping: blocks of `COARSE^3` cells, occupied if any cell in it is.
-    pub coarse: Vec<bool>,
-    pub coarse_cells: usize,
     /// Per cell, the Chebyshev distance (in cells) to the nearest occupied cell, capped at
     /// [`FREE_MAX`]; 0 for an occupied cell. Cells outside the grid count as empty. Every cell `j`
     /// with `max_a |j_a - i_a| < free[i]` is empty: the CPU march skips that whole cube at once.
@@ -35,36 +32,11 @@ pub struct Occupancy {
 /// Cap of [`Occupancy::free`] (cells).
 pub const FREE_MAX: u8 = 16;
 
-/// Cells per axis in one coarse block.
-pub const COARSE: usize = 8;
-
 impl Occupancy {
     /// All cells occupied (nothing known yet).
     pub fn full(cells: usize, scene_box: Aabb) -> Self {
         let n = cells * cells * cells;
-        let cc = cells.div_ceil(COARSE);
-        Self { cells, scene_box, density: vec![f32::INFINITY; n], occupied: vec![true; n], coarse: vec![true; cc * cc * cc], coarse_cells: cc, free: vec![0; n] }
-    }
-
-    /// Rebuild the coarse level and the free distances from the cells.
-    fn rebuild_levels(&mut self) {
-        self.rebuild_coarse();
-        chebyshev_free(&self.occupied, self.cells, &mut self.free);
-    }
-
-    /// Rebuild the coarse level from the cells.
-    fn rebuild_coarse(&mut self) {
-        let (c, cc) = (self.cells, self.coarse_cells);
-        self.coarse.fill(false);
-        for z in 0..c {
-            for y in 0..c {
-                for x in 0..c {
-                    if self.occupied[(z * c + y) * c + x] {
-                        self.coarse[((z / COARSE) * cc + y / COARSE) * cc + x / COARSE] = true;
-                    }
-                }
-            }
-        }
+        Self { cells, scene_box, density: vec![f32::INFINITY; n], occupied: vec![true; n], free: vec![0; n] }
     }
 
     /// [`cell_scale`] of this grid's box.
@@ -127,7 +99,7 @@ impl Occupancy {
             *m = prev.max(s);
             self.occupied[i] = *m > threshold;
         }
-        self.rebuild_levels();
+        chebyshev_free(&self.occupied, self.cells, &mut self.free);
     }
 
     /// Number of cells `phase, phase + stride, ...`.
@@ -146,12 +118,12 @@ impl Occupancy {
 /// `free(i) = min(free(i), 1 + min over the 3^3 neighbourhood of i)`, the neighbourhood minimum taken
 /// as three separable 3-tap minima (x, then y, then z; outside the grid reads as [`FREE_MAX`]).
 /// Round `r` makes every distance below `r` exact, which is the Chebyshev distance transform capped.
-pub fn chebyshev_free(occupied: &[bool], n: usize, free: &mut Vec<u8>) {
+fn chebyshev_free(occupied: &[bool], n: usize, free: &mut Vec<u8>) {
     let len = n * n * n;
     free.clear();
     free.extend(occupied.iter().map(|&o| if o { 0 } else { FREE_MAX }));
     let (mut a, mut b) = (vec![0u8; len], vec![0u8; len]);
-    for round in 0..FREE_MAX {
+    for _ in 0..FREE_MAX {
         // a = min along x, b = min of a along y, a = min of b along z
         for (src, dst) in free.chunks_exact(n).zip(a.chunks_exact_mut(n)) {
             min3_row(src, dst);
@@ -166,8 +138,7 @@ pub fn chebyshev_free(occupied: &[bool], n: usize, free: &mut Vec<u8>) {
             changed |= v ^ *f;
             *f = v;
         }
-        let changed = changed != 0;
-        if !changed || round + 1 == FREE_MAX {
+        if changed == 0 {
             break;
         }
     }

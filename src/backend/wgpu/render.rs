@@ -12,7 +12,11 @@ use crate::render::{RenderOptions, RenderOutputs};
 use crate::renderer::Renderer;
 use crate::volume::{DenseVolume, Occupancy};
 
-/// Occupancy on the device: one u32 per fine cell and per coarse block.
+/// Cells per axis of one coarse block of the WGSL march's two-level skip (`OCC_COARSE`).
+pub const OCC_COARSE: usize = 8;
+
+/// Occupancy on the device: one u32 per fine cell and per coarse block of [`OCC_COARSE`]^3 cells
+/// (occupied if any of its cells is; derived here, the CPU march uses free distances instead).
 pub struct GpuOccupancy {
     pub cells: usize,
     pub coarse_cells: usize,
@@ -23,8 +27,13 @@ pub struct GpuOccupancy {
 impl GpuOccupancy {
     pub fn upload(ctx: &GpuContext, occ: &Occupancy) -> Self {
         let fine: Vec<u32> = occ.occupied.iter().map(|&o| o as u32).collect();
-        let coarse: Vec<u32> = occ.coarse.iter().map(|&o| o as u32).collect();
-        Self { cells: occ.cells, coarse_cells: occ.coarse_cells, fine: ctx.buffer_init("occupancy", &fine), coarse: ctx.buffer_init("occupancy coarse", &coarse) }
+        let (c, cc) = (occ.cells, occ.cells.div_ceil(OCC_COARSE));
+        let mut coarse = vec![0u32; cc * cc * cc];
+        for (i, _) in occ.occupied.iter().enumerate().filter(|(_, &o)| o) {
+            let (x, y, z) = (i % c, (i / c) % c, i / (c * c));
+            coarse[((z / OCC_COARSE) * cc + y / OCC_COARSE) * cc + x / OCC_COARSE] = 1;
+        }
+        Self { cells: c, coarse_cells: cc, fine: ctx.buffer_init("occupancy", &fine), coarse: ctx.buffer_init("occupancy coarse", &coarse) }
     }
 }
 

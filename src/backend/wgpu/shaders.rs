@@ -7,7 +7,6 @@ use crate::math::activation::DENSITY_X_MAX;
 use crate::math::composite::T_MIN;
 use crate::math::sh::SH_COEFFS;
 use crate::renderer::{Layout, COLOR_HIDDEN, FEATURES, GEO, HIDDEN};
-use crate::volume::OCCUPANCY_COARSE;
 
 /// Invocations per workgroup of the per-ray / per-sample kernels.
 pub const WG: u32 = 64;
@@ -161,7 +160,7 @@ pub fn prelude() -> String {
     u(&mut s, "CUT_COUNT", CUT_COUNT as usize);
     u(&mut s, "WG", WG as usize);
     u(&mut s, "REDUCE_WG", REDUCE_WG as usize);
-    u(&mut s, "OCC_COARSE", OCCUPANCY_COARSE);
+    u(&mut s, "OCC_COARSE", super::render::OCC_COARSE);
     for (name, v) in [("FEAT", act::FEAT), ("H1", act::H1), ("G", act::G), ("SH", act::SH), ("H3", act::H3), ("DZ4", act::DZ4), ("DH3", act::DH3), ("DG", act::DG), ("DH1", act::DH1), ("STRIDE", act::STRIDE)] {
         u(&mut s, &format!("ACT_{name}"), v);
     }
