@@ -79,6 +79,10 @@ fn main() {
     let mut o3 = vec![[0.0f32; 3]; n];
     for _ in 0..2 {
         time("fwd L1 16->32", 512, n, reps, || gemm_rows(std::hint::black_box(&f16), &w16_32, |_| [0.0; 32], &mut o32));
+        let b32 = [0.1f32; 32];
+        time("fwd L1 bias", 512, n, reps, || gemm_rows(std::hint::black_box(&f16), &w16_32, |_| b32, &mut o32));
+        time("fwd L1 relu", 512, n, reps, || gemm_rows_then(std::hint::black_box(&f16), &w16_32, |_| [0.0; 32], Relu, &mut o32));
+        time("fwd L1 bias+relu", 512, n, reps, || gemm_rows_then(std::hint::black_box(&f16), &w16_32, |_| b32, Relu, &mut o32));
         time("fwd L2 32->16", 512, n, reps, || gemm_rows(std::hint::black_box(&h32), &w32_16, |_| [0.0; 16], &mut o16));
         time("fwd L3 16->64", 1024, n, reps, || gemm_rows(std::hint::black_box(&f16), &w16_64, |_| [0.0; 64], &mut o64));
         time("fwd L4 64->3 dot", 192, n, reps, || gemm_rows_dot(std::hint::black_box(&h64), &w3_64, |_| [0.0; 3], &mut o3));
@@ -86,6 +90,10 @@ fn main() {
         let w64_3 = mk::<3>(64, 0.23);
         time("fwd L4 k-outer", 192, n, reps, || l4_k_outer(std::hint::black_box(&h64), &w64_3, &mut o3));
         time("bwd dh3 3->64", 192, n, reps, || gemm_rows(std::hint::black_box(&d3), &w3_64, |_| [0.0; 64], &mut o64));
+        let h64r = mk::<64>(n, 0.31);
+        time("bwd dh3 + relu' mask", 192, n, reps, || gemm_rows_then(std::hint::black_box(&d3), &w3_64, |_| [0.0; 64], ReluMask(&h64r), &mut o64));
+        let h32r = mk::<32>(n, 0.37);
+        time("bwd dh1 + relu' mask", 512, n, reps, || gemm_rows_then(std::hint::black_box(&f16), &w16_32, |_| [0.0; 32], ReluMask(&h32r), &mut o32));
         time("bwd dg 64->16", 1024, n, reps, || gemm_rows(std::hint::black_box(&h64), &w64_16, |_| [0.0; 16], &mut o16));
         time("bwd dh1 16->32", 512, n, reps, || gemm_rows(std::hint::black_box(&f16), &w16_32, |_| [0.0; 32], &mut o32));
         time("bwd dfeat 32->16", 512, n, reps, || gemm_rows(std::hint::black_box(&h32), &w32_16t, |_| [0.0; 16], &mut o16));

@@ -8,24 +8,80 @@ use crate::math::Real;
 
 const ROWS: usize = 4;
 
+/// What a kernel does to each output row while it is still in registers (an activation, or a
+/// backward mask), saving a second pass over the output.
+///
+/// A trait with an always-inlined method rather than a closure: LLVM left closure epilogues as
+/// calls, which keeps the accumulators in memory through the K loop (measured 2-3.5x slower).
+pub trait Epilogue<T, const O: usize> {
+    /// Transform output row `n` in place.
+    fn apply(&self, n: usize, row: &mut [T; O]);
+}
+
+/// No epilogue.
+pub struct Keep;
+
+impl<T, const O: usize> Epilogue<T, O> for Keep {
+    #[inline(always)]
+    fn apply(&self, _: usize, _: &mut [T; O]) {}
+}
+
+/// `row = relu(row)`.
+pub struct Relu;
+
+impl<T: Real, const O: usize> Epilogue<T, O> for Relu {
+    #[inline(always)]
+    fn apply(&self, _: usize, row: &mut [T; O]) {
+        for v in row.iter_mut() {
+            *v = crate::math::activation::relu(*v);
+        }
+    }
+}
+
+/// `row *= relu'(h[n])`, with `h` the forward layer's (post-relu) output: the backward mask.
+pub struct ReluMask<'a, T, const O: usize>(pub &'a [[T; O]]);
+
+impl<T: Real, const O: usize> Epilogue<T, O> for ReluMask<'_, T, O> {
+    #[inline(always)]
+    fn apply(&self, n: usize, row: &mut [T; O]) {
+        let h = &self.0[n];
+        for o in 0..O {
+            row[o] = row[o] * crate::math::activation::relu_grad_from_output(h[o]);
+        }
+    }
+}
+
 /// `c[n] = init(n) + sum_k a[n][k] * b[k]` for every row `n` (`a`: N x K, `b`: K x O, `c`: N x O).
 /// `init(n)` gives the starting row (a bias, or zeros).
 #[inline]
 pub fn gemm_rows<T: Real, const K: usize, const O: usize>(a: &[[T; K]], b: &[[T; O]], init: impl Fn(usize) -> [T; O], c: &mut [[T; O]]) {
-    gemm_rows_then(a, b, init, |_, _| {}, c);
+    gemm_rows_then(a, b, init, Keep, c);
 }
 
-/// [`gemm_rows`] with an epilogue: `post(n, row)` runs on each output row while it is still in
-/// registers (an activation, or a backward mask), saving a second pass over `c`.
+/// [`gemm_rows`] with an [`Epilogue`] on each output row.
+///
+/// Rows go in blocks whose accumulators fit the vector registers: 4 rows up to 32 outputs, 2 rows
+/// for wider outputs (4 x 64 floats spill 256-bit registers).
 #[inline(never)]
-pub fn gemm_rows_then<T: Real, const K: usize, const O: usize>(a: &[[T; K]], b: &[[T; O]], init: impl Fn(usize) -> [T; O], post: impl Fn(usize, &mut [T; O]), c: &mut [[T; O]]) {
+pub fn gemm_rows_then<T: Real, const K: usize, const O: usize>(a: &[[T; K]], b: &[[T; O]], init: impl Fn(usize) -> [T; O], post: impl Epilogue<T, O>, c: &mut [[T; O]]) {
+    if O > 32 {
+        gemm_row_blocks::<T, K, O, 2>(a, b, init, post, c)
+    } else {
+        gemm_row_blocks::<T, K, O, ROWS>(a, b, init, post, c)
+    }
+}
+
+/// [`gemm_rows_then`] with `R` (1 to 4) rows per block.
+#[inline(always)]
+fn gemm_row_blocks<T: Real, const K: usize, const O: usize, const R: usize>(a: &[[T; K]], b: &[[T; O]], init: impl Fn(usize) -> [T; O], post: impl Epilogue<T, O>, c: &mut [[T; O]]) {
     debug_assert_eq!(b.len(), K);
     debug_assert_eq!(a.len(), c.len());
+    const { assert!(R >= 1 && R <= 4) };
     let n = a.len();
-    let full = n / ROWS * ROWS;
+    let full = n / R * R;
     let mut r = 0;
     while r < full {
-        let mut acc = [init(r), init(r + 1), init(r + 2), init(r + 3)];
+        let mut acc: [[T; O]; R] = std::array::from_fn(|j| init(r + j));
         for k in 0..K {
             let bk = &b[k];
             for (j, accj) in acc.iter_mut().enumerate() {
@@ -35,11 +91,20 @@ pub fn gemm_rows_then<T: Real, const K: usize, const O: usize>(a: &[[T; K]], b: 
                 }
             }
         }
-        for (j, accj) in acc.iter_mut().enumerate() {
-            post(r + j, accj);
+        // the epilogue row by row, written out: as a loop over the rows, LLVM vectorises it
+        // across rows with gathers and scatters (measured 3.5x slower for the whole kernel)
+        post.apply(r, &mut acc[0]);
+        if R > 1 {
+            post.apply(r + 1, &mut acc[1]);
         }
-        c[r..r + ROWS].copy_from_slice(&acc);
-        r += ROWS;
+        if R > 2 {
+            post.apply(r + 2, &mut acc[2]);
+        }
+        if R > 3 {
+            post.apply(r + 3, &mut acc[3]);
+        }
+        c[r..r + R].copy_from_slice(&acc);
+        r += R;
     }
     for r in full..n {
         let mut acc = init(r);
@@ -49,7 +114,7 @@ pub fn gemm_rows_then<T: Real, const K: usize, const O: usize>(a: &[[T; K]], b: 
                 acc[o] = s.mul_add(b[k][o], acc[o]);
             }
         }
-        post(r, &mut acc);
+        post.apply(r, &mut acc);
         c[r] = acc;
     }
 }

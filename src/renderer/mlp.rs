@@ -2,9 +2,9 @@
 //! architecture). Forward fills an [`MlpBatch`] (the context); backward consumes it with a
 //! [`GradMode`] for the weight gradients and always produces the feature gradients (for the volume).
 
-use super::kernels::{col_sum_acc, gemm_at_b_acc, gemm_at_b_acc_transposed, gemm_rows, gemm_rows_dot, gemm_rows_then, transpose};
+use super::kernels::{col_sum_acc, gemm_at_b_acc, gemm_at_b_acc_transposed, gemm_rows, gemm_rows_dot, gemm_rows_then, transpose, Epilogue, Relu, ReluMask};
 use super::{Layout, Renderer, COLOR_HIDDEN, FEATURES, GEO, HIDDEN};
-use crate::math::activation::{density_activation, density_activation_grad, relu, relu_grad_from_output, sigmoid, sigmoid_grad_from_output};
+use crate::math::activation::{density_activation, density_activation_grad, sigmoid, sigmoid_grad_from_output};
 use crate::math::sh::SH_COEFFS;
 use crate::math::Real;
 
@@ -35,19 +35,17 @@ fn row<T: Copy, const N: usize>(s: &[T]) -> [T; N] {
     std::array::from_fn(|i| s[i])
 }
 
-/// `d *= relu'(h)` on one row, with `h` the layer's (post-relu) output.
-#[inline(always)]
-fn relu_backward_row<T: Real, const N: usize>(d: &mut [T; N], h: &[T; N]) {
-    for o in 0..N {
-        d[o] = d[o] * relu_grad_from_output(h[o]);
-    }
+/// The density path into the density head's output: `dg[n][0] += dsigma[n] * dsigma/dg0`, where
+/// `dsigma/dg0 = density_activation_grad(g0)` is `sigma` itself.
+struct DensityPath<'a, T> {
+    dsigma: &'a [T],
+    sigma: &'a [T],
 }
 
-/// `relu` on one row (a [`gemm_rows_then`] epilogue).
-#[inline(always)]
-fn relu_row<T: Real, const N: usize>(_: usize, h: &mut [T; N]) {
-    for v in h.iter_mut() {
-        *v = relu(*v);
+impl<T: Real> Epilogue<T, GEO> for DensityPath<'_, T> {
+    #[inline(always)]
+    fn apply(&self, n: usize, d: &mut [T; GEO]) {
+        d[0] = d[0] + self.dsigma[n] * self.sigma[n];
     }
 }
 
@@ -164,7 +162,7 @@ impl<T: Real> MlpBatch<T> {
         self.h1.resize(n, [T::zero(); HIDDEN]);
         self.g.resize(n, [T::zero(); GEO]);
         self.sigma.resize(n, T::zero());
-        gemm_rows_then(&self.feat[start..], &w.w1, |_| w.b1, relu_row, &mut self.h1[start..]);
+        gemm_rows_then(&self.feat[start..], &w.w1, |_| w.b1, Relu, &mut self.h1[start..]);
         gemm_rows(&self.h1[start..], &w.w2, |_| w.b2, &mut self.g[start..]);
         for (s, g) in self.sigma[start..].iter_mut().zip(&self.g[start..]) {
             *s = density_activation(g[0]);
@@ -186,7 +184,7 @@ impl<T: Real> MlpBatch<T> {
         self.h3.resize(n, [T::zero(); COLOR_HIDDEN]);
         self.rgb.resize(n, [T::zero(); 3]);
         let (ray_of, ray_bias) = (&self.ray_of, &self.ray_bias);
-        gemm_rows_then(&self.g, &w.w3g, |i| ray_bias[ray_of[i] as usize], relu_row, &mut self.h3);
+        gemm_rows_then(&self.g, &w.w3g, |i| ray_bias[ray_of[i] as usize], Relu, &mut self.h3);
         gemm_rows_dot(&self.h3, &w.w4t, |_| w.b4, &mut self.rgb);
         for c in self.rgb.iter_mut() {
             for v in c.iter_mut() {
@@ -213,8 +211,7 @@ impl<T: Real> MlpBatch<T> {
             col_sum_acc(&self.dz4, rows_mut::<T, 3>(&mut grad[l.b4.clone()]).first_mut().unwrap());
         }
         self.dh3.resize(n, [T::zero(); COLOR_HIDDEN]);
-        let h3 = &self.h3;
-        gemm_rows_then(&self.dz4, &w.w4t, |_| [T::zero(); COLOR_HIDDEN], |i, d| relu_backward_row(d, &h3[i]), &mut self.dh3);
+        gemm_rows_then(&self.dz4, &w.w4t, |_| [T::zero(); COLOR_HIDDEN], ReluMask(&self.h3), &mut self.dh3);
         if want_w {
             gemm_at_b_acc_transposed(&self.g, &self.dh3, rows_mut::<T, COLOR_HIDDEN>(&mut grad[l.w3g.clone()]));
             // per-ray sums of dh3 give the bias and SH-weight gradients
@@ -236,14 +233,13 @@ impl<T: Real> MlpBatch<T> {
         // d sigma / d g0 = density_activation_grad(g0) = exp(min(g0, X_MAX)), which is sigma itself
         let sigma = &self.sigma;
         debug_assert!(self.g.first().is_none_or(|g| density_activation_grad(g[0]) == sigma[0]));
-        gemm_rows_then(&self.dh3, &w.w3gt, |_| [T::zero(); GEO], |i, d| d[0] = d[0] + dsigma[i] * sigma[i], &mut self.dg);
+        gemm_rows_then(&self.dh3, &w.w3gt, |_| [T::zero(); GEO], DensityPath { dsigma, sigma }, &mut self.dg);
         if want_w {
             gemm_at_b_acc(&self.h1, &self.dg, rows_mut::<T, GEO>(&mut grad[l.w2.clone()]));
             col_sum_acc(&self.dg, rows_mut::<T, GEO>(&mut grad[l.b2.clone()]).first_mut().unwrap());
         }
         self.dh1.resize(n, [T::zero(); HIDDEN]);
-        let h1 = &self.h1;
-        gemm_rows_then(&self.dg, &w.w2t, |_| [T::zero(); HIDDEN], |i, d| relu_backward_row(d, &h1[i]), &mut self.dh1);
+        gemm_rows_then(&self.dg, &w.w2t, |_| [T::zero(); HIDDEN], ReluMask(&self.h1), &mut self.dh1);
         if want_w {
             gemm_at_b_acc_transposed(&self.feat, &self.dh1, rows_mut::<T, HIDDEN>(&mut grad[l.w1.clone()]));
             col_sum_acc(&self.dh1, rows_mut::<T, HIDDEN>(&mut grad[l.b1.clone()]).first_mut().unwrap());
