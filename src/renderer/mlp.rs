@@ -2,7 +2,7 @@
 //! architecture). Forward fills an [`MlpBatch`] (the context); backward consumes it with a
 //! [`GradMode`] for the weight gradients and always produces the feature gradients (for the volume).
 
-use super::kernels::{col_sum_acc, gemm_at_b_acc, gemm_at_b_acc_transposed, gemm_rows, gemm_rows_dot, gemm_rows_then, transpose, Epilogue, Relu, ReluMask};
+use super::kernels::{col_sum_acc, gemm_at_b_acc, gemm_at_b_acc_transposed, gemm_rows, gemm_rows_dot, gemm_rows_then, transpose, Relu, ReluMask};
 use super::{Layout, Renderer, COLOR_HIDDEN, FEATURES, GEO, HIDDEN};
 use crate::math::activation::{density_activation, density_activation_grad, sigmoid, sigmoid_grad_from_output};
 use crate::math::sh::SH_COEFFS;
@@ -33,20 +33,6 @@ fn rows_mut<T, const N: usize>(s: &mut [T]) -> &mut [[T; N]] {
 
 fn row<T: Copy, const N: usize>(s: &[T]) -> [T; N] {
     std::array::from_fn(|i| s[i])
-}
-
-/// The density path into the density head's output: `dg[n][0] += dsigma[n] * dsigma/dg0`, where
-/// `dsigma/dg0 = density_activation_grad(g0)` is `sigma` itself.
-struct DensityPath<'a, T> {
-    dsigma: &'a [T],
-    sigma: &'a [T],
-}
-
-impl<T: Real> Epilogue<T, GEO> for DensityPath<'_, T> {
-    #[inline(always)]
-    fn apply(&self, n: usize, d: &mut [T; GEO]) {
-        d[0] = d[0] + self.dsigma[n] * self.sigma[n];
-    }
 }
 
 /// Weights unpacked for one step, with the transposes backward needs.
@@ -233,7 +219,14 @@ impl<T: Real> MlpBatch<T> {
         // d sigma / d g0 = density_activation_grad(g0) = exp(min(g0, X_MAX)), which is sigma itself
         let sigma = &self.sigma;
         debug_assert!(self.g.first().is_none_or(|g| density_activation_grad(g[0]) == sigma[0]));
-        gemm_rows_then(&self.dh3, &w.w3gt, |_| [T::zero(); GEO], DensityPath { dsigma, sigma }, &mut self.dg);
+        // the density path starts the row, so the kernel needs no epilogue that singles out column 0
+        // (one made LLVM vectorise the whole K loop irregularly, 2x slower)
+        let density_path = |i: usize| {
+            let mut d = [T::zero(); GEO];
+            d[0] = dsigma[i] * sigma[i];
+            d
+        };
+        gemm_rows(&self.dh3, &w.w3gt, density_path, &mut self.dg);
         if want_w {
             gemm_at_b_acc(&self.h1, &self.dg, rows_mut::<T, GEO>(&mut grad[l.w2.clone()]));
             col_sum_acc(&self.dg, rows_mut::<T, GEO>(&mut grad[l.b2.clone()]).first_mut().unwrap());
