@@ -81,7 +81,11 @@ fn gemm_row_blocks<T: Real, const K: usize, const O: usize, const R: usize>(a: &
     let full = n / R * R;
     let mut r = 0;
     while r < full {
-        let mut acc: [[T; O]; R] = std::array::from_fn(|j| init(r + j));
+        // (`std::array::from_fn` here was left as a call)
+        let mut acc = [[T::zero(); O]; R];
+        for (j, accj) in acc.iter_mut().enumerate() {
+            *accj = init(r + j);
+        }
         for k in 0..K {
             let bk = &b[k];
             for (j, accj) in acc.iter_mut().enumerate() {
