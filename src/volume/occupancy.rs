@@ -124,60 +124,89 @@ fn chebyshev_free(occupied: &[bool], n: usize, free: &mut Vec<u8>) {
     free.extend(occupied.iter().map(|&o| if o { 0 } else { FREE_MAX }));
     let (mut a, mut b) = (vec![0u8; len], vec![0u8; len]);
     for _ in 0..FREE_MAX {
-        // a = min along x, b = min of a along y, a = min of b along z
-        for (src, dst) in free.chunks_exact(n).zip(a.chunks_exact_mut(n)) {
-            min3_row(src, dst);
+        // a = min along x, b = min of a along y, a = min of b along z: each a 3-tap minimum over
+        // the flat array at the axis' stride, then the cells whose flat neighbour lies in the next
+        // row (x) or plane (y) redone with their in-grid neighbours only
+        min3_flat(free, &mut a, 1);
+        for r in (0..len).step_by(n) {
+            let row = &free[r..r + n];
+            a[r] = row[0].min(row.get(1).copied().unwrap_or(FREE_MAX));
+            a[r + n - 1] = row[n - 1].min(if n > 1 { row[n - 2] } else { FREE_MAX });
         }
-        for (src, dst) in a.chunks_exact(n * n).zip(b.chunks_exact_mut(n * n)) {
-            min3_rows(src, dst, n);
+        min3_flat(&a, &mut b, n);
+        for p in (0..len).step_by(n * n) {
+            let plane = &a[p..p + n * n];
+            let (first, last) = (&plane[..n], &plane[(n - 1) * n..]);
+            let (second, before_last) = if n > 1 { (&plane[n..2 * n], &plane[(n - 2) * n..(n - 1) * n]) } else { (first, last) };
+            for x in 0..n {
+                b[p + x] = first[x].min(if n > 1 { second[x] } else { FREE_MAX });
+                b[p + (n - 1) * n + x] = last[x].min(if n > 1 { before_last[x] } else { FREE_MAX });
+            }
         }
-        min3_rows(&b, &mut a, n * n);
-        let mut changed = 0u8;
-        for (f, &m) in free.iter_mut().zip(&a) {
-            let v = (*f).min(m.saturating_add(1)).min(FREE_MAX);
-            changed |= v ^ *f;
-            *f = v;
-        }
-        if changed == 0 {
+        min3_flat(&b, &mut a, n * n);
+        if !relax_free(free, &a) {
             break;
         }
     }
 }
 
-/// `dst[x] = min(src[x - 1], src[x], src[x + 1])`, missing neighbours read as [`FREE_MAX`] (the
-/// interior as one branch-free loop, so it vectorises).
-fn min3_row(src: &[u8], dst: &mut [u8]) {
-    let n = src.len();
-    if n < 3 {
-        for x in 0..n {
-            let l = if x > 0 { src[x - 1] } else { FREE_MAX };
-            let r = if x + 1 < n { src[x + 1] } else { FREE_MAX };
-            dst[x] = src[x].min(l).min(r);
+/// Lanes of the byte loops below (one AVX-512 register; two AVX2 ones).
+const BYTE_LANES: usize = 64;
+
+/// `dst[i] = min(src[i - s], src[i], src[i + s])` over the flat array, missing neighbours (before
+/// the start, past the end) read as [`FREE_MAX`]. Runs in fixed-width chunks so it vectorises at the
+/// full register width (a plain zipped loop got 8 bytes per instruction).
+fn min3_flat(src: &[u8], dst: &mut [u8], s: usize) {
+    let len = src.len();
+    if len <= 2 * s {
+        for i in 0..len {
+            let l = if i >= s { src[i - s] } else { FREE_MAX };
+            let r = src.get(i + s).copied().unwrap_or(FREE_MAX);
+            dst[i] = src[i].min(l).min(r);
         }
         return;
     }
-    dst[0] = src[0].min(src[1]);
-    dst[n - 1] = src[n - 1].min(src[n - 2]);
-    for (d, w) in dst[1..n - 1].iter_mut().zip(src.windows(3)) {
-        *d = w[0].min(w[1]).min(w[2]);
+    let body = len - 2 * s;
+    let (lo, mid, hi) = (&src[..body], &src[s..s + body], &src[2 * s..]);
+    let out = &mut dst[s..s + body];
+    let (oc, or) = out.as_chunks_mut::<BYTE_LANES>();
+    let ((lc, lr), (mc, mr), (hc, hr)) = (lo.as_chunks::<BYTE_LANES>(), mid.as_chunks::<BYTE_LANES>(), hi.as_chunks::<BYTE_LANES>());
+    for (((o, l), m), h) in oc.iter_mut().zip(lc).zip(mc).zip(hc) {
+        for k in 0..BYTE_LANES {
+            o[k] = l[k].min(m[k]).min(h[k]);
+        }
+    }
+    for (((o, l), m), h) in or.iter_mut().zip(lr).zip(mr).zip(hr) {
+        *o = (*l).min(*m).min(*h);
+    }
+    for i in 0..s {
+        dst[i] = src[i].min(src[i + s]);
+        dst[len - 1 - i] = src[len - 1 - i].min(src[len - 1 - i - s]);
     }
 }
 
-/// The same along rows of `width` values: `dst[row y] = min(src[y - 1], src[y], src[y + 1])`
-/// element-wise (vectorised over the row).
-fn min3_rows(src: &[u8], dst: &mut [u8], width: usize) {
-    let rows = src.len() / width;
-    for y in 0..rows {
-        let d = &mut dst[y * width..(y + 1) * width];
-        d.copy_from_slice(&src[y * width..(y + 1) * width]);
-        for ny in [y.wrapping_sub(1), y + 1] {
-            if ny < rows {
-                for (o, &v) in d.iter_mut().zip(&src[ny * width..(ny + 1) * width]) {
-                    *o = (*o).min(v);
-                }
-            }
+/// One relaxation round: `free = min(free, min(neighbourhood + 1, FREE_MAX))`; whether any value
+/// changed.
+fn relax_free(free: &mut [u8], neighbourhood: &[u8]) -> bool {
+    let step = |f: &mut u8, m: u8| -> u8 {
+        let v = (*f).min(m.saturating_add(1)).min(FREE_MAX);
+        let changed = v ^ *f;
+        *f = v;
+        changed
+    };
+    let (fc, fr) = free.as_chunks_mut::<BYTE_LANES>();
+    let (nc, nr) = neighbourhood.as_chunks::<BYTE_LANES>();
+    let mut changed = [0u8; BYTE_LANES];
+    for (f, m) in fc.iter_mut().zip(nc) {
+        for k in 0..BYTE_LANES {
+            changed[k] |= step(&mut f[k], m[k]);
         }
     }
+    let mut rest = 0u8;
+    for (f, &m) in fr.iter_mut().zip(nr) {
+        rest |= step(f, m);
+    }
+    changed.iter().fold(rest, |a, &c| a | c) != 0
 }
 
 #[cfg(test)]
@@ -210,7 +239,7 @@ mod tests {
 
     #[test]
     fn free_distances_match_brute_force() {
-        for (n, every) in [(7usize, 29usize), (12, 97), (20, 1601), (24, 100_000)] {
+        for (n, every) in [(1usize, 1usize), (1, 2), (2, 3), (3, 5), (7, 29), (12, 97), (20, 1601), (24, 100_000), (33, 4001)] {
             let occ: Vec<bool> = (0..n * n * n).map(|i| (i * 7919 + 13) % every == 0).collect();
             let mut free = vec![];
             chebyshev_free(&occ, n, &mut free);
