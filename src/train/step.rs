@@ -209,6 +209,45 @@ fn split_rows<'a, T>(buf: &'a mut [T], bounds: &[usize], width: usize) -> Vec<&'
     out
 }
 
+/// Scatter of row range `part` (rows `bounds[part]..bounds[part + 1]`): every task's records with a
+/// corner in the range (tasks in order, so sums are deterministic) add `w_k dfeat` into a compact
+/// gradient, one entry per touched row in the order rows were first touched (`rows[i]` relative to
+/// the range, its gradient `cgrad[i]`); `slot` maps a row to its entry.
+fn scatter_part(works: &[TaskWork], part: usize, bounds: &[usize], slot: &mut [u32], rows: &mut Vec<u32>, cgrad: &mut Vec<[f32; FEATURES]>) {
+    rows.clear();
+    cgrad.clear();
+    let (r0, r1) = (bounds[part], bounds[part + 1]);
+    for w in works {
+        for &i in &w.buckets[part] {
+            let rec = &w.recs[i as usize];
+            // a local copy: LLVM keeps the loop below scalar when it reads `d` through a
+            // reference it cannot prove distinct from `cgrad`
+            let d: [f32; FEATURES] = w.dfeat[i as usize];
+            for k in 0..8 {
+                let row = rec.rows[k] as usize;
+                if row < r0 || row >= r1 {
+                    continue;
+                }
+                let local = row - r0;
+                let mut ci = slot[local];
+                if ci == UNTOUCHED {
+                    ci = rows.len() as u32;
+                    slot[local] = ci;
+                    rows.push(local as u32);
+                    cgrad.push([0.0; FEATURES]);
+                }
+                let wk = rec.w[k];
+                let dst = &mut cgrad[ci as usize];
+                let mut acc = *dst;
+                for c in 0..FEATURES {
+                    acc[c] = wk.mul_add(d[c], acc[c]);
+                }
+                *dst = acc;
+            }
+        }
+    }
+}
+
 /// Run one step. `renderer_grad` receives the summed renderer gradient unless `frozen`.
 #[allow(clippy::too_many_arguments)]
 pub fn train_step(
@@ -315,46 +354,22 @@ pub fn train_step(
     let f = FEATURES;
     let mut bufs: Vec<(Vec<u32>, Vec<[f32; FEATURES]>)> = works.iter_mut().take(parts).map(|w| (std::mem::take(&mut w.rows), std::mem::take(&mut w.cgrad))).collect();
     let works_ref = &*works;
-    {
+    let tv = cfg.tv_weight;
+    let out_of_range = std::sync::atomic::AtomicBool::new(false);
+    let adam_part = |data: &mut [f32], m: &mut [f32], v: &mut [f32], slot: &mut [u32], rows: &[u32], cgrad: &[[f32; FEATURES]]| {
+        update_rows_compact::<FEATURES>(&hp, lr_volume, adam_step, rows, cgrad, data, m, v);
+        for &r in rows.iter() {
+            slot[r as usize] = UNTOUCHED;
+        }
+        // divergence guard: the values just updated must stay finite and in range
+        if rows.iter().any(|&r| crate::math::first_out_of_range(&data[r as usize * f..(r as usize + 1) * f]).is_some()) {
+            out_of_range.store(true, std::sync::atomic::Ordering::Relaxed);
+        }
+    };
+    if tv > 0.0 {
         // 2a. scatter
         let touched = split_rows(&mut scene.touched[..], &bounds, 1);
-        touched.into_par_iter().zip(bufs.par_iter_mut()).enumerate().for_each(|(part, (slot, (rows, cgrad)))| {
-            rows.clear();
-            cgrad.clear();
-            let (r0, r1) = (bounds[part], bounds[part + 1]);
-            for w in works_ref {
-                for &i in &w.buckets[part] {
-                    let rec = &w.recs[i as usize];
-                    // a local copy: LLVM keeps the loop below scalar when it reads `d` through a
-                    // reference it cannot prove distinct from `cgrad`
-                    let d: [f32; FEATURES] = w.dfeat[i as usize];
-                    for k in 0..8 {
-                        let row = rec.rows[k] as usize;
-                        if row < r0 || row >= r1 {
-                            continue;
-                        }
-                        let local = row - r0;
-                        let mut ci = slot[local];
-                        if ci == UNTOUCHED {
-                            ci = rows.len() as u32;
-                            slot[local] = ci;
-                            rows.push(local as u32);
-                            cgrad.push([0.0; FEATURES]);
-                        }
-                        let wk = rec.w[k];
-                        let dst = &mut cgrad[ci as usize];
-                        let mut acc = *dst;
-                        for c in 0..FEATURES {
-                            acc[c] = wk.mul_add(d[c], acc[c]);
-                        }
-                        *dst = acc;
-                    }
-                }
-            }
-        });
-    }
-    let tv = cfg.tv_weight;
-    if tv > 0.0 {
+        touched.into_par_iter().zip(bufs.par_iter_mut()).enumerate().for_each(|(part, (slot, (rows, cgrad)))| scatter_part(works_ref, part, bounds_ref, slot, rows, cgrad));
         // 2b. TV toward the +x / +y / +z neighbours of each touched vertex (absent neighbours read
         // the empty feature)
         let vol = &scene.volume;
@@ -376,27 +391,42 @@ pub fn train_step(
                 }
             }
         });
-    }
-    let t2 = std::time::Instant::now();
-    phases.scatter = (t2 - t1).as_secs_f64();
-    // 2c. sparse Adam on the touched rows
-    let out_of_range = std::sync::atomic::AtomicBool::new(false);
-    {
-        let out_of_range = &out_of_range;
+        let t2 = std::time::Instant::now();
+        phases.scatter = (t2 - t1).as_secs_f64();
+        // 2c. sparse Adam on the touched rows (TV read the values, so only after every range's TV)
         let datas = split_rows(&mut scene.volume.data[..], &bounds, f);
         let ms = split_rows(&mut scene.adam.m[..], &bounds, f);
         let vs = split_rows(&mut scene.adam.v[..], &bounds, f);
         let touched = split_rows(&mut scene.touched[..], &bounds, 1);
-        datas.into_par_iter().zip(ms).zip(vs).zip(touched).zip(bufs.par_iter()).for_each(|((((data, m), v), slot), (rows, cgrad))| {
-            update_rows_compact::<FEATURES>(&hp, lr_volume, adam_step, rows, cgrad, data, m, v);
-            for &r in rows.iter() {
-                slot[r as usize] = UNTOUCHED;
-            }
-            // divergence guard: the values just updated must stay finite and in range
-            if rows.iter().any(|&r| crate::math::first_out_of_range(&data[r as usize * f..(r as usize + 1) * f]).is_some()) {
-                out_of_range.store(true, std::sync::atomic::Ordering::Relaxed);
-            }
-        });
+        datas.into_par_iter().zip(ms).zip(vs).zip(touched).zip(bufs.par_iter()).for_each(|((((data, m), v), slot), (rows, cgrad))| adam_part(data, m, v, slot, rows, cgrad));
+        phases.adam = t2.elapsed().as_secs_f64();
+    } else {
+        // 2a + 2c in one pass per range: each range's rows take their Adam update right after their
+        // scatter (one parallel phase less per step, and the compact gradient still in cache). The
+        // phase split is each range's own scatter / Adam time, applied to the pass's wall time.
+        let datas = split_rows(&mut scene.volume.data[..], &bounds, f);
+        let ms = split_rows(&mut scene.adam.m[..], &bounds, f);
+        let vs = split_rows(&mut scene.adam.v[..], &bounds, f);
+        let touched = split_rows(&mut scene.touched[..], &bounds, 1);
+        let split: (f64, f64) = datas
+            .into_par_iter()
+            .zip(ms)
+            .zip(vs)
+            .zip(touched)
+            .zip(bufs.par_iter_mut())
+            .enumerate()
+            .map(|(part, ((((data, m), v), slot), (rows, cgrad)))| {
+                let ts = std::time::Instant::now();
+                scatter_part(works_ref, part, bounds_ref, slot, rows, cgrad);
+                let ta = std::time::Instant::now();
+                adam_part(data, m, v, slot, rows, cgrad);
+                ((ta - ts).as_secs_f64(), ta.elapsed().as_secs_f64())
+            })
+            .reduce(|| (0.0, 0.0), |x, y| (x.0 + y.0, x.1 + y.1));
+        let wall = t1.elapsed().as_secs_f64();
+        let share = if split.0 + split.1 > 0.0 { split.0 / (split.0 + split.1) } else { 0.5 };
+        phases.scatter = wall * share;
+        phases.adam = wall * (1.0 - share);
     }
     let touched_rows = bufs.iter().map(|(r, _)| r.len()).sum();
     for (w, (r, g)) in works.iter_mut().zip(bufs) {
@@ -404,6 +434,7 @@ pub fn train_step(
         w.cgrad = g;
     }
     // renderer gradient: tasks summed in order
+    let t3 = std::time::Instant::now();
     if !frozen {
         renderer_grad.fill(0.0);
         for w in works.iter() {
@@ -412,7 +443,7 @@ pub fn train_step(
             }
         }
     }
-    phases.adam = t2.elapsed().as_secs_f64();
+    phases.adam += t3.elapsed().as_secs_f64();
     let mut s = StepStats { rays: total_rays, phases, touched_rows, volume_out_of_range: out_of_range.load(std::sync::atomic::Ordering::Relaxed), ..Default::default() };
     for w in works.iter() {
         s.loss += w.loss;
