@@ -485,6 +485,51 @@ mod tests {
         assert!(off > 48, "jittered rays should mostly miss the centre: {off} of 64");
     }
 
+    /// A step on a tiny scene: 2 train views of a 16 x 12 image around the unit box.
+    fn tiny_scene(cfg: &TrainConfig) -> SceneState {
+        use crate::camera::{Camera, Intrinsics};
+        use crate::dataset::{Aabb, Dataset, Dialect, Frame};
+        let frame = |eye: glam::Vec3, k: usize| {
+            let camera = Camera { intrinsics: Intrinsics::from_fov_x(16, 12, 0.9), world_from_camera: glam::Mat4::look_at_rh(eye, glam::Vec3::ZERO, glam::Vec3::Y).inverse() };
+            let pixels = (0..16 * 12).map(|i| [((i * 7 + k) % 11) as f32 / 11.0, ((i * 3) % 5) as f32 / 5.0, 0.5, 1.0]).collect();
+            Frame { camera, image: crate::io::RgbaImage { width: 16, height: 12, pixels }, file: format!("{k}.png").into() }
+        };
+        let train = vec![frame(glam::Vec3::new(0.0, 0.5, 3.0), 0), frame(glam::Vec3::new(3.0, 0.2, 0.5), 1)];
+        let b = Aabb::cube(1.0);
+        let ds = Dataset { root: ".".into(), name: "tiny".into(), dialect: Dialect::NerfSynthetic, train, val: vec![], test: vec![], scene_box: b, background: [1.0; 3], has_alpha: false };
+        let v = crate::volume::DenseVolume::random(9, FEATURES, b, 0.5, 4);
+        SceneState::new("tiny".into(), ds, crate::volume::SparseVolume::full(&v, &[0.0; FEATURES]), cfg)
+    }
+
+    #[test]
+    fn fused_scatter_adam_matches_the_separate_passes() {
+        // TV at a weight too small to matter takes the three-pass path; the fused pass (TV off)
+        // must update the volume the same way
+        let r: crate::renderer::Renderer<f32> = crate::renderer::Renderer::init(Default::default(), 2);
+        let w = Weights::new(&r);
+        let mut out = vec![];
+        for tv in [0.0, 1e-30] {
+            let cfg = TrainConfig { tv_weight: tv, rays_per_batch: 256, ..Default::default() };
+            let mut scene = tiny_scene(&cfg);
+            let mut works: Vec<TaskWork> = (0..TASKS).map(|_| TaskWork::default()).collect();
+            let mut grad = vec![0.0; r.params.len()];
+            let mut live = 0;
+            for step in 0..3 {
+                live += train_step(&mut scene, &w, &cfg, 0.05, 11 + step, &mut works, &mut grad, false).live_samples;
+            }
+            assert!(live > 100, "too few samples: {live}");
+            assert!(scene.touched.iter().all(|&t| t == UNTOUCHED), "touched slots must be reset");
+            out.push((scene.volume.data, scene.adam.m, grad));
+        }
+        let (a, b) = (&out[0], &out[1]);
+        let moved = a.0.iter().zip(&tiny_scene(&TrainConfig::default()).volume.data).filter(|(x, y)| x != y).count();
+        assert!(moved > 100, "the steps should update the volume: {moved} values moved");
+        for (x, y) in a.0.iter().zip(&b.0).chain(a.1.iter().zip(&b.1)) {
+            assert!((x - y).abs() <= 1e-6 * (1.0 + x.abs()), "{x} vs {y}");
+        }
+        assert_eq!(a.2, b.2, "renderer gradients");
+    }
+
     #[test]
     fn loss_gradients_match_fd() {
         for loss in [Loss::Mse, Loss::Huber] {
