@@ -8,7 +8,8 @@ use crate::renderer::{GradMode, MlpBatch, Renderer, RendererSpec};
 use rayon::prelude::*;
 use std::time::Instant;
 
-/// Single-thread GFLOP/s of a fixed 4096x64 @ 64x64 product (a short, repeatable probe).
+/// Single-thread GFLOP/s of a fixed 4096x64 @ 64x64 product (a short, repeatable probe). Its loop
+/// is its own, not the renderer's kernels, so kernel changes do not move it.
 pub fn speed_probe() -> f64 {
     let a: Vec<[f32; 64]> = (0..4096).map(|i| std::array::from_fn(|k| ((i + k) % 7) as f32 * 0.1)).collect();
     let b: Vec<[f32; 64]> = (0..64).map(|k| std::array::from_fn(|o| ((k * o) % 5) as f32 * 0.01)).collect();
@@ -16,10 +17,24 @@ pub fn speed_probe() -> f64 {
     let t = Instant::now();
     let reps = 40;
     for _ in 0..reps {
-        gemm_rows(std::hint::black_box(&a), &b, |_| [0.0; 64], &mut c);
+        probe_product(std::hint::black_box(&a), &b, &mut c);
     }
     std::hint::black_box(&c);
     (reps * 4096 * 64 * 64 * 2) as f64 / t.elapsed().as_secs_f64() / 1e9
+}
+
+/// `c = a b`, one output row at a time (vectorised over the 64 outputs).
+#[inline(never)]
+fn probe_product(a: &[[f32; 64]], b: &[[f32; 64]], c: &mut [[f32; 64]]) {
+    for (an, cn) in a.iter().zip(c.iter_mut()) {
+        let mut acc = [0.0f32; 64];
+        for (s, bk) in an.iter().zip(b) {
+            for o in 0..64 {
+                acc[o] = s.mul_add(bk[o], acc[o]);
+            }
+        }
+        *cn = acc;
+    }
 }
 
 /// Measured FMA peak over all threads, GFLOP/s (independent 16-wide FMA chains in registers).
