@@ -61,6 +61,17 @@ pub fn fma_peak() -> f64 {
     (threads as u64 * iters * 12 * 16 * 2) as f64 / t.elapsed().as_secs_f64() / 1e9
 }
 
+/// A batch of `n` samples with fixed pseudo-random features, `per_ray` consecutive samples per
+/// ray (each ray with its own view direction), ready for the MLP's forward.
+pub fn synthetic_batch(w: &Weights<f32>, n: usize, per_ray: usize) -> MlpBatch<f32> {
+    let mut m = MlpBatch::default();
+    m.feat = (0..n).map(|i| std::array::from_fn(|c| ((i * 16 + c) as f32 * 0.37).sin())).collect();
+    m.sh = (0..n.div_ceil(per_ray)).map(|i| sh_encode([0.0f32, (i as f32).sin(), (i as f32).cos()])).collect();
+    m.ray_bias = m.sh.iter().map(|s| w.ray_bias(s)).collect();
+    m.ray_of = (0..n as u32).map(|i| i / per_ray as u32).collect();
+    m
+}
+
 /// Renderer MLP forward + backward on batches of 256 samples on all threads:
 /// (samples/s, GFLOP/s). FLOPs counted from the layer shapes.
 pub fn mlp_throughput(mode: GradMode, seconds: f64) -> (f64, f64) {
@@ -72,11 +83,7 @@ pub fn mlp_throughput(mode: GradMode, seconds: f64) -> (f64, f64) {
     let total: usize = (0..threads)
         .into_par_iter()
         .map(|_| {
-            let mut m = MlpBatch::default();
-            m.feat = (0..n).map(|i| std::array::from_fn(|c| ((i * 16 + c) as f32 * 0.37).sin())).collect();
-            m.sh = (0..8).map(|i| sh_encode([0.0f32, (i as f32).sin(), (i as f32).cos()])).collect();
-            m.ray_bias = m.sh.iter().map(|s| w.ray_bias(s)).collect();
-            m.ray_of = (0..n as u32).map(|i| i / 32).collect();
+            let mut m = synthetic_batch(&w, n, 32);
             let ds = vec![0.1f32; n];
             let dr = vec![[0.1f32; 3]; n];
             let mut g = vec![0.0; r.params.len()];
