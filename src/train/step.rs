@@ -248,6 +248,14 @@ fn scatter_part(works: &[TaskWork], part: usize, bounds: &[usize], slot: &mut [u
     }
 }
 
+/// Per row range: the volume values, Adam's two moments and the touched-row slots, as
+/// [`split_rows`] cuts them.
+#[allow(clippy::type_complexity)]
+fn range_state<'a>(scene: &'a mut SceneState, bounds: &[usize]) -> (Vec<&'a mut [f32]>, Vec<&'a mut [f32]>, Vec<&'a mut [f32]>, Vec<&'a mut [u32]>) {
+    let f = FEATURES;
+    (split_rows(&mut scene.volume.data[..], bounds, f), split_rows(&mut scene.adam.m[..], bounds, f), split_rows(&mut scene.adam.v[..], bounds, f), split_rows(&mut scene.touched[..], bounds, 1))
+}
+
 /// Run one step. `renderer_grad` receives the summed renderer gradient unless `frozen`.
 #[allow(clippy::too_many_arguments)]
 pub fn train_step(
@@ -394,20 +402,14 @@ pub fn train_step(
         let t2 = std::time::Instant::now();
         phases.scatter = (t2 - t1).as_secs_f64();
         // 2c. sparse Adam on the touched rows (TV read the values, so only after every range's TV)
-        let datas = split_rows(&mut scene.volume.data[..], &bounds, f);
-        let ms = split_rows(&mut scene.adam.m[..], &bounds, f);
-        let vs = split_rows(&mut scene.adam.v[..], &bounds, f);
-        let touched = split_rows(&mut scene.touched[..], &bounds, 1);
+        let (datas, ms, vs, touched) = range_state(scene, &bounds);
         datas.into_par_iter().zip(ms).zip(vs).zip(touched).zip(bufs.par_iter()).for_each(|((((data, m), v), slot), (rows, cgrad))| adam_part(data, m, v, slot, rows, cgrad));
         phases.adam = t2.elapsed().as_secs_f64();
     } else {
         // 2a + 2c in one pass per range: each range's rows take their Adam update right after their
         // scatter (one parallel phase less per step, and the compact gradient still in cache). The
         // phase split is each range's own scatter / Adam time, applied to the pass's wall time.
-        let datas = split_rows(&mut scene.volume.data[..], &bounds, f);
-        let ms = split_rows(&mut scene.adam.m[..], &bounds, f);
-        let vs = split_rows(&mut scene.adam.v[..], &bounds, f);
-        let touched = split_rows(&mut scene.touched[..], &bounds, 1);
+        let (datas, ms, vs, touched) = range_state(scene, &bounds);
         let split: (f64, f64) = datas
             .into_par_iter()
             .zip(ms)

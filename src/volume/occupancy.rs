@@ -124,29 +124,40 @@ fn chebyshev_free(occupied: &[bool], n: usize, free: &mut Vec<u8>) {
     free.extend(occupied.iter().map(|&o| if o { 0 } else { FREE_MAX }));
     let (mut a, mut b) = (vec![0u8; len], vec![0u8; len]);
     for _ in 0..FREE_MAX {
-        // a = min along x, b = min of a along y, a = min of b along z: each a 3-tap minimum over
-        // the flat array at the axis' stride, then the cells whose flat neighbour lies in the next
-        // row (x) or plane (y) redone with their in-grid neighbours only
-        min3_flat(free, &mut a, 1);
-        for r in (0..len).step_by(n) {
-            let row = &free[r..r + n];
-            a[r] = row[0].min(row.get(1).copied().unwrap_or(FREE_MAX));
-            a[r + n - 1] = row[n - 1].min(if n > 1 { row[n - 2] } else { FREE_MAX });
-        }
-        min3_flat(&a, &mut b, n);
-        for p in (0..len).step_by(n * n) {
-            let plane = &a[p..p + n * n];
-            let (first, last) = (&plane[..n], &plane[(n - 1) * n..]);
-            let (second, before_last) = if n > 1 { (&plane[n..2 * n], &plane[(n - 2) * n..(n - 1) * n]) } else { (first, last) };
-            for x in 0..n {
-                b[p + x] = first[x].min(if n > 1 { second[x] } else { FREE_MAX });
-                b[p + (n - 1) * n + x] = last[x].min(if n > 1 { before_last[x] } else { FREE_MAX });
-            }
-        }
-        min3_flat(&b, &mut a, n * n);
+        // a = min along x, b = min of a along y, a = min of b along z
+        min3_axis(free, &mut a, n, 1);
+        min3_axis(&a, &mut b, n, n);
+        min3_axis(&b, &mut a, n, n * n);
         if !relax_free(free, &a) {
             break;
         }
+    }
+}
+
+/// 3-tap minimum along the axis of stride `s` (1, `n` or `n^2`) of an `n^3` grid, outside reading as
+/// [`FREE_MAX`]: [`min3_flat`] over the flat array, then the first and last cells of every line
+/// along the axis redone, since their flat neighbour lies in the next line.
+fn min3_axis(src: &[u8], dst: &mut [u8], n: usize, s: usize) {
+    min3_flat(src, dst, s);
+    let line = s * n;
+    if line >= src.len() || n < 2 {
+        // one line (the z axis, or a single cell): min3_flat's own ends are the grid's
+        return;
+    }
+    // dst[cells] = min(src[cells], src[neighbours]) for `s` consecutive cells
+    let redo = |dst: &mut [u8], cells: usize, neighbours: usize| {
+        if s == 1 {
+            // one cell: a direct write (a one-element zip measured 15 % slower over the transform)
+            dst[cells] = src[cells].min(src[neighbours]);
+            return;
+        }
+        for ((d, &a), &b) in dst[cells..cells + s].iter_mut().zip(&src[cells..cells + s]).zip(&src[neighbours..neighbours + s]) {
+            *d = a.min(b);
+        }
+    };
+    for p in (0..src.len()).step_by(line) {
+        redo(dst, p, p + s);
+        redo(dst, p + line - s, p + line - 2 * s);
     }
 }
 
