@@ -1,10 +1,12 @@
 // Training compositing, one invocation per ray (mirrors src/render/composite.rs and the loss of
 // src/train/step.rs): forward scan T_i = exp(-sum_{j<i} tau_j), w_i = T_i alpha_i over the ray's live
-// samples; rgb = sum w_i c_i + T_n bg; the loss on sRGB-encoded values (0 = MSE, 1 = Huber 0.1) and
-// its gradient scaled by 1 / rays; then the backward by a reverse scan of suffix sums:
-// dL/dtau_i = <d_rgb, T_{i+1} c_i - (sum_{k>i} w_k c_k + T_n bg)>, dL/dsigma_i = dL/dtau_i delta_i,
-// dL/dc_i = d_rgb w_i. `grads[s]` holds (T_i, w_i) between the scans and (dsigma, drgb) after.
-// ray_out[2r] = (rgb, opacity), ray_out[2r+1] = (loss, squared error / 3 summed, sum w t, T_n).
+// samples; p = sum w_i c_i (on black); the display prediction D = blend(p, T_n, bg) (lib/blend.wgsl,
+// P.blend); the loss against the display target (0 = MSE, 1 = Huber 0.1) and its gradient scaled by
+// 1 / rays, taken back through the blend to (d_p, d_tn); then the backward by a reverse scan of
+// suffix sums: dL/dtau_i = <d_p, T_{i+1} c_i - sum_{k>i} w_k c_k> - d_tn T_n,
+// dL/dsigma_i = dL/dtau_i delta_i, dL/dc_i = d_p w_i. `grads[s]` holds (T_i, w_i) between the scans
+// and (dsigma, drgb) after.
+// ray_out[2r] = (p, opacity), ray_out[2r+1] = (loss, squared error / 3 summed, sum w t, T_n).
 
 @group(0) @binding(0) var<uniform> P: Params;
 @group(0) @binding(1) var<storage, read> rays: array<Ray>;
@@ -39,14 +41,15 @@ fn main(@builtin(local_invocation_index) lid: u32, @builtin(workgroup_id) wid: v
         grads[s] = vec4<f32>(tr, w, 0.0, 0.0);
     }
     let tn = transmittance(tau_sum);
-    rgb = fma(vec3<f32>(tn), bg, rgb);
+    let opacity = -expm1(-tau_sum);
+    let pred = blend_premultiplied(P.blend, rgb, tn, opacity, bg);
     // loss in display space
     let want = targets[r].xyz;
     var loss = 0.0;
     var se = 0.0;
-    var d_rgb = vec3<f32>(0.0);
+    var d_pred = vec3<f32>(0.0);
     for (var k = 0u; k < 3u; k++) {
-        let e = linear_to_srgb(rgb[k]) - linear_to_srgb(want[k]);
+        let e = pred[k] - want[k];
         se += e * e / 3.0;
         var lk = e * e;
         var dk = 2.0 * e;
@@ -55,19 +58,22 @@ fn main(@builtin(local_invocation_index) lid: u32, @builtin(workgroup_id) wid: v
             dk = 2.0 * HUBER_DELTA * sign(e);
         }
         loss += lk / 3.0;
-        d_rgb[k] = dk / 3.0 * linear_to_srgb_grad(rgb[k]) * P.inv_rays;
+        d_pred[k] = dk / 3.0 * P.inv_rays;
     }
-    ray_out[2u * r] = vec4<f32>(rgb, -expm1(-tau_sum));
+    let back = blend_premultiplied_backward(P.blend, rgb, tn, opacity, bg, d_pred);
+    let d_rgb = back.xyz;
+    let d_tau_tn = -(back.w * tn);
+    ray_out[2u * r] = vec4<f32>(rgb, opacity);
     ray_out[2u * r + 1u] = vec4<f32>(loss, se, depth, tn);
     // reverse scan
-    var suffix = tn * bg;
+    var suffix = vec3<f32>(0.0);
     for (var s = b; s > a; s--) {
         let i = s - 1u;
         let tw = grads[i];
         let c = sig_rgb[i].yzw;
         let tau = optical_depth(sig_rgb[i].x, P.dt);
         let t_next = tw.x * exp(-tau);
-        var dtau = 0.0;
+        var dtau = d_tau_tn;
         var dc = vec3<f32>(0.0);
         for (var k = 0u; k < 3u; k++) {
             dtau = dtau + d_rgb[k] * (t_next * c[k] - suffix[k]);

@@ -144,7 +144,7 @@ fn render_and_eval_a_trained_run() {
     let a = cnerf().args(["eval", s(&f.run)]).assert().success();
     let text = stdout_of(&a);
     let line = text.lines().find(|l| l.starts_with("PSNR ")).unwrap_or_else(|| panic!("no PSNR line in\n{text}"));
-    assert!(line.ends_with("(2 views)"), "{line}");
+    assert!(line.ends_with("(2 views, srgb blend, 1 spp)"), "{line}");
     let report: serde_json::Value = serde_json::from_slice(&std::fs::read(f.run.join("eval_test.json")).expect("eval_test.json")).unwrap();
     let views = report["views"].as_array().expect("views");
     assert_eq!(views.len(), 2);
@@ -158,6 +158,33 @@ fn render_and_eval_a_trained_run() {
     let mean = report["mean_psnr"].as_f64().unwrap();
     assert!((mean - sum / 2.0).abs() < 1e-9);
     assert!(line.contains(&format!("{mean:.2} dB")), "{line} vs {mean}");
+    assert_eq!(report["blend"], "Srgb", "the report names its blend");
+    let object = report["mean_psnr_object"].as_f64().expect("object-pixel PSNR");
+    assert!(line.contains(&format!("object {object:.2} dB")), "{line} vs {object}");
+    // the linear-light blend is an option with a name, and it scores differently here
+    let lin_json = f.root.join("reports/linear.json");
+    cnerf().args(["eval", s(&f.run), "--blend", "linear", "--out", s(&lin_json)]).assert().success();
+    let lin: serde_json::Value = serde_json::from_slice(&std::fs::read(&lin_json).unwrap()).unwrap();
+    assert_eq!(lin["blend"], "Linear");
+    assert!((lin["mean_psnr"].as_f64().unwrap() - mean).abs() > 1e-3, "blends should differ on a soft-edged toy: {} vs {mean}", lin["mean_psnr"]);
+    // ground truth with only a test split (as an edit's ground truth has) scores and renders
+    let test_only = f.root.join("test_only");
+    std::fs::create_dir_all(test_only.join("test")).unwrap();
+    std::fs::copy(f.data.join("transforms_test.json"), test_only.join("transforms_test.json")).unwrap();
+    for e in std::fs::read_dir(f.data.join("test")).unwrap() {
+        let e = e.unwrap();
+        std::fs::copy(e.path(), test_only.join("test").join(e.file_name())).unwrap();
+    }
+    let a = cnerf().args(["eval", s(&vol), "--renderer", s(&rf), "--data", s(&test_only), "--out", s(&f.root.join("reports/test_only.json"))]).assert().success();
+    assert!(stdout_of(&a).contains(&format!("PSNR {mean:.2} dB")), "test-only ground truth scores as the full dataset: {}", stdout_of(&a));
+    cnerf().args(["render", s(&vol), "--renderer", s(&rf), "--data", s(&test_only), "--out", s(&f.root.join("out_test_only"))]).assert().success();
+    let a = cnerf().args(["eval", s(&vol), "--renderer", s(&rf), "--data", s(&test_only), "--split", "val", "--out", s(&f.root.join("reports/x.json"))]).assert().failure();
+    assert!(stderr_of(&a).contains("val split is needed") && stderr_of(&a).contains("transforms_val.json"), "{}", stderr_of(&a));
+    // --spp 4: the box filter of 4 stratified rays; not a square number is an error
+    let a = cnerf().args(["eval", s(&f.run), "--spp", "4", "--out", s(&f.root.join("reports/spp4.json"))]).assert().success();
+    assert!(stdout_of(&a).contains("4 spp"), "{}", stdout_of(&a));
+    let a = cnerf().args(["eval", s(&f.run), "--spp", "3"]).assert().failure();
+    assert!(stderr_of(&a).contains("square number"), "{}", stderr_of(&a));
     let out_json = f.root.join("reports/val.json");
     cnerf().args(["eval", s(&f.run), "--split", "val", "--data", s(&f.data), "--out", s(&out_json)]).assert().success();
     let report: serde_json::Value = serde_json::from_slice(&std::fs::read(&out_json).unwrap()).unwrap();

@@ -13,6 +13,7 @@ use cnerf::backend::wgpu::train::GpuTrainer;
 use cnerf::backend::wgpu::{test_context, test_context_cas, GpuContext};
 use cnerf::camera::Ray;
 use cnerf::dataset::Aabb;
+use cnerf::math::blend::AlphaBlend;
 use cnerf::render::load::render_occupancy;
 use cnerf::render::march::Marcher;
 use cnerf::render::pipeline::ChunkWork;
@@ -77,11 +78,11 @@ fn close_rel(name: &str, cpu: &[f32], gpu: &[f32]) {
 }
 
 fn pass(ctx: Arc<GpuContext>, name: &str, res: usize, n_rays: usize, density_bias: f32, loss: Loss, frozen: bool) {
-    pass_chunked(ctx, name, res, n_rays, density_bias, loss, frozen, usize::MAX, RendererSpec::default())
+    pass_chunked(ctx, name, res, n_rays, density_bias, loss, AlphaBlend::Srgb, frozen, usize::MAX, RendererSpec::default())
 }
 
 #[allow(clippy::too_many_arguments)]
-fn pass_chunked(ctx: Arc<GpuContext>, name: &str, res: usize, n_rays: usize, density_bias: f32, loss: Loss, frozen: bool, chunk: usize, spec: RendererSpec) {
+fn pass_chunked(ctx: Arc<GpuContext>, name: &str, res: usize, n_rays: usize, density_bias: f32, loss: Loss, blend: AlphaBlend, frozen: bool, chunk: usize, spec: RendererSpec) {
     let (r, v, occ) = scene_spec(res, n_rays as u64 + res as u64, density_bias, spec);
     let (rs, jit, bgs, tgs) = rays(n_rays, 11 + n_rays as u64);
     // CPU reference
@@ -89,19 +90,20 @@ fn pass_chunked(ctx: Arc<GpuContext>, name: &str, res: usize, n_rays: usize, den
     let marcher = Marcher::new(v.scene_box, v.res, 0.5, &occ, 4096);
     let mut c = ChunkWork::<f32>::default();
     for i in 0..n_rays {
-        c.push_ray(rs[i], jit[i], bgs[i]);
+        c.push_ray(rs[i], jit[i], [0.0; 3]);
     }
     c.forward(&w, &v.view(), &marcher);
-    let mut d_rgb = vec![];
+    let (mut d_rgb, mut d_tn) = (vec![], vec![]);
     let mut losses = vec![];
-    for (o, t) in c.outputs.iter().zip(&tgs) {
-        let (l, se, d) = ray_loss(loss, o.rgb, *t);
-        losses.push((l, se));
+    for ((o, t), bg) in c.outputs.iter().zip(&tgs).zip(&bgs) {
+        let rl = ray_loss(loss, blend, o, *bg, *t);
+        losses.push((rl.loss, rl.se));
         let s = 1.0 / n_rays as f32;
-        d_rgb.push([d[0] * s, d[1] * s, d[2] * s]);
+        d_rgb.push(rl.d_rgb.map(|v| v * s));
+        d_tn.push(rl.d_tn * s);
     }
     let mut rgrad = vec![0.0f32; r.params.len()];
-    c.backward(&w, &d_rgb, &mut rgrad, if frozen { GradMode::Skip } else { GradMode::Overwrite });
+    c.backward(&w, &d_rgb, &d_tn, &mut rgrad, if frozen { GradMode::Skip } else { GradMode::Overwrite });
     let mut vgrad = vec![0.0f32; v.data.len()];
     let mut touched = vec![0u32; v.vertex_count()];
     for (p, d) in c.points.iter().zip(&c.mlp.dfeat) {
@@ -117,7 +119,7 @@ fn pass_chunked(ctx: Arc<GpuContext>, name: &str, res: usize, n_rays: usize, den
     g.chunk_rays = chunk;
     let gr: Vec<GpuRay> = (0..n_rays).map(|i| gpu_ray(&rs[i], jit[i], bgs[i])).collect();
     let tg: Vec<[f32; 4]> = tgs.iter().map(|t| [t[0], t[1], t[2], 0.0]).collect();
-    let out = g.forward_backward(0, &gr, &tg, if loss == Loss::Huber { 1 } else { 0 }, 0.5, 4096, frozen).expect("pass");
+    let out = g.forward_backward(0, &gr, &tg, if loss == Loss::Huber { 1 } else { 0 }, blend, 0.5, 4096, frozen).expect("pass");
     assert_eq!(out.samples, c.live_count(), "{name}: live samples");
     let mut worst = 0.0f32;
     for (i, o) in c.outputs.iter().enumerate() {
@@ -155,13 +157,19 @@ fn forward_backward_edge_cases() {
     pass(ctx.clone(), "thin (low density)", 9, 30, -4.0, Loss::Mse, false);
     // frozen renderer: no weight gradients
     pass(ctx.clone(), "frozen", 9, 30, -1.0, Loss::Mse, true);
+    // the linear-light blend (the loss through its other branch)
+    pass_chunked(ctx.clone(), "linear blend", 9, 40, -1.0, Loss::Mse, AlphaBlend::Linear, false, usize::MAX, RendererSpec::default());
+    pass_chunked(ctx.clone(), "linear blend, Huber, semi-transparent", 9, 40, -2.5, Loss::Huber, AlphaBlend::Linear, false, usize::MAX, RendererSpec::default());
     // every ray misses: no samples at all
     let (r, v, occ) = scene(5, 1, -1.0);
     let mut g = GpuTrainer::new(ctx, &r, &[], &[], &[(&v, &[], &[], &occ)]).expect("upload");
     let ray = gpu_ray(&Ray { origin: Vec3::new(5.0, 5.0, 5.0), dir: Vec3::X, z_per_t: 1.0 }, 0.5, [0.25, 0.5, 1.0]);
-    let out = g.forward_backward(0, &[ray; 3], &[[0.0; 4]; 3], 0, 0.5, 4096, false).expect("pass");
+    let out = g.forward_backward(0, &[ray; 3], &[[0.0; 4]; 3], 0, AlphaBlend::Srgb, 0.5, 4096, false).expect("pass");
     assert_eq!(out.samples, 0);
-    assert_eq!(&out.ray_out[0][..3], &[0.25, 0.5, 1.0]);
+    // nothing composited (the premultiplied colour and opacity are 0); the loss sees the background:
+    // (0.25^2 + 0.5^2 + 1) / 3
+    assert_eq!(&out.ray_out[0], &[0.0, 0.0, 0.0, 0.0]);
+    assert!((out.ray_out[1][0] - (0.0625 + 0.25 + 1.0) / 3.0).abs() < 1e-6, "{:?}", out.ray_out[1]);
     assert!(g.read_renderer_grad().unwrap().iter().all(|&x| x == 0.0));
 }
 
@@ -169,9 +177,9 @@ fn forward_backward_edge_cases() {
 fn chunked_pass_matches_cpu() {
     // a batch run as chunks of 50 rays (what happens when its samples exceed one binding)
     let Some(ctx) = test_context("chunked pass") else { return };
-    pass_chunked(ctx.clone(), "130 rays in chunks of 50", 9, 130, 0.0, Loss::Mse, false, 50, RendererSpec::default());
+    pass_chunked(ctx.clone(), "130 rays in chunks of 50", 9, 130, 0.0, Loss::Mse, AlphaBlend::Srgb, false, 50, RendererSpec::default());
     // and a view-independent renderer (no SH weights, their gradient stays zero)
-    pass_chunked(ctx, "view-independent", 9, 90, 0.0, Loss::Mse, false, usize::MAX, RendererSpec { view_dependent: false });
+    pass_chunked(ctx, "view-independent", 9, 90, 0.0, Loss::Mse, AlphaBlend::Srgb, false, usize::MAX, RendererSpec { view_dependent: false });
 }
 
 #[test]

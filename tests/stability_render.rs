@@ -49,7 +49,8 @@ fn render(dens: &[f32], col: &[[f32; 3]], rays: &[Ray], dt: f32, max_samples: us
     work.forward(&w, &vol.view(), &m);
     let mut grad = vec![0.0f32; r.params.len()];
     let d = vec![[1.0f32, -1.0, 0.5]; rays.len()];
-    work.backward(&w, &d, &mut grad, GradMode::Overwrite);
+    let d_tn = vec![bg[0] - bg[1] + 0.5 * bg[2]; rays.len()];
+    work.backward(&w, &d, &d_tn, &mut grad, GradMode::Overwrite);
     for (i, o) in work.outputs.iter().enumerate() {
         assert!(o.rgb.iter().all(|v| v.is_finite()) && o.opacity.is_finite() && o.depth.is_finite() && o.transmittance.is_finite(), "ray {i}: non-finite output {o:?} (dt {dt})");
         assert!((0.0..=1.0).contains(&o.opacity), "ray {i}: opacity {} (dt {dt})", o.opacity);
@@ -284,7 +285,7 @@ fn compositing_kernels_at_extreme_densities() {
             let r = composite_reference(&vec![sigma; n], &vec![[0.25, 0.5, 1.0]; n], &vec![delta; n], &(0..n).map(|i| (i as f32 + 0.5) * delta).collect::<Vec<_>>(), [1.0; 3]);
             assert!((r.opacity - c.opacity).abs() < 1e-6);
             let (mut ds, mut dc) = (vec![0.0; live], vec![[0.0; 3]; live]);
-            composite_backward(&s, &d, &tr, &w, &rgb, c.transmittance, [1.0; 3], [1.0, -0.5, 0.25], &mut ds, &mut dc);
+            composite_backward(&s, &d, &tr, &w, &rgb, c.transmittance, 0.75, [1.0, -0.5, 0.25], &mut ds, &mut dc);
             assert!(ds.iter().all(|v| v.is_finite()) && dc.iter().flatten().all(|v| v.is_finite()), "sigma {sigma} delta {delta}: gradients {ds:?}");
         }
     }
@@ -358,7 +359,7 @@ fn worst_case_magnitudes_stay_finite() {
         work.forward(&w, &v.view(), &m);
         assert!(work.outputs.iter().all(|o| o.rgb.iter().all(|c| c.is_finite()) && o.opacity.is_finite() && o.depth.is_finite()), "trial {trial}");
         let mut grad = vec![0.0f32; r.params.len()];
-        work.backward(&w, &vec![[1.0, -1.0, 1.0]; 32], &mut grad, GradMode::Overwrite);
+        work.backward(&w, &vec![[1.0, -1.0, 1.0]; 32], &[1.0; 32], &mut grad, GradMode::Overwrite);
         assert!(work.mlp.dfeat.iter().flatten().all(|g| g.is_finite()), "trial {trial}: feature gradient");
         assert!(grad.iter().all(|g| g.is_finite()), "trial {trial}: renderer gradient");
     }
@@ -397,7 +398,8 @@ fn gradients_match_finite_differences_in_awkward_geometry() {
     }
     wk.forward(&w, &cnerf::volume::GridView::dense(&vol, RES, cnerf::renderer::FEATURES, b), &m);
     let mut grad = vec![0.0; r.params.len()];
-    wk.backward(&w, &vec![u; rays.len()], &mut grad, GradMode::Skip);
+    let d_tn = vec![0.2 * u[0] + 0.4 * u[1] + 0.6 * u[2]; rays.len()];
+    wk.backward(&w, &vec![u; rays.len()], &d_tn, &mut grad, GradMode::Skip);
     let mut gvol = vec![0.0; vol.len()];
     for (p, d) in wk.points.iter().zip(&wk.mlp.dfeat) {
         scatter_add(&mut gvol, RES, cnerf::renderer::FEATURES, [p.p_grid[0] as f64, p.p_grid[1] as f64, p.p_grid[2] as f64], d);

@@ -30,7 +30,7 @@ struct Params {
     eps: f32,
     ray_base: u32,
     accumulate: u32,
-    pad0: u32,
+    blend: u32,
 }
 
 // A ray as the host uploads it: origin.w = jitter in [0, 1), dir.w = camera z per unit t, bg.xyz =

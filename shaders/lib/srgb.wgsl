@@ -16,3 +16,10 @@ fn linear_to_srgb_grad(c: f32) -> f32 {
     }
     return 1.055 / 2.4 * pow(c, 1.0 / 2.4 - 1.0);
 }
+
+fn srgb_to_linear(c: f32) -> f32 {
+    if (c <= 0.04045) {
+        return c / 12.92;
+    }
+    return pow((c + 0.055) / 1.055, 2.4);
+}

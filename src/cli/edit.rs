@@ -18,11 +18,20 @@ pub struct EditArgs {
     /// composited on the CPU).
     #[arg(long, value_enum, default_value_t = BackendChoice::Cpu)]
     pub backend: BackendChoice,
+    /// Rays per pixel for every render of the script (a square number; overrides each render's `spp`).
+    #[arg(long)]
+    pub spp: Option<usize>,
 }
 
 pub fn run(a: &EditArgs) -> anyhow::Result<()> {
     let t0 = Instant::now();
-    let plan = plan_file(&a.script)?;
+    if let Some(n) = a.spp {
+        crate::render::check_spp(n).map_err(anyhow::Error::msg)?;
+    }
+    let mut plan = plan_file(&a.script)?;
+    if let Some(n) = a.spp {
+        plan.script.renders.iter_mut().for_each(|r| r.spp = n);
+    }
     println!(
         "{}: {} inputs, {} operations, {} outputs, {} renders; empty feature density {:.2e}",
         a.script.display(),

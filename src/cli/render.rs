@@ -9,7 +9,8 @@ use crate::render::camera_path::{load_camera_path, Orbit, UpAxis};
 use crate::render::load::{load_render_set, LoadedScene, RenderSet};
 use crate::edit::Transform;
 use crate::render::multi::{render_image_multi, world_box, PlacedVolume};
-use crate::render::RenderOptions;
+use crate::math::blend::AlphaBlend;
+use crate::render::{check_spp, RenderOptions};
 use crate::volume::Similarity;
 use anyhow::{bail, Context};
 use clap::Args;
@@ -49,6 +50,13 @@ pub struct RenderArgs {
     /// PNG background; `none` writes straight RGBA with alpha.
     #[arg(long, value_enum, default_value_t = OutBackground::White)]
     pub background: OutBackground,
+    /// How the PNG blends straight alpha onto --background: srgb (on the encoded values, the
+    /// field's convention) or linear (in linear light). EXR always holds straight linear RGBA.
+    #[arg(long, value_enum, default_value_t = AlphaBlend::Srgb)]
+    pub blend: AlphaBlend,
+    /// Rays per pixel, a square number (1, 4, 9, ...): stratified over the pixel, box filtered.
+    #[arg(long, default_value_t = 1)]
+    pub spp: usize,
     /// Orbit up axis.
     #[arg(long, value_enum, default_value_t = UpAxis::Z)]
     pub up: UpAxis,
@@ -169,9 +177,10 @@ pub fn run(a: &RenderArgs) -> anyhow::Result<()> {
     if backend.is_gpu() {
         println!("backend {}", backend.describe());
     }
+    check_spp(a.spp).map_err(anyhow::Error::msg)?;
     let set = load_render_set(&a.inputs, a.renderer.as_deref())?;
-    let data_args = DataArgs { downscale: a.downscale, scene_box: None, background: DataBackground::White };
-    let opts = RenderOptions::default();
+    let data_args = DataArgs { downscale: a.downscale, scene_box: None, background: DataBackground::White, blend: None };
+    let opts = RenderOptions { spp: a.spp, ..RenderOptions::default() };
     if a.together {
         if backend.is_gpu() {
             eprintln!("note: --together composites several volumes on the CPU (not on wgpu yet)");
@@ -199,7 +208,7 @@ pub fn run(a: &RenderArgs) -> anyhow::Result<()> {
             let t0 = Instant::now();
             let out = renderer.render(cam, &opts).with_context(|| format!("rendering {}/{view}", scene.name))?;
             let ms = t0.elapsed().as_secs_f64() * 1e3;
-            out.write_view(&dir, view, a.background.colour())?;
+            out.write_view(&dir, view, a.background.colour(), a.blend)?;
             println!("{}/{view}  {}x{}  {ms:8.1} ms  {} samples", scene.name, out.width, out.height, out.samples);
             total_ms += ms;
             frames += 1;
@@ -264,7 +273,7 @@ fn render_together(a: &RenderArgs, set: &RenderSet, views: &Views, data_args: &D
         let t0 = Instant::now();
         let out = render_image_multi(cam, &set.weights, &placed, opts);
         let ms = t0.elapsed().as_secs_f64() * 1e3;
-        out.write_view(&dir, view, a.background.colour())?;
+        out.write_view(&dir, view, a.background.colour(), a.blend)?;
         println!("together/{view}  {}x{}  {ms:8.1} ms  {} samples", out.width, out.height, out.samples);
         total_ms += ms;
     }

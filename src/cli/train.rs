@@ -20,9 +20,14 @@ pub struct DataArgs {
     /// Override the scene box: minx,miny,minz,maxx,maxy,maxz.
     #[arg(long, value_delimiter = ',', num_args = 6)]
     pub scene_box: Option<Vec<f32>>,
-    /// Evaluation background (linear RGB): white (Blender protocol) or black.
+    /// Evaluation background: white (Blender protocol) or black.
     #[arg(long, value_enum, default_value_t = Background::White)]
     pub background: Background,
+    /// How straight alpha is blended onto the background for training targets and scores:
+    /// srgb (on the stored values, as NeRF, nerfstudio and nerfacc score; the default) or linear
+    /// (in linear light). For train / fit it overrides the config's `blend`.
+    #[arg(long, value_enum)]
+    pub blend: Option<crate::math::blend::AlphaBlend>,
 }
 
 #[derive(Clone, Copy, Debug, clap::ValueEnum)]
@@ -160,7 +165,8 @@ fn backend(choice: BackendChoice) -> anyhow::Result<Backend> {
 }
 
 pub fn run_train(a: &TrainArgs) -> anyhow::Result<()> {
-    let (config, budget) = a.budget.resolve()?;
+    let (mut config, budget) = a.budget.resolve()?;
+    config.blend = a.data.blend.unwrap_or(config.blend);
     let backend = backend(a.budget.backend)?;
     let scenes = load_scenes(&a.datasets, &a.data)?;
     let s = train_on(TrainJob { scenes, config, budget, renderer: RendererSource::New, out: a.out.clone(), resume: a.budget.resume, progress: std::io::stderr().is_terminal() }, &backend)?;
@@ -170,6 +176,7 @@ pub fn run_train(a: &TrainArgs) -> anyhow::Result<()> {
 
 pub fn run_fit(a: &FitArgs) -> anyhow::Result<()> {
     let (mut config, budget) = a.budget.resolve()?;
+    config.blend = a.data.blend.unwrap_or(config.blend);
     let backend = backend(a.budget.backend)?;
     let renderer = load_renderer(&a.renderer).with_context(|| "loading the frozen renderer")?;
     config.view_dependent = renderer.spec.view_dependent;

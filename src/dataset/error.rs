@@ -3,8 +3,10 @@
 pub enum DatasetError {
     #[error("{path}: no such file or directory")]
     NotFound { path: String },
-    #[error("{path}: not a dataset (expected transforms_train.json or transforms.json)")]
+    #[error("{path}: not a dataset (expected transforms_{{train,val,test}}.json or transforms.json)")]
     UnknownLayout { path: String },
+    #[error("{path}: the {split} split is needed but the dataset has none (no {file})")]
+    MissingSplit { path: String, split: &'static str, file: String },
     #[error("{path}: cannot read: {err}")]
     Io { path: String, err: std::io::Error },
     #[error("{path}: {err}")]

@@ -80,10 +80,22 @@ pub struct Dataset {
     pub test: Vec<Frame>,
     /// The region the scene lives in (volumes cover exactly this box).
     pub scene_box: Aabb,
-    /// Linear background colour that images with alpha are composited on for evaluation.
+    /// Display (sRGB-encoded) background that images with alpha are blended onto for evaluation
+    /// (white and black are the same in either encoding).
     pub background: [f32; 3],
     /// Whether any image has alpha below 1 (then random-background training applies).
     pub has_alpha: bool,
+}
+
+impl Split {
+    /// `train` / `val` / `test`.
+    pub fn name(self) -> &'static str {
+        match self {
+            Split::Train => "train",
+            Split::Val => "val",
+            Split::Test => "test",
+        }
+    }
 }
 
 impl Dataset {
@@ -126,20 +138,28 @@ pub fn load(path: &Path, opts: &LoadOptions) -> Result<Dataset, DatasetError> {
     } else {
         return Err(DatasetError::NotFound { path: path.display().to_string() });
     };
-    let synthetic = dir.join("transforms_train.json");
+    let synthetic = ["train", "val", "test"].iter().any(|s| dir.join(format!("transforms_{s}.json")).is_file());
     let mut ds = match single {
         Some(f) if f.file_name().is_some_and(|n| n == "transforms.json") => ngp::load(&f, &dir, opts)?,
         Some(f) if f.file_name().is_some_and(|n| n.to_string_lossy().starts_with("transforms_")) => synthetic::load(&dir, opts)?,
         Some(f) => return Err(DatasetError::UnknownLayout { path: f.display().to_string() }),
-        None if synthetic.is_file() => synthetic::load(&dir, opts)?,
+        None if synthetic => synthetic::load(&dir, opts)?,
         None if dir.join("transforms.json").is_file() => ngp::load(&dir.join("transforms.json"), &dir, opts)?,
         None => return Err(DatasetError::UnknownLayout { path: dir.display().to_string() }),
     };
     if let Some(b) = opts.scene_box {
         ds.scene_box = b;
     }
-    if opts.splits.contains(&Split::Train) && ds.train.is_empty() {
-        return Err(DatasetError::EmptySplit { path: dir.display().to_string(), split: "train" });
+    // a split the caller asked for must be there (ground truth of an edit often has only test views)
+    for &s in &opts.splits {
+        if ds.split(s).is_empty() && (s == Split::Train || opts.splits.len() == 1) {
+            let name = s.name();
+            let file = match ds.dialect {
+                Dialect::NerfSynthetic => format!("transforms_{name}.json"),
+                Dialect::InstantNgp => "frames held out for it in transforms.json".into(),
+            };
+            return Err(DatasetError::MissingSplit { path: dir.display().to_string(), split: name, file });
+        }
     }
     ds.has_alpha = ds.train.iter().chain(&ds.test).any(|f| f.image.pixels.iter().any(|p| p[3] < 1.0));
     Ok(ds)

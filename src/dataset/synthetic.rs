@@ -51,7 +51,7 @@ pub fn load(dir: &Path, opts: &LoadOptions) -> Result<Dataset, DatasetError> {
             Split::Test => "test",
         };
         let path = dir.join(format!("transforms_{name}.json"));
-        if !opts.splits.contains(&split) || (split != Split::Train && !path.is_file()) {
+        if !opts.splits.contains(&split) || !path.is_file() {
             continue;
         }
         let frames = load_split(&path, dir, opts)?;

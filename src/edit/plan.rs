@@ -259,6 +259,9 @@ pub fn plan(script: EditScript, base: &Path, script_path: &Path) -> Result<Plan,
         for v in &r.volumes {
             known(&format!("{at}.volumes"), v, &mut problems);
         }
+        if let Err(e) = crate::render::check_spp(r.spp) {
+            problems.push(format!("{at}.spp: {}", e.trim_start_matches("--spp: ")));
+        }
         match &r.views {
             Views::Orbit { views, width, height, elevation } => {
                 if *views == 0 || *width == 0 || *height == 0 || *width > 8192 || *height > 8192 {

@@ -114,7 +114,7 @@ pub fn render_request(r: &RenderRequest, cams: &[(String, Camera)], volumes: &BT
     let occ: Vec<_> = r.volumes.iter().map(|n| render_occupancy(&volumes[n].view(), &plan.weights)).collect();
     let placed: Vec<PlacedVolume> = r.volumes.iter().zip(&occ).map(|(n, o)| PlacedVolume { volume: volumes[n].view(), occupancy: o, world_from_volume: Similarity::IDENTITY }).collect();
     std::fs::create_dir_all(&r.out).map_err(|e| output_error(&r.out, e))?;
-    let opts = RenderOptions::default();
+    let opts = RenderOptions { spp: r.spp, ..RenderOptions::default() };
     let single = match placed.as_slice() {
         [one] => Some(backend.scene(&plan.renderer, &plan.weights, one.volume, one.occupancy).map_err(|e| output_error(&r.out, e))?),
         _ => None,
@@ -127,7 +127,7 @@ pub fn render_request(r: &RenderRequest, cams: &[(String, Camera)], volumes: &BT
             None => render_image_multi(cam, &plan.weights, &placed, &opts),
         };
         ms += t0.elapsed().as_secs_f64() * 1e3;
-        out.write_view(&r.out, name, r.background.colour()).map_err(|e| output_error(&r.out, e))?;
+        out.write_view(&r.out, name, r.background.colour(), r.blend).map_err(|e| output_error(&r.out, e))?;
     }
     Ok((cams.len(), ms / cams.len().max(1) as f64))
 }

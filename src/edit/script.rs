@@ -124,6 +124,13 @@ pub struct RenderRequest {
     /// PNG background (`White`, `Black` or `Transparent`); EXR always holds straight RGBA.
     #[serde(default)]
     pub background: PngBackground,
+    /// How the PNG blends straight alpha onto the background: `Srgb` (the field's convention,
+    /// default) or `Linear`.
+    #[serde(default)]
+    pub blend: crate::math::blend::AlphaBlend,
+    /// Rays per pixel, a square number (stratified, box filtered); `cnerf edit --spp` overrides it.
+    #[serde(default = "one")]
+    pub spp: usize,
 }
 
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]

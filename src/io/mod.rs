@@ -23,6 +23,12 @@ impl RgbaImage {
         Self { width, height, pixels: vec![[0.0; 4]; width * height] }
     }
 
+    /// Display values on a display background, blended by `blend` ([`crate::math::blend`]): what a
+    /// score compares.
+    pub fn display(&self, blend: crate::math::blend::AlphaBlend, bg: [f32; 3]) -> Vec<[f32; 3]> {
+        self.pixels.iter().map(|p| crate::math::blend::blend_straight(blend, [p[0], p[1], p[2]], p[3], bg)).collect()
+    }
+
     /// Composite on a linear background colour: `rgb * a + bg * (1 - a)`, alpha becomes 1.
     pub fn composited_on(&self, bg: [f32; 3]) -> Vec<[f32; 3]> {
         self.pixels

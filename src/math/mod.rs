@@ -3,6 +3,7 @@
 //! runs in f32 (speed) and f64 (finite-difference gradient checks).
 
 pub mod activation;
+pub mod blend;
 pub mod composite;
 pub mod ray_box;
 pub mod sh;

@@ -1,29 +1,113 @@
 //! Render dataset views and score them against the ground truth.
+//!
+//! Both images are blended onto the same display background by the same [`AlphaBlend`] (the
+//! field's sRGB-space blend by default) and compared on display values clamped to [0, 1]. Besides
+//! the whole image, the object pixels (ground-truth alpha > 0) are scored alone: a white background
+//! flatters whole-image figures.
 
-use super::{encode, psnr, ssim};
+use super::{psnr_from_mse, ssim};
 use crate::dataset::Frame;
+use crate::math::blend::AlphaBlend;
 use crate::render::{render_image, RenderOptions, RenderOutputs};
 use crate::renderer::mlp::Weights;
 use crate::volume::{GridView, Occupancy};
 use serde::Serialize;
 
+/// How views are scored: the blend and the display background.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Scoring {
+    pub blend: AlphaBlend,
+    /// Display (sRGB-encoded) background; white for Blender data.
+    pub background: [f32; 3],
+}
+
 #[derive(Clone, Debug, Serialize)]
 pub struct ViewScore {
     pub view: String,
+    /// Whole image.
     pub psnr: f64,
+    /// Pixels whose ground-truth alpha is above 0 (`None` when there are none).
+    pub psnr_object: Option<f64>,
     pub ssim: Option<f64>,
 }
 
-/// Render `frame` and compare with its image composited on `bg` (both encoded to sRGB).
-pub fn score_view(frame: &Frame, weights: &Weights<f32>, volume: &GridView<'_, f32>, occ: &Occupancy, opts: &RenderOptions, bg: [f32; 3], with_ssim: bool) -> (ViewScore, RenderOutputs) {
-    let out = render_image(&frame.camera, weights, volume, occ, opts);
-    let pred = encode(&out.on_background(bg));
-    let gt = encode(&frame.image.composited_on(bg));
+/// Summed squared error (over channels) and the pixel count, on pixels where `mask` holds.
+pub fn masked_sse(a: &[[f32; 3]], b: &[[f32; 3]], mask: impl Fn(usize) -> bool) -> (f64, usize) {
+    assert_eq!(a.len(), b.len());
+    let mut sse = 0.0;
+    let mut n = 0;
+    for (i, (x, y)) in a.iter().zip(b).enumerate() {
+        if mask(i) {
+            sse += (0..3).map(|k| ((x[k].clamp(0.0, 1.0) - y[k].clamp(0.0, 1.0)) as f64).powi(2)).sum::<f64>();
+            n += 1;
+        }
+    }
+    (sse, n)
+}
+
+/// PSNR over the pixels where `mask` holds (`None` when it holds nowhere).
+pub fn psnr_masked(a: &[[f32; 3]], b: &[[f32; 3]], mask: impl Fn(usize) -> bool) -> Option<f64> {
+    let (sse, n) = masked_sse(a, b, mask);
+    (n > 0).then(|| psnr_from_mse(sse / (3 * n) as f64))
+}
+
+/// Score a render against a frame's ground truth.
+pub fn score_render(frame: &Frame, out: &RenderOutputs, scoring: Scoring, with_ssim: bool) -> ViewScore {
+    let pred = out.display(scoring.blend, scoring.background);
+    let gt = frame.image.display(scoring.blend, scoring.background);
     let k = frame.camera.intrinsics;
-    let s = ViewScore {
+    let alpha = &frame.image.pixels;
+    ViewScore {
         view: frame.file.file_stem().map(|s| s.to_string_lossy().into_owned()).unwrap_or_default(),
-        psnr: psnr(&pred, &gt),
+        psnr: psnr_masked(&pred, &gt, |_| true).unwrap_or(f64::NAN),
+        psnr_object: psnr_masked(&pred, &gt, |i| alpha[i][3] > 0.0),
         ssim: with_ssim.then(|| ssim(&pred, &gt, k.width, k.height)),
-    };
-    (s, out)
+    }
+}
+
+/// Render `frame` (`spp` stratified rays per pixel, box filtered) and score it.
+#[allow(clippy::too_many_arguments)]
+pub fn score_view(frame: &Frame, weights: &Weights<f32>, volume: &GridView<'_, f32>, occ: &Occupancy, opts: &RenderOptions, scoring: Scoring, with_ssim: bool) -> (ViewScore, RenderOutputs) {
+    let out = render_image(&frame.camera, weights, volume, occ, opts);
+    (score_render(frame, &out, scoring, with_ssim), out)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::camera::{Camera, Intrinsics};
+    use crate::io::RgbaImage;
+    use crate::math::srgb::linear_to_srgb;
+
+    /// A hand-made 2 x 2 image: one opaque, two half-transparent, one empty pixel; a prediction
+    /// that equals it except in its half-transparent pixels' colour.
+    #[test]
+    fn two_by_two_image_scores_differ_by_blend_as_computed_by_hand() {
+        let gt = RgbaImage { width: 2, height: 2, pixels: vec![[0.5, 0.2, 0.1, 1.0], [0.2, 0.2, 0.2, 0.5], [0.8, 0.4, 0.0, 0.5], [0.0, 0.0, 0.0, 0.0]] };
+        let frame = Frame { camera: Camera { intrinsics: Intrinsics::from_fov_x(2, 2, 0.7), world_from_camera: glam::Mat4::IDENTITY }, image: gt.clone(), file: "r_0.png".into() };
+        // the prediction: straight colour 0.1 where the truth has 0.2 and 0.8 -> 0.6, same alpha
+        let straight = [[0.5f32, 0.2, 0.1], [0.1, 0.1, 0.1], [0.6, 0.4, 0.0], [0.0, 0.0, 0.0]];
+        let alpha = [1.0f32, 0.5, 0.5, 0.0];
+        let out = RenderOutputs {
+            width: 2,
+            height: 2,
+            premultiplied: straight.iter().zip(&alpha).map(|(c, a)| c.map(|v| v * a)).collect(),
+            opacity: alpha.to_vec(),
+            z: vec![f32::INFINITY; 4],
+            samples: 0,
+        };
+        let enc = linear_to_srgb;
+        // by hand, on white: sRGB blend: enc(c) a + (1 - a); linear blend: enc(c a + (1 - a))
+        let se_srgb = 3.0 * (0.5 * (enc(0.2) - enc(0.1))).powi(2) + (0.5 * (enc(0.8) - enc(0.6))).powi(2);
+        let se_lin = 3.0 * (enc(0.6) - enc(0.55)).powi(2) + (enc(0.9) - enc(0.8)).powi(2);
+        for (blend, se) in [(AlphaBlend::Srgb, se_srgb), (AlphaBlend::Linear, se_lin)] {
+            let s = score_render(&frame, &out, Scoring { blend, background: [1.0; 3] }, false);
+            let whole = -10.0 * (se as f64 / 12.0).log10();
+            let object = -10.0 * (se as f64 / 9.0).log10();
+            assert!((s.psnr - whole).abs() < 1e-3, "{blend:?}: {} vs {whole}", s.psnr);
+            assert!((s.psnr_object.unwrap() - object).abs() < 1e-3, "{blend:?}: {:?} vs {object}", s.psnr_object);
+        }
+        let (a, b) = (score_render(&frame, &out, Scoring { blend: AlphaBlend::Srgb, background: [1.0; 3] }, false), score_render(&frame, &out, Scoring { blend: AlphaBlend::Linear, background: [1.0; 3] }, false));
+        assert!((a.psnr - b.psnr).abs() > 1.0, "the two blends must give different scores here: {} vs {}", a.psnr, b.psnr);
+    }
 }

@@ -3,7 +3,8 @@
 //! Forward runs in two parts because colour is evaluated only for samples that contribute:
 //! [`scan_step`] advances the transmittance sample by sample while the ray is marched (until
 //! `T < T_MIN`); [`composite_colors`] then sums colours of the live samples.
-//! [`composite_backward`] recomputes suffix sums by a reverse scan: `d rgb / d tau_i = T_{i+1} c_i - (sum_{k>i} w_k c_k + T_n bg)`.
+//! [`composite_backward`] recomputes suffix sums by a reverse scan: `d rgb / d tau_i = T_{i+1} c_i - sum_{k>i} w_k c_k`,
+//! and `d T_n / d tau_i = -T_n` (through which the background and any blend act).
 
 use crate::math::composite::{alpha_from_tau, optical_depth, transmittance, Composited, T_MIN};
 use crate::math::Real;
@@ -39,8 +40,10 @@ pub fn composite_colors<T: Real>(weight: &[T], rgb: &[[T; 3]], t: &[T], tau_sum:
     out
 }
 
-/// Backward of the colour output: given `d_rgb = dL/d rgb_ray`, write `dL/d sigma_i` and
-/// `dL/d c_i` for the live samples.
+/// Backward of the colour output: given `d_rgb = dL/d rgb_ray` (the premultiplied sum `sum w_i c_i`)
+/// and `d_tn = dL/d T_n` (for `rgb = sum w_i c_i + T_n bg` alone, `d_tn = <d_rgb, bg>`), write
+/// `dL/d sigma_i = delta_i (<d_rgb, T_{i+1} c_i - sum_{k>i} w_k c_k> - d_tn T_n)` and
+/// `dL/d c_i = d_rgb w_i` for the live samples.
 #[inline]
 #[allow(clippy::too_many_arguments)]
 pub fn composite_backward<T: Real>(
@@ -50,16 +53,17 @@ pub fn composite_backward<T: Real>(
     weight: &[T],
     rgb: &[[T; 3]],
     tn: T,
-    bg: [T; 3],
+    d_tn: T,
     d_rgb: [T; 3],
     dsigma: &mut [T],
     drgb: &mut [[T; 3]],
 ) {
-    let mut suffix = [tn * bg[0], tn * bg[1], tn * bg[2]];
+    let mut suffix = [T::zero(); 3];
+    let d_tau_tn = -(d_tn * tn);
     for i in (0..sigma.len()).rev() {
         let tau = optical_depth(sigma[i], delta[i]);
         let t_next = trans[i] * (-tau).exp();
-        let mut dtau = T::zero();
+        let mut dtau = d_tau_tn;
         for k in 0..3 {
             dtau = dtau + d_rgb[k] * (t_next * rgb[i][k] - suffix[k]);
             drgb[i][k] = d_rgb[k] * weight[i];
@@ -124,7 +128,8 @@ fn transmittance_scan<T: Real>(sigma: &[T], delta: &[T], trans: &mut [T], weight
         let (live, _) = transmittance_scan(&sigma, &delta, &mut tr, &mut w);
         assert_eq!(live, n);
         let (mut ds, mut dc) = (vec![0.0; n], vec![[0.0; 3]; n]);
-        composite_backward(&sigma, &delta, &tr, &w, &rgb, c.transmittance, bg, d_rgb, &mut ds, &mut dc);
+        let d_tn = (0..3).map(|k| d_rgb[k] * bg[k]).sum::<f64>();
+        composite_backward(&sigma, &delta, &tr, &w, &rgb, c.transmittance, d_tn, d_rgb, &mut ds, &mut dc);
         let l = |c: &Composited<f64>| (0..3).map(|k| d_rgb[k] * c.rgb[k]).sum::<f64>();
         for i in 0..n {
             let h = 1e-7;
@@ -158,7 +163,7 @@ fn transmittance_scan<T: Real>(sigma: &[T], delta: &[T], trans: &mut [T], weight
         assert_eq!(c.rgb, [1.0, 0.5, 0.25]);
         assert!((c.depth - 0.2).abs() < 1e-7);
         let (mut ds, mut dc) = (vec![0.0; 2], vec![[0.0; 3]; 2]);
-        composite_backward(&sigma[..2], &delta[..2], &tr, &w, &[[0.0; 3], [1.0, 0.5, 0.25]], c.transmittance, [1.0; 3], [1.0; 3], &mut ds, &mut dc);
+        composite_backward(&sigma[..2], &delta[..2], &tr, &w, &[[0.0; 3], [1.0, 0.5, 0.25]], c.transmittance, 3.0, [1.0; 3], &mut ds, &mut dc);
         assert!(ds.iter().all(|v| v.is_finite()) && dc.iter().flatten().all(|v| v.is_finite()));
     }
 }

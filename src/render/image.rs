@@ -6,6 +6,8 @@ use crate::camera::Camera;
 use crate::io::exr_io::ExrError;
 use crate::io::png_io::PngError;
 use crate::io::{write_exr, write_png, RgbaImage};
+use crate::math::blend::{blend_premultiplied, AlphaBlend};
+use crate::math::srgb::srgb_to_linear;
 use crate::renderer::mlp::Weights;
 use crate::volume::{GridView, Occupancy};
 use rayon::prelude::*;
@@ -26,12 +28,63 @@ pub struct RenderOptions {
     /// Marching step in voxels of the volume.
     pub step_per_voxel: f32,
     pub max_samples_per_ray: usize,
+    /// Rays per pixel, a square `k²`: the pixel is cut into `k x k` strata, one ray through each
+    /// stratum's centre, and the rays' premultiplied colours, opacities and depths are averaged
+    /// (a box filter, the datasets' filter). 1: one ray through the pixel centre.
+    pub spp: usize,
 }
 
 impl Default for RenderOptions {
     fn default() -> Self {
-        Self { step_per_voxel: 0.5, max_samples_per_ray: 4096 }
+        Self { step_per_voxel: 0.5, max_samples_per_ray: 4096, spp: 1 }
     }
+}
+
+/// Why a rays-per-pixel count is refused.
+pub fn check_spp(spp: usize) -> Result<usize, String> {
+    let k = spp.isqrt();
+    if spp == 0 || k * k != spp || spp > 256 {
+        return Err(format!("--spp: expected a square number of rays per pixel in 1..=256 (1, 4, 9, 16, ...), got {spp}"));
+    }
+    Ok(k)
+}
+
+/// The `spp` rays of pixel `(i, j)`: stratum centres of a `k x k` grid (`k² = spp`); for one
+/// ray, exactly [`Camera::pixel_ray`].
+pub fn pixel_rays(camera: &Camera, i: usize, j: usize, spp: usize) -> impl Iterator<Item = crate::camera::Ray> + '_ {
+    let k = spp.isqrt().max(1);
+    (0..k * k).map(move |s| {
+        if k == 1 {
+            camera.pixel_ray(i, j)
+        } else {
+            let (a, b) = (s % k, s / k);
+            camera.ray_at(i as f32 + (a as f32 + 0.5) / k as f32, j as f32 + (b as f32 + 0.5) / k as f32)
+        }
+    })
+}
+
+/// Box filter of `spp` consecutive rays per pixel: mean premultiplied colour and opacity, and the
+/// camera z of the mean of `sum w t * z_per_t` over the mean opacity (`+inf` below
+/// [`DEPTH_OPACITY_FLOOR`]). Inputs per ray: premultiplied colour, opacity, `sum w t * z_per_t`.
+pub fn box_filter(rgb: &[[f32; 3]], opacity: &[f32], depth_z: &[f32], spp: usize) -> (Vec<[f32; 3]>, Vec<f32>, Vec<f32>) {
+    let n = rgb.len() / spp;
+    let (mut c, mut o, mut z) = (Vec::with_capacity(n), Vec::with_capacity(n), Vec::with_capacity(n));
+    let inv = 1.0 / spp as f32;
+    for p in 0..n {
+        let r = p * spp..(p + 1) * spp;
+        let mut acc = [0.0f32; 3];
+        for q in &rgb[r.clone()] {
+            for k in 0..3 {
+                acc[k] += q[k];
+            }
+        }
+        let a: f32 = opacity[r.clone()].iter().sum::<f32>() * inv;
+        let d: f32 = depth_z[r].iter().sum::<f32>() * inv;
+        c.push(acc.map(|v| v * inv));
+        o.push(a);
+        z.push(if a >= DEPTH_OPACITY_FLOOR { d / a } else { f32::INFINITY });
+    }
+    (c, o, z)
 }
 
 /// What a render produces, per pixel (row-major, row 0 at the top).
@@ -87,17 +140,23 @@ impl RenderOutputs {
         RgbaImage { width: self.width, height: self.height, pixels }
     }
 
-    /// Write `<name>.png` (8-bit sRGB on `bg`, or straight alpha when `None`) and `<name>.exr`
-    /// (linear straight RGBA + `Z`) into `dir`.
-    pub fn write_view(&self, dir: &std::path::Path, name: &str, bg: Option<[f32; 3]>) -> Result<(), ViewWriteError> {
+    /// Write `<name>.png` (8-bit sRGB on the display background `bg`, blended by `blend`, or
+    /// straight alpha when `None`) and `<name>.exr` (linear straight RGBA + `Z`) into `dir`.
+    pub fn write_view(&self, dir: &std::path::Path, name: &str, bg: Option<[f32; 3]>, blend: AlphaBlend) -> Result<(), ViewWriteError> {
         let rgba = self.rgba();
         let png = match bg {
             None => rgba.clone(),
-            Some(bg) => RgbaImage { width: self.width, height: self.height, pixels: self.on_background(bg).into_iter().map(|c| [c[0], c[1], c[2], 1.0]).collect() },
+            // the PNG writer encodes linear values: decode the display values (exact round trip)
+            Some(bg) => RgbaImage { width: self.width, height: self.height, pixels: self.display(blend, bg).into_iter().map(|c| [srgb_to_linear(c[0]), srgb_to_linear(c[1]), srgb_to_linear(c[2]), 1.0]).collect() },
         };
         write_png(&dir.join(format!("{name}.png")), &png)?;
         write_exr(&dir.join(format!("{name}.exr")), &rgba, Some(&self.z))?;
         Ok(())
+    }
+
+    /// Display values on the display background `bg`, blended by `blend` ([`crate::math::blend`]).
+    pub fn display(&self, blend: AlphaBlend, bg: [f32; 3]) -> Vec<[f32; 3]> {
+        self.premultiplied.iter().zip(&self.opacity).map(|(c, &a)| blend_premultiplied(blend, *c, 1.0 - a, a, bg)).collect()
     }
 
     /// Colour composited on `bg` (linear): `premultiplied + (1 - opacity) bg`.
@@ -106,36 +165,41 @@ impl RenderOutputs {
     }
 }
 
-/// Render one camera view of `volume`.
+/// Render one camera view of `volume` (`opts.spp` rays per pixel).
 pub fn render_image(camera: &Camera, weights: &Weights<f32>, volume: &GridView<'_, f32>, occupancy: &Occupancy, opts: &RenderOptions) -> RenderOutputs {
     let k = camera.intrinsics;
+    let spp = opts.spp.max(1);
     let marcher = Marcher::new(volume.scene_box, volume.res, opts.step_per_voxel, occupancy, opts.max_samples_per_ray);
     let n = k.width * k.height;
-    let chunks: Vec<(usize, usize)> = (0..n).step_by(RAYS_PER_CHUNK).map(|a| (a, (a + RAYS_PER_CHUNK).min(n))).collect();
+    let per_chunk = (RAYS_PER_CHUNK / spp).max(1);
+    let chunks: Vec<(usize, usize)> = (0..n).step_by(per_chunk).map(|a| (a, (a + per_chunk).min(n))).collect();
     let parts: Vec<ChunkPixels> = chunks
         .par_iter()
         .map(|&(a, b)| {
             WORK.with_borrow_mut(|work| {
-            work.clear();
-            let mut z_per_t = Vec::with_capacity(b - a);
-            {
+                work.clear();
+                let mut z_per_t = Vec::with_capacity((b - a) * spp);
                 for px in a..b {
-                    let (i, j) = (px % k.width, px / k.width);
-                    let ray = camera.pixel_ray(i, j);
-                    work.push_ray(ray, 0.5, [0.0; 3]);
-                    z_per_t.push(ray.z_per_t);
+                    for ray in pixel_rays(camera, px % k.width, px / k.width, spp) {
+                        work.push_ray(ray, 0.5, [0.0; 3]);
+                        z_per_t.push(ray.z_per_t);
+                    }
                 }
-            }
-            work.forward(weights, volume, &marcher);
-            let rgb = work.outputs.iter().map(|o| o.rgb).collect();
-            let op = work.outputs.iter().map(|o| o.opacity).collect();
-            let z = work
-                .outputs
-                .iter()
-                .zip(&z_per_t)
-                .map(|(o, zt)| if o.opacity >= DEPTH_OPACITY_FLOOR { o.depth / o.opacity * zt } else { f32::INFINITY })
-                .collect();
-            (rgb, op, z, work.live_count())
+                work.forward(weights, volume, &marcher);
+                let rgb: Vec<[f32; 3]> = work.outputs.iter().map(|o| o.rgb).collect();
+                let op: Vec<f32> = work.outputs.iter().map(|o| o.opacity).collect();
+                if spp == 1 {
+                    let z = work
+                        .outputs
+                        .iter()
+                        .zip(&z_per_t)
+                        .map(|(o, zt)| if o.opacity >= DEPTH_OPACITY_FLOOR { o.depth / o.opacity * zt } else { f32::INFINITY })
+                        .collect();
+                    return (rgb, op, z, work.live_count());
+                }
+                let dz: Vec<f32> = work.outputs.iter().zip(&z_per_t).map(|(o, zt)| o.depth * zt).collect();
+                let (c, o, z) = box_filter(&rgb, &op, &dz, spp);
+                (c, o, z, work.live_count())
             })
         })
         .collect();

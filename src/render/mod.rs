@@ -12,4 +12,4 @@ pub mod march;
 pub mod pipeline;
 pub mod prune;
 
-pub use image::{render_image, RenderOptions, RenderOutputs};
+pub use image::{check_spp, render_image, RenderOptions, RenderOutputs};

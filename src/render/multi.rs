@@ -63,8 +63,10 @@ pub fn render_image_multi(camera: &Camera, weights: &Weights<f32>, placed: &[Pla
         .map(|p| Marcher::new(p.volume.scene_box, p.volume.res, opts.step_per_voxel * p.world_from_volume.scale, p.occupancy, opts.max_samples_per_ray))
         .collect();
     let nv = placed.len();
+    let spp = opts.spp.max(1);
     let n = k.width * k.height;
-    let chunks: Vec<(usize, usize)> = (0..n).step_by(RAYS_PER_CHUNK).map(|a| (a, (a + RAYS_PER_CHUNK).min(n))).collect();
+    let per_chunk = (RAYS_PER_CHUNK / spp).max(1);
+    let chunks: Vec<(usize, usize)> = (0..n).step_by(per_chunk).map(|a| (a, (a + per_chunk).min(n))).collect();
     let parts: Vec<ChunkPixels> = chunks
         .par_iter()
         .map(|&(a, b)| {
@@ -72,11 +74,11 @@ pub fn render_image_multi(camera: &Camera, weights: &Weights<f32>, placed: &[Pla
             let mut meta: Vec<Merged> = Vec::new();
             let mut ray_start = vec![0usize];
             let mut pts: Vec<SamplePoint> = Vec::new();
-            let mut z_per_t = Vec::with_capacity(b - a);
-            for px in a..b {
-                let ray = camera.pixel_ray(px % k.width, px / k.width);
+            let rays: Vec<Ray> = (a..b).flat_map(|px| super::image::pixel_rays(camera, px % k.width, px / k.width, spp)).collect();
+            let nr = rays.len();
+            let mut z_per_t = Vec::with_capacity(nr);
+            for (r, &ray) in rays.iter().enumerate() {
                 z_per_t.push(ray.z_per_t);
-                let r = px - a;
                 for (v, (p, mar)) in placed.iter().zip(&marchers).enumerate() {
                     let s = p.world_from_volume;
                     let local = Ray { origin: s.apply_inverse(ray.origin), dir: s.apply_inverse_vector(ray.dir), z_per_t: ray.z_per_t };
@@ -97,8 +99,8 @@ pub fn render_image_multi(camera: &Camera, weights: &Weights<f32>, placed: &[Pla
             let mut live_idx: Vec<usize> = Vec::new();
             let mut live_w: Vec<f32> = Vec::new();
             let mut live_start = vec![0usize];
-            let mut tau_sums = Vec::with_capacity(b - a);
-            for r in 0..b - a {
+            let mut tau_sums = Vec::with_capacity(nr);
+            for r in 0..nr {
                 order.clear();
                 order.extend(ray_start[r]..ray_start[r + 1]);
                 order.sort_by(|&i, &j| meta[i].t.total_cmp(&meta[j].t));
@@ -117,19 +119,27 @@ pub fn render_image_multi(camera: &Camera, weights: &Weights<f32>, placed: &[Pla
             c.ray_of.extend(live_idx.iter().map(|&i| m.ray_of[i]));
             c.ray_bias.extend(m.sh.iter().map(|s| weights.ray_bias(s)));
             c.color_forward(weights);
-            let (mut rgb, mut op, mut z) = (Vec::with_capacity(b - a), Vec::with_capacity(b - a), Vec::with_capacity(b - a));
+            let (mut rgb, mut op, mut z) = (Vec::with_capacity(nr), Vec::with_capacity(nr), Vec::with_capacity(nr));
             let mut ts = Vec::new();
-            for r in 0..b - a {
+            for r in 0..nr {
                 let (s0, s1) = (live_start[r], live_start[r + 1]);
                 ts.clear();
                 ts.extend(live_idx[s0..s1].iter().map(|&i| meta[i].t));
                 let o = composite_colors(&live_w[s0..s1], &c.rgb[s0..s1], &ts, tau_sums[r], [0.0; 3]);
                 rgb.push(o.rgb);
                 op.push(o.opacity);
-                z.push(if o.opacity >= DEPTH_OPACITY_FLOOR { o.depth / o.opacity * z_per_t[r] } else { f32::INFINITY });
+                if spp == 1 {
+                    z.push(if o.opacity >= DEPTH_OPACITY_FLOOR { o.depth / o.opacity * z_per_t[r] } else { f32::INFINITY });
+                } else {
+                    z.push(o.depth * z_per_t[r]);
+                }
             }
             let live = live_idx.len();
-            (rgb, op, z, live)
+            if spp == 1 {
+                return (rgb, op, z, live);
+            }
+            let (c, o, z) = super::image::box_filter(&rgb, &op, &z, spp);
+            (c, o, z, live)
         })
         .collect();
     RenderOutputs::from_chunks(k.width, k.height, parts)

@@ -143,9 +143,11 @@ impl<T: Real> ChunkWork<T> {
         }
     }
 
-    /// Backward from `d_rgb[r] = dL / d rgb_r`: fills `mlp.dfeat` (per live sample, matching
-    /// `points`) and the renderer gradient according to `mode`.
-    pub fn backward(&mut self, w: &Weights<T>, d_rgb: &[[T; 3]], grad: &mut [T], mode: GradMode) {
+    /// Backward from `d_rgb[r] = dL / d rgb_r` and `d_tn[r] = dL / d T_n` of ray `r` (the whole
+    /// dependence on the final transmittance, background included: `<d_rgb, bg>` when the loss
+    /// reads `rgb_r` alone): fills `mlp.dfeat` (per live sample, matching `points`) and the
+    /// renderer gradient according to `mode`.
+    pub fn backward(&mut self, w: &Weights<T>, d_rgb: &[[T; 3]], d_tn: &[T], grad: &mut [T], mode: GradMode) {
         let n = self.points.len();
         self.dsigma.resize(n, T::zero());
         self.drgb.resize(n, [T::zero(); 3]);
@@ -160,7 +162,7 @@ impl<T: Real> ChunkWork<T> {
                 &self.weight[a..b],
                 &m.rgb[a..b],
                 self.outputs[r].transmittance,
-                self.bg[r],
+                d_tn[r],
                 d_rgb[r],
                 &mut self.dsigma[a..b],
                 &mut self.drgb[a..b],
@@ -209,12 +211,14 @@ mod tests {
             Ray { origin: Vec3::new(2.0, 2.0, 2.0), dir: Vec3::new(-1.0, -1.0, -1.0).normalize(), z_per_t: 1.0 },
         ];
         let u = [[1.0, -0.5, 0.3], [0.2, 0.9, -1.0], [-0.7, 0.1, 0.4]];
+        let bg = |i: usize| [0.2, 0.5 * i as f64, 0.9];
         let setup = |work: &mut ChunkWork<f64>| {
             work.clear();
             for (i, ray) in rays.iter().enumerate() {
-                work.push_ray(*ray, 0.37, [0.2, 0.5 * i as f64, 0.9]);
+                work.push_ray(*ray, 0.37, bg(i));
             }
         };
+        let d_tn: Vec<f64> = u.iter().enumerate().map(|(i, u)| (0..3).map(|k| u[k] * bg(i)[k]).sum()).collect();
         let loss = |r: &Renderer<f64>, vol: &[f64]| -> f64 {
             let mut wk = ChunkWork::default();
             setup(&mut wk);
@@ -227,7 +231,7 @@ mod tests {
         wk.forward(&w, &GridView::dense(&vol, res, FEATURES, b), &marcher);
         assert!(wk.live_count() >= 20, "{}", wk.live_count());
         let mut grad = vec![0.0; r.params.len()];
-        wk.backward(&w, &u, &mut grad, GradMode::Overwrite);
+        wk.backward(&w, &u, &d_tn, &mut grad, GradMode::Overwrite);
         let gvol = scatter_rows(&wk, vol.len());
         // the same rays through the brick layout of the same grid: same outputs, and the gradient
         // scattered by rows is the dense one, moved to the bricks
@@ -238,7 +242,7 @@ mod tests {
         bk.forward(&w, &GridView { data: &bvol, bricks: Some(&bricked.index), ..GridView::dense(&vol, res, FEATURES, b) }, &marcher);
         assert!(bk.outputs.iter().zip(&wk.outputs).all(|(a, c)| (0..3).all(|k| (a.rgb[k] - c.rgb[k]).abs() < 1e-12)));
         let mut bgrad = vec![0.0; r.params.len()];
-        bk.backward(&w, &u, &mut bgrad, GradMode::Overwrite);
+        bk.backward(&w, &u, &d_tn, &mut bgrad, GradMode::Overwrite);
         let gb: Vec<f32> = scatter_rows(&bk, bvol.len()).iter().map(|&g| g as f32).collect();
         let gd = bricked.rows_to_dense(&gb);
         assert!(gd.iter().zip(&gvol).all(|(a, c)| (*a as f64 - c).abs() < 1e-6 * (1.0 + c.abs())));

@@ -85,6 +85,9 @@ pub struct TrainConfig {
     pub step_per_voxel: f32,
     /// Random backgrounds for datasets with alpha (so empty space is learnt as empty).
     pub random_background: bool,
+    /// How straight alpha is blended onto the background, for the targets and the predictions
+    /// alike: `Srgb` (on the stored values, the field's convention) or `Linear` (in linear light).
+    pub blend: crate::math::blend::AlphaBlend,
     /// Where in its pixel a training ray passes.
     pub pixel_sampling: PixelSampling,
     /// Colour depends on view direction.
@@ -130,6 +133,7 @@ impl Default for TrainConfig {
             tv_weight: 0.0,
             step_per_voxel: 0.5,
             random_background: true,
+            blend: crate::math::blend::AlphaBlend::Srgb,
             pixel_sampling: PixelSampling::Centre,
             view_dependent: true,
             occupancy_cells_max: 64,

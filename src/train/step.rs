@@ -11,7 +11,8 @@
 use super::adam::{update_rows_compact, AdamParams};
 use super::config::{Loss, PixelSampling, TrainConfig};
 use super::scene::{SceneState, UNTOUCHED};
-use crate::math::srgb::{linear_to_srgb, linear_to_srgb_grad};
+use crate::math::blend::{blend_premultiplied, blend_premultiplied_backward, blend_straight, AlphaBlend};
+use crate::math::composite::Composited;
 use crate::render::march::Marcher;
 use crate::render::pipeline::ChunkWork;
 use crate::renderer::mlp::Weights;
@@ -87,15 +88,30 @@ impl std::ops::AddAssign for StepPhases {
     }
 }
 
-/// Loss of one ray and its gradient w.r.t. the linear prediction: `(loss, squared error / 3,
-/// d loss / d pred)`.
+/// Loss of one ray, its squared error, and the gradients the backward needs.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct RayLoss {
+    pub loss: f32,
+    /// Squared display error averaged over the channels.
+    pub se: f32,
+    /// `dL / dp` (the premultiplied colour `sum w_i c_i`).
+    pub d_rgb: [f32; 3],
+    /// `dL / dT_n`.
+    pub d_tn: f32,
+}
+
+/// Loss of one ray on display values: the ray's premultiplied colour `out.rgb` (composited on
+/// black) and opacity are blended onto the display background `bg` by `blend`
+/// ([`crate::math::blend`]) and compared with the display `target` (the ground truth blended the
+/// same way). MSE or Huber per channel, averaged over channels.
 #[inline]
-pub fn ray_loss(loss: Loss, pred: [f32; 3], target: [f32; 3]) -> (f32, f32, [f32; 3]) {
+pub fn ray_loss(loss: Loss, blend: AlphaBlend, out: &Composited<f32>, bg: [f32; 3], target: [f32; 3]) -> RayLoss {
+    let pred = blend_premultiplied(blend, out.rgb, out.transmittance, out.opacity, bg);
     let mut l = 0.0;
     let mut se = 0.0;
     let mut d = [0.0; 3];
     for k in 0..3 {
-        let r = linear_to_srgb(pred[k]) - linear_to_srgb(target[k]);
+        let r = pred[k] - target[k];
         se += r * r / 3.0;
         let (lk, dk) = match loss {
             Loss::Mse => (r * r, 2.0 * r),
@@ -108,12 +124,14 @@ pub fn ray_loss(loss: Loss, pred: [f32; 3], target: [f32; 3]) -> (f32, f32, [f32
             }
         };
         l += lk / 3.0;
-        d[k] = dk / 3.0 * linear_to_srgb_grad(pred[k]);
+        d[k] = dk / 3.0;
     }
-    (l, se, d)
+    let (d_rgb, d_tn) = blend_premultiplied_backward(blend, out.rgb, out.transmittance, out.opacity, bg, d);
+    RayLoss { loss: l, se, d_rgb, d_tn }
 }
 
-/// One drawn training ray: the ray, its marching jitter, background and target colour.
+/// One drawn training ray: the ray, its marching jitter, display background, and the target: the
+/// pixel blended onto that background in display values (by the run's [`AlphaBlend`]).
 #[derive(Clone, Copy, Debug)]
 pub struct DrawnRay {
     pub ray: crate::camera::Ray,
@@ -163,19 +181,18 @@ impl PixelDraw {
         &f.image.pixels[self.j * f.camera.intrinsics.width + self.i]
     }
 
-    /// The ray, and the pixel composited on the background as the target.
-    fn ray(&self, frames: &[crate::dataset::Frame]) -> DrawnRay {
+    /// The ray, and the pixel blended onto the background (display values) as the target.
+    fn ray(&self, frames: &[crate::dataset::Frame], blend: AlphaBlend) -> DrawnRay {
         let ray = frames[self.frame].camera.ray_at(self.i as f32 + self.u, self.j as f32 + self.v);
         let px = *self.pixel(frames);
-        let bg = self.bg;
-        let target = std::array::from_fn::<f32, 3, _>(|q| px[q] * px[3] + bg[q] * (1.0 - px[3]));
-        DrawnRay { ray, jitter: self.jitter, bg, target }
+        let target = blend_straight(blend, [px[0], px[1], px[2]], px[3], self.bg);
+        DrawnRay { ray, jitter: self.jitter, bg: self.bg, target }
     }
 }
 
 #[cfg(test)]
 fn draw_ray(rng: &mut rand_pcg::Pcg64, frames: &[crate::dataset::Frame], random_bg: bool, fixed_bg: [f32; 3], pixel: PixelSampling) -> DrawnRay {
-    draw_pixel(rng, frames, random_bg, fixed_bg, pixel).ray(frames)
+    draw_pixel(rng, frames, random_bg, fixed_bg, pixel).ray(frames, AlphaBlend::Srgb)
 }
 
 /// The rays [`train_step`] draws for `seed`, in its order (task after task): the wgpu backend's
@@ -190,7 +207,7 @@ pub fn draw_rays(scene: &SceneState, cfg: &TrainConfig, seed: u64) -> Vec<DrawnR
         let mut rng = task_rng(seed, t);
         let n_rays = total_rays / TASKS + usize::from(t < total_rays % TASKS);
         for _ in 0..n_rays {
-            out.push(draw_pixel(&mut rng, frames, random_bg, fixed_bg, cfg.pixel_sampling).ray(frames));
+            out.push(draw_pixel(&mut rng, frames, random_bg, fixed_bg, cfg.pixel_sampling).ray(frames, cfg.blend));
         }
     }
     out
@@ -302,13 +319,16 @@ pub fn train_step(
         w.live = 0;
         let mut draws = Vec::with_capacity(MINI_BATCH);
         let mut targets = Vec::with_capacity(MINI_BATCH);
+        let mut bgs = Vec::with_capacity(MINI_BATCH);
         let mut d_rgb = Vec::with_capacity(MINI_BATCH);
+        let mut d_tn = Vec::with_capacity(MINI_BATCH);
         let mut done = 0;
         while done < n_rays {
             let m = MINI_BATCH.min(n_rays - done);
             let c = &mut w.chunk;
             c.clear();
             targets.clear();
+            bgs.clear();
             // draw the mini-batch's pixels and prefetch them (the images are larger than the
             // caches), then build the rays and targets
             draws.clear();
@@ -318,21 +338,25 @@ pub fn train_step(
                 draws.push(d);
             }
             for d in &draws {
-                let d = d.ray(frames);
+                let d = d.ray(frames, cfg.blend);
                 targets.push(d.target);
-                c.push_ray(d.ray, d.jitter, d.bg);
+                bgs.push(d.bg);
+                // composited on black: the blend with the background is the loss's
+                c.push_ray(d.ray, d.jitter, [0.0; 3]);
             }
             c.forward(weights, &grid, &marcher);
             w.marched += c.marched;
             d_rgb.clear();
-            for (o, tg) in c.outputs.iter().zip(&targets) {
-                let (l, se, d) = ray_loss(cfg.loss, o.rgb, *tg);
-                w.loss += l as f64;
-                w.mse += se as f64;
-                let s = 1.0 / total_rays as f32;
-                d_rgb.push([d[0] * s, d[1] * s, d[2] * s]);
+            d_tn.clear();
+            let s = 1.0 / total_rays as f32;
+            for ((o, tg), bg) in c.outputs.iter().zip(&targets).zip(&bgs) {
+                let rl = ray_loss(cfg.loss, cfg.blend, o, *bg, *tg);
+                w.loss += rl.loss as f64;
+                w.mse += rl.se as f64;
+                d_rgb.push(rl.d_rgb.map(|v| v * s));
+                d_tn.push(rl.d_tn * s);
             }
-            c.backward(weights, &d_rgb, &mut w.grad, mode);
+            c.backward(weights, &d_rgb, &d_tn, &mut w.grad, mode);
             for (cn, d) in c.corners.iter().zip(&c.mlp.dfeat) {
                 // rows in the empty slot take no gradient
                 let (lo, hi) = cn.rows.iter().filter(|&&r| !in_empty_slot(r)).fold((u32::MAX, 0), |(lo, hi), &r| (lo.min(r), hi.max(r)));
@@ -534,17 +558,21 @@ mod tests {
 
     #[test]
     fn loss_gradients_match_fd() {
-        for loss in [Loss::Mse, Loss::Huber] {
-            for (pred, target) in [([0.3f32, 0.001, 0.8], [0.25f32, 0.2, 0.1]), ([0.9, 0.5, 0.05], [0.0, 0.5, 1.0])] {
-                let (_, _, d) = ray_loss(loss, pred, target);
-                for k in 0..3 {
+        let out = |p: [f32; 3], tn: f32| Composited { rgb: p, opacity: 1.0 - tn, depth: 0.0, transmittance: tn };
+        for blend in [AlphaBlend::Srgb, AlphaBlend::Linear] {
+            for loss in [Loss::Mse, Loss::Huber] {
+                for (pred, tn, target, bg) in [([0.3f32, 0.001, 0.5], 0.2f32, [0.25f32, 0.2, 0.1], [1.0f32; 3]), ([0.6, 0.3, 0.05], 0.35, [0.0, 0.5, 1.0], [0.2, 0.7, 0.4])] {
+                    let rl = ray_loss(loss, blend, &out(pred, tn), bg, target);
                     let h = 1e-4;
-                    let mut p = pred;
-                    p[k] += h;
-                    let mut m = pred;
-                    m[k] -= h;
-                    let fd = (ray_loss(loss, p, target).0 - ray_loss(loss, m, target).0) / (2.0 * h);
-                    assert!((fd - d[k]).abs() < 2e-2 * (1.0 + fd.abs()), "{loss:?} k={k}: fd {fd} vs {}", d[k]);
+                    for k in 0..3 {
+                        let (mut p, mut m) = (pred, pred);
+                        p[k] += h;
+                        m[k] -= h;
+                        let fd = (ray_loss(loss, blend, &out(p, tn), bg, target).loss - ray_loss(loss, blend, &out(m, tn), bg, target).loss) / (2.0 * h);
+                        assert!((fd - rl.d_rgb[k]).abs() < 2e-2 * (1.0 + fd.abs()), "{blend:?} {loss:?} k={k}: fd {fd} vs {}", rl.d_rgb[k]);
+                    }
+                    let fd = (ray_loss(loss, blend, &out(pred, tn + h), bg, target).loss - ray_loss(loss, blend, &out(pred, tn - h), bg, target).loss) / (2.0 * h);
+                    assert!((fd - rl.d_tn).abs() < 2e-2 * (1.0 + fd.abs()), "{blend:?} {loss:?} tn: fd {fd} vs {}", rl.d_tn);
                 }
             }
         }

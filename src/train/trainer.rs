@@ -11,7 +11,7 @@ use super::step::{train_step, StepPhases, StepStats, TaskWork, TASKS};
 use crate::backend::wgpu::train::GpuTrainer;
 use crate::backend::Backend;
 use crate::dataset::Dataset;
-use crate::metrics::{plot_psnr_vs_time, score_view, LogRow, RunLog};
+use crate::metrics::{plot_psnr_vs_time, score_render, score_view, LogRow, RunLog, Scoring};
 use crate::render::RenderOptions;
 use crate::renderer::mlp::Weights;
 use crate::renderer::{save_renderer, Renderer, RendererSpec};
@@ -91,6 +91,8 @@ pub struct StageSummary {
 #[derive(Clone, Debug, Serialize)]
 pub struct TrainSummary {
     pub budget: Budget,
+    /// How straight alpha was blended onto the background, for the targets and every PSNR.
+    pub blend: crate::math::blend::AlphaBlend,
     pub steps: u64,
     pub train_seconds: f64,
     pub eval_seconds: f64,
@@ -143,7 +145,8 @@ fn eval_scene(s: &SceneState, weights: &Weights<f32>, cfg: &TrainConfig) -> f64 
         return f64::NAN;
     }
     let opts = RenderOptions { step_per_voxel: cfg.step_per_voxel, ..Default::default() };
-    let sum: f64 = s.eval_views.iter().map(|&i| score_view(&s.dataset.test[i], weights, &s.volume.view(), &s.occupancy, &opts, s.dataset.background, false).0.psnr).sum();
+    let scoring = Scoring { blend: cfg.blend, background: s.dataset.background };
+    let sum: f64 = s.eval_views.iter().map(|&i| score_view(&s.dataset.test[i], weights, &s.volume.view(), &s.occupancy, &opts, scoring, false).0.psnr).sum();
     sum / s.eval_views.len() as f64
 }
 
@@ -153,12 +156,12 @@ fn eval_scene_gpu(g: &GpuTrainer, idx: usize, s: &SceneState, cfg: &TrainConfig)
         return Ok(f64::NAN);
     }
     let opts = RenderOptions { step_per_voxel: cfg.step_per_voxel, ..Default::default() };
-    let bg = s.dataset.background;
+    let scoring = Scoring { blend: cfg.blend, background: s.dataset.background };
     let mut sum = 0.0;
     for &i in &s.eval_views {
         let f = &s.dataset.test[i];
         let out = g.render(idx, &f.camera, &opts)?;
-        sum += crate::metrics::psnr(&crate::metrics::encode(&out.on_background(bg)), &crate::metrics::encode(&f.image.composited_on(bg)));
+        sum += score_render(f, &out, scoring, false).psnr;
     }
     Ok(sum / s.eval_views.len() as f64)
 }
@@ -210,7 +213,7 @@ fn gpu_step(g: &mut GpuTrainer, idx: usize, s: &mut SceneState, cfg: &TrainConfi
         super::config::Loss::Mse => 0,
         super::config::Loss::Huber => 1,
     };
-    let out = g.forward_backward(idx, &rays, &targets, loss_kind, cfg.step_per_voxel, 4096, frozen)?;
+    let out = g.forward_backward(idx, &rays, &targets, loss_kind, cfg.blend, cfg.step_per_voxel, 4096, frozen)?;
     s.adam.step += 1;
     g.adam_volume(idx, lr_volume, s.adam.step);
     let n = rays.len();
@@ -553,6 +556,7 @@ pub fn train_on(job: TrainJob, backend: &Backend) -> anyhow::Result<TrainSummary
     }
     let summary = TrainSummary {
         budget: job.budget,
+        blend: cfg.blend,
         steps: step,
         train_seconds: secs,
         eval_seconds: log.eval_seconds,

@@ -142,20 +142,24 @@ pub fn render_image(ctx: &GpuContext, scene: &GpuScene, camera: &Camera, opts: &
     render_image_refs(ctx, scene.refs(), camera, opts)
 }
 
-/// [`render_image`] for any [`SceneRefs`].
+/// [`render_image`] for any [`SceneRefs`] (`opts.spp` rays per pixel, box filtered on the host
+/// as the CPU does).
 pub fn render_image_refs(ctx: &GpuContext, scene: SceneRefs<'_>, camera: &Camera, opts: &RenderOptions) -> Result<RenderOutputs, GpuError> {
     let k = camera.intrinsics;
     let n = k.width * k.height;
-    let mut rays = Vec::with_capacity(n);
-    let mut z_per_t = Vec::with_capacity(n);
+    let spp = opts.spp.max(1);
+    let mut rays = Vec::with_capacity(n * spp);
+    let mut z_per_t = Vec::with_capacity(n * spp);
     for px in 0..n {
-        let ray = camera.pixel_ray(px % k.width, px / k.width);
-        rays.push(gpu_ray(&ray, 0.5, [0.0; 3]));
-        z_per_t.push(ray.z_per_t);
+        for ray in crate::render::image::pixel_rays(camera, px % k.width, px / k.width, spp) {
+            rays.push(gpu_ray(&ray, 0.5, [0.0; 3]));
+            z_per_t.push(ray.z_per_t);
+        }
     }
     // bound one dispatch's output and ray buffers by the binding limit
     let per = ((ctx.max_binding / 48) as usize).max(1);
     let mut out = RenderOutputs { width: k.width, height: k.height, premultiplied: Vec::with_capacity(n), opacity: Vec::with_capacity(n), z: Vec::with_capacity(n), samples: 0 };
+    let mut depth_z = Vec::with_capacity(if spp > 1 { n * spp } else { 0 });
     for (c, chunk) in rays.chunks(per).enumerate() {
         let r = render_rays_refs(ctx, scene, chunk, opts)?;
         for (i, pair) in r.out.chunks(2).enumerate() {
@@ -163,9 +167,17 @@ pub fn render_image_refs(ctx: &GpuContext, scene: SceneRefs<'_>, camera: &Camera
             out.premultiplied.push([a[0], a[1], a[2]]);
             out.opacity.push(a[3]);
             let zt = z_per_t[c * per + i];
-            out.z.push(if a[3] >= DEPTH_OPACITY_FLOOR { b[0] / a[3] * zt } else { f32::INFINITY });
+            if spp == 1 {
+                out.z.push(if a[3] >= DEPTH_OPACITY_FLOOR { b[0] / a[3] * zt } else { f32::INFINITY });
+            } else {
+                depth_z.push(b[0] * zt);
+            }
             out.samples += b[1] as usize;
         }
+    }
+    if spp > 1 {
+        let (c, o, z) = crate::render::image::box_filter(&out.premultiplied, &out.opacity, &depth_z, spp);
+        (out.premultiplied, out.opacity, out.z) = (c, o, z);
     }
     Ok(out)
 }

@@ -49,6 +49,7 @@ const ALL_LIBS: &[(&str, &str)] = &[
     ("ray_box", include_str!("../../../shaders/lib/ray_box.wgsl")),
     ("sh", include_str!("../../../shaders/lib/sh.wgsl")),
     ("srgb", include_str!("../../../shaders/lib/srgb.wgsl")),
+    ("blend", include_str!("../../../shaders/lib/blend.wgsl")),
     ("grid", include_str!("../../../shaders/lib/grid.wgsl")),
     ("march", include_str!("../../../shaders/lib/march.wgsl")),
     ("mlp", include_str!("../../../shaders/lib/mlp.wgsl")),
@@ -117,7 +118,7 @@ impl Kernel {
         match self {
             Kernel::Render | Kernel::MarchCount | Kernel::MarchFill => MARCH,
             Kernel::MlpForward => &["params", "activation", "trilinear", "sh", "grid", "mlp"],
-            Kernel::CompositeLoss => &["params", "composite", "srgb"],
+            Kernel::CompositeLoss => &["params", "composite", "srgb", "blend"],
             Kernel::MlpBackward => &["params", "activation", "mlp"],
             Kernel::ScanOffsets | Kernel::WeightGradPartial | Kernel::WeightGradReduce | Kernel::Adam => &["params"],
             Kernel::ScatterAddNative => &["params", "trilinear", "atomic_add_native"],

@@ -22,6 +22,7 @@ use crate::camera::Camera;
 use crate::dataset::Aabb;
 use crate::render::{RenderOptions, RenderOutputs};
 use crate::renderer::{Renderer, FEATURES};
+use crate::math::blend::AlphaBlend;
 use crate::train::adam::AdamParams;
 use crate::volume::{DenseVolume, Occupancy};
 use std::sync::Arc;
@@ -192,20 +193,21 @@ impl GpuTrainer {
         Ok(())
     }
 
-    /// Forward and backward over `rays` (with `targets`, linear RGB) on scene `scene`. Afterwards
-    /// the renderer gradient (unless `frozen`) and the scene's volume gradient and touched marks
-    /// hold this pass's gradients. `loss_kind`: 0 MSE, 1 Huber; the gradient is scaled by `1 / rays`.
+    /// Forward and backward over `rays` (with `targets`, display values blended by `blend` onto
+    /// the rays' backgrounds) on scene `scene`. Afterwards the renderer gradient (unless `frozen`)
+    /// and the scene's volume gradient and touched marks hold this pass's gradients. `loss_kind`:
+    /// 0 MSE, 1 Huber; the gradient is scaled by `1 / rays`.
     /// A batch whose samples do not fit the adapter's largest binding runs in chunks of rays (the
     /// renderer gradient accumulates over the chunks).
     #[allow(clippy::too_many_arguments)]
-    pub fn forward_backward(&mut self, scene: usize, rays: &[GpuRay], targets: &[[f32; 4]], loss_kind: u32, step_per_voxel: f32, max_samples: usize, frozen: bool) -> Result<PassOutputs, GpuError> {
+    pub fn forward_backward(&mut self, scene: usize, rays: &[GpuRay], targets: &[[f32; 4]], loss_kind: u32, blend: AlphaBlend, step_per_voxel: f32, max_samples: usize, frozen: bool) -> Result<PassOutputs, GpuError> {
         let inv = 1.0 / rays.len().max(1) as f32;
         let mut out = PassOutputs { samples: 0, ray_out: Vec::with_capacity(2 * rays.len()) };
         let mut chunk = self.chunk_rays.max(1).min(rays.len().max(1));
         let mut at = 0;
         while at < rays.len() || (rays.is_empty() && at == 0) {
             let b = (at + chunk).min(rays.len());
-            match self.pass(scene, &rays[at..b], &targets[at..b], loss_kind, step_per_voxel, max_samples, frozen, inv, at > 0) {
+            match self.pass(scene, &rays[at..b], &targets[at..b], loss_kind, blend, step_per_voxel, max_samples, frozen, inv, at > 0) {
                 Ok(o) => {
                     out.samples += o.samples;
                     out.ray_out.extend(o.ray_out);
@@ -227,7 +229,7 @@ impl GpuTrainer {
     /// One forward + backward over a chunk (`inv_rays` scales the loss gradient; `accumulate` adds
     /// the renderer gradient to the previous chunks').
     #[allow(clippy::too_many_arguments)]
-    fn pass(&mut self, scene: usize, rays: &[GpuRay], targets: &[[f32; 4]], loss_kind: u32, step_per_voxel: f32, max_samples: usize, frozen: bool, inv_rays: f32, accumulate: bool) -> Result<PassOutputs, GpuError> {
+    fn pass(&mut self, scene: usize, rays: &[GpuRay], targets: &[[f32; 4]], loss_kind: u32, blend: AlphaBlend, step_per_voxel: f32, max_samples: usize, frozen: bool, inv_rays: f32, accumulate: bool) -> Result<PassOutputs, GpuError> {
         let nr = rays.len();
         self.ensure_rays(nr)?;
         let ctx = self.ctx.clone();
@@ -241,6 +243,10 @@ impl GpuTrainer {
         let mut p = march_params(sc.scene_box, sc.res, occ.cells, occ.coarse_cells, step_per_voxel, max_samples, self.renderer.view_dependent);
         p.n_rays = nr as u32;
         p.loss_kind = loss_kind;
+        p.blend = match blend {
+            AlphaBlend::Srgb => 0,
+            AlphaBlend::Linear => 1,
+        };
         p.inv_rays = inv_rays;
         p.accumulate = accumulate as u32;
         // 1. counts and offsets
