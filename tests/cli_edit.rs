@@ -197,3 +197,75 @@ fn bad_scripts_report_every_problem_and_write_nothing() {
     cnerf().args(["edit", s(&own)]).assert().success();
     assert_ne!(std::fs::read(root.join("good.safetensors")).unwrap(), old);
 }
+
+/// Instance files: an identity instance renders bit-identical to the plain volume; a scaled,
+/// rotated insert kept as an instance (`.ron` output) renders as `render --together` with the same
+/// placement, while the `.safetensors` output of the same script is the baked volume; `convert`
+/// bakes an instance file, and `eval` scores it.
+#[test]
+fn instance_outputs_render_like_together_and_bake_on_request() {
+    let (dir, run) = trained_toy();
+    let root = dir.path();
+    let toy = run.join("volumes/toyds.safetensors");
+    let rf = run.join("renderer.safetensors");
+    let renderer = load_renderer(&rf).unwrap();
+    // an identity instance of the plain volume
+    let inst = root.join("ident.ron");
+    std::fs::write(&inst, format!("Instances(renderer_id: \"{}\", instances: [(volume: \"run/volumes/toyds.safetensors\")])", renderer.id)).unwrap();
+    for (input, out) in [(&toy, "plain"), (&inst, "inst")] {
+        cnerf().args(["render", s(input), "--renderer", s(&rf), "--orbit", "2", "--width", "20", "--height", "16", "--out", s(&root.join(out))]).assert().success();
+    }
+    for v in ["orbit_000", "orbit_001"] {
+        let a = std::fs::read(root.join(format!("plain/toyds/{v}.exr"))).unwrap();
+        let b = std::fs::read(root.join(format!("inst/ident/{v}.exr"))).unwrap();
+        assert!(a == b, "{v}: an identity instance renders bit-identical to the plain volume");
+    }
+    // a scaled, rotated insert into an empty canvas, written both ways
+    let place = "(translate: (0.2, -0.1, 0.0), scale: 0.45, rotate: (axis: (1, 1, 0), degrees: 37), pivot: (0.0, 0.0, 0.0))";
+    let script = root.join("insert.ron");
+    std::fs::write(
+        &script,
+        format!(
+            r#"Edit(
+    renderer: "run/renderer.safetensors",
+    inputs: {{ "toy": File("run/volumes/toyds.safetensors"), "canvas": Empty(resolution: 17, min: (-1.0, -1.0, -1.0), max: (1.0, 1.0, 1.0)) }},
+    operations: [ Insert(from: "toy", region: All, into: "canvas", transform: {place}) ],
+    outputs: [(volume: "canvas", file: "edited/canvas.ron"), (volume: "canvas", file: "edited/canvas.safetensors")],
+    renders: [(volumes: ["canvas"], out: "edited/renders", views: Orbit(views: 1, width: 20, height: 16), spp: 4)],
+)"#
+        ),
+    )
+    .unwrap();
+    let a = cnerf().args(["edit", s(&script)]).assert().success();
+    assert!(String::from_utf8_lossy(&a.get_output().stdout).contains("kept as instance"));
+    let text = std::fs::read_to_string(root.join("edited/canvas.ron")).unwrap();
+    assert!(text.contains("canvas.0.safetensors") && text.contains("canvas.1.safetensors") && text.contains("0.45"), "{text}");
+    assert!(root.join("edited/renders/orbit_000.exr").is_file());
+    // the instance file against --together of the canvas and the toy with the same placement
+    let canvas0 = root.join("edited/canvas.0.safetensors");
+    cnerf().args(["render", s(&root.join("edited/canvas.ron")), "--renderer", s(&rf), "--orbit", "1", "--width", "20", "--height", "16", "--out", s(&root.join("r_inst"))]).assert().success();
+    cnerf()
+        .args(["render", s(&canvas0), s(&toy), "--renderer", s(&rf), "--together", "--place", "(scale: 1.0)", "--place", place, "--orbit", "1", "--width", "20", "--height", "16", "--out", s(&root.join("r_tog"))])
+        .assert()
+        .success();
+    let a = cnerf::io::read_exr(&root.join("r_inst/canvas/orbit_000.exr")).unwrap();
+    let b = cnerf::io::read_exr(&root.join("r_tog/together/orbit_000.exr")).unwrap();
+    let worst = a.rgba.pixels.iter().zip(&b.rgba.pixels).map(|(p, q)| (0..4).map(|k| (p[k] * p[3] - q[k] * q[3]).abs()).fold(0.0f32, f32::max)).fold(0.0f32, f32::max);
+    // the instance's volume is stored pruned (empty bricks away from density): renders agree closely
+    assert!(worst < 2e-2, "instance file vs --together: max premultiplied difference {worst}");
+    assert!(a.rgba.pixels.iter().any(|p| p[3] > 0.1), "the placed toy is visible");
+    // the baked output is a plain volume of the canvas's grid; convert bakes the instance file alike
+    let (baked, _) = load_volume(&root.join("edited/canvas.safetensors")).unwrap();
+    assert_eq!(baked.res, 17);
+    let conv = root.join("converted.safetensors");
+    cnerf().args(["convert", s(&root.join("edited/canvas.ron")), "--renderer", s(&rf), "--out", s(&conv), "--storage", "dense"]).assert().success();
+    let (c, _) = load_volume(&conv).unwrap();
+    assert_eq!(c.res, 17);
+    let diff = c.data.iter().zip(&baked.data).filter(|(x, y)| (*x - *y).abs() > 1e-3).count();
+    assert!(diff * 20 < c.data.len(), "convert's bake should match the edit's bake nearly everywhere: {diff} of {} values differ", c.data.len());
+    // a typo in an instance file names the file and line
+    std::fs::write(&inst, "Instances(\n  renderer_id: \"x\",\n  instancs: [],\n)").unwrap();
+    let a = cnerf().args(["render", s(&inst), "--renderer", s(&rf), "--orbit", "1", "--out", s(&root.join("bad"))]).assert().failure();
+    let err = stderr_of(&a);
+    assert!(err.contains("ident.ron:3:") && err.contains("instancs"), "{err}");
+}

@@ -36,11 +36,19 @@ pub fn run(a: &ConvertArgs) -> anyhow::Result<()> {
         bail!("--out {} is the input: write elsewhere, then rename", a.out.display());
     }
     let r = load_renderer(&a.renderer).with_context(|| format!("loading renderer {}", a.renderer.display()))?;
-    let (v, meta, from) = load_volume_with_format(&a.volume)?;
+    let w = Weights::new(&r);
+    let (v, meta, from) = if crate::volume::instance_file::is_instance_file(&a.volume) {
+        // an instance file is baked into its first volume's grid
+        let empty = crate::renderer::empty::empty_feature(&r).feature;
+        let ctx = crate::edit::apply::EditContext { weights: &w, empty, occupied_density: crate::edit::script::DEFAULT_OCCUPIED_DENSITY };
+        let (v, id) = crate::edit::instances::bake_instance_file(&a.volume, &ctx).map_err(anyhow::Error::msg)?;
+        (v, crate::volume::VolumeMeta { renderer_id: id }, VolumeStorage::Dense)
+    } else {
+        load_volume_with_format(&a.volume)?
+    };
     if meta.renderer_id != r.id {
         bail!("renderer mismatch: {} was trained for renderer id {}, {} has id {}", a.volume.display(), meta.renderer_id, a.renderer.display(), r.id);
     }
-    let w = Weights::new(&r);
     crate::io::create_dir_all_for(&a.out)?;
     let to = match a.storage {
         Storage::Auto => save_dense_volume_auto(&a.out, &v, &meta, &r, &w)?,

@@ -51,7 +51,8 @@ pub fn run(a: &EditArgs) -> anyhow::Result<()> {
     }
     let report = execute(&plan, &backend)?;
     for (i, op) in report.operations.iter().enumerate() {
-        println!("operations[{i}] {:7} {:9} vertices", op.kind, op.vertices);
+        let kept = if op.instances > 0 { format!("  ({} kept as instance{})", op.instances, if op.instances > 1 { "s" } else { "" }) } else { String::new() };
+        println!("operations[{i}] {:7} {:9} vertices{kept}", op.kind, op.vertices);
     }
     for o in &report.outputs {
         println!("wrote {}", o.display());

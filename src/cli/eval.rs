@@ -6,9 +6,9 @@ use super::render::{load_split, scene_dataset, split_name};
 use super::train::DataArgs;
 use crate::dataset::Split;
 use crate::math::blend::AlphaBlend;
-use crate::metrics::{score_view, Scoring};
+use crate::metrics::{changed_mask, score_render_changed, Scoring};
 use crate::render::load::load_render_set;
-use crate::render::{check_spp, RenderOptions};
+use crate::render::{check_spp, RenderOptions, RenderOutputs};
 use anyhow::{bail, Context};
 use clap::Args;
 use serde::Serialize;
@@ -16,8 +16,8 @@ use std::path::PathBuf;
 
 #[derive(Args, Debug)]
 pub struct EvalArgs {
-    /// A run directory, or volume files (then --renderer and --out are required).
-    #[arg(required = true)]
+    /// A run directory, or volume / instance files (then --renderer and --out are required).
+    #[arg(required_unless_present = "images")]
     pub inputs: Vec<PathBuf>,
     /// Renderer file (default: the run's).
     #[arg(long)]
@@ -33,6 +33,14 @@ pub struct EvalArgs {
     /// Rays per pixel, a square number (1, 4, 9, ...): stratified over the pixel, box filtered.
     #[arg(long, default_value_t = 1)]
     pub spp: usize,
+    /// Score renders already on disk instead of rendering: DIR/<view>.exr (straight linear RGBA,
+    /// as `cnerf render` writes them, `--together` included) against --data.
+    #[arg(long, requires = "data", conflicts_with_all = ["inputs", "renderer"])]
+    pub images: Option<PathBuf>,
+    /// The unedited scene's ground truth (same cameras): also score the pixels the edit changed,
+    /// those where the two ground truths differ by more than one 8-bit level.
+    #[arg(long)]
+    pub changed_against: Option<PathBuf>,
     #[command(flatten)]
     pub data_args: DataArgs,
 }
@@ -44,6 +52,9 @@ struct EvalView {
     psnr: f64,
     /// PSNR over the pixels whose ground-truth alpha is above 0 (null when there are none).
     psnr_object: Option<f64>,
+    /// PSNR over the pixels the edit changed (with --changed-against).
+    psnr_changed: Option<f64>,
+    changed_fraction: Option<f64>,
     ssim: f64,
 }
 
@@ -55,48 +66,130 @@ struct EvalReport {
     /// Display background the views were scored on.
     background: [f32; 3],
     spp: usize,
+    /// The renderer, or the directory of pre-rendered images (--images).
     renderer_file: String,
     views: Vec<EvalView>,
     mean_psnr: f64,
     /// Mean over the views that have object pixels.
     mean_psnr_object: Option<f64>,
+    /// Mean over the views with changed pixels (with --changed-against).
+    mean_psnr_changed: Option<f64>,
     mean_ssim: f64,
 }
 
+fn mean_of(v: impl Iterator<Item = Option<f64>>) -> Option<f64> {
+    let xs: Vec<f64> = v.flatten().collect();
+    (!xs.is_empty()).then(|| xs.iter().sum::<f64>() / xs.len() as f64)
+}
+
+fn db(p: Option<f64>) -> String {
+    p.map(|p| format!("{p:.2} dB")).unwrap_or_else(|| "-".into())
+}
+
+/// A view rendered earlier: `DIR/<view>.exr` as straight linear RGBA, made premultiplied.
+fn read_render(dir: &std::path::Path, view: &str) -> anyhow::Result<RenderOutputs> {
+    let p = dir.join(format!("{view}.exr"));
+    let l = crate::io::read_exr(&p).with_context(|| format!("reading the render of view {view}"))?;
+    let px = &l.rgba.pixels;
+    Ok(RenderOutputs {
+        width: l.rgba.width,
+        height: l.rgba.height,
+        premultiplied: px.iter().map(|q| [q[0] * q[3], q[1] * q[3], q[2] * q[3]]).collect(),
+        opacity: px.iter().map(|q| q[3]).collect(),
+        z: l.depth.unwrap_or_else(|| vec![f32::INFINITY; px.len()]),
+        samples: 0,
+    })
+}
+
 pub fn run(a: &EvalArgs) -> anyhow::Result<()> {
-    let set = load_render_set(&a.inputs, a.renderer.as_deref())?;
-    let out = match (&a.out, &set.run_dir) {
-        (Some(p), _) => p.clone(),
-        (None, Some(d)) => d.join(format!("eval_{}.json", split_name(a.split))),
-        (None, None) => bail!("--out FILE.json is required when evaluating volume files"),
-    };
     check_spp(a.spp).map_err(anyhow::Error::msg)?;
+    let set = match &a.images {
+        Some(_) => None,
+        None => Some(load_render_set(&a.inputs, a.renderer.as_deref())?),
+    };
+    let out = match (&a.out, set.as_ref().and_then(|s| s.run_dir.as_ref()), &a.images) {
+        (Some(p), _, _) => p.clone(),
+        (None, Some(d), _) => d.join(format!("eval_{}.json", split_name(a.split))),
+        (None, None, Some(d)) => d.join(format!("eval_{}.json", split_name(a.split))),
+        (None, None, None) => bail!("--out FILE.json is required when evaluating volume files"),
+    };
     let blend = a.data_args.blend.unwrap_or_default();
     let opts = RenderOptions { spp: a.spp, ..RenderOptions::default() };
+    let before = match &a.changed_against {
+        Some(p) => Some(load_split(p, a.split, &a.data_args).with_context(|| "--changed-against")?),
+        None => None,
+    };
     let mut views = vec![];
     let mut background = [1.0; 3];
-    println!("{:<16} {:<16} {:>9} {:>10} {:>7}", "scene", "view", "PSNR", "object", "SSIM");
-    for scene in &set.scenes {
-        let ds_path = scene_dataset(&set, scene, a.data.as_deref())?;
+    println!("{:<16} {:<16} {:>9} {:>10} {:>10} {:>7}", "scene", "view", "PSNR", "object", "changed", "SSIM");
+    // (scene name, dataset, how a view is rendered)
+    let mut jobs: Vec<(String, PathBuf, Option<&crate::render::load::LoadedScene>)> = vec![];
+    match (&set, &a.images) {
+        (Some(set), _) => {
+            for scene in &set.scenes {
+                jobs.push((scene.name.clone(), scene_dataset(set, scene, a.data.as_deref())?, Some(scene)));
+            }
+        }
+        (None, Some(dir)) => jobs.push((dir.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default(), a.data.clone().expect("clap: requires data"), None)),
+        (None, None) => unreachable!("inputs or --images"),
+    }
+    for (name, ds_path, scene) in jobs {
         let ds = load_split(&ds_path, a.split, &a.data_args)?;
         background = ds.background;
         let scoring = Scoring { blend, background: ds.background };
-        for frame in ds.split(a.split) {
-            let (s, _) = score_view(frame, &set.weights, &scene.volume.view(), &scene.occupancy, &opts, scoring, true);
+        let frames = ds.split(a.split);
+        if let Some(b) = &before {
+            let bf = b.split(a.split);
+            anyhow::ensure!(bf.len() == frames.len(), "--changed-against {}: {} {} views, but {} has {}", b.root.display(), bf.len(), split_name(a.split), ds_path.display(), frames.len());
+        }
+        for (i, frame) in frames.iter().enumerate() {
+            let view = frame.file.file_stem().map(|s| s.to_string_lossy().into_owned()).unwrap_or_default();
+            let rendered = match (scene, &a.images) {
+                (Some(sc), _) => sc.render_cpu(&frame.camera, &set.as_ref().expect("set").weights, &opts),
+                (None, Some(dir)) => read_render(dir, &view)?,
+                (None, None) => unreachable!(),
+            };
+            anyhow::ensure!(
+                (rendered.width, rendered.height) == (frame.image.width, frame.image.height),
+                "view {view}: the render is {}x{} but the ground truth is {}x{}",
+                rendered.width,
+                rendered.height,
+                frame.image.width,
+                frame.image.height
+            );
+            let mask = before.as_ref().map(|b| {
+                let bf = &b.split(a.split)[i];
+                (bf.image.width == frame.image.width && bf.image.height == frame.image.height).then(|| changed_mask(&frame.image, &bf.image, scoring))
+            });
+            let mask = match mask {
+                Some(None) => bail!("--changed-against: view {view} has another size in the unedited ground truth"),
+                Some(Some(m)) => Some(m),
+                None => None,
+            };
+            let s = score_render_changed(frame, &rendered, scoring, true, mask.as_deref());
             let ssim = s.ssim.unwrap_or(f64::NAN);
-            let obj = s.psnr_object.map(|p| format!("{p:6.2} dB")).unwrap_or_else(|| "-".into());
-            println!("{:<16} {:<16} {:>6.2} dB {:>10} {:>7.4}", scene.name, s.view, s.psnr, obj, ssim);
-            views.push(EvalView { scene: scene.name.clone(), view: s.view, psnr: s.psnr, psnr_object: s.psnr_object, ssim });
+            println!("{:<16} {:<16} {:>6.2} dB {:>10} {:>10} {:>7.4}", name, s.view, s.psnr, db(s.psnr_object), db(s.psnr_changed), ssim);
+            views.push(EvalView { scene: name.clone(), view: s.view, psnr: s.psnr, psnr_object: s.psnr_object, psnr_changed: s.psnr_changed, changed_fraction: s.changed_fraction, ssim });
         }
     }
     let n = views.len().max(1) as f64;
     let mean_psnr = views.iter().map(|v| v.psnr).sum::<f64>() / n;
-    let objects: Vec<f64> = views.iter().filter_map(|v| v.psnr_object).collect();
-    let mean_psnr_object = (!objects.is_empty()).then(|| objects.iter().sum::<f64>() / objects.len() as f64);
+    let mean_psnr_object = mean_of(views.iter().map(|v| v.psnr_object));
+    let mean_psnr_changed = mean_of(views.iter().map(|v| v.psnr_changed));
     let mean_ssim = views.iter().map(|v| v.ssim).sum::<f64>() / n;
-    let obj = mean_psnr_object.map(|p| format!("{p:.2} dB")).unwrap_or_else(|| "-".into());
-    println!("PSNR {mean_psnr:.2} dB  object {obj}  SSIM {mean_ssim:.4}  ({} views, {} blend, {} spp)", views.len(), blend.name(), a.spp);
-    let report = EvalReport { split: split_name(a.split), blend, background, spp: a.spp, renderer_file: set.renderer_file.display().to_string(), views, mean_psnr, mean_psnr_object, mean_ssim };
+    let changed = if a.changed_against.is_some() {
+        let frac = mean_of(views.iter().map(|v| v.changed_fraction)).unwrap_or(0.0);
+        format!("  changed {} ({:.1} % of pixels)", db(mean_psnr_changed), 100.0 * frac)
+    } else {
+        String::new()
+    };
+    println!("PSNR {mean_psnr:.2} dB  object {}{changed}  SSIM {mean_ssim:.4}  ({} views, {} blend, {} spp)", db(mean_psnr_object), views.len(), blend.name(), a.spp);
+    let renderer_file = match (&set, &a.images) {
+        (Some(s), _) => s.renderer_file.display().to_string(),
+        (None, Some(d)) => d.display().to_string(),
+        (None, None) => unreachable!(),
+    };
+    let report = EvalReport { split: split_name(a.split), blend, background, spp: a.spp, renderer_file, views, mean_psnr, mean_psnr_object, mean_psnr_changed, mean_ssim };
     let json = serde_json::to_string_pretty(&report)?;
     if let Some(dir) = out.parent().filter(|d| !d.as_os_str().is_empty()) {
         std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;

@@ -198,15 +198,27 @@ pub fn run(a: &RenderArgs) -> anyhow::Result<()> {
                 let ds = load_split(&ds_path, *split, &data_args)?;
                 split_cameras(&ds, *split, a)
             }
-            Views::Orbit(o) => o.cameras(scene.volume.scene_box()).into_iter().enumerate().map(|(i, c)| (format!("orbit_{i:03}"), c)).collect(),
+            Views::Orbit(o) => o.cameras(scene.world_box()).into_iter().enumerate().map(|(i, c)| (format!("orbit_{i:03}"), c)).collect(),
             Views::Path(cams) => cams.iter().enumerate().map(|(i, c)| (format!("frame_{i:05}"), *c)).collect(),
         };
         let dir = a.out.join(&scene.name);
         std::fs::create_dir_all(&dir).with_context(|| format!("creating {}", dir.display()))?;
-        let renderer = backend.scene(&set.renderer, &set.weights, scene.volume.view(), &scene.occupancy).with_context(|| format!("scene `{}`", scene.name))?;
+        // an instance file's volumes are composited by depth on the CPU
+        let renderer = match scene.is_plain() {
+            true => Some(backend.scene(&set.renderer, &set.weights, scene.volume.view(), &scene.occupancy).with_context(|| format!("scene `{}`", scene.name))?),
+            false => {
+                if backend.is_gpu() {
+                    eprintln!("note: {} holds several placed volumes: composited on the CPU", scene.volume_file.display());
+                }
+                None
+            }
+        };
         for (view, cam) in &cams {
             let t0 = Instant::now();
-            let out = renderer.render(cam, &opts).with_context(|| format!("rendering {}/{view}", scene.name))?;
+            let out = match &renderer {
+                Some(r) => r.render(cam, &opts).with_context(|| format!("rendering {}/{view}", scene.name))?,
+                None => scene.render_cpu(cam, &set.weights, &opts),
+            };
             let ms = t0.elapsed().as_secs_f64() * 1e3;
             out.write_view(&dir, view, a.background.colour(), a.blend)?;
             println!("{}/{view}  {}x{}  {ms:8.1} ms  {} samples", scene.name, out.width, out.height, out.samples);
@@ -246,14 +258,14 @@ fn placements(a: &RenderArgs, set: &RenderSet) -> anyhow::Result<Vec<Similarity>
             if let Some(p) = t.problem() {
                 bail!("--place #{} `{text}`: degenerate transform: {p}", i + 1);
             }
-            Ok(t.similarity(sc.volume.scene_box().centre()))
+            Ok(t.similarity(sc.world_box().centre()))
         })
         .collect()
 }
 
 fn render_together(a: &RenderArgs, set: &RenderSet, views: &Views, data_args: &DataArgs, opts: &RenderOptions) -> anyhow::Result<()> {
     let sims = placements(a, set)?;
-    let placed: Vec<PlacedVolume> = set.scenes.iter().zip(&sims).map(|(sc, s)| PlacedVolume { volume: sc.volume.view(), occupancy: &sc.occupancy, world_from_volume: *s }).collect();
+    let placed: Vec<PlacedVolume> = set.scenes.iter().zip(&sims).flat_map(|(sc, s)| sc.placed(s)).collect();
     let cams: Vec<(String, Camera)> = match views {
         Views::Split { split, data } => {
             let ds_path = match data {

@@ -112,6 +112,18 @@ pub fn clear(v: &mut DenseVolume, region: &Region, inside: bool, ctx: &EditConte
 /// Place `region` of `src` into `dst` under `dst_from_src` with `blend`. Returns the number of
 /// destination vertices written.
 pub fn paste(dst: &mut DenseVolume, src: &DenseVolume, region: &Region, dst_from_src: &Similarity, blend: Blend, ctx: &EditContext) -> usize {
+    paste_or_clear(dst, src, region, dst_from_src, blend, ctx, false)
+}
+
+/// Set to the empty feature exactly the destination vertices that `paste` with `Blend::Replace`
+/// would write (those whose preimage lies in the region): what a `Replace` placement kept as an
+/// instance clears beneath itself. Returns the number of vertices cleared.
+pub fn clear_placed(dst: &mut DenseVolume, src: &DenseVolume, region: &Region, dst_from_src: &Similarity, ctx: &EditContext) -> usize {
+    paste_or_clear(dst, src, region, dst_from_src, Blend::Replace, ctx, true)
+}
+
+#[allow(clippy::too_many_arguments)]
+fn paste_or_clear(dst: &mut DenseVolume, src: &DenseVolume, region: &Region, dst_from_src: &Similarity, blend: Blend, ctx: &EditContext, write_empty: bool) -> usize {
     let Some(src_bounds) = region.bounds(src.scene_box) else { return 0 };
     let Some([(x0, x1), (y0, y1), (z0, z1)]) = vertex_range(dst, dst_from_src.apply_box(src_bounds)) else { return 0 };
     let need_src_density = region.needs_density() || blend != Blend::Replace;
@@ -155,7 +167,7 @@ pub fn paste(dst: &mut DenseVolume, src: &DenseVolume, region: &Region, dst_from
                         sig[i] > dst_sig[k] || (sig[i] == dst_sig[k] && feats[i].iter().zip(&d).map(|(a, b)| a.total_cmp(b)).find(|o| o.is_ne()) == Some(std::cmp::Ordering::Greater))
                     }
                 })
-                .map(|(_, &i)| (idx[i].0, feats[i]))
+                .map(|(_, &i)| (idx[i].0, if write_empty { ctx.empty } else { feats[i] }))
                 .collect()
         })
         .collect();

@@ -8,6 +8,7 @@
 //! (`renderer::empty`).
 
 pub mod apply;
+pub mod instances;
 pub mod plan;
 pub mod region;
 pub mod run;

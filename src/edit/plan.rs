@@ -152,7 +152,20 @@ pub fn plan(script: EditScript, base: &Path, script_path: &Path) -> Result<Plan,
                     problems.push(format!("{at}: {} not found", p.display()));
                     continue;
                 }
-                match load_volume(p) {
+                let loaded = if crate::volume::instance_file::is_instance_file(p) {
+                    // an instance file is baked into its first volume
+                    match (&renderer, &empty) {
+                        (Some(r), Some(e)) => {
+                            let w = Weights::new(r);
+                            let ctx = super::apply::EditContext { weights: &w, empty: e.feature, occupied_density: script.occupied_density };
+                            super::instances::bake_instance_file(p, &ctx).map(|(v, id)| (v, crate::volume::VolumeMeta { renderer_id: id }))
+                        }
+                        _ => Err("needs the renderer to bake it".to_string()),
+                    }
+                } else {
+                    load_volume(p).map_err(|e| e.to_string())
+                };
+                match loaded {
                     Err(e) => problems.push(format!("{at}: {e}")),
                     Ok((v, meta)) => {
                         if let Some(r) = &renderer {

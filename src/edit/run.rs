@@ -2,7 +2,9 @@
 //! (each volume file written atomically, sparse where that keeps at most half the bricks), then the renders. Inputs are never written unless the
 //! script names them as outputs.
 
-use super::apply::{clear, paste, EditContext};
+use super::apply::{clear, paste, Blend, EditContext};
+use super::instances::EditedVolumes;
+use std::sync::Arc;
 use super::plan::{default_pivot, EditError, Plan};
 use super::script::{Operation, RenderRequest, SplitName, Views};
 use crate::backend::Backend;
@@ -13,6 +15,7 @@ use crate::render::load::render_occupancy;
 use crate::render::multi::{render_image_multi, PlacedVolume};
 use crate::render::RenderOptions;
 use crate::render::prune::save_dense_volume_auto;
+use crate::volume::instance_file::{instance_volume_path, is_instance_file, write_instance_file, InstanceEntry, InstanceFile};
 use crate::volume::{DenseVolume, Similarity, VolumeMeta};
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
@@ -22,8 +25,11 @@ use std::time::Instant;
 #[derive(Clone, Debug, PartialEq)]
 pub struct OpReport {
     pub kind: &'static str,
-    /// Destination vertices written (pasted or cleared).
+    /// Destination vertices written (pasted or cleared; for a placement kept as an instance, the
+    /// vertices a `Replace` cleared beneath it).
     pub vertices: usize,
+    /// Placements the operation kept as instances.
+    pub instances: usize,
 }
 
 #[derive(Clone, Debug, Default)]
@@ -34,36 +40,86 @@ pub struct EditReport {
     pub renders: Vec<(PathBuf, usize, f64)>,
 }
 
-/// Apply the operations of a plan to its volumes (in memory).
-pub fn apply_operations(plan: &Plan, volumes: &mut BTreeMap<String, DenseVolume>) -> Vec<OpReport> {
-    let ctx = EditContext { weights: &plan.weights, empty: plan.empty.feature, occupied_density: plan.script.occupied_density };
-    let mut reports = vec![];
-    for op in &plan.script.operations {
-        let vertices = match op {
-            Operation::Insert { from, region, into, transform, blend } => {
-                let src = volumes[from].clone();
-                let sim = transform.similarity(default_pivot(region, src.scene_box));
-                paste(volumes.get_mut(into).expect("planned"), &src, region, &sim, *blend, &ctx)
+/// The context every operation needs.
+fn edit_context(plan: &Plan) -> EditContext<'_> {
+    EditContext { weights: &plan.weights, empty: plan.empty.feature, occupied_density: plan.script.occupied_density }
+}
+
+/// Apply one operation, keeping its placements as instances ([`super::instances`]).
+pub fn apply_op_instanced(op: &Operation, state: &mut EditedVolumes, ctx: &EditContext) -> OpReport {
+    match op {
+        Operation::Insert { from, region, into, transform, blend } => {
+            state.bake(from, ctx);
+            if *blend == Blend::Replace {
+                state.bake(into, ctx);
             }
-            Operation::Copy { volume, region, to, blend } => {
-                let v = volumes.get_mut(volume).expect("planned");
-                let snapshot = v.clone();
-                let pivot = default_pivot(region, snapshot.scene_box);
-                to.iter().map(|t| paste(v, &snapshot, region, &t.similarity(pivot), *blend, &ctx)).sum()
-            }
-            Operation::Move { volume, region, transform, blend } => {
-                let v = volumes.get_mut(volume).expect("planned");
-                let snapshot = v.clone();
-                let sim = transform.similarity(default_pivot(region, snapshot.scene_box));
-                clear(v, region, true, &ctx);
-                paste(v, &snapshot, region, &sim, *blend, &ctx)
-            }
-            Operation::Remove { volume, region } => clear(volumes.get_mut(volume).expect("planned"), region, true, &ctx),
-            Operation::Crop { volume, region } => clear(volumes.get_mut(volume).expect("planned"), region, false, &ctx),
-        };
-        reports.push(OpReport { kind: op.kind(), vertices });
+            let src = Arc::new(state.volumes[from].clone());
+            let sim = transform.similarity(default_pivot(region, src.scene_box));
+            OpReport { kind: op.kind(), vertices: state.place(into, src, region, sim, *blend, ctx), instances: 1 }
+        }
+        Operation::Copy { volume, region, to, blend } => {
+            state.bake(volume, ctx);
+            let snapshot = Arc::new(state.volumes[volume].clone());
+            let pivot = default_pivot(region, snapshot.scene_box);
+            let vertices = to.iter().map(|t| state.place(volume, snapshot.clone(), region, t.similarity(pivot), *blend, ctx)).sum();
+            OpReport { kind: op.kind(), vertices, instances: to.len() }
+        }
+        Operation::Move { volume, region, transform, blend } => {
+            state.bake(volume, ctx);
+            let snapshot = Arc::new(state.volumes[volume].clone());
+            let sim = transform.similarity(default_pivot(region, snapshot.scene_box));
+            let cleared = clear(state.volumes.get_mut(volume).expect("planned"), region, true, ctx);
+            OpReport { kind: op.kind(), vertices: cleared + state.place(volume, snapshot, region, sim, *blend, ctx), instances: 1 }
+        }
+        Operation::Remove { volume, region } => {
+            state.bake(volume, ctx);
+            OpReport { kind: op.kind(), vertices: clear(state.volumes.get_mut(volume).expect("planned"), region, true, ctx), instances: 0 }
+        }
+        Operation::Crop { volume, region } => {
+            state.bake(volume, ctx);
+            OpReport { kind: op.kind(), vertices: clear(state.volumes.get_mut(volume).expect("planned"), region, false, ctx), instances: 0 }
+        }
     }
-    reports
+}
+
+/// Apply one operation, every placement resampled into its destination's grid at once.
+pub fn apply_op_direct(op: &Operation, volumes: &mut BTreeMap<String, DenseVolume>, ctx: &EditContext) -> OpReport {
+    let vertices = match op {
+        Operation::Insert { from, region, into, transform, blend } => {
+            let src = volumes[from].clone();
+            let sim = transform.similarity(default_pivot(region, src.scene_box));
+            paste(volumes.get_mut(into).expect("planned"), &src, region, &sim, *blend, ctx)
+        }
+        Operation::Copy { volume, region, to, blend } => {
+            let v = volumes.get_mut(volume).expect("planned");
+            let snapshot = v.clone();
+            let pivot = default_pivot(region, snapshot.scene_box);
+            to.iter().map(|t| paste(v, &snapshot, region, &t.similarity(pivot), *blend, ctx)).sum()
+        }
+        Operation::Move { volume, region, transform, blend } => {
+            let v = volumes.get_mut(volume).expect("planned");
+            let snapshot = v.clone();
+            let sim = transform.similarity(default_pivot(region, snapshot.scene_box));
+            clear(v, region, true, ctx);
+            paste(v, &snapshot, region, &sim, *blend, ctx)
+        }
+        Operation::Remove { volume, region } => clear(volumes.get_mut(volume).expect("planned"), region, true, ctx),
+        Operation::Crop { volume, region } => clear(volumes.get_mut(volume).expect("planned"), region, false, ctx),
+    };
+    OpReport { kind: op.kind(), vertices, instances: 0 }
+}
+
+/// Apply the operations of a plan, keeping placements as instances ([`super::instances`]).
+pub fn apply_operations_instanced(plan: &Plan, state: &mut EditedVolumes) -> Vec<OpReport> {
+    let ctx = edit_context(plan);
+    plan.script.operations.iter().map(|op| apply_op_instanced(op, state, &ctx)).collect()
+}
+
+/// Apply the operations of a plan to its volumes (in memory), every placement resampled into its
+/// destination's grid.
+pub fn apply_operations(plan: &Plan, volumes: &mut BTreeMap<String, DenseVolume>) -> Vec<OpReport> {
+    let ctx = edit_context(plan);
+    plan.script.operations.iter().map(|op| apply_op_direct(op, volumes, &ctx)).collect()
 }
 
 fn output_error(path: &Path, what: impl std::fmt::Display) -> EditError {
@@ -108,11 +164,20 @@ fn all_cameras(plan: &Plan, volumes: &BTreeMap<String, DenseVolume>) -> Result<V
         .collect()
 }
 
-/// Render the volumes of `r` together (identity placements: edits work in world space). One volume
-/// renders on `backend`; several are composited by depth on the CPU.
-pub fn render_request(r: &RenderRequest, cams: &[(String, Camera)], volumes: &BTreeMap<String, DenseVolume>, plan: &Plan, backend: &Backend) -> Result<(usize, f64), EditError> {
-    let occ: Vec<_> = r.volumes.iter().map(|n| render_occupancy(&volumes[n].view(), &plan.weights)).collect();
-    let placed: Vec<PlacedVolume> = r.volumes.iter().zip(&occ).map(|(n, o)| PlacedVolume { volume: volumes[n].view(), occupancy: o, world_from_volume: Similarity::IDENTITY }).collect();
+/// Render the volumes of `r` together (edits work in world space), each with the instances kept
+/// over it. One plain volume renders on `backend`; anything else is composited by depth on the CPU.
+pub fn render_request(r: &RenderRequest, cams: &[(String, Camera)], state: &EditedVolumes, plan: &Plan, backend: &Backend) -> Result<(usize, f64), EditError> {
+    let ctx = edit_context(plan);
+    // (volume, placement): the named volumes, then their instances' own grids
+    let mut parts: Vec<(std::borrow::Cow<'_, DenseVolume>, Similarity)> = vec![];
+    for n in &r.volumes {
+        parts.push((std::borrow::Cow::Borrowed(&state.volumes[n]), Similarity::IDENTITY));
+        for i in state.instances_of(n) {
+            parts.push((std::borrow::Cow::Owned(i.cropped(&ctx)), i.placement));
+        }
+    }
+    let occ: Vec<_> = parts.iter().map(|(v, _)| render_occupancy(&v.view(), &plan.weights)).collect();
+    let placed: Vec<PlacedVolume> = parts.iter().zip(&occ).map(|((v, s), o)| PlacedVolume { volume: v.view(), occupancy: o, world_from_volume: *s }).collect();
     std::fs::create_dir_all(&r.out).map_err(|e| output_error(&r.out, e))?;
     let opts = RenderOptions { spp: r.spp, ..RenderOptions::default() };
     let single = match placed.as_slice() {
@@ -132,23 +197,44 @@ pub fn render_request(r: &RenderRequest, cams: &[(String, Camera)], volumes: &BT
     Ok((cams.len(), ms / cams.len().max(1) as f64))
 }
 
+/// Write output `name` to `file`: baked into one volume (`.safetensors`), or as an instance file
+/// (`.ron`: the volume as `<stem>.0.safetensors`, each instance's own grid as `<stem>.<i>…`).
+fn write_output(file: &Path, name: &str, state: &EditedVolumes, plan: &Plan) -> Result<(), EditError> {
+    let ctx = edit_context(plan);
+    let meta = VolumeMeta { renderer_id: plan.renderer.id.clone() };
+    crate::io::create_dir_all_for(file).map_err(|e| output_error(file, e))?;
+    let save = |path: &Path, v: &DenseVolume| save_dense_volume_auto(path, v, &meta, &plan.renderer, &plan.weights).map(|_| ()).map_err(|e| output_error(path, e));
+    if !is_instance_file(file) {
+        return save(file, &state.baked(name, &ctx));
+    }
+    let mut entries = vec![];
+    let base = instance_volume_path(file, 0);
+    save(&base, &state.volumes[name])?;
+    entries.push(InstanceEntry::new(base.file_name().expect("file name").into(), &Similarity::IDENTITY));
+    for (k, i) in state.instances_of(name).iter().enumerate() {
+        let p = instance_volume_path(file, k + 1);
+        save(&p, &i.cropped(&ctx))?;
+        entries.push(InstanceEntry::new(p.file_name().expect("file name").into(), &i.placement));
+    }
+    write_instance_file(file, &InstanceFile { renderer_id: plan.renderer.id.clone(), instances: entries }).map_err(|e| output_error(file, e))
+}
+
 /// Run a plan: operations, then the renders' cameras, then outputs, then renders (on `backend`).
 pub fn execute(plan: &Plan, backend: &Backend) -> Result<EditReport, EditError> {
-    let mut volumes = plan.volumes.clone();
-    let mut report = EditReport { operations: apply_operations(plan, &mut volumes), ..Default::default() };
-    for v in volumes.values() {
+    let mut state = EditedVolumes::new(plan.volumes.clone());
+    let mut report = EditReport { operations: apply_operations_instanced(plan, &mut state), ..Default::default() };
+    for v in state.volumes.values() {
         if !v.is_finite() {
             return Err(EditError::Output { path: plan.script_path.display().to_string(), what: "an edited volume holds non-finite values; nothing was written".into() });
         }
     }
-    let cams = all_cameras(plan, &volumes)?;
+    let cams = all_cameras(plan, &state.volumes)?;
     for o in &plan.script.outputs {
-        crate::io::create_dir_all_for(&o.file).map_err(|e| output_error(&o.file, e))?;
-        save_dense_volume_auto(&o.file, &volumes[&o.volume], &VolumeMeta { renderer_id: plan.renderer.id.clone() }, &plan.renderer, &plan.weights).map_err(|e| output_error(&o.file, e))?;
+        write_output(&o.file, &o.volume, &state, plan)?;
         report.outputs.push(o.file.clone());
     }
     for (r, c) in plan.script.renders.iter().zip(&cams) {
-        let (frames, ms) = render_request(r, c, &volumes, plan, backend)?;
+        let (frames, ms) = render_request(r, c, &state, plan, backend)?;
         report.renders.push((r.out.clone(), frames, ms));
     }
     Ok(report)

@@ -28,7 +28,21 @@ pub struct ViewScore {
     pub psnr: f64,
     /// Pixels whose ground-truth alpha is above 0 (`None` when there are none).
     pub psnr_object: Option<f64>,
+    /// Pixels an edit changed (given a mask; `None` without one, or when it is empty).
+    pub psnr_changed: Option<f64>,
+    /// Fraction of the image the mask marks changed.
+    pub changed_fraction: Option<f64>,
     pub ssim: Option<f64>,
+}
+
+/// Display difference above which a pixel counts as changed by an edit (one 8-bit level).
+pub const CHANGED_THRESHOLD: f32 = 1.0 / 255.0;
+
+/// Pixels of an edit's ground truth `after` that differ from the unedited ground truth `before`
+/// (same camera) by more than [`CHANGED_THRESHOLD`] in any channel, both blended by `scoring`.
+pub fn changed_mask(after: &crate::io::RgbaImage, before: &crate::io::RgbaImage, scoring: Scoring) -> Vec<bool> {
+    let (a, b) = (after.display(scoring.blend, scoring.background), before.display(scoring.blend, scoring.background));
+    a.iter().zip(&b).map(|(x, y)| (0..3).any(|k| (x[k] - y[k]).abs() > CHANGED_THRESHOLD)).collect()
 }
 
 /// Summed squared error (over channels) and the pixel count, on pixels where `mask` holds.
@@ -51,6 +65,18 @@ pub fn psnr_masked(a: &[[f32; 3]], b: &[[f32; 3]], mask: impl Fn(usize) -> bool)
     (n > 0).then(|| psnr_from_mse(sse / (3 * n) as f64))
 }
 
+/// Score a render against a frame's ground truth (and on the pixels of `changed`, when given).
+pub fn score_render_changed(frame: &Frame, out: &RenderOutputs, scoring: Scoring, with_ssim: bool, changed: Option<&[bool]>) -> ViewScore {
+    let mut s = score_render(frame, out, scoring, with_ssim);
+    if let Some(m) = changed {
+        let pred = out.display(scoring.blend, scoring.background);
+        let gt = frame.image.display(scoring.blend, scoring.background);
+        s.psnr_changed = psnr_masked(&pred, &gt, |i| m[i]);
+        s.changed_fraction = Some(m.iter().filter(|&&c| c).count() as f64 / m.len().max(1) as f64);
+    }
+    s
+}
+
 /// Score a render against a frame's ground truth.
 pub fn score_render(frame: &Frame, out: &RenderOutputs, scoring: Scoring, with_ssim: bool) -> ViewScore {
     let pred = out.display(scoring.blend, scoring.background);
@@ -61,6 +87,8 @@ pub fn score_render(frame: &Frame, out: &RenderOutputs, scoring: Scoring, with_s
         view: frame.file.file_stem().map(|s| s.to_string_lossy().into_owned()).unwrap_or_default(),
         psnr: psnr_masked(&pred, &gt, |_| true).unwrap_or(f64::NAN),
         psnr_object: psnr_masked(&pred, &gt, |i| alpha[i][3] > 0.0),
+        psnr_changed: None,
+        changed_fraction: None,
         ssim: with_ssim.then(|| ssim(&pred, &gt, k.width, k.height)),
     }
 }

@@ -11,7 +11,9 @@ use crate::renderer::mlp::Weights;
 use crate::renderer::{load_renderer, Renderer};
 use crate::train::scene::{occupancy_cells, occupancy_threshold, refresh_occupancy};
 use crate::train::trainer::is_run_dir;
-use crate::volume::{load_volume_any, GridView, Occupancy, Volume, VolumeFileError};
+use crate::render::multi::PlacedVolume;
+use crate::volume::instance_file::{is_instance_file, read_instance_file, InstanceFileError};
+use crate::volume::{load_volume_any, GridView, Occupancy, Similarity, Volume, VolumeFileError};
 use serde::Deserialize;
 use std::path::{Path, PathBuf};
 
@@ -46,6 +48,17 @@ pub enum LoadError {
     Renderer(VolumeFileError),
     #[error("loading volume: {0}")]
     Volume(VolumeFileError),
+    #[error(transparent)]
+    Instances(#[from] InstanceFileError),
+}
+
+/// A further volume of a scene read from an instance file, placed in the scene's world.
+#[derive(Clone, Debug)]
+pub struct PlacedPart {
+    pub volume: Volume,
+    pub occupancy: Occupancy,
+    pub world_from_volume: Similarity,
+    pub volume_file: PathBuf,
 }
 
 /// One scene ready to render.
@@ -56,10 +69,43 @@ pub struct LoadedScene {
     pub volume: Volume,
     /// Rebuilt from the volume's density ([`render_occupancy`]).
     pub occupancy: Occupancy,
+    /// Where `volume` sits in the scene's world (the identity unless it came from an instance file).
+    pub placement: Similarity,
+    /// The instance file's further volumes (empty for a plain volume).
+    pub instances: Vec<PlacedPart>,
     /// The dataset the volume was trained on, when known and present.
     pub dataset: Option<PathBuf>,
-    /// The file the volume came from.
+    /// The file the volume came from (the instance file, for one).
     pub volume_file: PathBuf,
+}
+
+impl LoadedScene {
+    /// One volume at the identity: renders through the single-volume path (and on any backend).
+    pub fn is_plain(&self) -> bool {
+        self.instances.is_empty() && self.placement.is_identity()
+    }
+
+    /// Every volume of the scene with its placement, each composed after `world_from_scene`.
+    pub fn placed(&self, world_from_scene: &Similarity) -> Vec<PlacedVolume<'_>> {
+        std::iter::once(PlacedVolume { volume: self.volume.view(), occupancy: &self.occupancy, world_from_volume: world_from_scene.compose(&self.placement) })
+            .chain(self.instances.iter().map(|p| PlacedVolume { volume: p.volume.view(), occupancy: &p.occupancy, world_from_volume: world_from_scene.compose(&p.world_from_volume) }))
+            .collect()
+    }
+
+    /// The world box of all the scene's volumes.
+    pub fn world_box(&self) -> crate::dataset::Aabb {
+        crate::render::multi::world_box(&self.placed(&Similarity::IDENTITY))
+    }
+
+    /// Render one view: the single-volume path for a plain scene, else the instances composited
+    /// by depth ([`crate::render::multi::render_image_multi`], on the CPU).
+    pub fn render_cpu(&self, camera: &crate::camera::Camera, weights: &Weights<f32>, opts: &crate::render::RenderOptions) -> crate::render::RenderOutputs {
+        if self.is_plain() {
+            crate::render::render_image(camera, weights, &self.volume.view(), &self.occupancy, opts)
+        } else {
+            crate::render::multi::render_image_multi(camera, weights, &self.placed(&Similarity::IDENTITY), opts)
+        }
+    }
 }
 
 /// A renderer and the volumes that belong to it.
@@ -121,6 +167,30 @@ fn load_checked_renderer(path: &Path) -> Result<Renderer, LoadError> {
 }
 
 fn load_scene(name: String, path: &Path, dataset: Option<PathBuf>, renderer: &Renderer, renderer_file: &Path, weights: &Weights<f32>) -> Result<LoadedScene, LoadError> {
+    if is_instance_file(path) {
+        return load_instances(name, path, renderer, renderer_file, weights);
+    }
+    let (volume, occupancy) = load_one(path, renderer, renderer_file, weights)?;
+    Ok(LoadedScene { name, volume, occupancy, placement: Similarity::IDENTITY, instances: vec![], dataset, volume_file: path.to_path_buf() })
+}
+
+/// A scene from an instance file: its first volume and placement, the others as [`PlacedPart`]s.
+fn load_instances(name: String, path: &Path, renderer: &Renderer, renderer_file: &Path, weights: &Weights<f32>) -> Result<LoadedScene, LoadError> {
+    existing(path)?;
+    let (id, entries) = read_instance_file(path)?;
+    if id != renderer.id {
+        return Err(LoadError::RendererMismatch { volume: path.display().to_string(), volume_renderer_id: id, renderer: renderer_file.display().to_string(), renderer_id: renderer.id.clone() });
+    }
+    let mut parts = entries
+        .iter()
+        .map(|(vf, sim)| load_one(vf, renderer, renderer_file, weights).map(|(volume, occupancy)| PlacedPart { volume, occupancy, world_from_volume: *sim, volume_file: vf.clone() }))
+        .collect::<Result<Vec<_>, _>>()?;
+    let first = parts.remove(0);
+    Ok(LoadedScene { name, volume: first.volume, occupancy: first.occupancy, placement: first.world_from_volume, instances: parts, dataset: None, volume_file: path.to_path_buf() })
+}
+
+/// One volume file, checked against the renderer, with its render occupancy.
+fn load_one(path: &Path, renderer: &Renderer, renderer_file: &Path, weights: &Weights<f32>) -> Result<(Volume, Occupancy), LoadError> {
     existing(path)?;
     let (volume, meta) = load_volume_any(path).map_err(LoadError::Volume)?;
     if volume.channels() != crate::renderer::FEATURES {
@@ -135,7 +205,7 @@ fn load_scene(name: String, path: &Path, dataset: Option<PathBuf>, renderer: &Re
         });
     }
     let occupancy = render_occupancy(&volume.view(), weights);
-    Ok(LoadedScene { name, volume, occupancy, dataset, volume_file: path.to_path_buf() })
+    Ok((volume, occupancy))
 }
 
 /// Load a run directory. `renderer_override` replaces the renderer the summary names.

@@ -5,6 +5,7 @@
 
 mod file;
 mod grid;
+pub mod instance_file;
 mod occupancy;
 mod similarity;
 mod sparse;

@@ -53,8 +53,28 @@ impl Similarity {
         (1..8).map(|k| self.apply(b.corner(k))).fold(Aabb::new(c0, c0), |acc, q| acc.union(&Aabb::new(q, q)))
     }
 
+    /// `self ∘ inner`: apply `inner`, then `self`.
+    pub fn compose(&self, inner: &Similarity) -> Similarity {
+        Similarity { scale: self.scale * inner.scale, rotation: (self.rotation * inner.rotation).normalize(), translation: self.apply(inner.translation) }
+    }
+
     pub fn is_identity(&self) -> bool {
         self.scale == 1.0 && self.rotation == Quat::IDENTITY && self.translation == Vec3::ZERO
     }
 }
 
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn compose_applies_inner_first() {
+        let a = Similarity { scale: 0.5, rotation: Quat::from_rotation_z(0.7), translation: Vec3::new(1.0, 2.0, 3.0) };
+        let b = Similarity { scale: 3.0, rotation: Quat::from_rotation_x(-0.4), translation: Vec3::new(-0.2, 0.1, 0.5) };
+        let p = Vec3::new(0.3, -0.8, 0.25);
+        let (x, y) = (a.compose(&b).apply(p), a.apply(b.apply(p)));
+        assert!((x - y).length() < 1e-5, "{x} vs {y}");
+        assert!(Similarity::IDENTITY.compose(&a) == a || (Similarity::IDENTITY.compose(&a).apply(p) - a.apply(p)).length() < 1e-6);
+    }
+}

@@ -1,0 +1,224 @@
+//! Placements kept as instances: an `Insert`, `Copy` or `Move` does not resample its region into
+//! the destination's grid at once. It is kept as an instance (the source snapshot, the region, the
+//! placement, the blend) over the destination, and rendered from the source's own grid, composited
+//! by sample depth (`render::multi`). So a region scaled by 0.45 keeps the source's voxels instead
+//! of 2.2 of them falling into one destination voxel.
+//!
+//! An instance is **baked** (pasted into the destination grid, exactly as the operation does
+//! without instances) when:
+//! - a later operation reads or changes its destination: `Insert` from it, `Copy`, `Move`, `Remove`
+//!   or `Crop` of it, or a `Replace` insert into it;
+//! - the destination is written to a volume file (`.safetensors`); an instance file (`.ron`)
+//!   keeps the instances ([`crate::volume::instance_file`]).
+//!
+//! `Replace` clears, at the time of the operation, the destination vertices the paste would
+//! write, so baking later gives the same volume as pasting at once. Baking every destination
+//! after the last operation gives exactly the volumes of applying the operations without
+//! instances (tested).
+
+use super::apply::{clear, clear_placed, paste, Blend, EditContext};
+use super::region::Region;
+use super::transform::Similarity;
+use crate::volume::DenseVolume;
+use std::collections::BTreeMap;
+use std::sync::Arc;
+
+/// A placement kept over a destination volume.
+#[derive(Clone, Debug)]
+pub struct Instance {
+    /// The source as it was when the operation ran (shared by the placements of one `Copy`).
+    pub source: Arc<DenseVolume>,
+    pub region: Region,
+    pub placement: Similarity,
+    pub blend: Blend,
+}
+
+impl Instance {
+    /// The instance's own volume: the source with everything outside the region emptied.
+    pub fn cropped(&self, ctx: &EditContext) -> DenseVolume {
+        let mut v = (*self.source).clone();
+        if self.region != Region::All {
+            clear(&mut v, &self.region, false, ctx);
+        }
+        v
+    }
+
+    /// Paste the instance into `dst` (what the operation does without instances).
+    pub fn bake_into(&self, dst: &mut DenseVolume, ctx: &EditContext) -> usize {
+        paste(dst, &self.source, &self.region, &self.placement, self.blend, ctx)
+    }
+}
+
+/// The volumes of an edit in progress and the instances kept over them.
+#[derive(Clone, Debug, Default)]
+pub struct EditedVolumes {
+    pub volumes: BTreeMap<String, DenseVolume>,
+    pub instances: BTreeMap<String, Vec<Instance>>,
+}
+
+impl EditedVolumes {
+    pub fn new(volumes: BTreeMap<String, DenseVolume>) -> Self {
+        Self { volumes, instances: BTreeMap::new() }
+    }
+
+    /// Bake the instances kept over `name` into it; returns the vertices written.
+    pub fn bake(&mut self, name: &str, ctx: &EditContext) -> usize {
+        let Some(list) = self.instances.remove(name) else { return 0 };
+        let v = self.volumes.get_mut(name).expect("planned volume");
+        list.iter().map(|i| i.bake_into(v, ctx)).sum()
+    }
+
+    /// Bake every volume's instances.
+    pub fn bake_all(&mut self, ctx: &EditContext) {
+        let names: Vec<String> = self.instances.keys().cloned().collect();
+        for n in names {
+            self.bake(&n, ctx);
+        }
+    }
+
+    /// `name` with its instances baked, leaving the state as it is.
+    pub fn baked(&self, name: &str, ctx: &EditContext) -> DenseVolume {
+        let mut v = self.volumes[name].clone();
+        for i in self.instances.get(name).into_iter().flatten() {
+            i.bake_into(&mut v, ctx);
+        }
+        v
+    }
+
+    /// Keep `region` of `source` placed over `into` by `placement`; a `Replace` clears beneath it
+    /// now. Returns the vertices cleared.
+    pub fn place(&mut self, into: &str, source: Arc<DenseVolume>, region: &Region, placement: Similarity, blend: Blend, ctx: &EditContext) -> usize {
+        let cleared = if blend == Blend::Replace {
+            clear_placed(self.volumes.get_mut(into).expect("planned volume"), &source, region, &placement, ctx)
+        } else {
+            0
+        };
+        self.instances.entry(into.to_string()).or_default().push(Instance { source, region: region.clone(), placement, blend });
+        cleared
+    }
+
+    pub fn instances_of(&self, name: &str) -> &[Instance] {
+        self.instances.get(name).map(|v| v.as_slice()).unwrap_or(&[])
+    }
+}
+
+/// Read an instance file and bake it into its first volume (which must sit at the identity): every
+/// further volume pasted over it whole with `Blend::Over` (instances hold only their region; a
+/// `Replace` cleared beneath itself when the file was written). Returns the volume and the
+/// renderer id the file names.
+pub fn bake_instance_file(path: &std::path::Path, ctx: &EditContext) -> Result<(DenseVolume, String), String> {
+    use crate::volume::instance_file::read_instance_file;
+    let (id, entries) = read_instance_file(path).map_err(|e| e.to_string())?;
+    let mut parts = vec![];
+    for (vf, sim) in &entries {
+        let (v, meta) = crate::volume::load_volume(vf).map_err(|e| e.to_string())?;
+        if meta.renderer_id != id {
+            return Err(format!("{}: volume {} was trained for renderer id {}, the instance file names {id}", path.display(), vf.display(), meta.renderer_id));
+        }
+        parts.push((v, *sim));
+    }
+    let (mut base, at) = parts.remove(0);
+    if !at.is_identity() {
+        return Err(format!("{}: instances[0] must sit at the identity to be baked into (it is the destination grid)", path.display()));
+    }
+    for (v, sim) in &parts {
+        paste(&mut base, v, &Region::All, sim, Blend::Over, ctx);
+    }
+    Ok((base, id))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::dataset::Aabb;
+    use crate::renderer::mlp::Weights;
+    use crate::renderer::{Renderer, RendererSpec, FEATURES};
+    use glam::{Quat, Vec3};
+    use proptest::prelude::*;
+
+    /// A volume whose density rises along x (so Over and Max see occupied and empty parts).
+    fn ramp(res: usize, seed: u64) -> DenseVolume {
+        let mut v = DenseVolume::random(res, FEATURES, Aabb::cube(1.0), 1.0, seed);
+        for z in 0..res {
+            for y in 0..res {
+                for x in 0..res {
+                    v.data[crate::volume::vertex_index(res, FEATURES, x, y, z, 0)] += 4.0 * (x as f32 / (res - 1) as f32 - 0.5);
+                }
+            }
+        }
+        v
+    }
+
+    fn arb_blend() -> impl Strategy<Value = Blend> {
+        prop_oneof![Just(Blend::Replace), Just(Blend::Over), Just(Blend::Max)]
+    }
+
+    fn ctx_parts() -> (Renderer<f32>, Weights<f32>, [f32; FEATURES]) {
+        let r: Renderer<f32> = Renderer::init(RendererSpec::default(), 3);
+        let w = Weights::new(&r);
+        let empty = crate::renderer::empty::empty_feature(&r).feature;
+        (r, w, empty)
+    }
+
+    proptest! {
+        #![proptest_config(ProptestConfig { cases: 24, ..ProptestConfig::default() })]
+        /// Keeping placements as instances, then baking everything, gives exactly the volumes of
+        /// pasting at once: random scripts of Insert / Copy / Move / Remove through the run's own
+        /// per-operation functions.
+        #[test]
+        fn instances_then_bake_equal_pasting_at_once(
+            ops in proptest::collection::vec((0usize..4, arb_blend(), -0.4f32..0.4, 0.3f32..1.4, -60.0f32..60.0, 0.2f32..0.8), 1..5),
+            seed in 0u64..50,
+        ) {
+            use crate::edit::run::{apply_op_direct, apply_op_instanced};
+            use crate::edit::{Operation, Rotation, Transform};
+            let (_r, w, empty) = ctx_parts();
+            let ctx = EditContext { weights: &w, empty, occupied_density: 1.0 };
+            let vols: BTreeMap<String, DenseVolume> = [("a".to_string(), ramp(9, seed)), ("b".to_string(), ramp(11, seed + 1))].into_iter().collect();
+            let mut direct = vols.clone();
+            let mut state = EditedVolumes::new(vols);
+            for (kind, blend, t, s, deg, radius) in ops {
+                let region = Region::Sphere { center: [0.1, -0.1, 0.0], radius };
+                let transform = Transform { translate: [t, -t, 0.5 * t], rotate: Some(Rotation { axis: [0.3, 1.0, 0.2], degrees: deg }), scale: s, pivot: Some([0.0; 3]) };
+                let op = match kind {
+                    0 => Operation::Insert { from: "a".into(), region, into: "b".into(), transform, blend },
+                    1 => Operation::Copy { volume: "b".into(), region, to: vec![transform, Transform { translate: [-t, t, 0.0], ..transform }], blend },
+                    2 => Operation::Move { volume: "b".into(), region, transform, blend },
+                    _ => Operation::Remove { volume: "b".into(), region },
+                };
+                apply_op_direct(&op, &mut direct, &ctx);
+                apply_op_instanced(&op, &mut state, &ctx);
+            }
+            let baked = state.baked("b", &ctx);
+            state.bake_all(&ctx);
+            prop_assert!(state.volumes["b"].data == direct["b"].data, "bake_all differs from pasting at once");
+            prop_assert!(baked.data == direct["b"].data, "baked() differs from pasting at once");
+            prop_assert!(state.volumes["a"].data == direct["a"].data);
+        }
+    }
+
+    /// A `Replace` kept as an instance leaves the empty feature under itself, exactly where the
+    /// paste would write (so the base does not show through the instance).
+    #[test]
+    fn replace_instance_clears_what_the_paste_writes() {
+        let (_r, w, empty) = ctx_parts();
+        let ctx = EditContext { weights: &w, empty, occupied_density: 1.0 };
+        let (a, b) = (ramp(9, 1), ramp(11, 2));
+        let region = Region::Sphere { center: [0.0; 3], radius: 0.6 };
+        let sim = Similarity { scale: 0.5, rotation: Quat::from_rotation_z(0.4), translation: Vec3::new(0.2, 0.0, 0.1) };
+        let mut pasted = b.clone();
+        let written = paste(&mut pasted, &a, &region, &sim, Blend::Replace, &ctx);
+        let mut state = EditedVolumes::new([("b".to_string(), b.clone())].into_iter().collect());
+        let cleared = state.place("b", Arc::new(a), &region, sim, Blend::Replace, &ctx);
+        assert!(written > 10 && cleared == written, "{cleared} vs {written}");
+        let base = &state.volumes["b"];
+        for (i, (p, q)) in pasted.data.chunks(FEATURES).zip(b.data.chunks(FEATURES)).enumerate() {
+            let under = base.data[i * FEATURES..(i + 1) * FEATURES].to_vec();
+            if p != q {
+                assert_eq!(under, empty.to_vec(), "vertex {i}: written by the paste, so cleared beneath the instance");
+            } else {
+                assert_eq!(under, q.to_vec(), "vertex {i}: not written, so untouched");
+            }
+        }
+    }
+}
