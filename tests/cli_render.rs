@@ -185,6 +185,36 @@ fn render_and_eval_a_trained_run() {
     assert!(stdout_of(&a).contains("4 spp"), "{}", stdout_of(&a));
     let a = cnerf().args(["eval", s(&f.run), "--spp", "3"]).assert().failure();
     assert!(stderr_of(&a).contains("square number"), "{}", stderr_of(&a));
+    // renders on disk score as rendering them does (the EXR holds the same straight RGBA)
+    let img_json = f.root.join("reports/images.json");
+    cnerf().args(["eval", "--images", s(&out.join("toyds")), "--data", s(&f.data), "--out", s(&img_json)]).assert().success();
+    let img: serde_json::Value = serde_json::from_slice(&std::fs::read(&img_json).unwrap()).unwrap();
+    assert!((img["mean_psnr"].as_f64().unwrap() - mean).abs() < 0.05, "--images {} vs rendering {mean}", img["mean_psnr"]);
+    // changed pixels: none against the same ground truth; against a copy with one view's image
+    // altered, exactly the altered pixels
+    let a = cnerf().args(["eval", s(&f.run), "--changed-against", s(&f.data), "--out", s(&f.root.join("reports/same.json"))]).assert().success();
+    assert!(stdout_of(&a).contains("changed - (0.0 % of pixels)"), "{}", stdout_of(&a));
+    let altered = f.root.join("altered");
+    std::fs::create_dir_all(altered.join("test")).unwrap();
+    std::fs::copy(f.data.join("transforms_test.json"), altered.join("transforms_test.json")).unwrap();
+    for e in std::fs::read_dir(f.data.join("test")).unwrap() {
+        let e = e.unwrap();
+        std::fs::copy(e.path(), altered.join("test").join(e.file_name())).unwrap();
+    }
+    let p0 = altered.join("test/r_0.png");
+    let mut im = cnerf::io::read_png(&p0).unwrap();
+    for px in im.pixels.iter_mut().take(W) {
+        *px = [1.0, 0.0, 0.0, 1.0];
+    }
+    cnerf::io::write_png(&p0, &im).unwrap();
+    let ch_json = f.root.join("reports/changed.json");
+    cnerf().args(["eval", s(&f.run), "--changed-against", s(&altered), "--out", s(&ch_json)]).assert().success();
+    let ch: serde_json::Value = serde_json::from_slice(&std::fs::read(&ch_json).unwrap()).unwrap();
+    let v0 = &ch["views"][0];
+    assert_eq!(v0["view"], "r_0");
+    let frac = v0["changed_fraction"].as_f64().unwrap();
+    assert!(frac > 0.0 && frac <= 1.0 / W as f64 + 1e-9, "at most the first row changed: {frac}");
+    assert!(v0["psnr_changed"].as_f64().is_some() && ch["views"][1]["psnr_changed"].is_null(), "{ch}");
     let out_json = f.root.join("reports/val.json");
     cnerf().args(["eval", s(&f.run), "--split", "val", "--data", s(&f.data), "--out", s(&out_json)]).assert().success();
     let report: serde_json::Value = serde_json::from_slice(&std::fs::read(&out_json).unwrap()).unwrap();
