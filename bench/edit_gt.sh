@@ -6,8 +6,8 @@
 set -euo pipefail
 cd "$(dirname "$0")/.."
 SECONDS_TRAIN=${SECONDS_TRAIN:-240}
-cargo build --release --quiet
-cnerf=target/release/cnerf
+# CNERF=path/to/cnerf runs that binary instead of building this checkout's
+if [ -n "${CNERF:-}" ]; then cnerf=$CNERF; else cargo build --release --quiet; cnerf=target/release/cnerf; fi
 for s in toy table insert duplicate move remove; do
   $cnerf synth scenes/edit_gt/$s.ron --out out/gt/data/$s
 done

@@ -7,6 +7,7 @@ mod convert;
 mod edit;
 mod eval;
 mod fuzz;
+mod import;
 mod info;
 mod render;
 mod synth;
@@ -41,8 +42,10 @@ pub enum Command {
     Edit(edit::EditArgs),
     /// Merge rendered EXR layers (RGBA + Z) by depth, per pixel.
     Composite(composite::CompositeArgs),
-    /// Rewrite a volume file dense or sparse (only the bricks near density).
+    /// Rewrite a volume file dense or sparse (only the bricks near density); bake an instance file.
     Convert(convert::ConvertArgs),
+    /// Import camera poses from another tool (COLMAP) into a dataset.
+    Import(import::ImportArgs),
     /// Fuzz the file readers (mutation-based; see src/fuzz).
     #[command(hide = true)]
     Fuzz(fuzz::FuzzArgs),
@@ -62,6 +65,7 @@ pub fn run() -> anyhow::Result<()> {
         Command::Edit(a) => edit::run(&a),
         Command::Composite(a) => composite::run(&a),
         Command::Convert(a) => convert::run(&a),
+        Command::Import(a) => import::run(&a),
         Command::Fuzz(a) => fuzz::run(&a),
     }
 }

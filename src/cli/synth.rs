@@ -24,6 +24,10 @@ pub struct SynthArgs {
     pub spp: Option<u32>,
     #[arg(long)]
     pub seed: Option<u64>,
+    /// Also write the true poses as a COLMAP text model (OUT/colmap/sparse/0), with sparse points
+    /// on the surfaces the train views see: a fixture for `cnerf import colmap`.
+    #[arg(long)]
+    pub colmap: bool,
 }
 
 pub fn run(a: &SynthArgs) -> anyhow::Result<()> {
@@ -37,7 +41,7 @@ pub fn run(a: &SynthArgs) -> anyhow::Result<()> {
     rig.spp = a.spp.unwrap_or(rig.spp);
     rig.seed = a.seed.unwrap_or(rig.seed);
     rig.validate()?;
-    let s = crate::scene::synthesize(&scene, &rig, &a.out).with_context(|| format!("synthesizing {} into {}", a.file.display(), a.out.display()))?;
+    let s = crate::scene::synth::synthesize_with(&scene, &rig, &a.out, a.colmap).with_context(|| format!("synthesizing {} into {}", a.file.display(), a.out.display()))?;
     println!(
         "{}: {} train / {} val / {} test frames at {}x{}, {} spp, {} objects -> {} in {:.2} s",
         s.scene,

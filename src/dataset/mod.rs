@@ -1,6 +1,7 @@
 //! Datasets: NeRF-synthetic (`transforms_{train,val,test}.json`) and instant-ngp / nerfstudio
 //! (`transforms.json`) loaded into one format-neutral [`Dataset`].
 
+pub mod colmap;
 mod error;
 mod ngp;
 mod synthetic;

@@ -69,6 +69,16 @@ fn write_json<T: Serialize>(path: &Path, value: &T) -> Result<(), SceneError> {
 
 /// Render and write the whole dataset for `scene` with camera rig `rig` (which overrides the scene's).
 pub fn synthesize(scene: &LoadedScene, rig: &RigDesc, out: &Path) -> Result<SynthSummary, SceneError> {
+    synthesize_with(scene, rig, out, false)
+}
+
+/// Sparse points per train view written to the COLMAP model (surface points from the exact depth).
+const COLMAP_POINTS_PER_VIEW: usize = 64;
+
+/// [`synthesize`], and with `colmap` also the true poses as a COLMAP text model in
+/// `out/colmap/sparse/0/` (one PINHOLE camera, images named `train/r_0.png` …, sparse points on the
+/// surfaces the train views see), so that `cnerf import colmap` can be tested against the truth.
+pub fn synthesize_with(scene: &LoadedScene, rig: &RigDesc, out: &Path, colmap: bool) -> Result<SynthSummary, SceneError> {
     rig.validate()?;
     let k = rig.samples_per_axis()?;
     let start = Instant::now();
@@ -76,6 +86,7 @@ pub fn synthesize(scene: &LoadedScene, rig: &RigDesc, out: &Path) -> Result<Synt
     let mkdir = |p: &Path| std::fs::create_dir_all(p).map_err(|e| SceneError::Write { path: p.display().to_string(), message: e.to_string() });
     mkdir(out)?;
     let mut frames = [0usize; 3];
+    let mut model = crate::dataset::colmap::ColmapModel::default();
     for (s, split) in Split::ALL.iter().enumerate() {
         let dir = out.join(split.name());
         mkdir(&dir)?;
@@ -84,6 +95,20 @@ pub fn synthesize(scene: &LoadedScene, rig: &RigDesc, out: &Path) -> Result<Synt
         for (i, cam) in cams.iter().enumerate() {
             let RenderedFrame { rgba, depth } = tracer.render(cam, k);
             crate::io::write_png(&dir.join(format!("r_{i}.png")), &rgba)?;
+            if colmap {
+                let m = cam.world_from_camera.as_dmat4();
+                let id = model.images.len() as u32 + 1;
+                model.images.push(crate::dataset::colmap::ColmapImage::from_world_from_camera_gl(id, 1, format!("{}/r_{i}.png", split.name()), &m));
+                if *split == Split::Train {
+                    let hits: Vec<usize> = (0..depth.len()).filter(|&p| depth[p].is_finite()).collect();
+                    let step = (hits.len() / COLMAP_POINTS_PER_VIEW).max(1);
+                    for &p in hits.iter().step_by(step) {
+                        let ray = cam.pixel_ray(p % rig.width, p / rig.width);
+                        let q = ray.origin.as_dvec3() + ray.dir.as_dvec3() * (depth[p] as f64 / ray.z_per_t as f64);
+                        model.points.push(q.to_array());
+                    }
+                }
+            }
             if *split == Split::Test {
                 crate::io::write_exr(&dir.join(format!("r_{i}_depth.exr")), &rgba, Some(&depth))?;
             }
@@ -106,5 +131,13 @@ pub fn synthesize(scene: &LoadedScene, rig: &RigDesc, out: &Path) -> Result<Synt
         objects: scene.objects.iter().map(|o| o.name.clone()).collect(),
     };
     write_json(&out.join("scene_info.json"), &info)?;
+    if colmap {
+        let k0 = rig.cameras(Split::Train).first().map(|c| c.intrinsics);
+        if let Some(k0) = k0 {
+            model.cameras.insert(1, crate::dataset::colmap::PinholeCamera { width: k0.width, height: k0.height, fx: k0.fx as f64, fy: k0.fy as f64, cx: k0.cx as f64, cy: k0.cy as f64 });
+        }
+        let dir = out.join("colmap/sparse/0");
+        crate::dataset::colmap::write_model(&dir, &model).map_err(|e| SceneError::Write { path: dir.display().to_string(), message: e.to_string() })?;
+    }
     Ok(SynthSummary { scene: scene.name.clone(), frames, width: rig.width, height: rig.height, seconds: start.elapsed().as_secs_f64() })
 }
