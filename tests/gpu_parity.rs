@@ -40,9 +40,13 @@ fn scene(res: usize, seed: u64, density_bias: f32, view_dependent: bool) -> (Ren
 }
 
 fn compare(name: &str, r: &Renderer, v: &DenseVolume, occ: &Occupancy, cam: &Camera) {
+    compare_spp(name, r, v, occ, cam, 1)
+}
+
+fn compare_spp(name: &str, r: &Renderer, v: &DenseVolume, occ: &Occupancy, cam: &Camera, spp: usize) {
     let Some(ctx) = test_context(name) else { return };
     let w = Weights::new(r);
-    let opts = RenderOptions::default();
+    let opts = RenderOptions { spp, ..RenderOptions::default() };
     let cpu = cpu_render(cam, &w, &v.view(), occ, &opts);
     let scene = GpuScene::upload(&ctx, r, v, occ).expect("upload");
     let gpu = render_image(&ctx, &scene, cam, &opts).expect("render");
@@ -77,6 +81,20 @@ fn render_matches_cpu_small_and_large() {
         let occ = render_occupancy(&v.view(), &Weights::new(&r));
         compare(&format!("render {w}x{h} at {res}^3"), &r, &v, &occ, &camera(w, h, Vec3::new(2.5, -2.0, 1.2)));
     }
+}
+
+#[test]
+fn render_with_four_rays_per_pixel_matches_cpu() {
+    let (r, v) = scene(17, 8, -1.0, true);
+    let occ = render_occupancy(&v.view(), &Weights::new(&r));
+    let cam = camera(21, 17, Vec3::new(2.2, 1.5, -1.8));
+    compare_spp("render 21x17, 4 rays per pixel", &r, &v, &occ, &cam, 4);
+    // and the box filter differs from one ray per pixel (the test would not notice a dropped spp)
+    let w = Weights::new(&r);
+    let one = cpu_render(&cam, &w, &v.view(), &occ, &RenderOptions::default());
+    let four = cpu_render(&cam, &w, &v.view(), &occ, &RenderOptions { spp: 4, ..RenderOptions::default() });
+    let d = one.opacity.iter().zip(&four.opacity).map(|(a, b)| (a - b).abs()).fold(0.0f32, f32::max);
+    assert!(d > 1e-3, "4 rays per pixel should change edge pixels: max opacity change {d}");
 }
 
 #[test]

@@ -205,3 +205,36 @@ pub fn render_image(camera: &Camera, weights: &Weights<f32>, volume: &GridView<'
         .collect();
     RenderOutputs::from_chunks(k.width, k.height, parts)
 }
+
+#[cfg(test)]
+mod spp_tests {
+    use super::*;
+    use crate::camera::Intrinsics;
+
+    #[test]
+    fn pixel_rays_pass_through_stratum_centres() {
+        let cam = Camera::look_at(Intrinsics::from_fov_x(8, 6, 0.9), glam::Vec3::new(0.0, -3.0, 0.5), glam::Vec3::ZERO, glam::Vec3::Z);
+        assert_eq!(pixel_rays(&cam, 3, 2, 1).next().unwrap().dir, cam.pixel_ray(3, 2).dir);
+        let rays: Vec<_> = pixel_rays(&cam, 3, 2, 9).collect();
+        assert_eq!(rays.len(), 9);
+        for (s, r) in rays.iter().enumerate() {
+            let (u, v, _) = cam.project(r.origin + 2.0 * r.dir);
+            let (a, b) = ((s % 3) as f32, (s / 3) as f32);
+            assert!((u - (3.0 + (a + 0.5) / 3.0)).abs() < 1e-3 && (v - (2.0 + (b + 0.5) / 3.0)).abs() < 1e-3, "stratum {s}: ({u}, {v})");
+        }
+        assert!(check_spp(4).is_ok() && check_spp(3).is_err() && check_spp(0).is_err());
+    }
+
+    #[test]
+    fn box_filter_averages_premultiplied_colour_and_weights_depth_by_opacity() {
+        // two pixels of 2 rays: one half covered (depth 3 where covered), one empty
+        let rgb = [[0.8, 0.4, 0.2], [0.0; 3], [0.0; 3], [0.0; 3]];
+        let op = [1.0, 0.0, 0.0, 0.0];
+        let dz = [3.0, 0.0, 0.0, 0.0];
+        let (c, o, z) = box_filter(&rgb, &op, &dz, 2);
+        assert_eq!(c, vec![[0.4, 0.2, 0.1], [0.0; 3]]);
+        assert_eq!(o, vec![0.5, 0.0]);
+        assert_eq!(z[0], 3.0, "depth of the covered part, not halved");
+        assert!(z[1].is_infinite());
+    }
+}
