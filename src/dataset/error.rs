@@ -25,6 +25,8 @@ pub enum DatasetError {
     SizeMismatch { path: String, actual_w: usize, actual_h: usize, expected_w: usize, expected_h: usize },
     #[error("{path}: split `{split}` has no frames")]
     EmptySplit { path: String, split: &'static str },
+    #[error("{path}: mixes masked images with an alpha channel ({with}) and opaque images without one ({without}); use one kind")]
+    MixedAlpha { path: String, with: String, without: String },
     #[error("{path}: field `{field}`: lens distortion ({value}) is not supported; undistort the images first")]
     Distortion { path: String, field: String, value: f64 },
 }

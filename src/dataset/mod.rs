@@ -53,6 +53,8 @@ pub struct Frame {
     /// Linear RGBA, straight alpha; `camera.intrinsics` has the same size.
     pub image: RgbaImage,
     pub file: PathBuf,
+    /// Whether the file has an alpha channel (a masked image; without one, every pixel is content).
+    pub alpha_channel: bool,
 }
 
 /// Which split of a dataset.
@@ -162,6 +164,11 @@ pub fn load(path: &Path, opts: &LoadOptions) -> Result<Dataset, DatasetError> {
             return Err(DatasetError::MissingSplit { path: dir.display().to_string(), split: name, file });
         }
     }
+    // masked images (with alpha) and opaque photographs (without) do not mix: the two train differently
+    let all = || ds.train.iter().chain(&ds.val).chain(&ds.test);
+    if let (Some(a), Some(b)) = (all().find(|f| f.alpha_channel), all().find(|f| !f.alpha_channel)) {
+        return Err(DatasetError::MixedAlpha { path: dir.display().to_string(), with: a.file.display().to_string(), without: b.file.display().to_string() });
+    }
     ds.has_alpha = ds.train.iter().chain(&ds.test).any(|f| f.image.pixels.iter().any(|p| p[3] < 1.0));
     Ok(ds)
 }
@@ -211,14 +218,16 @@ pub(crate) fn parse_poses<'a>(matrices: impl Iterator<Item = &'a Vec<Vec<f64>>>,
     matrices.enumerate().map(|(i, m)| parse_pose(m, path, &format!("frames[{i}].transform_matrix"))).collect()
 }
 
-/// Load and check one image, then downscale it; also returns the size on disk `(w, h)`.
-pub(crate) fn load_image(path: &Path, downscale: usize) -> Result<((usize, usize), RgbaImage), DatasetError> {
+/// Load and check one image, then downscale it; also returns the size on disk `(w, h)` and whether
+/// the file has an alpha channel.
+pub(crate) fn load_image(path: &Path, downscale: usize) -> Result<((usize, usize), RgbaImage, bool), DatasetError> {
     if !path.is_file() {
         return Err(DatasetError::MissingImage { path: path.display().to_string() });
     }
-    let img = match path.extension().and_then(|e| e.to_str()).map(|e| e.to_ascii_lowercase()).as_deref() {
-        Some("exr") => crate::io::read_exr(path).map_err(|e| DatasetError::Image { path: path.display().to_string(), reason: e.to_string() })?.rgba,
-        _ => crate::io::read_png(path).map_err(|e| DatasetError::Image { path: path.display().to_string(), reason: e.to_string() })?,
+    let (img, alpha_channel) = match path.extension().and_then(|e| e.to_str()).map(|e| e.to_ascii_lowercase()).as_deref() {
+        // cnerf's EXRs always carry A
+        Some("exr") => (crate::io::read_exr(path).map_err(|e| DatasetError::Image { path: path.display().to_string(), reason: e.to_string() })?.rgba, true),
+        _ => crate::io::png_io::read_png_alpha(path).map_err(|e| DatasetError::Image { path: path.display().to_string(), reason: e.to_string() })?,
     };
     if img.pixels.iter().flatten().any(|v| !v.is_finite()) {
         return Err(DatasetError::NonFinitePixels { path: path.display().to_string() });
@@ -226,7 +235,7 @@ pub(crate) fn load_image(path: &Path, downscale: usize) -> Result<((usize, usize
     if img.width == 0 || img.height == 0 || downscale.max(1) > img.width.min(img.height) {
         return Err(DatasetError::TooSmall { path: path.display().to_string(), width: img.width, height: img.height, downscale });
     }
-    Ok(((img.width, img.height), downscale_area(&img, downscale)))
+    Ok(((img.width, img.height), downscale_area(&img, downscale), alpha_channel))
 }
 
 /// Area-filter downscale by an integer factor; colour is averaged premultiplied by alpha.

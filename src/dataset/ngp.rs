@@ -204,9 +204,9 @@ pub fn load(path: &Path, dir: &Path, opts: &LoadOptions) -> Result<Dataset, Data
         .map(|(i, (f, pose))| {
             let file = resolve_image(dir, &f.file_path, false);
             let lens = top.overlay(&f.lens);
-            let ((w, h), image) = load_image(&file, opts.downscale)?;
+            let ((w, h), image, alpha_channel) = load_image(&file, opts.downscale)?;
             let k = lens.intrinsics(path, i, w, h)?.downscaled(opts.downscale.max(1));
-            Ok((split_of(i, &f.file_path), Frame { camera: Camera { intrinsics: k, world_from_camera: pose }, image, file }))
+            Ok((split_of(i, &f.file_path), Frame { camera: Camera { intrinsics: k, world_from_camera: pose }, image, file, alpha_channel }))
         })
         .collect::<Result<_, DatasetError>>()?;
     let mut ds = Dataset {

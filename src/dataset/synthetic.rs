@@ -81,9 +81,9 @@ fn load_split(path: &Path, dir: &Path, opts: &LoadOptions) -> Result<Vec<Frame>,
         .zip(poses)
         .map(|(f, pose)| {
             let file = resolve_image(dir, &f.file_path, true);
-            let ((full_w, full_h), image) = load_image(&file, opts.downscale)?;
+            let ((full_w, full_h), image, alpha_channel) = load_image(&file, opts.downscale)?;
             let k = Intrinsics::from_fov_x(full_w, full_h, tf.camera_angle_x as f32).downscaled(opts.downscale.max(1));
-            Ok(Frame { camera: Camera { intrinsics: k, world_from_camera: pose }, image, file })
+            Ok(Frame { camera: Camera { intrinsics: k, world_from_camera: pose }, image, file, alpha_channel })
         })
         .collect()
 }

@@ -161,3 +161,25 @@ fn bad_inputs_name_file_and_field() {
     let d = tempfile::tempdir().unwrap();
     assert!(err(d.path()).contains("not a dataset"));
 }
+
+#[test]
+fn masked_and_opaque_images_do_not_mix_and_opaque_data_has_no_alpha() {
+    let d = tempfile::tempdir().unwrap();
+    synthetic_fixture(d.path());
+    // all RGBA: fine, and has alpha
+    let ds = load(d.path(), &LoadOptions::default()).unwrap();
+    assert!(ds.has_alpha && ds.train.iter().all(|f| f.alpha_channel));
+    // one train image rewritten as RGB (no alpha channel)
+    let rgb = d.path().join("train/r_1.png");
+    image::RgbImage::from_pixel(8, 6, image::Rgb([100, 50, 200])).save(&rgb).unwrap();
+    let e = load(d.path(), &LoadOptions::default()).unwrap_err().to_string();
+    assert!(e.contains("r_1.png") && e.contains("r_0.png") && e.contains("alpha channel"), "{e}");
+    // every image RGB: an opaque dataset, no random backgrounds
+    for (split, n) in [("train", 3), ("val", 1), ("test", 2)] {
+        for i in 0..n {
+            image::RgbImage::from_pixel(8, 6, image::Rgb([100, 50, 200])).save(d.path().join(format!("{split}/r_{i}.png"))).unwrap();
+        }
+    }
+    let ds = load(d.path(), &LoadOptions::default()).unwrap();
+    assert!(!ds.has_alpha && ds.train.iter().all(|f| !f.alpha_channel));
+}

@@ -209,7 +209,7 @@ fn seeds_config(_: &Path) -> Vec<Vec<u8>> {
 /// A tiny in-memory dataset (two 4x4 views of nothing in particular).
 fn tiny_dataset(dir: &Path) -> dataset::Dataset {
     let k = Intrinsics::from_fov_x(4, 4, 0.8);
-    let frame = |eye: Vec3| dataset::Frame { camera: Camera::look_at(k, eye, Vec3::ZERO, Vec3::Z), image: tiny_image(), file: dir.join("r_0.png") };
+    let frame = |eye: Vec3| dataset::Frame { camera: Camera::look_at(k, eye, Vec3::ZERO, Vec3::Z), image: tiny_image(), file: dir.join("r_0.png"), alpha_channel: true };
     let f = vec![frame(Vec3::new(0.0, -3.0, 0.5)), frame(Vec3::new(3.0, 0.0, 0.2))];
     dataset::Dataset {
         root: dir.to_path_buf(),

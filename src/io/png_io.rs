@@ -17,6 +17,11 @@ pub enum PngError {
 
 /// Read a PNG into linear RGBA (alpha 1 where the file has none).
 pub fn read_png(path: &Path) -> Result<RgbaImage, PngError> {
+    read_png_alpha(path).map(|(img, _)| img)
+}
+
+/// [`read_png`], and whether the file has an alpha channel (grey+alpha or RGBA).
+pub fn read_png_alpha(path: &Path) -> Result<(RgbaImage, bool), PngError> {
     let img = image::ImageReader::open(path)
         .map_err(|e| PngError::Read { path: path.display().to_string(), err: image::ImageError::IoError(e) })?
         .with_guessed_format()
@@ -35,7 +40,7 @@ pub fn read_png(path: &Path) -> Result<RgbaImage, PngError> {
             [dec(p[0]), dec(p[1]), dec(p[2]), p[3]]
         })
         .collect();
-    Ok(RgbaImage { width: w, height: h, pixels })
+    Ok((RgbaImage { width: w, height: h, pixels }, img.color().has_alpha()))
 }
 
 /// Encode linear RGBA into 8-bit sRGB RGBA bytes.

@@ -112,7 +112,7 @@ mod tests {
     #[test]
     fn two_by_two_image_scores_differ_by_blend_as_computed_by_hand() {
         let gt = RgbaImage { width: 2, height: 2, pixels: vec![[0.5, 0.2, 0.1, 1.0], [0.2, 0.2, 0.2, 0.5], [0.8, 0.4, 0.0, 0.5], [0.0, 0.0, 0.0, 0.0]] };
-        let frame = Frame { camera: Camera { intrinsics: Intrinsics::from_fov_x(2, 2, 0.7), world_from_camera: glam::Mat4::IDENTITY }, image: gt.clone(), file: "r_0.png".into() };
+        let frame = Frame { camera: Camera { intrinsics: Intrinsics::from_fov_x(2, 2, 0.7), world_from_camera: glam::Mat4::IDENTITY }, image: gt.clone(), file: "r_0.png".into(), alpha_channel: true };
         // the prediction: straight colour 0.1 where the truth has 0.2 and 0.8 -> 0.6, same alpha
         let straight = [[0.5f32, 0.2, 0.1], [0.1, 0.1, 0.1], [0.6, 0.4, 0.0], [0.0, 0.0, 0.0]];
         let alpha = [1.0f32, 0.5, 0.5, 0.0];

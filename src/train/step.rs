@@ -491,7 +491,7 @@ mod tests {
         use crate::camera::{Camera, Intrinsics};
         let camera = Camera { intrinsics: Intrinsics::from_fov_x(8, 6, 0.7), world_from_camera: glam::Mat4::IDENTITY };
         let image = crate::io::RgbaImage { width: 8, height: 6, pixels: vec![[0.5, 0.5, 0.5, 1.0]; 48] };
-        let frames = [crate::dataset::Frame { camera, image, file: "f.png".into() }];
+        let frames = [crate::dataset::Frame { camera, image, file: "f.png".into(), alpha_channel: false }];
         let mut rng = task_rng(7, 0);
         (0..64)
             .map(|_| {
@@ -518,7 +518,7 @@ mod tests {
         let frame = |eye: glam::Vec3, k: usize| {
             let camera = Camera { intrinsics: Intrinsics::from_fov_x(16, 12, 0.9), world_from_camera: glam::Mat4::look_at_rh(eye, glam::Vec3::ZERO, glam::Vec3::Y).inverse() };
             let pixels = (0..16 * 12).map(|i| [((i * 7 + k) % 11) as f32 / 11.0, ((i * 3) % 5) as f32 / 5.0, 0.5, 1.0]).collect();
-            Frame { camera, image: crate::io::RgbaImage { width: 16, height: 12, pixels }, file: format!("{k}.png").into() }
+            Frame { camera, image: crate::io::RgbaImage { width: 16, height: 12, pixels }, file: format!("{k}.png").into(), alpha_channel: false }
         };
         let train = vec![frame(glam::Vec3::new(0.0, 0.5, 3.0), 0), frame(glam::Vec3::new(3.0, 0.2, 0.5), 1)];
         let b = Aabb::cube(1.0);
