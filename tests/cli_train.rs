@@ -47,6 +47,7 @@ fn train_writes_outputs_and_fit_leaves_the_renderer_untouched() {
     }
     let s = summary(&run);
     assert_eq!(s["steps"], 60);
+    assert_eq!(s["blend"], "Srgb", "the run records the field's blend, the default");
     assert_eq!(s["scenes"].as_array().unwrap().len(), 2);
     let csv = std::fs::read_to_string(run.join("log.csv")).unwrap();
     assert!(csv.starts_with("seconds,step,resolution,train_loss,test_psnr,scene\n") && csv.lines().count() >= 3, "{csv}");
@@ -59,6 +60,10 @@ fn train_writes_outputs_and_fit_leaves_the_renderer_untouched() {
     assert!(fit.join("volumes/a.safetensors").is_file() && !fit.join("renderer.safetensors").exists());
     let fs = summary(&fit);
     assert_eq!(fs["frozen_renderer"], true);
+    // --blend linear is a named option on fit (and train), recorded in the summary
+    let fit_lin = t.path().join("fit_lin");
+    cnerf().args(["fit", "--renderer", rfile.to_str().unwrap(), a.to_str().unwrap(), "--out", fit_lin.to_str().unwrap(), "--steps", "10", "--config", cfg.to_str().unwrap(), "--blend", "linear"]).assert().success();
+    assert_eq!(summary(&fit_lin)["blend"], "Linear");
     assert_eq!(fs["renderer_id"], s["renderer_id"]);
 }
 
