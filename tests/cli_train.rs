@@ -91,6 +91,14 @@ fn bad_inputs_fail_with_clear_messages() {
     assert!(err.contains("bad.ron:3:") && err.contains("lr_volum"), "{err}");
     let out = cnerf().args(["fit", "--renderer", t.path().join("nope.safetensors").to_str().unwrap(), a.to_str().unwrap(), "--out", t.path().join("f").to_str().unwrap()]).assert().failure();
     assert!(String::from_utf8_lossy(&out.get_output().stderr).contains("nope.safetensors"));
+    // --scene-box takes negative numbers as they are written, and names a malformed one
+    let cfg = tiny_config(t.path(), "");
+    let r = t.path().join("boxed");
+    cnerf().args(["train", a.to_str().unwrap(), "--out", r.to_str().unwrap(), "--steps", "2", "--config", cfg.to_str().unwrap(), "--scene-box", "-0.6,-0.6,-0.5,0.6,0.6,0.5"]).assert().success();
+    let (v, _) = cnerf::volume::load_volume_any(&r.join("volumes/a.safetensors")).unwrap();
+    assert_eq!(v.scene_box(), cnerf::dataset::Aabb::new(glam::Vec3::new(-0.6, -0.6, -0.5), glam::Vec3::new(0.6, 0.6, 0.5)));
+    let out = cnerf().args(["train", a.to_str().unwrap(), "--out", r.to_str().unwrap(), "--scene-box", "-1,-1,1"]).assert().failure();
+    assert!(String::from_utf8_lossy(&out.get_output().stderr).contains("six"), "{}", String::from_utf8_lossy(&out.get_output().stderr));
 }
 
 /// Quality floor: a small synthetic scene, fixed seed, a few seconds of training in release.

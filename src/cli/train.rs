@@ -17,9 +17,9 @@ pub struct DataArgs {
     /// Downscale images by this integer factor (area filter).
     #[arg(long, default_value_t = 1)]
     pub downscale: usize,
-    /// Override the scene box: minx,miny,minz,maxx,maxy,maxz.
-    #[arg(long, value_delimiter = ',', num_args = 6)]
-    pub scene_box: Option<Vec<f32>>,
+    /// Override the scene box: minx,miny,minz,maxx,maxy,maxz (negative values allowed: -4,-4,-1,4,4,4).
+    #[arg(long, allow_hyphen_values = true)]
+    pub scene_box: Option<String>,
     /// Evaluation background: white (Blender protocol) or black.
     #[arg(long, value_enum, default_value_t = Background::White)]
     pub background: Background,
@@ -39,7 +39,9 @@ pub enum Background {
 impl DataArgs {
     pub fn options(&self) -> anyhow::Result<LoadOptions> {
         let scene_box = match &self.scene_box {
-            Some(v) => {
+            Some(text) => {
+                let v: Vec<f32> = text.split(',').map(|x| x.trim().parse::<f32>()).collect::<Result<_, _>>().map_err(|_| anyhow::anyhow!("--scene-box {text}: expected six numbers minx,miny,minz,maxx,maxy,maxz"))?;
+                anyhow::ensure!(v.len() == 6 && v.iter().all(|x| x.is_finite()), "--scene-box {text}: expected six finite numbers minx,miny,minz,maxx,maxy,maxz");
                 let b = Aabb::new(Vec3::new(v[0], v[1], v[2]), Vec3::new(v[3], v[4], v[5]));
                 anyhow::ensure!(b.min.cmplt(b.max).all(), "--scene-box: min must be below max on every axis");
                 Some(b)
