@@ -16,6 +16,16 @@ fn s(p: &Path) -> &str {
     p.to_str().expect("utf-8 temp path")
 }
 
+/// A dataset of only `from`'s test split (as an edit's ground truth has), copied into `to`.
+fn copy_test_split(from: &Path, to: &Path) {
+    std::fs::create_dir_all(to.join("test")).unwrap();
+    std::fs::copy(from.join("transforms_test.json"), to.join("transforms_test.json")).unwrap();
+    for e in std::fs::read_dir(from.join("test")).unwrap() {
+        let e = e.unwrap();
+        std::fs::copy(e.path(), to.join("test").join(e.file_name())).unwrap();
+    }
+}
+
 fn stdout_of(a: &assert_cmd::assert::Assert) -> String {
     String::from_utf8_lossy(&a.get_output().stdout).into_owned()
 }
@@ -169,12 +179,7 @@ fn render_and_eval_a_trained_run() {
     assert!((lin["mean_psnr"].as_f64().unwrap() - mean).abs() > 1e-3, "blends should differ on a soft-edged toy: {} vs {mean}", lin["mean_psnr"]);
     // ground truth with only a test split (as an edit's ground truth has) scores and renders
     let test_only = f.root.join("test_only");
-    std::fs::create_dir_all(test_only.join("test")).unwrap();
-    std::fs::copy(f.data.join("transforms_test.json"), test_only.join("transforms_test.json")).unwrap();
-    for e in std::fs::read_dir(f.data.join("test")).unwrap() {
-        let e = e.unwrap();
-        std::fs::copy(e.path(), test_only.join("test").join(e.file_name())).unwrap();
-    }
+    copy_test_split(&f.data, &test_only);
     let a = cnerf().args(["eval", s(&vol), "--renderer", s(&rf), "--data", s(&test_only), "--out", s(&f.root.join("reports/test_only.json"))]).assert().success();
     assert!(stdout_of(&a).contains(&format!("PSNR {mean:.2} dB")), "test-only ground truth scores as the full dataset: {}", stdout_of(&a));
     cnerf().args(["render", s(&vol), "--renderer", s(&rf), "--data", s(&test_only), "--out", s(&f.root.join("out_test_only"))]).assert().success();
@@ -195,12 +200,7 @@ fn render_and_eval_a_trained_run() {
     let a = cnerf().args(["eval", s(&f.run), "--changed-against", s(&f.data), "--out", s(&f.root.join("reports/same.json"))]).assert().success();
     assert!(stdout_of(&a).contains("changed - (0.0 % of pixels)"), "{}", stdout_of(&a));
     let altered = f.root.join("altered");
-    std::fs::create_dir_all(altered.join("test")).unwrap();
-    std::fs::copy(f.data.join("transforms_test.json"), altered.join("transforms_test.json")).unwrap();
-    for e in std::fs::read_dir(f.data.join("test")).unwrap() {
-        let e = e.unwrap();
-        std::fs::copy(e.path(), altered.join("test").join(e.file_name())).unwrap();
-    }
+    copy_test_split(&f.data, &altered);
     let p0 = altered.join("test/r_0.png");
     let mut im = cnerf::io::read_png(&p0).unwrap();
     for px in im.pixels.iter_mut().take(W) {

@@ -114,9 +114,10 @@ fn quality_floor_on_the_toy() {
     let run = t.path().join("run");
     cnerf().args(["train", a.to_str().unwrap(), "--out", run.to_str().unwrap(), "--steps", "600", "--config", cfg.to_str().unwrap()]).assert().success();
     let psnr = summary(&run)["scenes"][0]["final_test_psnr"].as_f64().unwrap();
-    // baseline: the best constant image (mean colour of the test views) on white
+    // baseline: the best constant image (mean colour of the test views) on white, in the blend the
+    // run is scored in (the field's)
     let ds = cnerf::dataset::load(&a, &Default::default()).unwrap();
-    let gts: Vec<Vec<[f32; 3]>> = ds.test.iter().map(|f| cnerf::metrics::encode(&f.image.composited_on([1.0; 3]))).collect();
+    let gts: Vec<Vec<[f32; 3]>> = ds.test.iter().map(|f| f.image.display(cnerf::math::blend::AlphaBlend::Srgb, [1.0; 3])).collect();
     let n = gts.iter().map(|g| g.len()).sum::<usize>() as f32;
     let mean: [f32; 3] = std::array::from_fn(|k| gts.iter().flatten().map(|p| p[k]).sum::<f32>() / n);
     let constant = gts.iter().map(|g| cnerf::metrics::psnr(g, &vec![mean; g.len()])).sum::<f64>() / gts.len() as f64;

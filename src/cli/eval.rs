@@ -2,7 +2,7 @@
 //! the object pixels, SSIM; display values, the ground truth and the render blended onto the
 //! dataset background by the same `--blend`), print a table and write a JSON report.
 
-use super::render::{load_split, scene_dataset, split_name};
+use super::render::{load_split, scene_dataset};
 use super::train::DataArgs;
 use crate::dataset::Split;
 use crate::math::blend::AlphaBlend;
@@ -12,7 +12,10 @@ use crate::render::{check_spp, RenderOptions, RenderOutputs};
 use anyhow::{bail, Context};
 use clap::Args;
 use serde::Serialize;
-use std::path::PathBuf;
+use crate::dataset::Frame;
+use crate::render::load::LoadedScene;
+use crate::renderer::mlp::Weights;
+use std::path::{Path, PathBuf};
 
 #[derive(Args, Debug)]
 pub struct EvalArgs {
@@ -101,17 +104,45 @@ fn read_render(dir: &std::path::Path, view: &str) -> anyhow::Result<RenderOutput
     })
 }
 
+/// Where the scored views come from.
+enum Source<'a> {
+    /// Rendered from a scene here.
+    Render { scene: &'a LoadedScene, weights: &'a Weights<f32> },
+    /// Read from `DIR/<view>.exr`.
+    Images(&'a Path),
+}
+
+impl Source<'_> {
+    fn view(&self, frame: &Frame, view: &str, opts: &RenderOptions) -> anyhow::Result<RenderOutputs> {
+        match self {
+            Source::Render { scene, weights } => Ok(scene.render_cpu(&frame.camera, weights, opts)),
+            Source::Images(dir) => read_render(dir, view),
+        }
+    }
+}
+
 pub fn run(a: &EvalArgs) -> anyhow::Result<()> {
     check_spp(a.spp).map_err(anyhow::Error::msg)?;
     let set = match &a.images {
         Some(_) => None,
         None => Some(load_render_set(&a.inputs, a.renderer.as_deref())?),
     };
-    let out = match (&a.out, set.as_ref().and_then(|s| s.run_dir.as_ref()), &a.images) {
-        (Some(p), _, _) => p.clone(),
-        (None, Some(d), _) => d.join(format!("eval_{}.json", split_name(a.split))),
-        (None, None, Some(d)) => d.join(format!("eval_{}.json", split_name(a.split))),
-        (None, None, None) => bail!("--out FILE.json is required when evaluating volume files"),
+    // (scene name, dataset, source); the report's default directory; what rendered the views
+    let (jobs, default_dir, renderer_file) = match (&set, &a.images) {
+        (Some(set), _) => {
+            let jobs = set.scenes.iter().map(|scene| Ok((scene.name.clone(), scene_dataset(set, scene, a.data.as_deref())?, Source::Render { scene, weights: &set.weights }))).collect::<anyhow::Result<Vec<_>>>()?;
+            (jobs, set.run_dir.clone(), set.renderer_file.display().to_string())
+        }
+        (None, Some(dir)) => {
+            let name = dir.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
+            (vec![(name, a.data.clone().expect("clap: --images requires --data"), Source::Images(dir))], Some(dir.clone()), dir.display().to_string())
+        }
+        (None, None) => unreachable!("clap: inputs are required without --images"),
+    };
+    let out = match (&a.out, default_dir) {
+        (Some(p), _) => p.clone(),
+        (None, Some(d)) => d.join(format!("eval_{}.json", a.split.name())),
+        (None, None) => bail!("--out FILE.json is required when evaluating volume files"),
     };
     let blend = a.data_args.blend.unwrap_or_default();
     let opts = RenderOptions { spp: a.spp, ..RenderOptions::default() };
@@ -122,33 +153,18 @@ pub fn run(a: &EvalArgs) -> anyhow::Result<()> {
     let mut views = vec![];
     let mut background = [1.0; 3];
     println!("{:<16} {:<16} {:>9} {:>10} {:>10} {:>7}", "scene", "view", "PSNR", "object", "changed", "SSIM");
-    // (scene name, dataset, how a view is rendered)
-    let mut jobs: Vec<(String, PathBuf, Option<&crate::render::load::LoadedScene>)> = vec![];
-    match (&set, &a.images) {
-        (Some(set), _) => {
-            for scene in &set.scenes {
-                jobs.push((scene.name.clone(), scene_dataset(set, scene, a.data.as_deref())?, Some(scene)));
-            }
-        }
-        (None, Some(dir)) => jobs.push((dir.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default(), a.data.clone().expect("clap: requires data"), None)),
-        (None, None) => unreachable!("inputs or --images"),
-    }
-    for (name, ds_path, scene) in jobs {
+    for (name, ds_path, source) in jobs {
         let ds = load_split(&ds_path, a.split, &a.data_args)?;
         background = ds.background;
         let scoring = Scoring { blend, background: ds.background };
         let frames = ds.split(a.split);
         if let Some(b) = &before {
             let bf = b.split(a.split);
-            anyhow::ensure!(bf.len() == frames.len(), "--changed-against {}: {} {} views, but {} has {}", b.root.display(), bf.len(), split_name(a.split), ds_path.display(), frames.len());
+            anyhow::ensure!(bf.len() == frames.len(), "--changed-against {}: {} {} views, but {} has {}", b.root.display(), bf.len(), a.split.name(), ds_path.display(), frames.len());
         }
         for (i, frame) in frames.iter().enumerate() {
             let view = frame.file.file_stem().map(|s| s.to_string_lossy().into_owned()).unwrap_or_default();
-            let rendered = match (scene, &a.images) {
-                (Some(sc), _) => sc.render_cpu(&frame.camera, &set.as_ref().expect("set").weights, &opts),
-                (None, Some(dir)) => read_render(dir, &view)?,
-                (None, None) => unreachable!(),
-            };
+            let rendered = source.view(frame, &view, &opts)?;
             anyhow::ensure!(
                 (rendered.width, rendered.height) == (frame.image.width, frame.image.height),
                 "view {view}: the render is {}x{} but the ground truth is {}x{}",
@@ -157,13 +173,12 @@ pub fn run(a: &EvalArgs) -> anyhow::Result<()> {
                 frame.image.width,
                 frame.image.height
             );
-            let mask = before.as_ref().map(|b| {
-                let bf = &b.split(a.split)[i];
-                (bf.image.width == frame.image.width && bf.image.height == frame.image.height).then(|| changed_mask(&frame.image, &bf.image, scoring))
-            });
-            let mask = match mask {
-                Some(None) => bail!("--changed-against: view {view} has another size in the unedited ground truth"),
-                Some(Some(m)) => Some(m),
+            let mask = match &before {
+                Some(b) => {
+                    let bf = &b.split(a.split)[i];
+                    anyhow::ensure!((bf.image.width, bf.image.height) == (frame.image.width, frame.image.height), "--changed-against: view {view} has another size in the unedited ground truth");
+                    Some(changed_mask(&frame.image, &bf.image, scoring))
+                }
                 None => None,
             };
             let s = score_render_changed(frame, &rendered, scoring, true, mask.as_deref());
@@ -184,12 +199,7 @@ pub fn run(a: &EvalArgs) -> anyhow::Result<()> {
         String::new()
     };
     println!("PSNR {mean_psnr:.2} dB  object {}{changed}  SSIM {mean_ssim:.4}  ({} views, {} blend, {} spp)", db(mean_psnr_object), views.len(), blend.name(), a.spp);
-    let renderer_file = match (&set, &a.images) {
-        (Some(s), _) => s.renderer_file.display().to_string(),
-        (None, Some(d)) => d.display().to_string(),
-        (None, None) => unreachable!(),
-    };
-    let report = EvalReport { split: split_name(a.split), blend, background, spp: a.spp, renderer_file, views, mean_psnr, mean_psnr_object, mean_psnr_changed, mean_ssim };
+    let report = EvalReport { split: a.split.name(), blend, background, spp: a.spp, renderer_file, views, mean_psnr, mean_psnr_object, mean_psnr_changed, mean_ssim };
     let json = serde_json::to_string_pretty(&report)?;
     if let Some(dir) = out.parent().filter(|d| !d.as_os_str().is_empty()) {
         std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;

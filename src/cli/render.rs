@@ -106,14 +106,6 @@ enum Views {
     Path(Vec<Camera>),
 }
 
-pub(super) fn split_name(s: Split) -> &'static str {
-    match s {
-        Split::Train => "train",
-        Split::Val => "val",
-        Split::Test => "test",
-    }
-}
-
 /// The dataset a scene's split views come from: `--data` (only with one scene) or the run's record.
 pub(super) fn scene_dataset(set: &RenderSet, scene: &LoadedScene, data: Option<&Path>) -> anyhow::Result<PathBuf> {
     match data {
@@ -130,7 +122,7 @@ pub(super) fn load_split(path: &Path, split: Split, data: &DataArgs) -> anyhow::
     let opts = LoadOptions { splits: vec![split], ..data.options()? };
     let ds = load(path, &opts).with_context(|| format!("loading dataset {}", path.display()))?;
     if ds.split(split).is_empty() {
-        bail!("dataset {}: the {} split has no views", path.display(), split_name(split));
+        bail!("dataset {}: the {} split has no views", path.display(), split.name());
     }
     Ok(ds)
 }
@@ -238,7 +230,7 @@ fn split_cameras(ds: &crate::dataset::Dataset, split: Split, a: &RenderArgs) -> 
         .iter()
         .enumerate()
         .map(|(i, f)| {
-            let name = f.file.file_stem().map(|s| s.to_string_lossy().into_owned()).unwrap_or_else(|| format!("{}_{i:03}", split_name(split)));
+            let name = f.file.file_stem().map(|s| s.to_string_lossy().into_owned()).unwrap_or_else(|| format!("{}_{i:03}", split.name()));
             (name, Camera { intrinsics: resized(f.camera.intrinsics, a.width, a.height), ..f.camera })
         })
         .collect()

@@ -45,11 +45,7 @@ pub fn load(dir: &Path, opts: &LoadOptions) -> Result<Dataset, DatasetError> {
         has_alpha: false,
     };
     for split in [Split::Train, Split::Val, Split::Test] {
-        let name = match split {
-            Split::Train => "train",
-            Split::Val => "val",
-            Split::Test => "test",
-        };
+        let name = split.name();
         let path = dir.join(format!("transforms_{name}.json"));
         if !opts.splits.contains(&split) || !path.is_file() {
             continue;

@@ -11,13 +11,6 @@ pub use evaluate::{changed_mask, psnr_masked, score_render, score_render_changed
 pub use plot::plot_psnr_vs_time;
 pub use report::{LogRow, RunLog};
 
-use crate::math::srgb::linear_to_srgb;
-
-/// Encode linear RGB to display values in [0, 1].
-pub fn encode(img: &[[f32; 3]]) -> Vec<[f32; 3]> {
-    img.iter().map(|p| [linear_to_srgb(p[0]), linear_to_srgb(p[1]), linear_to_srgb(p[2])]).collect()
-}
-
 /// Mean squared error over all channels of two encoded images.
 pub fn mse(a: &[[f32; 3]], b: &[[f32; 3]]) -> f64 {
     assert_eq!(a.len(), b.len());

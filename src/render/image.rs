@@ -63,10 +63,23 @@ pub fn pixel_rays(camera: &Camera, i: usize, j: usize, spp: usize) -> impl Itera
     })
 }
 
+/// Per-ray results (premultiplied colour, opacity, unnormalised depth `sum w t`, camera z per unit
+/// `t`) of `spp` consecutive rays per pixel, as pixels: colour, opacity and camera z-depth (`+inf`
+/// below [`DEPTH_OPACITY_FLOOR`]). One ray per pixel is passed through (`z = depth / opacity *
+/// z_per_t`); more are averaged by [`box_filter`]. Every backend's image render ends here.
+pub fn pixels_from_rays(rgb: Vec<[f32; 3]>, opacity: Vec<f32>, depth: &[f32], z_per_t: &[f32], spp: usize) -> (Vec<[f32; 3]>, Vec<f32>, Vec<f32>) {
+    if spp <= 1 {
+        let z = opacity.iter().zip(depth).zip(z_per_t).map(|((&a, &d), &zt)| if a >= DEPTH_OPACITY_FLOOR { d / a * zt } else { f32::INFINITY }).collect();
+        return (rgb, opacity, z);
+    }
+    let dz: Vec<f32> = depth.iter().zip(z_per_t).map(|(d, zt)| d * zt).collect();
+    box_filter(&rgb, &opacity, &dz, spp)
+}
+
 /// Box filter of `spp` consecutive rays per pixel: mean premultiplied colour and opacity, and the
 /// camera z of the mean of `sum w t * z_per_t` over the mean opacity (`+inf` below
 /// [`DEPTH_OPACITY_FLOOR`]). Inputs per ray: premultiplied colour, opacity, `sum w t * z_per_t`.
-pub fn box_filter(rgb: &[[f32; 3]], opacity: &[f32], depth_z: &[f32], spp: usize) -> (Vec<[f32; 3]>, Vec<f32>, Vec<f32>) {
+fn box_filter(rgb: &[[f32; 3]], opacity: &[f32], depth_z: &[f32], spp: usize) -> (Vec<[f32; 3]>, Vec<f32>, Vec<f32>) {
     let n = rgb.len() / spp;
     let (mut c, mut o, mut z) = (Vec::with_capacity(n), Vec::with_capacity(n), Vec::with_capacity(n));
     let inv = 1.0 / spp as f32;
@@ -158,11 +171,6 @@ impl RenderOutputs {
     pub fn display(&self, blend: AlphaBlend, bg: [f32; 3]) -> Vec<[f32; 3]> {
         self.premultiplied.iter().zip(&self.opacity).map(|(c, &a)| blend_premultiplied(blend, *c, 1.0 - a, a, bg)).collect()
     }
-
-    /// Colour composited on `bg` (linear): `premultiplied + (1 - opacity) bg`.
-    pub fn on_background(&self, bg: [f32; 3]) -> Vec<[f32; 3]> {
-        self.premultiplied.iter().zip(&self.opacity).map(|(c, &a)| std::array::from_fn(|k| c[k] + (1.0 - a) * bg[k])).collect()
-    }
 }
 
 /// Render one camera view of `volume` (`opts.spp` rays per pixel).
@@ -186,19 +194,10 @@ pub fn render_image(camera: &Camera, weights: &Weights<f32>, volume: &GridView<'
                     }
                 }
                 work.forward(weights, volume, &marcher);
-                let rgb: Vec<[f32; 3]> = work.outputs.iter().map(|o| o.rgb).collect();
-                let op: Vec<f32> = work.outputs.iter().map(|o| o.opacity).collect();
-                if spp == 1 {
-                    let z = work
-                        .outputs
-                        .iter()
-                        .zip(&z_per_t)
-                        .map(|(o, zt)| if o.opacity >= DEPTH_OPACITY_FLOOR { o.depth / o.opacity * zt } else { f32::INFINITY })
-                        .collect();
-                    return (rgb, op, z, work.live_count());
-                }
-                let dz: Vec<f32> = work.outputs.iter().zip(&z_per_t).map(|(o, zt)| o.depth * zt).collect();
-                let (c, o, z) = box_filter(&rgb, &op, &dz, spp);
+                let rgb = work.outputs.iter().map(|o| o.rgb).collect();
+                let op = work.outputs.iter().map(|o| o.opacity).collect();
+                let depth: Vec<f32> = work.outputs.iter().map(|o| o.depth).collect();
+                let (c, o, z) = pixels_from_rays(rgb, op, &depth, &z_per_t, spp);
                 (c, o, z, work.live_count())
             })
         })

@@ -9,7 +9,7 @@
 //! view direction in the volume's frame, so a rotated object keeps its view-dependent look.
 
 use super::composite::{composite_colors, scan_step};
-use super::image::{ChunkPixels, RenderOptions, RenderOutputs, DEPTH_OPACITY_FLOOR};
+use super::image::{pixels_from_rays, ChunkPixels, RenderOptions, RenderOutputs};
 use super::march::{Marcher, SamplePoint};
 use crate::camera::{Camera, Ray};
 use crate::dataset::Aabb;
@@ -119,7 +119,7 @@ pub fn render_image_multi(camera: &Camera, weights: &Weights<f32>, placed: &[Pla
             c.ray_of.extend(live_idx.iter().map(|&i| m.ray_of[i]));
             c.ray_bias.extend(m.sh.iter().map(|s| weights.ray_bias(s)));
             c.color_forward(weights);
-            let (mut rgb, mut op, mut z) = (Vec::with_capacity(nr), Vec::with_capacity(nr), Vec::with_capacity(nr));
+            let (mut rgb, mut op, mut depth) = (Vec::with_capacity(nr), Vec::with_capacity(nr), Vec::with_capacity(nr));
             let mut ts = Vec::new();
             for r in 0..nr {
                 let (s0, s1) = (live_start[r], live_start[r + 1]);
@@ -128,18 +128,10 @@ pub fn render_image_multi(camera: &Camera, weights: &Weights<f32>, placed: &[Pla
                 let o = composite_colors(&live_w[s0..s1], &c.rgb[s0..s1], &ts, tau_sums[r], [0.0; 3]);
                 rgb.push(o.rgb);
                 op.push(o.opacity);
-                if spp == 1 {
-                    z.push(if o.opacity >= DEPTH_OPACITY_FLOOR { o.depth / o.opacity * z_per_t[r] } else { f32::INFINITY });
-                } else {
-                    z.push(o.depth * z_per_t[r]);
-                }
+                depth.push(o.depth);
             }
-            let live = live_idx.len();
-            if spp == 1 {
-                return (rgb, op, z, live);
-            }
-            let (c, o, z) = super::image::box_filter(&rgb, &op, &z, spp);
-            (c, o, z, live)
+            let (c, o, z) = pixels_from_rays(rgb, op, &depth, &z_per_t, spp);
+            (c, o, z, live_idx.len())
         })
         .collect();
     RenderOutputs::from_chunks(k.width, k.height, parts)

@@ -7,7 +7,6 @@ use super::layout::{GpuParams, GpuRay};
 use super::shaders::{Kernel, WG};
 use crate::camera::{Camera, Ray};
 use crate::dataset::Aabb;
-use crate::render::image::DEPTH_OPACITY_FLOOR;
 use crate::render::{RenderOptions, RenderOutputs};
 use crate::renderer::Renderer;
 use crate::volume::{DenseVolume, Occupancy};
@@ -158,26 +157,18 @@ pub fn render_image_refs(ctx: &GpuContext, scene: SceneRefs<'_>, camera: &Camera
     }
     // bound one dispatch's output and ray buffers by the binding limit
     let per = ((ctx.max_binding / 48) as usize).max(1);
-    let mut out = RenderOutputs { width: k.width, height: k.height, premultiplied: Vec::with_capacity(n), opacity: Vec::with_capacity(n), z: Vec::with_capacity(n), samples: 0 };
-    let mut depth_z = Vec::with_capacity(if spp > 1 { n * spp } else { 0 });
-    for (c, chunk) in rays.chunks(per).enumerate() {
+    let (mut rgb, mut opacity, mut depth) = (Vec::with_capacity(n * spp), Vec::with_capacity(n * spp), Vec::with_capacity(n * spp));
+    let mut samples = 0;
+    for chunk in rays.chunks(per) {
         let r = render_rays_refs(ctx, scene, chunk, opts)?;
-        for (i, pair) in r.out.chunks(2).enumerate() {
+        for pair in r.out.chunks(2) {
             let (a, b) = (pair[0], pair[1]);
-            out.premultiplied.push([a[0], a[1], a[2]]);
-            out.opacity.push(a[3]);
-            let zt = z_per_t[c * per + i];
-            if spp == 1 {
-                out.z.push(if a[3] >= DEPTH_OPACITY_FLOOR { b[0] / a[3] * zt } else { f32::INFINITY });
-            } else {
-                depth_z.push(b[0] * zt);
-            }
-            out.samples += b[1] as usize;
+            rgb.push([a[0], a[1], a[2]]);
+            opacity.push(a[3]);
+            depth.push(b[0]);
+            samples += b[1] as usize;
         }
     }
-    if spp > 1 {
-        let (c, o, z) = crate::render::image::box_filter(&out.premultiplied, &out.opacity, &depth_z, spp);
-        (out.premultiplied, out.opacity, out.z) = (c, o, z);
-    }
-    Ok(out)
+    let (premultiplied, opacity, z) = crate::render::image::pixels_from_rays(rgb, opacity, &depth, &z_per_t, spp);
+    Ok(RenderOutputs { width: k.width, height: k.height, premultiplied, opacity, z, samples })
 }
