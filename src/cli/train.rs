@@ -78,6 +78,11 @@ pub struct BudgetArgs {
     /// Resume from OUT/checkpoint.
     #[arg(long)]
     pub resume: bool,
+    /// What each volume spans: auto (a contracted shell beyond the box for opaque images, the box
+    /// alone for images with alpha), box, or contract[:K] (shell thickness K half box sizes,
+    /// default 0.5). Overrides the config's `space`.
+    #[arg(long)]
+    pub space: Option<String>,
     /// Compute backend: cpu (reference), wgpu (GPU, or a software adapter), auto (a hardware GPU if any, else cpu).
     #[arg(long, value_enum, default_value_t = BackendChoice::Cpu)]
     pub backend: BackendChoice,
@@ -91,6 +96,9 @@ impl BudgetArgs {
         };
         if let Some(s) = self.seed {
             cfg.seed = s;
+        }
+        if let Some(s) = &self.space {
+            cfg.space = crate::train::config::SpaceChoice::parse(s).map_err(|e| anyhow::anyhow!("--space {e}"))?;
         }
         let budget = match (self.seconds, self.steps) {
             (Some(s), _) => {

@@ -5,6 +5,7 @@
 pub mod activation;
 pub mod blend;
 pub mod composite;
+pub mod contract;
 pub mod ray_box;
 pub mod sh;
 pub mod srgb;

@@ -177,7 +177,7 @@ impl RenderOutputs {
 pub fn render_image(camera: &Camera, weights: &Weights<f32>, volume: &GridView<'_, f32>, occupancy: &Occupancy, opts: &RenderOptions) -> RenderOutputs {
     let k = camera.intrinsics;
     let spp = opts.spp.max(1);
-    let marcher = Marcher::new(volume.scene_box, volume.res, opts.step_per_voxel, occupancy, opts.max_samples_per_ray);
+    let marcher = Marcher::new(volume.scene_box, volume.res, opts.step_per_voxel, occupancy, opts.max_samples_per_ray).in_space(volume.space);
     let n = k.width * k.height;
     let per_chunk = (RAYS_PER_CHUNK / spp).max(1);
     let chunks: Vec<(usize, usize)> = (0..n).step_by(per_chunk).map(|a| (a, (a + per_chunk).min(n))).collect();

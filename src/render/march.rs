@@ -9,8 +9,9 @@
 
 use crate::camera::Ray;
 use crate::dataset::Aabb;
+use crate::math::contract::Contraction;
 use crate::math::ray_box::ray_box_interval;
-use crate::volume::Occupancy;
+use crate::volume::{Occupancy, VolumeSpace};
 use glam::Vec3;
 
 /// One sample along a ray.
@@ -40,7 +41,29 @@ pub struct MarchState {
     jitter: f32,
     emitted: usize,
     pub done: bool,
+    /// Contracted volumes only: where the ray is, and the shell interval it is stepping through.
+    phase: Phase,
+    shell_t: f32,
+    shell_end: f32,
+    /// The inner box's entry and exit (`None`: the ray misses it) and the far box's exit.
+    inner: Option<(f32, f32)>,
+    far_exit: f32,
 }
+
+/// Where a contracted march is: in the shell before the inner box, in it, in the shell after it,
+/// at the sky sample, or done.
+#[derive(Clone, Copy, Debug, PartialEq, Default)]
+enum Phase {
+    #[default]
+    ShellIn,
+    Inner,
+    ShellOut,
+    Sky,
+}
+
+/// The sky sample's segment length, in steps `dt`: far beyond anything a shell step reaches, so a
+/// feature of modest density there is opaque (the sky), and still finite.
+pub const SKY_STRETCH: f32 = 1e5;
 
 /// Fixed per-volume marching setup.
 #[derive(Clone, Copy, Debug)]
@@ -52,12 +75,28 @@ pub struct Marcher<'a> {
     pub occupancy: &'a Occupancy,
     /// Cap on samples per ray (guards tiny steps on long rays).
     pub max_samples: usize,
+    /// An unbounded volume's contraction: the grid spans its outer box, samples outside the inner
+    /// box step by `dt` in contracted length ([`Contraction::stretch`]), and each ray ends with
+    /// one sky sample on the outer shell in its direction.
+    pub contraction: Option<Contraction>,
 }
 
 impl<'a> Marcher<'a> {
     pub fn new(scene_box: Aabb, res: usize, step_per_voxel: f32, occupancy: &'a Occupancy, max_samples: usize) -> Self {
         let voxel = scene_box.size().min_element() / (res - 1) as f32;
-        Self { scene_box, grid_per_world: Vec3::splat((res - 1) as f32) / scene_box.size(), dt: step_per_voxel * voxel, occupancy, max_samples }
+        Self { scene_box, grid_per_world: Vec3::splat((res - 1) as f32) / scene_box.size(), dt: step_per_voxel * voxel, occupancy, max_samples, contraction: None }
+    }
+
+    /// The marcher for a grid over `scene_box` in `space`.
+    pub fn in_space(self, space: VolumeSpace) -> Self {
+        Self { contraction: space.contraction(self.scene_box), ..self }
+    }
+
+    /// Normalised contracted radius of the far end of the shell march: half a voxel inside the
+    /// outer box.
+    fn far_radius(&self, c: &Contraction) -> f32 {
+        let half_voxel = 0.5 * (self.grid_per_world.recip() / c.half()).max_element();
+        1.0 + c.shell - half_voxel.min(0.5 * c.shell)
     }
 
     /// Append all samples of `ray` to `out` (jitter in [0, 1)); returns how many were added.
@@ -72,8 +111,37 @@ impl<'a> Marcher<'a> {
 
     /// Where a ray enters and leaves the box; a ray that misses is `done` at once.
     pub fn start(&self, ray: &Ray, jitter: f32) -> MarchState {
-        let b = &self.scene_box;
-        let done = MarchState { base: Vec3::ZERO, u0: 0.0, u_end: 0.0, t_base: 0.0, k: 0, jitter, emitted: 0, done: true };
+        match self.contraction {
+            None => self.start_in(&self.scene_box, ray, jitter),
+            Some(c) => self.start_contracted(&c, ray, jitter),
+        }
+    }
+
+    /// A contracted march: the shell from the camera (or from where the ray enters the far box) to
+    /// the inner box, the inner box, the shell out to the far box, then the sky sample.
+    fn start_contracted(&self, c: &Contraction, ray: &Ray, jitter: f32) -> MarchState {
+        let inner_box = Aabb::new(c.inner_min, c.inner_max);
+        let mut st = self.start_in(&inner_box, ray, jitter);
+        let inner = (!st.done).then(|| (st.t_base + st.u0, st.t_base + st.u_end));
+        let r_far = crate::math::contract::uncontract_radius(self.far_radius(c), c.shell);
+        let h = c.half() * r_far;
+        let far = ray_box_interval(ray.origin.to_array(), ray.dir.to_array(), (c.centre() - h).to_array(), (c.centre() + h).to_array(), 0.0);
+        let (far_in, far_exit) = far.unwrap_or((0.0, 0.0));
+        st.done = false;
+        st.inner = inner;
+        st.far_exit = far_exit;
+        st.shell_t = far_in;
+        st.shell_end = inner.map_or(far_exit, |(t0, _)| t0);
+        st.phase = Phase::ShellIn;
+        if far.is_none() {
+            st.phase = Phase::Sky;
+        }
+        st
+    }
+
+    /// The plain march through `b`.
+    fn start_in(&self, b: &Aabb, ray: &Ray, jitter: f32) -> MarchState {
+        let done = MarchState { base: Vec3::ZERO, u0: 0.0, u_end: 0.0, t_base: 0.0, k: 0, jitter, emitted: 0, done: true, phase: Phase::Inner, shell_t: 0.0, shell_end: 0.0, inner: None, far_exit: 0.0 };
         let f = |v: Vec3| v.as_dvec3().to_array();
         let (o, d) = (ray.origin.as_dvec3(), ray.dir.as_dvec3());
         let Some((t0, t1)) = ray_box_interval(f(ray.origin), f(ray.dir), f(b.min), f(b.max), 0.0).filter(|(a, b)| (b - a).is_finite()) else {
@@ -83,10 +151,10 @@ impl<'a> Marcher<'a> {
         if far {
             // the entry point, clamped into the box (it lies on its surface up to rounding)
             let entry = (o + d * t0).as_vec3().clamp(b.min, b.max);
-            return MarchState { base: entry, u0: 0.0, u_end: (t1 - t0) as f32, t_base: t0 as f32, k: 0, jitter, emitted: 0, done: false };
+            return MarchState { base: entry, u0: 0.0, u_end: (t1 - t0) as f32, t_base: t0 as f32, done: false, ..done };
         }
         match ray_box_interval(ray.origin.to_array(), ray.dir.to_array(), b.min.to_array(), b.max.to_array(), 0.0) {
-            Some((t0, t1)) => MarchState { base: ray.origin, u0: t0, u_end: t1, t_base: 0.0, k: 0, jitter, emitted: 0, done: false },
+            Some((t0, t1)) => MarchState { base: ray.origin, u0: t0, u_end: t1, t_base: 0.0, done: false, ..done },
             None => done,
         }
     }
@@ -94,6 +162,94 @@ impl<'a> Marcher<'a> {
     /// Append up to `max` further samples of the ray; sets `state.done` when the ray has left the
     /// box (or hit the per-ray cap). Marching in segments lets the caller stop at termination.
     pub fn march_segment(&self, ray: &Ray, state: &mut MarchState, max: usize, out: &mut Vec<SamplePoint>) -> usize {
+        match self.contraction {
+            None => self.march_box(ray, state, max, out),
+            Some(c) => self.march_contracted(&c, ray, state, max, out),
+        }
+    }
+
+    /// [`Marcher::march_segment`] for a contracted volume, phase after phase.
+    fn march_contracted(&self, c: &Contraction, ray: &Ray, st: &mut MarchState, max: usize, out: &mut Vec<SamplePoint>) -> usize {
+        let start = out.len();
+        let stop_at = st.emitted.saturating_add(max);
+        while !st.done && st.emitted < stop_at {
+            if st.emitted >= self.max_samples {
+                st.done = true;
+                break;
+            }
+            match st.phase {
+                Phase::ShellIn | Phase::ShellOut => {
+                    self.march_shell(c, ray, st, stop_at.min(self.max_samples), out);
+                    if st.shell_t >= st.shell_end {
+                        match (st.phase, st.inner) {
+                            (Phase::ShellIn, Some(_)) => {
+                                st.phase = Phase::Inner;
+                                st.done = false;
+                            }
+                            _ => st.phase = Phase::Sky,
+                        }
+                    }
+                }
+                Phase::Inner => {
+                    self.march_box(ray, st, stop_at - st.emitted, out);
+                    if st.done && st.emitted < self.max_samples {
+                        st.done = false;
+                        st.phase = Phase::ShellOut;
+                        // the shell takes over where the inner lattice's last segment ends: sample
+                        // `k` stands for `[u0 + k dt, u0 + (k + 1) dt]`, and `K` samples fit
+                        let lattice = ((st.u_end - st.u0) / self.dt - st.jitter).ceil().max(0.0);
+                        st.shell_t = st.t_base + st.u0 + lattice * self.dt;
+                        st.shell_end = st.far_exit;
+                    }
+                }
+                Phase::Sky => {
+                    st.done = true;
+                    // the point at infinity in the ray's direction, on the far shell
+                    let v = ray.dir / c.half();
+                    let m = v.abs().max_element();
+                    if m > 0.0 && m.is_finite() {
+                        let p = c.centre() + c.half() * (v / m) * self.far_radius(c);
+                        if self.occupancy.is_occupied(p) {
+                            let g = (p - self.scene_box.min) * self.grid_per_world;
+                            out.push(SamplePoint { p_grid: g.to_array(), t: st.far_exit.max(st.shell_t), delta: SKY_STRETCH * self.dt });
+                            st.emitted += 1;
+                        }
+                    }
+                }
+            }
+        }
+        out.len() - start
+    }
+
+    /// Shell samples from `st.shell_t` towards `st.shell_end`, until `stop_at` samples in all: each
+    /// step is `dt` in contracted length (`dt / speed` in world units, [`Contraction::speed`], the
+    /// shorter of the steps for the speed at its start and at its trial midpoint), the sample at
+    /// `jitter` of the step; steps whose contracted point lies in an empty occupancy cell emit none.
+    /// Radial steps grow as `r^2` (linear in disparity), tangential ones as `r`.
+    fn march_shell(&self, c: &Contraction, ray: &Ray, st: &mut MarchState, stop_at: usize, out: &mut Vec<SamplePoint>) {
+        let at = |t: f32| ray.origin + ray.dir * t;
+        while st.shell_t < st.shell_end && st.emitted < stop_at {
+            let t = st.shell_t;
+            let d1 = self.dt / c.speed(at(t), ray.dir).max(1e-12);
+            let d2 = self.dt / c.speed(at((t + 0.5 * d1).min(st.shell_end)), ray.dir).max(1e-12);
+            let mut d = d1.min(d2).min(st.shell_end - t);
+            if !(d > 0.0) || t + d <= t {
+                d = st.shell_end - t; // no progress left in f32: finish the interval
+            }
+            st.shell_t = if st.shell_end - (t + d) < 1e-3 * d { st.shell_end } else { t + d };
+            let d = st.shell_t - t;
+            let ts = t + st.jitter * d;
+            let p = c.contract(at(ts));
+            if self.occupancy.is_occupied(p) {
+                let g = (p - self.scene_box.min) * self.grid_per_world;
+                out.push(SamplePoint { p_grid: g.to_array(), t: ts, delta: d });
+                st.emitted += 1;
+            }
+        }
+    }
+
+    /// [`Marcher::march_segment`] in the box (the whole grid, or a contraction's inner box).
+    fn march_box(&self, ray: &Ray, state: &mut MarchState, max: usize, out: &mut Vec<SamplePoint>) -> usize {
         let b = &self.scene_box;
         let (u0, u_end, base, t_base, jitter) = (state.u0, state.u_end, state.base, state.t_base, state.jitter);
         let start = out.len();
@@ -177,6 +333,85 @@ mod tests {
         let (t0, t1) = crate::math::ray_box::ray_box_interval(ray.origin.to_array(), ray.dir.to_array(), [-1.0; 3], [1.0; 3], 0.0)?;
         let want = (0..).map(|k| t0 + (k as f32 + jitter) * m.dt).take_while(|&t| t < t1).filter(|&t| m.occupancy.is_occupied(ray.origin + ray.dir * t)).collect();
         Some((got.iter().map(|s| s.t).collect(), want))
+    }
+
+    /// A contracted grid over [-1.5, 1.5]^3 (inner box [-1, 1]^3, shell 0.5) at `res`.
+    fn contracted(occ: &Occupancy, res: usize) -> Marcher<'_> {
+        Marcher::new(Aabb::cube(1.5), res, 0.5, occ, 100_000).in_space(VolumeSpace::Contracted { shell: 0.5 })
+    }
+
+    #[test]
+    fn contracted_march_covers_the_ray_to_the_far_shell_then_the_sky() {
+        let occ = Occupancy::full(8, Aabb::cube(1.5));
+        let m = contracted(&occ, 65);
+        let c = m.contraction.unwrap();
+        for (o, d) in [(Vec3::new(0.1, 0.2, -0.3), Vec3::new(1.0, 0.3, 0.2)), (Vec3::new(0.0, -3.5, 1.0), Vec3::new(0.05, 1.0, -0.3)), (Vec3::new(2.0, 4.0, 0.5), Vec3::new(0.0, 0.0, 1.0))] {
+            let ray = Ray { origin: o, dir: d.normalize(), z_per_t: 1.0 };
+            let mut out = vec![];
+            m.march(&ray, 0.5, &mut out);
+            let (sky, shell) = out.split_last().unwrap();
+            assert_eq!(sky.delta, SKY_STRETCH * m.dt, "the last sample is the sky");
+            // the segments tile [0, far exit] without gaps or overlaps
+            let mut t_end = 0.0f32;
+            for s in shell {
+                let t0 = s.t - 0.5 * s.delta;
+                assert!((t0 - t_end).abs() < 2e-3 * t_end.max(1.0) + 1e-2 * m.dt, "gap at t {t_end}: next segment starts at {t0}");
+                t_end = s.t + 0.5 * s.delta;
+                let g = Vec3::from_array(s.p_grid);
+                assert!(g.cmpge(Vec3::splat(-1e-3)).all() && g.cmple(Vec3::splat(64.001)).all(), "sample outside the grid: {g}");
+            }
+            let r_far = c.radius(ray.origin + ray.dir * t_end);
+            let far = crate::math::contract::uncontract_radius(m.far_radius(&c), c.shell);
+            assert!((r_far - far).abs() < 1e-3 * far, "the march should end at the far box: r {r_far} vs {far}");
+            // consecutive samples are at most about one step apart in contracted space
+            for w in shell.windows(2) {
+                let (a, b) = (Vec3::from_array(w[0].p_grid), Vec3::from_array(w[1].p_grid));
+                let voxels = (b - a).abs().max_element();
+                assert!(voxels < 1.6 * 0.5 + 0.05, "contracted step of {voxels} voxels between t {} and {}", w[0].t, w[1].t);
+            }
+            // the sky sample depends on the direction only
+            let mut other = vec![];
+            m.march(&Ray { origin: o + Vec3::new(0.3, -0.2, 0.1), ..ray }, 0.2, &mut other);
+            assert_eq!(other.last().unwrap().p_grid, sky.p_grid);
+        }
+        // a radial ray from the centre: about (shell voxels / step) shell samples, not thousands
+        let ray = Ray { origin: Vec3::ZERO, dir: Vec3::X, z_per_t: 1.0 };
+        let mut out = vec![];
+        m.march(&ray, 0.5, &mut out);
+        let shell = out.iter().filter(|s| s.t > 1.0 && s.delta < SKY_STRETCH * m.dt).count();
+        let shell_voxels = 64.0 * (0.5 / 3.0) / 0.5; // shell width in voxels over the step
+        assert!((shell as f32) < 1.3 * shell_voxels + 4.0 && (shell as f32) > 0.8 * shell_voxels, "{shell} shell samples for {shell_voxels}");
+        // the inner box is marched exactly as a bounded grid of the same voxels would be
+        let inner: Vec<f32> = out.iter().filter(|s| s.t <= 1.0).map(|s| s.t).collect();
+        assert_eq!(inner.len(), (1.0 / m.dt).round() as usize);
+    }
+
+    #[test]
+    fn contracted_march_skips_empty_shell_cells() {
+        let b = Aabb::cube(1.5);
+        let mut occ = Occupancy::full(12, b);
+        // empty every cell but the outermost layer (the far half of the shell, and the sky) and the centre
+        let sigma: Vec<f32> = (0..1728).map(|i| {
+            let (x, y, z) = (i % 12, (i / 12) % 12, i / 144);
+            let edge = [x, y, z].iter().any(|&v| v == 0 || v == 11);
+            let centre = [x, y, z].iter().all(|&v| v == 5 || v == 6);
+            if edge || centre { 1.0 } else { 0.0 }
+        }).collect();
+        occ.update(&sigma, 0.0, 0.5);
+        let m = contracted(&occ, 49);
+        let c = m.contraction.unwrap();
+        let ray = Ray { origin: Vec3::new(0.0, -6.0, 0.1), dir: Vec3::Y, z_per_t: 1.0 };
+        let mut out = vec![];
+        m.march(&ray, 0.5, &mut out);
+        assert!(!out.is_empty());
+        for s in &out {
+            let p = c.contract(ray.origin + ray.dir * s.t);
+            assert!(s.delta == SKY_STRETCH * m.dt || occ.is_occupied(p), "a sample in an empty cell at t {}", s.t);
+        }
+        let full = Occupancy::full(12, b);
+        let mut all = vec![];
+        contracted(&full, 49).march(&ray, 0.5, &mut all);
+        assert!(out.len() < all.len() / 2, "{} of {} samples kept", out.len(), all.len());
     }
 
     #[test]

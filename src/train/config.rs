@@ -67,6 +67,50 @@ pub enum PixelSampling {
     Centre,
 }
 
+/// What a scene's volume spans.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub enum SpaceChoice {
+    /// `Contract(shell: 0.5)` for an opaque dataset (its photos see beyond the box), `Box` for a
+    /// masked one.
+    Auto,
+    /// The scene box only: what lies outside it is not modelled.
+    Box,
+    /// The scene box plus a contracted shell holding everything beyond it
+    /// ([`crate::math::contract`]); `shell` is its thickness in half box sizes.
+    Contract { shell: f32 },
+}
+
+/// Shell thickness of [`SpaceChoice::Auto`] for opaque datasets.
+pub const AUTO_SHELL: f32 = 0.5;
+
+impl SpaceChoice {
+    /// The volume space for a dataset whose images have alpha (`has_alpha`) or not.
+    pub fn resolve(self, has_alpha: bool) -> crate::volume::VolumeSpace {
+        use crate::volume::VolumeSpace;
+        match self {
+            SpaceChoice::Auto if has_alpha => VolumeSpace::Box,
+            SpaceChoice::Auto => VolumeSpace::Contracted { shell: AUTO_SHELL },
+            SpaceChoice::Box => VolumeSpace::Box,
+            SpaceChoice::Contract { shell } => VolumeSpace::Contracted { shell },
+        }
+    }
+
+    /// Parse `auto`, `box` or `contract[:K]`.
+    pub fn parse(text: &str) -> Result<Self, String> {
+        let bad = || format!("`{text}`: expected auto, box, or contract[:K] with a shell thickness K in (0, 4]");
+        match text.split_once(':') {
+            None if text == "auto" => Ok(SpaceChoice::Auto),
+            None if text == "box" => Ok(SpaceChoice::Box),
+            None if text == "contract" => Ok(SpaceChoice::Contract { shell: AUTO_SHELL }),
+            Some(("contract", k)) => match k.parse::<f32>() {
+                Ok(shell) if shell > 0.0 && shell <= 4.0 => Ok(SpaceChoice::Contract { shell }),
+                _ => Err(bad()),
+            },
+            _ => Err(bad()),
+        }
+    }
+}
+
 /// The whole training configuration.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
@@ -83,6 +127,8 @@ pub struct TrainConfig {
     pub tv_weight: f32,
     /// Marching step in voxels of the current resolution.
     pub step_per_voxel: f32,
+    /// What each scene's volume spans: its box, or the box and a contracted shell beyond it.
+    pub space: SpaceChoice,
     /// Random backgrounds for datasets with alpha (so empty space is learnt as empty).
     pub random_background: bool,
     /// How straight alpha is blended onto the background, for the targets and the predictions
@@ -132,6 +178,7 @@ impl Default for TrainConfig {
             loss: Loss::Mse,
             tv_weight: 0.0,
             step_per_voxel: 0.5,
+            space: SpaceChoice::Auto,
             random_background: true,
             blend: crate::math::blend::AlphaBlend::Srgb,
             pixel_sampling: PixelSampling::Centre,

@@ -142,8 +142,37 @@ pub fn refresh_occupancy_strided(occ: &mut Occupancy, volume: &GridView<'_, f32>
             }))
             .flatten()
             .collect();
+        let sigma = match volume.space.contraction(volume.scene_box) {
+            None => sigma,
+            Some(c) => {
+                let scale = shell_step_scales(occ, &c, stride, phase);
+                sigma.iter().zip(scale).map(|(s, k)| s * k).collect()
+            }
+        };
         occ.update_strided(&sigma, stride, phase, if pass == 0 { decay } else { 1.0 }, threshold);
     }
+}
+
+/// Per cell `phase, phase + stride, ...` of a contracted grid: how much longer than `dt` a march
+/// step there may be, so that the density threshold (set for `dt`) sees the opacity of the longest
+/// step: [`Contraction::stretch`] at the cell centre's world radius (1 in the inner box), and
+/// [`crate::render::march::SKY_STRETCH`] in the outermost layer of cells, where the sky samples sit.
+fn shell_step_scales(occ: &Occupancy, c: &crate::math::contract::Contraction, stride: usize, phase: usize) -> Vec<f32> {
+    let cell_n = (occ.scene_box.size() / occ.cells as f32 / c.half()).max_element();
+    let outer = 1.0 + c.shell - cell_n;
+    (0..occ.strided_count(stride, phase))
+        .map(|i| {
+            let p = occ.cell_point(phase + i * stride, Vec3::splat(0.5));
+            let s = ((p - c.centre()) / c.half()).abs().max_element();
+            if s >= outer - 1e-4 {
+                crate::render::march::SKY_STRETCH
+            } else if s <= 1.0 {
+                1.0
+            } else {
+                c.stretch(crate::math::contract::uncontract_radius(s, c.shell)).min(crate::render::march::SKY_STRETCH)
+            }
+        })
+        .collect()
 }
 
 /// The jittered grid-unit points [`refresh_occupancy_strided`] evaluates in pass `pass` (same

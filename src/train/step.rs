@@ -287,7 +287,7 @@ pub fn train_step(
 ) -> StepStats {
     assert_eq!(works.len(), TASKS);
     let res = scene.volume.res;
-    let marcher = Marcher::new(scene.volume.scene_box, res, cfg.step_per_voxel, &scene.occupancy, 4096);
+    let marcher = Marcher::new(scene.volume.scene_box, res, cfg.step_per_voxel, &scene.occupancy, 4096).in_space(scene.volume.space);
     let frames = &scene.dataset.train;
     let random_bg = cfg.random_background && scene.dataset.has_alpha;
     let fixed_bg = scene.dataset.background;

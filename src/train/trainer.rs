@@ -168,7 +168,7 @@ fn eval_scene_gpu(g: &GpuTrainer, idx: usize, s: &SceneState, cfg: &TrainConfig)
 
 /// The host copies of what lives on the device during a wgpu run are dropped (metadata stays).
 fn release_host(s: &mut SceneState) {
-    s.volume = SparseVolume::empty(s.volume.res, s.volume.channels, s.volume.scene_box, &vec![0.0; s.volume.channels]);
+    s.volume = SparseVolume { space: s.volume.space, ..SparseVolume::empty(s.volume.res, s.volume.channels, s.volume.scene_box, &vec![0.0; s.volume.channels]) };
     s.adam.m = Vec::new();
     s.adam.v = Vec::new();
     s.touched = Vec::new();
@@ -184,7 +184,7 @@ fn sync_host(g: &GpuTrainer, scenes: &mut [SceneState], renderer: &mut Renderer,
         // the device trains the dense layout: every brick kept
         let (d, m, v) = g.read_scene(i)?;
         let (res, ch, b) = (s.volume.res, s.volume.channels, s.volume.scene_box);
-        s.volume = SparseVolume::full(&DenseVolume { res, channels: ch, scene_box: b, data: d }, &vec![0.0; ch]);
+        s.volume = SparseVolume::full(&DenseVolume { res, channels: ch, scene_box: b, space: s.volume.space, data: d }, &vec![0.0; ch]);
         s.adam.m = s.volume.dense_to_rows(&m);
         s.adam.v = s.volume.dense_to_rows(&v);
     }
@@ -249,7 +249,9 @@ pub fn train_on(job: TrainJob, backend: &Backend) -> anyhow::Result<TrainSummary
         .into_iter()
         .enumerate()
         .map(|(i, (name, ds))| {
-            let v = DenseVolume::random(res0, crate::renderer::FEATURES, ds.scene_box, cfg.init_scale, cfg.seed.wrapping_add(1 + i as u64));
+            let space = cfg.space.resolve(ds.has_alpha);
+            let mut v = DenseVolume::random(res0, crate::renderer::FEATURES, space.grid_box(ds.scene_box), cfg.init_scale, cfg.seed.wrapping_add(1 + i as u64));
+            v.space = space;
             SceneState::new(name, ds, SparseVolume::full(&v, &[0.0; crate::renderer::FEATURES]), cfg)
         })
         .collect();
@@ -275,6 +277,9 @@ pub fn train_on(job: TrainJob, backend: &Backend) -> anyhow::Result<TrainSummary
         Backend::Wgpu(ctx) => {
             if cfg.tv_weight > 0.0 {
                 bail!("tv_weight > 0 is not supported on the wgpu backend yet (use --backend cpu)");
+            }
+            if let Some(s) = scenes.iter().find(|s| s.volume.space != crate::volume::VolumeSpace::Box) {
+                bail!("scene {}: contracted volumes (an unbounded scene, --space contract) train on the CPU only for now (use --backend cpu, or --space box)", s.name);
             }
             // the device trains the dense layout (a resumed sparse volume is densified)
             let dense: Vec<_> = scenes.iter().map(|s| (s.volume.to_dense(), s.volume.rows_to_dense(&s.adam.m), s.volume.rows_to_dense(&s.adam.v))).collect();
@@ -398,7 +403,7 @@ pub fn train_on(job: TrainJob, backend: &Backend) -> anyhow::Result<TrainSummary
                     None => s.upsample(res, cfg.optimizer_at_stage, cfg, prune, &empty),
                     Some(g) => {
                         // the device trains the dense layout; the host keeps only the geometry
-                        s.volume = SparseVolume::empty(res, s.volume.channels, s.volume.scene_box, &empty);
+                        s.volume = SparseVolume { space: s.volume.space, ..SparseVolume::empty(res, s.volume.channels, s.volume.scene_box, &empty) };
                         s.occupancy = crate::volume::Occupancy::full(occupancy_cells(res, cfg.occupancy_cells_max), s.volume.scene_box);
                         let carry = cfg.optimizer_at_stage == super::config::OptimizerAtStage::Carry;
                         if !carry {

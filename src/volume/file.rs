@@ -29,6 +29,31 @@ fn vec3_str(v: Vec3) -> String {
     format!("{},{},{}", v.x, v.y, v.z)
 }
 
+/// Metadata `space`: `box`, or `contracted:K` with the shell thickness `K` (absent: `box`).
+fn space_str(space: super::VolumeSpace) -> String {
+    match space {
+        super::VolumeSpace::Box => "box".into(),
+        super::VolumeSpace::Contracted { shell } => format!("contracted:{shell}"),
+    }
+}
+
+fn parse_space(path: &Path, f: &TensorFile) -> Result<super::VolumeSpace, VolumeFileError> {
+    let Some(s) = f.metadata.get("space") else { return Ok(super::VolumeSpace::Box) };
+    let bad = || TensorFileError::Content { path: path.display().to_string(), what: format!("metadata `space` is `{s}`, expected `box` or `contracted:K` with K a shell thickness in (0, 4]") };
+    match s.split_once(':') {
+        None if s == "box" => Ok(super::VolumeSpace::Box),
+        Some(("contracted", k)) => {
+            let shell: f32 = k.trim().parse().map_err(|_| bad())?;
+            if shell > 0.0 && shell <= 4.0 {
+                Ok(super::VolumeSpace::Contracted { shell })
+            } else {
+                Err(bad())
+            }
+        }
+        _ => Err(bad()),
+    }
+}
+
 fn parse_vec3(s: &str) -> Option<Vec3> {
     let p: Vec<f32> = s.split(',').map(|x| x.trim().parse().ok()).collect::<Option<_>>()?;
     (p.len() == 3 && p.iter().all(|v| v.is_finite())).then(|| Vec3::new(p[0], p[1], p[2]))
@@ -42,6 +67,7 @@ pub fn save_volume(path: &Path, v: &DenseVolume, meta: &VolumeMeta) -> Result<()
     f.metadata.insert("channels".into(), v.channels.to_string());
     f.metadata.insert("box_min".into(), vec3_str(v.scene_box.min));
     f.metadata.insert("box_max".into(), vec3_str(v.scene_box.max));
+    f.metadata.insert("space".into(), space_str(v.space));
     f.metadata.insert("renderer_id".into(), meta.renderer_id.clone());
     f.tensors.insert("features".into(), Tensor { shape: vec![v.res, v.res, v.res, v.channels], data: v.data.clone() });
     write_tensors(path, &f)
@@ -57,6 +83,7 @@ pub fn save_sparse_volume(path: &Path, v: &SparseVolume, meta: &VolumeMeta) -> R
     f.metadata.insert("brick".into(), BRICK.to_string());
     f.metadata.insert("box_min".into(), vec3_str(v.scene_box.min));
     f.metadata.insert("box_max".into(), vec3_str(v.scene_box.max));
+    f.metadata.insert("space".into(), space_str(v.space));
     f.metadata.insert("renderer_id".into(), meta.renderer_id.clone());
     let nb = v.bricks_per_axis;
     let coords: Vec<f32> = v.brick_of_slot[1..].iter().flat_map(|&b| {
@@ -103,7 +130,7 @@ fn load_sparse(path: &Path, mut f: TensorFile, res: usize, channels: usize, scen
         all.extend_from_slice(&empty);
     }
     all.extend_from_slice(&data);
-    Ok(SparseVolume { res, channels, scene_box, bricks_per_axis: nb, index, brick_of_slot, data: all })
+    Ok(SparseVolume { res, channels, scene_box, space: Default::default(), bricks_per_axis: nb, index, brick_of_slot, data: all })
 }
 
 /// Load a volume file of either format, keeping its storage (a sparse file stays sparse in memory).
@@ -125,13 +152,15 @@ pub fn load_volume_any(path: &Path) -> Result<(Volume, VolumeMeta), VolumeFileEr
         return Err(content("box_min must be below box_max on every axis".into()));
     }
     let renderer_id = f.meta(path, "renderer_id")?.to_string();
+    let space = parse_space(path, &f)?;
     if format == SPARSE_VOLUME_FORMAT {
-        let s = load_sparse(path, f, res, channels, Aabb::new(lo, hi))?;
+        let mut s = load_sparse(path, f, res, channels, Aabb::new(lo, hi))?;
+        s.space = space;
         check_box_and_values(path, s.scene_box, &[&s.data])?;
         return Ok((Volume::Sparse(s), VolumeMeta { renderer_id }));
     }
     let data = f.take(path, "features", &[res, res, res, channels])?;
-    let v = DenseVolume { res, channels, scene_box: Aabb::new(lo, hi), data };
+    let v = DenseVolume { res, channels, scene_box: Aabb::new(lo, hi), space, data };
     check_volume(path, &v)?;
     Ok((Volume::Dense(v), VolumeMeta { renderer_id }))
 }
@@ -188,6 +217,29 @@ mod tests {
         let (w, n) = load_volume(&p).unwrap();
         assert_eq!(w, v);
         assert_eq!(n, m);
+    }
+
+    #[test]
+    fn contracted_space_round_trips_and_bad_spaces_are_named() {
+        let d = tempfile::tempdir().unwrap();
+        let p = d.path().join("v.safetensors");
+        let mut v = DenseVolume::random(5, 2, Aabb::cube(1.5), 0.3, 7);
+        v.space = crate::volume::VolumeSpace::Contracted { shell: 0.5 };
+        let m = VolumeMeta { renderer_id: "abc".into() };
+        save_volume(&p, &v, &m).unwrap();
+        assert_eq!(load_volume(&p).unwrap().0, v);
+        let nb = 5usize.div_ceil(BRICK);
+        let s = SparseVolume::from_dense(&v, &vec![true; nb * nb * nb], &[0.0, 0.0]);
+        assert_eq!(s.space, v.space);
+        save_sparse_volume(&p, &s, &m).unwrap();
+        assert_eq!(load_volume(&p).unwrap().0, v);
+        for bad in ["contracted:0", "contracted:x", "sphere"] {
+            let mut f = read_tensors(&p).unwrap();
+            f.metadata.insert("space".into(), bad.into());
+            write_tensors(&p, &f).unwrap();
+            let e = load_volume(&p).unwrap_err().to_string();
+            assert!(e.contains("`space`") && e.contains(bad), "{e}");
+        }
     }
 
     #[test]

@@ -21,6 +21,48 @@ pub use view::{Corners, GridView};
 use crate::dataset::Aabb;
 use glam::Vec3;
 
+/// What the grid of a volume spans.
+#[derive(Clone, Copy, Debug, PartialEq, Default)]
+pub enum VolumeSpace {
+    /// The scene box, linearly: nothing outside it exists.
+    #[default]
+    Box,
+    /// An unbounded scene: the grid spans the outer box of a contraction
+    /// ([`crate::math::contract`]) with shell thickness `shell`; the inner box (the scene box) is
+    /// the central `1 / (1 + shell)` of each axis, where contracted and world coordinates agree.
+    Contracted { shell: f32 },
+}
+
+impl VolumeSpace {
+    /// The contraction of a grid spanning `grid_box`, if any.
+    pub fn contraction(self, grid_box: Aabb) -> Option<crate::math::contract::Contraction> {
+        match self {
+            VolumeSpace::Box => None,
+            VolumeSpace::Contracted { shell } => Some(crate::math::contract::Contraction::from_outer(grid_box.min, grid_box.max, shell)),
+        }
+    }
+
+    /// The box of world space a volume holds objects in: the grid box, or the inner box of a
+    /// contraction (edits must stay inside it).
+    pub fn inner_box(self, grid_box: Aabb) -> Aabb {
+        match self.contraction(grid_box) {
+            None => grid_box,
+            Some(c) => Aabb::new(c.inner_min, c.inner_max),
+        }
+    }
+
+    /// The grid box for objects in `inner`: `inner` itself, or the contraction's outer box.
+    pub fn grid_box(self, inner: Aabb) -> Aabb {
+        match self {
+            VolumeSpace::Box => inner,
+            VolumeSpace::Contracted { shell } => {
+                let (c, h) = (inner.centre(), inner.size() * 0.5 * (1.0 + shell));
+                Aabb::new(c - h, c + h)
+            }
+        }
+    }
+}
+
 /// A dense feature volume (f32).
 #[derive(Clone, Debug, PartialEq)]
 pub struct DenseVolume {
@@ -28,8 +70,9 @@ pub struct DenseVolume {
     pub res: usize,
     /// Channels per vertex (`F`).
     pub channels: usize,
-    /// The world-space box the grid spans.
+    /// The world-space box the grid spans (in contracted coordinates for a contracted space).
     pub scene_box: Aabb,
+    pub space: VolumeSpace,
     /// `res^3 * channels` values, layout of [`vertex_index`].
     pub data: Vec<f32>,
 }
@@ -38,7 +81,7 @@ impl DenseVolume {
     /// A volume filled with `value`.
     pub fn filled(res: usize, channels: usize, scene_box: Aabb, value: f32) -> Self {
         assert!(res >= 2, "a grid needs at least 2 vertices per axis");
-        Self { res, channels, scene_box, data: vec![value; res * res * res * channels] }
+        Self { res, channels, scene_box, space: VolumeSpace::Box, data: vec![value; res * res * res * channels] }
     }
 
     /// Seeded uniform initialisation in `[-scale, scale]`.
@@ -69,7 +112,7 @@ impl DenseVolume {
 
     /// The read-only view sampling and rendering use.
     pub fn view(&self) -> GridView<'_, f32> {
-        GridView::dense(&self.data, self.res, self.channels, self.scene_box)
+        GridView::dense(&self.data, self.res, self.channels, self.scene_box).in_space(self.space)
     }
 
     /// Trilinear features at a world point (clamped into the box).
@@ -80,7 +123,7 @@ impl DenseVolume {
 
     /// Trilinear resampling to a new resolution over the same box (coarse-to-fine upsampling).
     pub fn resampled(&self, new_res: usize) -> Self {
-        Self { res: new_res, channels: self.channels, scene_box: self.scene_box, data: resample(&self.data, self.res, self.channels, new_res) }
+        Self { res: new_res, channels: self.channels, scene_box: self.scene_box, space: self.space, data: resample(&self.data, self.res, self.channels, new_res) }
     }
 
     /// Whether every value is finite.

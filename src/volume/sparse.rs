@@ -33,6 +33,7 @@ pub struct SparseVolume {
     pub res: usize,
     pub channels: usize,
     pub scene_box: Aabb,
+    pub space: super::VolumeSpace,
     /// Bricks per axis, `ceil(res / BRICK)`.
     pub bricks_per_axis: usize,
     /// Slot of brick `(bz nb + by) nb + bx`; [`EMPTY_SLOT`] for an absent brick.
@@ -49,6 +50,7 @@ impl SparseVolume {
         let nb = v.res.div_ceil(BRICK);
         assert_eq!(keep.len(), nb * nb * nb);
         let mut s = Self::layout(v.res, v.channels, v.scene_box, keep, empty);
+        s.space = v.space;
         let f = v.channels;
         let dense = v.view();
         s.fill_bricks(|x, y, z, out| {
@@ -89,7 +91,7 @@ impl SparseVolume {
         for row in data[..BRICK3 * channels].chunks_exact_mut(channels) {
             row.copy_from_slice(empty);
         }
-        Self { res, channels, scene_box, bricks_per_axis: nb, index, brick_of_slot, data }
+        Self { res, channels, scene_box, space: super::VolumeSpace::Box, bricks_per_axis: nb, index, brick_of_slot, data }
     }
 
     /// Fill every stored vertex (slots 1..) from `f(x, y, z, out)`, in parallel over slots.
@@ -109,7 +111,7 @@ impl SparseVolume {
 
     /// The read-only view sampling and rendering use.
     pub fn view(&self) -> GridView<'_, f32> {
-        GridView { data: &self.data, res: self.res, channels: self.channels, scene_box: self.scene_box, bricks: Some(&self.index) }
+        GridView { data: &self.data, res: self.res, channels: self.channels, scene_box: self.scene_box, space: self.space, bricks: Some(&self.index) }
     }
 
     /// Slots, the empty one included.
@@ -216,6 +218,7 @@ impl SparseVolume {
     /// the bricks `keep` of a grid of `new_res` vertices; absent bricks read `empty`.
     pub fn resampled_from(src: &GridView<'_, f32>, new_res: usize, keep: &[bool], empty: &[f32]) -> Self {
         let mut s = Self::layout(new_res, src.channels, src.scene_box, keep, empty);
+        s.space = src.space;
         s.fill_resampled(src);
         s
     }
@@ -232,6 +235,7 @@ impl SparseVolume {
     pub fn subset(&self, keep: &[bool]) -> Self {
         let keep: Vec<bool> = keep.iter().zip(&self.index).map(|(&k, &s)| k && s != EMPTY_SLOT).collect();
         let mut s = Self::layout(self.res, self.channels, self.scene_box, &keep, self.empty_feature());
+        s.space = self.space;
         let f = self.channels;
         let bricks = BRICK3 * f;
         for slot in 1..s.slots() {

@@ -21,6 +21,7 @@ pub struct GridView<'a, T> {
     pub channels: usize,
     /// The world-space box the grid spans.
     pub scene_box: Aabb,
+    pub space: super::VolumeSpace,
     /// `None`: dense layout. `Some(index)`: brick layout, slot of brick `(bz nb + by) nb + bx`.
     pub bricks: Option<&'a [u32]>,
 }
@@ -36,7 +37,7 @@ impl<'a, T: Real> GridView<'a, T> {
     /// A dense grid (layout of [`super::vertex_index`]).
     pub fn dense(data: &'a [T], res: usize, channels: usize, scene_box: Aabb) -> Self {
         debug_assert_eq!(data.len(), res * res * res * channels);
-        Self { data, res, channels, scene_box, bricks: None }
+        Self { data, res, channels, scene_box, space: super::VolumeSpace::Box, bricks: None }
     }
 
     /// The same grid geometry and layout over another array of the same shape (e.g. Adam moments).
@@ -45,7 +46,12 @@ impl<'a, T: Real> GridView<'a, T> {
         'a: 'b,
     {
         debug_assert_eq!(data.len(), self.data.len());
-        GridView { data, res: self.res, channels: self.channels, scene_box: self.scene_box, bricks: self.bricks }
+        GridView { data, res: self.res, channels: self.channels, scene_box: self.scene_box, space: self.space, bricks: self.bricks }
+    }
+
+    /// The same view in `space`.
+    pub fn in_space(self, space: super::VolumeSpace) -> Self {
+        Self { space, ..self }
     }
 
     /// World point -> continuous grid units in `[0, R-1]^3` (unclamped).
@@ -149,7 +155,7 @@ impl<'a, T: Real> GridView<'a, T> {
                 }
             }
         });
-        super::DenseVolume { res: r, channels: f, scene_box: self.scene_box, data }
+        super::DenseVolume { res: r, channels: f, scene_box: self.scene_box, space: self.space, data }
     }
 
     /// [`GridView::gather_fixed`] for any channel count.

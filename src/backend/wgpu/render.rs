@@ -48,6 +48,9 @@ pub struct GpuScene {
 
 impl GpuScene {
     pub fn upload(ctx: &GpuContext, renderer: &Renderer, volume: &DenseVolume, occ: &Occupancy) -> Result<Self, GpuError> {
+        if volume.space != crate::volume::VolumeSpace::Box {
+            return Err(GpuError::Unsupported("a contracted volume (an unbounded scene; use --backend cpu)".into()));
+        }
         let bytes = (volume.data.len() * 4) as u64;
         if bytes > ctx.max_binding {
             return Err(GpuError::TooLarge { what: format!("volume {}^3", volume.res), bytes, limit: ctx.max_binding });
