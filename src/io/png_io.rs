@@ -1,4 +1,4 @@
-//! PNG images: 8/16-bit grey, grey+alpha, RGB or RGBA in; 8-bit sRGB RGBA out.
+//! PNG images: 8/16-bit grey, grey+alpha, RGB or RGBA in; 8-bit sRGB RGBA (or opaque RGB) out.
 //! Colour channels are sRGB-decoded to linear on read and encoded on write; alpha is linear.
 
 use super::{atomic_write, RgbaImage};
@@ -55,15 +55,27 @@ pub fn encode_srgb8(img: &RgbaImage) -> Vec<u8> {
     out
 }
 
-/// Write linear RGBA as an 8-bit sRGB PNG, atomically.
-pub fn write_png(path: &Path, img: &RgbaImage) -> Result<(), PngError> {
-    let bytes = encode_srgb8(img);
+/// Encode the linear colour channels of `img` into 8-bit sRGB RGB bytes (alpha dropped).
+pub fn encode_srgb8_rgb(img: &RgbaImage) -> Vec<u8> {
+    img.pixels.iter().flat_map(|p| [p[0], p[1], p[2]]).map(|c| (linear_to_srgb(c) * 255.0).round() as u8).collect()
+}
+
+/// Write the linear colour of `img` as an opaque 8-bit sRGB RGB PNG (no alpha channel), atomically.
+pub fn write_png_opaque(path: &Path, img: &RgbaImage) -> Result<(), PngError> {
+    encode_png(path, &encode_srgb8_rgb(img), img, image::ExtendedColorType::Rgb8)
+}
+
+fn encode_png(path: &Path, bytes: &[u8], img: &RgbaImage, colour: image::ExtendedColorType) -> Result<(), PngError> {
     let mut buf = Vec::new();
     let enc = image::codecs::png::PngEncoder::new(&mut buf);
     use image::ImageEncoder;
-    enc.write_image(&bytes, img.width as u32, img.height as u32, image::ExtendedColorType::Rgba8)
-        .map_err(|e| PngError::Encode { path: path.display().to_string(), err: e })?;
+    enc.write_image(bytes, img.width as u32, img.height as u32, colour).map_err(|e| PngError::Encode { path: path.display().to_string(), err: e })?;
     atomic_write(path, &buf).map_err(|e| PngError::Write { path: path.display().to_string(), err: e })
+}
+
+/// Write linear RGBA as an 8-bit sRGB PNG, atomically.
+pub fn write_png(path: &Path, img: &RgbaImage) -> Result<(), PngError> {
+    encode_png(path, &encode_srgb8(img), img, image::ExtendedColorType::Rgba8)
 }
 
 #[cfg(test)]
@@ -84,6 +96,21 @@ mod tests {
         assert_eq!((back.width, back.height), (5, 3));
         assert_eq!(encode_srgb8(&back), encode_srgb8(&img));
         assert!((back.pixels[3][0] - img.pixels[3][0]).abs() < 1e-6);
+    }
+
+    #[test]
+    fn opaque_png_has_no_alpha_and_keeps_colour() {
+        let d = tempfile::tempdir().unwrap();
+        let p = d.path().join("o.png");
+        let mut img = RgbaImage::new(3, 2);
+        img.pixels[4] = [srgb_to_linear(40.0 / 255.0), 0.5, 2.0, 0.25];
+        write_png_opaque(&p, &img).unwrap();
+        let (back, alpha) = read_png_alpha(&p).unwrap();
+        assert!(!alpha);
+        assert_eq!(image::open(&p).unwrap().color(), image::ColorType::Rgb8);
+        assert_eq!(encode_srgb8_rgb(&back), encode_srgb8_rgb(&img));
+        assert_eq!(&encode_srgb8_rgb(&back)[12..15], &[40, 188, 255]);
+        assert_eq!(back.pixels[4][3], 1.0);
     }
 
     #[test]

@@ -46,11 +46,17 @@ pub struct Scene {
     pub light: Lighting,
     #[serde(default)]
     pub dataset: RigDesc,
+    /// Radiance seen where rays hit nothing; with it the images are opaque RGB.
+    #[serde(default)]
+    pub environment: Option<Environment>,
+    /// An infinite textured plane normal to the rig's world up (not part of `bounds`).
+    #[serde(default)]
+    pub ground: Option<Ground>,
     pub objects: Vec<Object>,
 }
 
 /// Several scene (or composite) files, each placed in this file's world; all their objects are unioned.
-/// `light`, `dataset` and `bounds` default to those of the first listed scene.
+/// `light`, `dataset`, `bounds`, `environment` and `ground` default to those of the first listed scene.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct Composite {
@@ -61,6 +67,10 @@ pub struct Composite {
     pub light: Option<Lighting>,
     #[serde(default)]
     pub dataset: Option<RigDesc>,
+    #[serde(default)]
+    pub environment: Option<Environment>,
+    #[serde(default)]
+    pub ground: Option<Ground>,
     pub scenes: Vec<PlacedScene>,
 }
 
@@ -220,6 +230,78 @@ impl Default for Lighting {
     }
 }
 
+/// What rays that hit nothing see: a sky (linear RGB radiance, a function of direction only) and an
+/// optional texture on it (the far shell). Directions are measured about the rig's world up `u`
+/// with the frame `(e1, e2, u)` of [`Placing::Hemisphere`]: `s = d.u = sin(elevation)`,
+/// `azimuth = atan2(d.e2, d.e1)`. Formulas in [`super::env`]. In RON write
+/// `environment: Environment(sky: ..)` (implicit `Some`) or `Some(sky: ..)`: with the newtype
+/// unwrapping scene files use, `Some(Environment(..))` is read as a field named `Environment`.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Environment {
+    pub sky: Sky,
+    #[serde(default)]
+    pub shell: Option<Shell>,
+}
+
+/// Sky radiance by elevation (linear RGB).
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub enum Sky {
+    /// `(1 - s) horizon + s zenith` for `s = sin(elevation) >= 0`; below the horizon
+    /// `(1 + s) horizon - s nadir`, `nadir` defaulting to `horizon`.
+    Gradient {
+        horizon: [f32; 3],
+        zenith: [f32; 3],
+        #[serde(default)]
+        nadir: Option<[f32; 3]>,
+    },
+}
+
+/// Texture on the sky (far content at infinite distance): the sky radiance is multiplied by
+/// `factor` in the odd cells.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub enum Shell {
+    /// Cell `(floor(azimuth_deg' / azimuth_deg), floor(elevation_deg' / elevation_deg))`, odd when the sum is odd
+    /// (`azimuth_deg'` in `[0, 360)`, `elevation_deg'` in `[-90, 90]`).
+    Checker { azimuth_deg: f32, elevation_deg: f32, factor: f32 },
+    /// Odd where `floor(azimuth_deg' / azimuth_deg)` is odd.
+    Stripes { azimuth_deg: f32, factor: f32 },
+}
+
+/// The infinite plane `p.u = height` (u the rig's world up), lit and shadowed like the objects, with
+/// normal `u`. Its albedo texture is evaluated at `(p.e1, p.e2, 0)`: the point's coordinates in the
+/// plane, so a `Checker` is a 2-D checker of side `scale`.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Ground {
+    pub height: f32,
+    pub material: Material,
+}
+
+/// Per-image exposure and white balance (applied to every split): image `i`'s linear radiance is
+/// multiplied per channel by `f_c = 2^u (1 + v_c)`, `u ~ U[-gain_stops, gain_stops]`,
+/// `v_c ~ U[-white_balance, white_balance]`, before sRGB encoding and clamping to `[0, 1]`.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Exposure {
+    pub gain_stops: f32,
+    #[serde(default)]
+    pub white_balance: f32,
+}
+
+/// Pose noise on the train split: images are rendered from the true pose, `transforms_train.json`
+/// records a perturbed one: the rotation turned (in world space, about the camera centre) by an
+/// angle uniform in `[0, rotation_deg]` about a uniformly random axis, the centre moved by a length
+/// uniform in `[0, translation]` in a uniformly random direction.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct PoseNoise {
+    pub rotation_deg: f32,
+    pub translation: f32,
+}
+
 /// Where cameras sit: uniform on a sphere, or on the upper hemisphere about `up`.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -262,6 +344,10 @@ pub struct RigDesc {
     /// Samples per pixel, a perfect square `k^2` (a `k x k` grid of stratum centres).
     pub spp: u32,
     pub seed: u64,
+    /// Per-image colour factors (all splits), seeded; see [`Exposure`].
+    pub exposure: Option<Exposure>,
+    /// Recorded-pose noise (train split only), seeded; see [`PoseNoise`].
+    pub pose_noise: Option<PoseNoise>,
 }
 
 impl Default for RigDesc {
@@ -279,6 +365,8 @@ impl Default for RigDesc {
             test: 10,
             spp: 4,
             seed: 0,
+            exposure: None,
+            pose_noise: None,
         }
     }
 }

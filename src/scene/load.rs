@@ -47,6 +47,10 @@ pub struct LoadedScene {
     pub light: Lighting,
     pub rig: RigDesc,
     pub objects: Vec<PlacedObject>,
+    /// Seen where rays hit nothing (then images are opaque).
+    pub environment: Option<desc::Environment>,
+    /// Infinite plane outside `bounds`' bookkeeping: `bounds` still bounds the objects only.
+    pub ground: Option<desc::Ground>,
 }
 
 /// Read and flatten a scene or composite file.
@@ -81,7 +85,7 @@ fn flatten(parsed: SceneFile, path: &Path, depth: usize) -> Result<LoadedScene, 
                 let name = o.name.clone().unwrap_or_else(|| format!("object {k}"));
                 objects.push(PlacedObject::new(name, o.shape, o.material, Similarity::from_placement(&o.placement)));
             }
-            LoadedScene { name: s.name, bounds: s.bounds, light: s.light, rig: s.dataset, objects }
+            LoadedScene { name: s.name, bounds: s.bounds, light: s.light, rig: s.dataset, objects, environment: s.environment, ground: s.ground }
         }
         SceneFile::Composite(c) => {
             let first = c.scenes.first().ok_or_else(|| SceneError::Invalid { file: file.clone(), what: "composite lists no scenes".into() })?;
@@ -107,6 +111,8 @@ fn flatten(parsed: SceneFile, path: &Path, depth: usize) -> Result<LoadedScene, 
                 light: c.light.unwrap_or(f.light),
                 rig: c.dataset.unwrap_or(f.rig),
                 objects,
+                environment: c.environment.or(f.environment),
+                ground: c.ground.or(f.ground),
             }
         }
     };
@@ -152,21 +158,26 @@ fn validate_object(o: &Object, file: &str, k: usize) -> Result<(), SceneError> {
     if !ok {
         return Err(invalid(file, format!("{who}: bad dimensions {:?} (all > 0; rounded-box radius <= half extents; torus minor < major)", o.shape)));
     }
-    let tex_ok = match o.material.albedo {
+    validate_material(&o.material, file, &who)
+}
+
+fn validate_material(m: &Material, file: &str, who: &str) -> Result<(), SceneError> {
+    let pos = |x: f32| x.is_finite() && x > 0.0;
+    let tex_ok = match m.albedo {
         desc::Texture::Solid(..) => true,
         desc::Texture::Checker { scale, .. } | desc::Texture::Stripes { scale, .. } => pos(scale),
     };
     if !tex_ok {
         return Err(invalid(file, format!("{who}: texture scale must be > 0")));
     }
-    let colours: Vec<[f32; 3]> = match o.material.albedo {
+    let colours: Vec<[f32; 3]> = match m.albedo {
         desc::Texture::Solid(r, g, b) => vec![[r, g, b]],
         desc::Texture::Checker { a, b, .. } | desc::Texture::Stripes { a, b, .. } => vec![a, b],
     };
     if !colours.iter().flatten().all(|c| c.is_finite() && *c >= 0.0) {
-        return Err(invalid(file, format!("{who}: albedo colours must be finite and >= 0, got {:?}", o.material.albedo)));
+        return Err(invalid(file, format!("{who}: albedo colours must be finite and >= 0, got {:?}", m.albedo)));
     }
-    if let Some(s) = o.material.specular {
+    if let Some(s) = m.specular {
         if !(s.strength >= 0.0 && s.exponent >= 1.0 && s.strength.is_finite() && s.exponent.is_finite()) {
             return Err(invalid(file, format!("{who}: specular needs strength >= 0 and exponent >= 1")));
         }
@@ -206,5 +217,32 @@ fn validate_scene(s: &LoadedScene, file: &str) -> Result<(), SceneError> {
     if !r.target.iter().all(|c| c.abs() <= MAX_COORD) {
         return Err(invalid(file, format!("dataset: target coordinates must be within ±{MAX_COORD:e}")));
     }
-    Ok(())
+    validate_surroundings(s, file)
+}
+
+/// Environment, ground and the rig's exposure / pose-noise options.
+fn validate_surroundings(s: &LoadedScene, file: &str) -> Result<(), SceneError> {
+    let colour = |c: &[f32; 3]| c.iter().all(|v| v.is_finite() && *v >= 0.0);
+    if let Some(e) = &s.environment {
+        let desc::Sky::Gradient { horizon, zenith, nadir } = e.sky;
+        if !(colour(&horizon) && colour(&zenith) && nadir.as_ref().is_none_or(colour)) {
+            return Err(invalid(file, "environment.sky: colours must be finite and >= 0".into()));
+        }
+        let cell = |x: f32| x.is_finite() && x > 0.0;
+        let ok = match e.shell {
+            None => true,
+            Some(desc::Shell::Checker { azimuth_deg, elevation_deg, factor }) => cell(azimuth_deg) && cell(elevation_deg) && factor.is_finite() && factor >= 0.0,
+            Some(desc::Shell::Stripes { azimuth_deg, factor }) => cell(azimuth_deg) && factor.is_finite() && factor >= 0.0,
+        };
+        if !ok {
+            return Err(invalid(file, "environment.shell: cell sizes must be > 0 and factor finite and >= 0".into()));
+        }
+    }
+    if let Some(g) = &s.ground {
+        if !(g.height.is_finite() && g.height.abs() <= MAX_COORD) {
+            return Err(invalid(file, format!("ground: height must be finite and within ±{MAX_COORD:e}")));
+        }
+        validate_material(&g.material, file, "ground")?;
+    }
+    s.rig.validate_noise().map_err(|what| invalid(file, what))
 }

@@ -4,11 +4,15 @@
 //! - [`sdf`]: exact primitive SDFs in object space and similarity placements (scale, rotate, translate).
 //! - [`load`]: reading, validating, and flattening composites into world-space objects.
 //! - [`shade`]: object-space textures and ambient + Lambert + Blinn-Phong shading (linear colour).
+//! - [`env`]: the environment (sky gradient, far-shell texture) and the infinite ground plane.
 //! - [`trace`]: sphere tracing, `k x k` supersampling, straight alpha and camera z-depth.
 //! - [`rig`]: seeded camera placements per split.
+//! - [`capture`]: seeded per-image colour factors and recorded-pose noise.
 //! - [`synth`]: the NeRF-synthetic dataset writer behind `cnerf synth`.
 
+pub mod capture;
 pub mod desc;
+pub mod env;
 pub mod load;
 pub mod rig;
 pub mod sdf;
@@ -42,3 +46,6 @@ pub enum SceneError {
     #[error(transparent)]
     Exr(#[from] crate::io::exr_io::ExrError),
 }
+
+#[cfg(test)]
+mod opaque_tests;

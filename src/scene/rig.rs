@@ -27,7 +27,7 @@ impl Split {
             Split::Test => "test",
         }
     }
-    fn stream(self) -> u128 {
+    pub(crate) fn stream(self) -> u128 {
         match self {
             Split::Train => 1,
             Split::Val => 2,
@@ -73,7 +73,23 @@ impl RigDesc {
                 return Err(SceneError::Rig("hemisphere needs 0 <= min_elevation_deg < 90 and azimuth min <= max".into()));
             }
         }
+        self.validate_noise().map_err(SceneError::Rig)?;
         self.samples_per_axis().map(|_| ())
+    }
+
+    /// Check the exposure and pose-noise options.
+    pub fn validate_noise(&self) -> Result<(), String> {
+        if let Some(x) = self.exposure {
+            if !((0.0..=8.0).contains(&x.gain_stops) && (0.0..1.0).contains(&x.white_balance)) {
+                return Err("dataset.exposure: needs 0 <= gain_stops <= 8 and 0 <= white_balance < 1".into());
+            }
+        }
+        if let Some(n) = self.pose_noise {
+            if !((0.0..=180.0).contains(&n.rotation_deg) && (0.0..=1e6).contains(&n.translation)) {
+                return Err("dataset.pose_noise: needs 0 <= rotation_deg <= 180 and 0 <= translation <= 1e6".into());
+            }
+        }
+        Ok(())
     }
 
     pub fn intrinsics(&self) -> Intrinsics {
@@ -108,7 +124,7 @@ impl RigDesc {
 }
 
 /// Right-handed frame `(e1, e2, up)` with the axes after `up` in cyclic order.
-fn frame(up: Axis) -> (Vec3, Vec3, Vec3) {
+pub(crate) fn frame(up: Axis) -> (Vec3, Vec3, Vec3) {
     match up {
         Axis::Z => (Vec3::X, Vec3::Y, Vec3::Z),
         Axis::X => (Vec3::Y, Vec3::Z, Vec3::X),

@@ -4,7 +4,16 @@
 //! `file_path = "./{split}/r_{i}"` and a camera-to-world OpenGL `transform_matrix`, row-major),
 //! `{split}/r_{i}.png` (8-bit sRGB RGBA, alpha 0 where every sample missed), `test/r_{i}_depth.exr`
 //! (linear RGBA + Z camera z-depth, `+inf` on misses) and `scene_info.json`.
+//!
+//! With an environment the PNGs are opaque 8-bit sRGB RGB (no alpha channel) and `scene_info.json`
+//! says `"opaque": true, "background": "environment"`. With the rig's `exposure`, each image's
+//! linear radiance is multiplied by its colour factors ([`super::capture`]) before encoding, and
+//! `scene_info.json` records them per split and view; with `pose_noise`, `transforms_train.json`
+//! holds perturbed poses and `scene_info.json` the true ones (`pose_noise.true_transform_matrix`,
+//! every split). The COLMAP model, when asked for, holds the true poses.
 
+use super::capture::{self, ColourFactors};
+use super::desc::{Environment, Ground};
 use super::load::LoadedScene;
 use super::rig::Split;
 use super::trace::{RenderedFrame, Tracer};
@@ -43,6 +52,59 @@ pub struct SceneInfo {
     pub camera_radius: f32,
     pub background: String,
     pub objects: Vec<String>,
+    /// Present (true) only with an environment: PNGs are RGB without alpha.
+    #[serde(skip_serializing_if = "std::ops::Not::not")]
+    pub opaque: bool,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub environment: Option<Environment>,
+    /// The infinite ground plane (outside `aabb`, which bounds the objects only).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub ground: Option<Ground>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub exposure: Option<ExposureInfo>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub pose_noise: Option<PoseNoiseInfo>,
+}
+
+/// One value per view of every split.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct PerSplit<T> {
+    pub train: Vec<T>,
+    pub val: Vec<T>,
+    pub test: Vec<T>,
+}
+
+impl<T> Default for PerSplit<T> {
+    fn default() -> Self {
+        Self { train: Vec::new(), val: Vec::new(), test: Vec::new() }
+    }
+}
+
+impl<T> PerSplit<T> {
+    fn get_mut(&mut self, s: Split) -> &mut Vec<T> {
+        match s {
+            Split::Train => &mut self.train,
+            Split::Val => &mut self.val,
+            Split::Test => &mut self.test,
+        }
+    }
+}
+
+/// The true colour factors of every image (linear light: `png_linear = clamp(render * factors)`).
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct ExposureInfo {
+    pub gain_stops: f32,
+    pub white_balance: f32,
+    pub per_image: PerSplit<ColourFactors>,
+}
+
+/// The true poses (camera-to-world rows) behind the noisy recorded train poses.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct PoseNoiseInfo {
+    pub rotation_deg: f32,
+    pub translation: f32,
+    pub applies_to: Vec<String>,
+    pub true_transform_matrix: PerSplit<[[f32; 4]; 4]>,
 }
 
 /// What a synthesis run produced.
@@ -87,14 +149,27 @@ pub fn synthesize_with(scene: &LoadedScene, rig: &RigDesc, out: &Path, colmap: b
     mkdir(out)?;
     let mut frames = [0usize; 3];
     let mut model = crate::dataset::colmap::ColmapModel::default();
+    let opaque = scene.environment.is_some();
+    let mut factors_all = PerSplit::default();
+    let mut true_poses = PerSplit::default();
     for (s, split) in Split::ALL.iter().enumerate() {
         let dir = out.join(split.name());
         mkdir(&dir)?;
         let cams = rig.cameras(*split);
+        let factors = capture::colour_factors(rig, *split);
+        let recorded = capture::recorded_poses(rig, *split, &cams);
         let mut entries = Vec::with_capacity(cams.len());
         for (i, cam) in cams.iter().enumerate() {
-            let RenderedFrame { rgba, depth } = tracer.render(cam, k);
-            crate::io::write_png(&dir.join(format!("r_{i}.png")), &rgba)?;
+            let RenderedFrame { mut rgba, depth } = tracer.render(cam, k);
+            if let Some(f) = &factors {
+                capture::apply_factors(&mut rgba, f[i].factors);
+            }
+            let png = dir.join(format!("r_{i}.png"));
+            if opaque {
+                crate::io::png_io::write_png_opaque(&png, &rgba)?;
+            } else {
+                crate::io::write_png(&png, &rgba)?;
+            }
             if colmap {
                 let m = cam.world_from_camera.as_dmat4();
                 let id = model.images.len() as u32 + 1;
@@ -112,7 +187,11 @@ pub fn synthesize_with(scene: &LoadedScene, rig: &RigDesc, out: &Path, colmap: b
             if *split == Split::Test {
                 crate::io::write_exr(&dir.join(format!("r_{i}_depth.exr")), &rgba, Some(&depth))?;
             }
-            entries.push(FrameJson { file_path: format!("./{}/r_{i}", split.name()), transform_matrix: matrix_rows(cam) });
+            entries.push(FrameJson { file_path: format!("./{}/r_{i}", split.name()), transform_matrix: matrix_rows(&recorded[i]) });
+            true_poses.get_mut(*split).push(matrix_rows(cam));
+        }
+        if let Some(f) = factors {
+            *factors_all.get_mut(*split) = f;
         }
         frames[s] = entries.len();
         write_json(&out.join(format!("transforms_{}.json", split.name())), &TransformsJson { camera_angle_x: rig.camera_angle_x, frames: entries })?;
@@ -127,8 +206,18 @@ pub fn synthesize_with(scene: &LoadedScene, rig: &RigDesc, out: &Path, colmap: b
         spp: rig.spp,
         seed: rig.seed,
         camera_radius: rig.radius,
-        background: "transparent".into(),
+        background: if opaque { "environment" } else { "transparent" }.into(),
         objects: scene.objects.iter().map(|o| o.name.clone()).collect(),
+        opaque,
+        environment: scene.environment,
+        ground: scene.ground,
+        exposure: rig.exposure.map(|x| ExposureInfo { gain_stops: x.gain_stops, white_balance: x.white_balance, per_image: factors_all }),
+        pose_noise: rig.pose_noise.map(|n| PoseNoiseInfo {
+            rotation_deg: n.rotation_deg,
+            translation: n.translation,
+            applies_to: vec!["train".into()],
+            true_transform_matrix: true_poses,
+        }),
     };
     write_json(&out.join("scene_info.json"), &info)?;
     if colmap {

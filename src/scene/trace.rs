@@ -6,11 +6,17 @@
 //! object space otherwise). Per pixel, `k x k` stratum-centre samples: alpha = hits / k^2, colour and
 //! camera z-depth (`t * z_per_t`) are averaged over hitting samples (straight alpha); depth is
 //! `+inf` where nothing was hit.
+//!
+//! A scene's ground plane ([`super::env`]) is intersected in closed form, outside the scene box, and
+//! the nearer of it and the objects wins. With an environment, samples that hit nothing take the
+//! environment radiance: colour is the mean over all `k^2` samples and alpha is 1 (depth still
+//! averages the hitting samples only).
 
 use super::load::{LoadedScene, PlacedObject};
 use super::sdf::shape_sdf;
 use super::shade::{albedo_at, shade, Light};
 use super::desc::Shape;
+use super::env::{EnvMap, GroundPlane};
 use crate::camera::{Camera, Ray};
 use crate::io::RgbaImage;
 use crate::math::ray_box::ray_box_interval;
@@ -32,11 +38,19 @@ pub struct RenderedFrame {
     pub depth: Vec<f32>,
 }
 
+/// What a ray hit.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Surface {
+    /// Index into the scene's objects.
+    Object(usize),
+    Ground,
+}
+
 /// A ray's first surface hit.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Hit {
     pub t: f32,
-    pub object: usize,
+    pub surface: Surface,
     pub p_in_world: Vec3,
 }
 
@@ -46,11 +60,26 @@ pub struct Tracer<'a> {
     light: Light,
     box_min: [f32; 3],
     box_max: [f32; 3],
+    env: Option<EnvMap>,
+    ground: Option<GroundPlane>,
 }
 
 impl<'a> Tracer<'a> {
     pub fn new(scene: &'a LoadedScene) -> Self {
-        Self { scene, light: Light::new(&scene.light), box_min: scene.bounds.min, box_max: scene.bounds.max }
+        let up = scene.rig.world_up();
+        Self {
+            scene,
+            light: Light::new(&scene.light),
+            box_min: scene.bounds.min,
+            box_max: scene.bounds.max,
+            env: scene.environment.map(|e| EnvMap::new(e, up)),
+            ground: scene.ground.map(|g| GroundPlane::new(g, up)),
+        }
+    }
+
+    /// The environment, if the scene has one.
+    pub fn environment(&self) -> Option<&EnvMap> {
+        self.env.as_ref()
     }
 
     /// World SDF of one object: `s * sdf_object(R^T (p - t) / s)`.
@@ -80,8 +109,19 @@ impl<'a> Tracer<'a> {
         (best, who)
     }
 
-    /// First hit of `ray` within the scene box, or `None`. `scratch` holds the candidate list.
+    /// First hit of `ray` on the objects (within the scene box) or the ground, or `None`.
+    /// `scratch` holds the candidate list.
     pub fn trace(&self, ray: &Ray, scratch: &mut Vec<u32>) -> Option<Hit> {
+        let hit = self.trace_objects(ray, scratch);
+        let Some(g) = &self.ground else { return hit };
+        match g.intersect(ray.origin, ray.dir, 0.0) {
+            Some(t) if hit.is_none_or(|h| t < h.t) => Some(Hit { t, surface: Surface::Ground, p_in_world: ray.origin + ray.dir * t }),
+            _ => hit,
+        }
+    }
+
+    /// First hit of `ray` on the objects, within the scene box, or `None`.
+    pub fn trace_objects(&self, ray: &Ray, scratch: &mut Vec<u32>) -> Option<Hit> {
         let (t0, t1) = ray_box_interval(ray.origin.to_array(), ray.dir.to_array(), self.box_min, self.box_max, 0.0)?;
         // Candidates: objects whose bounding sphere meets the ray within [t0, t1]; tighten the interval.
         scratch.clear();
@@ -114,7 +154,7 @@ impl<'a> Tracer<'a> {
             let (d, k) = self.union_sdf(p, scratch);
             last = (d, k);
             if d < HIT_EPS {
-                return Some(Hit { t, object: k, p_in_world: p });
+                return Some(Hit { t, surface: Surface::Object(k), p_in_world: p });
             }
             t += d;
             if t > t_end {
@@ -122,7 +162,7 @@ impl<'a> Tracer<'a> {
             }
         }
         if last.0 < GRAZE_EPS {
-            return Some(Hit { t, object: last.1, p_in_world: ray.origin + ray.dir * t });
+            return Some(Hit { t, surface: Surface::Object(last.1), p_in_world: ray.origin + ray.dir * t });
         }
         None
     }
@@ -148,16 +188,21 @@ impl<'a> Tracer<'a> {
 
     /// Linear radiance leaving the hit towards the ray origin.
     pub fn shade_hit(&self, ray: &Ray, hit: &Hit, scratch: &mut Vec<u32>) -> Vec3 {
-        let o = &self.scene.objects[hit.object];
-        let n = self.normal(hit.object, hit.p_in_world);
-        let albedo = albedo_at(&o.material.albedo, o.to_object(hit.p_in_world));
+        let (material, n, albedo) = match (hit.surface, &self.ground) {
+            (Surface::Object(k), _) => {
+                let o = &self.scene.objects[k];
+                (&o.material, self.normal(k, hit.p_in_world), albedo_at(&o.material.albedo, o.to_object(hit.p_in_world)))
+            }
+            (Surface::Ground, Some(g)) => (&g.material, g.normal, g.albedo(hit.p_in_world)),
+            (Surface::Ground, None) => return Vec3::ZERO,
+        };
         let visible = if self.light.shadows && n.dot(self.light.to_light) > 0.0 {
             let shadow = Ray { origin: hit.p_in_world + n * SHADOW_OFFSET, dir: self.light.to_light, z_per_t: 1.0 };
             if self.trace(&shadow, scratch).is_some() { 0.0 } else { 1.0 }
         } else {
             1.0
         };
-        shade(&o.material, albedo, n, -ray.dir, &self.light, visible)
+        shade(material, albedo, n, -ray.dir, &self.light, visible)
     }
 
     /// One pixel with `k x k` samples at stratum centres: `([r, g, b, a], z-depth)`.
@@ -165,6 +210,7 @@ impl<'a> Tracer<'a> {
         let mut rgb = Vec3::ZERO;
         let mut z = 0.0f32;
         let mut hits = 0u32;
+        let mut sky = Vec3::ZERO;
         for b in 0..k {
             for a in 0..k {
                 let u = i as f32 + (a as f32 + 0.5) / k as f32;
@@ -174,8 +220,15 @@ impl<'a> Tracer<'a> {
                     rgb += self.shade_hit(&ray, &hit, scratch);
                     z += hit.t * ray.z_per_t;
                     hits += 1;
+                } else if let Some(env) = &self.env {
+                    sky += env.radiance(ray.dir);
                 }
             }
+        }
+        if self.env.is_some() {
+            let c = (rgb + sky) / (k * k) as f32;
+            let z = if hits == 0 { f32::INFINITY } else { z / hits as f32 };
+            return ([c.x, c.y, c.z, 1.0], z);
         }
         if hits == 0 {
             return ([0.0; 4], f32::INFINITY);
