@@ -44,8 +44,18 @@ pub struct EvalArgs {
     /// those where the two ground truths differ by more than one 8-bit level.
     #[arg(long)]
     pub changed_against: Option<PathBuf>,
+    /// Score appearance-corrected runs: `left-half` fits each view's colour correction (affine in
+    /// linear light) on its left half and scores its right half, with and without the fit.
+    #[arg(long, value_enum, default_value_t = ColourFit::None)]
+    pub colour_fit: ColourFit,
     #[command(flatten)]
     pub data_args: DataArgs,
+}
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum, Serialize)]
+pub enum ColourFit {
+    None,
+    LeftHalf,
 }
 
 #[derive(Serialize)]
@@ -59,6 +69,9 @@ struct EvalView {
     psnr_changed: Option<f64>,
     changed_fraction: Option<f64>,
     ssim: f64,
+    /// With --colour-fit left-half: the right half as rendered, and after the left-half fit.
+    psnr_right: Option<f64>,
+    psnr_right_fitted: Option<f64>,
 }
 
 #[derive(Serialize)]
@@ -78,6 +91,9 @@ struct EvalReport {
     /// Mean over the views with changed pixels (with --changed-against).
     mean_psnr_changed: Option<f64>,
     mean_ssim: f64,
+    colour_fit: ColourFit,
+    mean_psnr_right: Option<f64>,
+    mean_psnr_right_fitted: Option<f64>,
 }
 
 fn mean_of(v: impl Iterator<Item = Option<f64>>) -> Option<f64> {
@@ -183,8 +199,10 @@ pub fn run(a: &EvalArgs) -> anyhow::Result<()> {
             };
             let s = score_render_changed(frame, &rendered, scoring, true, mask.as_deref());
             let ssim = s.ssim.unwrap_or(f64::NAN);
-            println!("{:<16} {:<16} {:>6.2} dB {:>10} {:>10} {:>7.4}", name, s.view, s.psnr, db(s.psnr_object), db(s.psnr_changed), ssim);
-            views.push(EvalView { scene: name.clone(), view: s.view, psnr: s.psnr, psnr_object: s.psnr_object, psnr_changed: s.psnr_changed, changed_fraction: s.changed_fraction, ssim });
+            let fit = (a.colour_fit == ColourFit::LeftHalf).then(|| crate::metrics::score_colour_fit(frame, &rendered, scoring));
+            let fit_text = fit.map(|f| format!("  right half {:.2} dB, fitted {:.2} dB", f.psnr_right, f.psnr_right_fitted)).unwrap_or_default();
+            println!("{:<16} {:<16} {:>6.2} dB {:>10} {:>10} {:>7.4}{fit_text}", name, s.view, s.psnr, db(s.psnr_object), db(s.psnr_changed), ssim);
+            views.push(EvalView { scene: name.clone(), view: s.view, psnr: s.psnr, psnr_object: s.psnr_object, psnr_changed: s.psnr_changed, changed_fraction: s.changed_fraction, ssim, psnr_right: fit.map(|f| f.psnr_right), psnr_right_fitted: fit.map(|f| f.psnr_right_fitted) });
         }
     }
     let n = views.len().max(1) as f64;
@@ -198,8 +216,14 @@ pub fn run(a: &EvalArgs) -> anyhow::Result<()> {
     } else {
         String::new()
     };
-    println!("PSNR {mean_psnr:.2} dB  object {}{changed}  SSIM {mean_ssim:.4}  ({} views, {} blend, {} spp)", db(mean_psnr_object), views.len(), blend.name(), a.spp);
-    let report = EvalReport { split: a.split.name(), blend, background, spp: a.spp, renderer_file, views, mean_psnr, mean_psnr_object, mean_psnr_changed, mean_ssim };
+    let mean_psnr_right = mean_of(views.iter().map(|v| v.psnr_right));
+    let mean_psnr_right_fitted = mean_of(views.iter().map(|v| v.psnr_right_fitted));
+    let fit_text = match (mean_psnr_right, mean_psnr_right_fitted) {
+        (Some(r), Some(f)) => format!("  right half {r:.2} dB, with the left-half colour fit {f:.2} dB"),
+        _ => String::new(),
+    };
+    println!("PSNR {mean_psnr:.2} dB  object {}{changed}  SSIM {mean_ssim:.4}{fit_text}  ({} views, {} blend, {} spp)", db(mean_psnr_object), views.len(), blend.name(), a.spp);
+    let report = EvalReport { split: a.split.name(), blend, background, spp: a.spp, renderer_file, views, mean_psnr, mean_psnr_object, mean_psnr_changed, mean_ssim, colour_fit: a.colour_fit, mean_psnr_right, mean_psnr_right_fitted };
     let json = serde_json::to_string_pretty(&report)?;
     if let Some(dir) = out.parent().filter(|d| !d.as_os_str().is_empty()) {
         std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;

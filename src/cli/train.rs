@@ -80,9 +80,14 @@ pub struct BudgetArgs {
     pub resume: bool,
     /// What each volume spans: auto (a contracted shell beyond the box for opaque images, the box
     /// alone for images with alpha), box, or contract[:K] (shell thickness K half box sizes,
-    /// default 0.5). Overrides the config's `space`.
+    /// default 1, as mip-NeRF 360). Overrides the config's `space`.
     #[arg(long)]
     pub space: Option<String>,
+    /// Learn a colour correction per training image (an affine map in linear light, regularised
+    /// towards the identity), for photos whose exposure and white balance vary. Score such a run
+    /// with `cnerf eval --colour-fit left-half`.
+    #[arg(long)]
+    pub colour_correction: bool,
     /// Compute backend: cpu (reference), wgpu (GPU, or a software adapter), auto (a hardware GPU if any, else cpu).
     #[arg(long, value_enum, default_value_t = BackendChoice::Cpu)]
     pub backend: BackendChoice,
@@ -96,6 +101,9 @@ impl BudgetArgs {
         };
         if let Some(s) = self.seed {
             cfg.seed = s;
+        }
+        if self.colour_correction && cfg.colour_correction.is_none() {
+            cfg.colour_correction = Some(Default::default());
         }
         if let Some(s) = &self.space {
             cfg.space = crate::train::config::SpaceChoice::parse(s).map_err(|e| anyhow::anyhow!("--space {e}"))?;

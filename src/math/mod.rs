@@ -4,6 +4,7 @@
 
 pub mod activation;
 pub mod blend;
+pub mod colour;
 pub mod composite;
 pub mod contract;
 pub mod ray_box;

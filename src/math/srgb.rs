@@ -10,6 +10,16 @@ pub fn srgb_to_linear(c: f32) -> f32 {
     }
 }
 
+/// d srgb_to_linear / dc.
+#[inline]
+pub fn srgb_to_linear_grad(c: f32) -> f32 {
+    if c <= 0.04045 {
+        1.0 / 12.92
+    } else {
+        2.4 / 1.055 * ((c + 0.055) / 1.055).powf(1.4)
+    }
+}
+
 /// Linear -> encoded sRGB (input clamped to [0, 1]).
 #[inline]
 pub fn linear_to_srgb(c: f32) -> f32 {

@@ -93,6 +93,37 @@ pub fn score_render(frame: &Frame, out: &RenderOutputs, scoring: Scoring, with_s
     }
 }
 
+/// The held-out view's own colour correction, as the literature scores appearance-corrected
+/// models (e.g. NeRF-W's protocol): the affine map in linear light ([`crate::math::colour`]) from
+/// the render to the ground truth is fitted by least squares on the **left half** of the image
+/// (columns `x < W/2`), and the **right half** is scored with and without it.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize)]
+pub struct ColourFitScore {
+    /// Right half, as rendered.
+    pub psnr_right: f64,
+    /// Right half, after the correction fitted on the left half.
+    pub psnr_right_fitted: f64,
+}
+
+/// Ridge (per pixel) pulling the left-half fit towards the identity: keeps a flat left half
+/// (one colour) from giving a wild map.
+pub const COLOUR_FIT_RIDGE: f64 = 1e-4;
+
+/// Score a render's right half with the correction fitted on its left half.
+pub fn score_colour_fit(frame: &Frame, out: &RenderOutputs, scoring: Scoring) -> ColourFitScore {
+    use crate::math::colour::{correct_display, fit_affine};
+    use crate::math::srgb::srgb_to_linear;
+    let pred = out.display(scoring.blend, scoring.background);
+    let gt = frame.image.display(scoring.blend, scoring.background);
+    let w = frame.camera.intrinsics.width;
+    let left = |i: usize| i % w < w / 2;
+    let lin = |c: &[f32; 3]| c.map(|v| srgb_to_linear(v.clamp(0.0, 1.0)));
+    let (from, to): (Vec<[f32; 3]>, Vec<[f32; 3]>) = pred.iter().zip(&gt).enumerate().filter(|(i, _)| left(*i)).map(|(_, (p, g))| (lin(p), lin(g))).unzip();
+    let c = fit_affine(&from, &to, COLOUR_FIT_RIDGE);
+    let fitted: Vec<[f32; 3]> = pred.iter().map(|p| correct_display(&c, p.map(|v| v.clamp(0.0, 1.0)))).collect();
+    ColourFitScore { psnr_right: psnr_masked(&pred, &gt, |i| !left(i)).unwrap_or(f64::NAN), psnr_right_fitted: psnr_masked(&fitted, &gt, |i| !left(i)).unwrap_or(f64::NAN) }
+}
+
 /// Render `frame` (`spp` stratified rays per pixel, box filtered) and score it.
 #[allow(clippy::too_many_arguments)]
 pub fn score_view(frame: &Frame, weights: &Weights<f32>, volume: &GridView<'_, f32>, occ: &Occupancy, opts: &RenderOptions, scoring: Scoring, with_ssim: bool) -> (ViewScore, RenderOutputs) {
@@ -137,5 +168,20 @@ mod tests {
         }
         let (a, b) = (score_render(&frame, &out, Scoring { blend: AlphaBlend::Srgb, background: [1.0; 3] }, false), score_render(&frame, &out, Scoring { blend: AlphaBlend::Linear, background: [1.0; 3] }, false));
         assert!((a.psnr - b.psnr).abs() > 1.0, "the two blends must give different scores here: {} vs {}", a.psnr, b.psnr);
+    }
+
+    #[test]
+    fn left_half_colour_fit_undoes_an_exposure_change_on_the_right_half() {
+        use crate::math::srgb::{linear_to_srgb, srgb_to_linear};
+        let (w, h) = (16usize, 8usize);
+        // display values up to 0.72, so that 1.4x exposure does not clip
+        let truth: Vec<[f32; 4]> = (0..w * h).map(|i| [((i * 7) % 13) as f32 / 18.0 + 0.02, ((i * 3) % 11) as f32 / 15.0 + 0.02, ((i * 5) % 7) as f32 / 9.0 + 0.02, 1.0]).collect();
+        // the photo: the scene at 1.4x exposure with a warmer white balance (linear light)
+        let photo: Vec<[f32; 4]> = truth.iter().map(|p| [linear_to_srgb(1.4 * 1.05 * srgb_to_linear(p[0])), linear_to_srgb(1.4 * srgb_to_linear(p[1])), linear_to_srgb(1.4 * 0.9 * srgb_to_linear(p[2])), 1.0]).collect();
+        let frame = Frame { camera: Camera { intrinsics: Intrinsics::from_fov_x(w, h, 0.7), world_from_camera: glam::Mat4::IDENTITY }, image: RgbaImage { width: w, height: h, pixels: photo }, file: "r_0.png".into(), alpha_channel: false };
+        let out = RenderOutputs { width: w, height: h, premultiplied: truth.iter().map(|p| [p[0], p[1], p[2]]).collect(), opacity: vec![1.0; w * h], z: vec![1.0; w * h], samples: 0 };
+        let s = score_colour_fit(&frame, &out, Scoring { blend: AlphaBlend::Srgb, background: [1.0; 3] });
+        assert!(s.psnr_right < 30.0, "uncorrected: {}", s.psnr_right);
+        assert!(s.psnr_right_fitted > 45.0, "fitted: {} (uncorrected {})", s.psnr_right_fitted, s.psnr_right);
     }
 }

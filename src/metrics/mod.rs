@@ -7,7 +7,7 @@ mod plot;
 mod report;
 pub mod speed;
 
-pub use evaluate::{changed_mask, psnr_masked, score_render, score_render_changed, score_view, Scoring, ViewScore, CHANGED_THRESHOLD};
+pub use evaluate::{changed_mask, psnr_masked, score_colour_fit, score_render, score_render_changed, score_view, Scoring, ViewScore, CHANGED_THRESHOLD};
 pub use plot::plot_psnr_vs_time;
 pub use report::{LogRow, RunLog};
 

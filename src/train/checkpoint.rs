@@ -8,6 +8,7 @@
 //! (Checkpoints written before this layout keep their files directly in `checkpoint/`; `load` still
 //! reads them.)
 
+use crate::math::colour::COLOUR_PARAMS;
 use super::adam::AdamState;
 use super::scene::SceneState;
 use crate::io::tensors::{read_tensors, write_tensors, Tensor, TensorFile};
@@ -63,6 +64,11 @@ pub fn save(dir: &Path, state: &CheckpointState, renderer: &Renderer, renderer_a
             // resume continues exactly
             save_sparse_volume(&sub.join(format!("{}.safetensors", s.name)), &s.volume, &VolumeMeta { renderer_id: renderer.id.clone() })?;
             write_tensors(&sub.join(format!("{}_adam.safetensors", s.name)), &moments_file(&s.adam))?;
+            if let Some(c) = &s.colour {
+                let mut f = moments_file(&c.adam);
+                f.tensors.insert("params".into(), Tensor { shape: vec![c.params.len(), COLOUR_PARAMS], data: c.params.iter().flatten().copied().collect() });
+                write_tensors(&sub.join(format!("{}_colour.safetensors", s.name)), &f)?;
+            }
         }
         let state = CheckpointState { dir: Some(name.clone()), ..state.clone() };
         crate::io::atomic_write(&dir.join("state.json"), serde_json::to_string_pretty(&state)?.as_bytes()).with_context(|| format!("writing {}", dir.join("state.json").display()))?;
@@ -110,8 +116,18 @@ pub fn load(dir: &Path, scenes: &mut [SceneState]) -> anyhow::Result<(Checkpoint
             Volume::Sparse(v) => v,
             Volume::Dense(v) => SparseVolume::full(&v, &vec![0.0; v.channels]),
         };
-        if v.channels != s.volume.channels || v.scene_box != s.volume.scene_box {
-            anyhow::bail!("{}: checkpoint volume has {} channels over {:?}, this run needs {} over {:?}", vp.display(), v.channels, v.scene_box, s.volume.channels, s.volume.scene_box);
+        if v.channels != s.volume.channels || v.scene_box != s.volume.scene_box || v.space != s.volume.space {
+            anyhow::bail!("{}: checkpoint volume has {} channels over {:?} ({:?}), this run needs {} over {:?} ({:?})", vp.display(), v.channels, v.scene_box, v.space, s.volume.channels, s.volume.scene_box, s.volume.space);
+        }
+        if let Some(c) = &mut s.colour {
+            let cp = files.join(format!("{}_colour.safetensors", s.name));
+            let n = c.params.len() * COLOUR_PARAMS;
+            let mut f = read_tensors(&cp).with_context(|| format!("{}: this run learns colour corrections; the checkpoint has none", cp.display()))?;
+            let params = f.take(&cp, "params", &[c.params.len(), COLOUR_PARAMS])?;
+            c.adam = read_moments(&cp, n)?;
+            for (p, v) in c.params.iter_mut().zip(params.chunks_exact(COLOUR_PARAMS)) {
+                p.copy_from_slice(v);
+            }
         }
         let n = v.data.len();
         s.adam = read_moments(&files.join(format!("{}_adam.safetensors", s.name)), n)?;

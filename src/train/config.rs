@@ -70,7 +70,7 @@ pub enum PixelSampling {
 /// What a scene's volume spans.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
 pub enum SpaceChoice {
-    /// `Contract(shell: 0.5)` for an opaque dataset (its photos see beyond the box), `Box` for a
+    /// `Contract(shell: 1.0)` (mip-NeRF 360's contraction) for an opaque dataset (its photos see beyond the box), `Box` for a
     /// masked one.
     Auto,
     /// The scene box only: what lies outside it is not modelled.
@@ -81,7 +81,7 @@ pub enum SpaceChoice {
 }
 
 /// Shell thickness of [`SpaceChoice::Auto`] for opaque datasets.
-pub const AUTO_SHELL: f32 = 0.5;
+pub const AUTO_SHELL: f32 = 1.0;
 
 impl SpaceChoice {
     /// The volume space for a dataset whose images have alpha (`has_alpha`) or not.
@@ -111,6 +111,24 @@ impl SpaceChoice {
     }
 }
 
+/// Per-image colour correction ([`crate::math::colour`]), learnt with the volume: one affine map
+/// in linear light per training image, for photos whose exposure and white balance vary.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct ColourCorrection {
+    /// Weight of `mean over images |c - identity|^2` added to the loss (keeps the scene's own
+    /// colours from drifting into the corrections).
+    pub regularisation: f32,
+    /// Adam's learning rate for the corrections (decays with the volume's).
+    pub lr: f32,
+}
+
+impl Default for ColourCorrection {
+    fn default() -> Self {
+        Self { regularisation: 1e-2, lr: 5e-3 }
+    }
+}
+
 /// The whole training configuration.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
@@ -129,6 +147,8 @@ pub struct TrainConfig {
     pub step_per_voxel: f32,
     /// What each scene's volume spans: its box, or the box and a contracted shell beyond it.
     pub space: SpaceChoice,
+    /// Per-image colour correction (`None`: off, the default).
+    pub colour_correction: Option<ColourCorrection>,
     /// Random backgrounds for datasets with alpha (so empty space is learnt as empty).
     pub random_background: bool,
     /// How straight alpha is blended onto the background, for the targets and the predictions
@@ -179,6 +199,7 @@ impl Default for TrainConfig {
             tv_weight: 0.0,
             step_per_voxel: 0.5,
             space: SpaceChoice::Auto,
+            colour_correction: None,
             random_background: true,
             blend: crate::math::blend::AlphaBlend::Srgb,
             pixel_sampling: PixelSampling::Centre,

@@ -27,6 +27,22 @@ pub struct SceneState {
     pub occupancy: Occupancy,
     /// Indices of the test frames used for the PSNR curve.
     pub eval_views: Vec<usize>,
+    /// Per-image colour corrections of the train frames, when the run learns them.
+    pub colour: Option<ColourState>,
+}
+
+/// One correction per train frame ([`crate::math::colour`]) and its Adam state.
+#[derive(Clone, Debug, PartialEq)]
+pub struct ColourState {
+    pub params: Vec<[f32; crate::math::colour::COLOUR_PARAMS]>,
+    pub adam: AdamState,
+}
+
+impl ColourState {
+    /// Identity corrections for `frames` images.
+    pub fn identity(frames: usize) -> Self {
+        Self { params: vec![crate::math::colour::COLOUR_IDENTITY; frames], adam: AdamState::new(frames * crate::math::colour::COLOUR_PARAMS) }
+    }
 }
 
 /// Occupancy cells for a volume resolution: one cell per voxel, at most `max` per axis.
@@ -40,7 +56,8 @@ impl SceneState {
         let views = dataset.test.len().max(1);
         let k = cfg.eval_views.min(dataset.test.len());
         let eval_views = (0..k).map(|i| i * views / k.max(1)).collect();
-        let mut s = Self { name, dataset, volume, adam: AdamState::new(0), touched: Vec::new(), occupancy, eval_views };
+        let colour = cfg.colour_correction.map(|_| ColourState::identity(dataset.train.len()));
+        let mut s = Self { name, dataset, volume, adam: AdamState::new(0), touched: Vec::new(), occupancy, eval_views, colour };
         s.reset_buffers();
         s
     }

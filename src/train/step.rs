@@ -12,6 +12,7 @@ use super::adam::{update_rows_compact, AdamParams};
 use super::config::{Loss, PixelSampling, TrainConfig};
 use super::scene::{SceneState, UNTOUCHED};
 use crate::math::blend::{blend_premultiplied, blend_premultiplied_backward, blend_straight, AlphaBlend};
+use crate::math::colour::{correct_display, correct_display_backward, COLOUR_IDENTITY, COLOUR_PARAMS};
 use crate::math::composite::Composited;
 use crate::render::march::Marcher;
 use crate::render::pipeline::ChunkWork;
@@ -42,6 +43,8 @@ pub struct TaskWork {
     /// and their gradients (`cgrad[i]` belongs to `rows[i]`).
     rows: Vec<u32>,
     cgrad: Vec<[f32; FEATURES]>,
+    /// Per train frame: the gradient of its colour correction (when the run learns them).
+    colour_grad: Vec<[f32; COLOUR_PARAMS]>,
     loss: f64,
     mse: f64,
     marched: usize,
@@ -106,7 +109,19 @@ pub struct RayLoss {
 /// same way). MSE or Huber per channel, averaged over channels.
 #[inline]
 pub fn ray_loss(loss: Loss, blend: AlphaBlend, out: &Composited<f32>, bg: [f32; 3], target: [f32; 3]) -> RayLoss {
-    let pred = blend_premultiplied(blend, out.rgb, out.transmittance, out.opacity, bg);
+    ray_loss_corrected(loss, blend, out, bg, target, None)
+}
+
+/// [`ray_loss`] with the blended prediction passed through the image's colour correction `colour`
+/// ([`crate::math::colour::correct_display`]) before the comparison; its gradient is added into
+/// the correction's slot.
+#[inline]
+pub fn ray_loss_corrected(loss: Loss, blend: AlphaBlend, out: &Composited<f32>, bg: [f32; 3], target: [f32; 3], colour: Option<(&[f32; COLOUR_PARAMS], &mut [f32; COLOUR_PARAMS])>) -> RayLoss {
+    let blended = blend_premultiplied(blend, out.rgb, out.transmittance, out.opacity, bg);
+    let pred = match &colour {
+        Some((c, _)) => correct_display(c, blended),
+        None => blended,
+    };
     let mut l = 0.0;
     let mut se = 0.0;
     let mut d = [0.0; 3];
@@ -126,6 +141,10 @@ pub fn ray_loss(loss: Loss, blend: AlphaBlend, out: &Composited<f32>, bg: [f32; 
         l += lk / 3.0;
         d[k] = dk / 3.0;
     }
+    let d = match colour {
+        Some((c, dc)) => correct_display_backward(c, blended, d, dc),
+        None => d,
+    };
     let (d_rgb, d_tn) = blend_premultiplied_backward(blend, out.rgb, out.transmittance, out.opacity, bg, d);
     RayLoss { loss: l, se, d_rgb, d_tn }
 }
@@ -134,6 +153,8 @@ pub fn ray_loss(loss: Loss, blend: AlphaBlend, out: &Composited<f32>, bg: [f32; 
 /// pixel blended onto that background in display values (by the run's [`AlphaBlend`]).
 #[derive(Clone, Copy, Debug)]
 pub struct DrawnRay {
+    /// The train frame it comes from.
+    pub frame: usize,
     pub ray: crate::camera::Ray,
     pub jitter: f32,
     pub bg: [f32; 3],
@@ -186,7 +207,7 @@ impl PixelDraw {
         let ray = frames[self.frame].camera.ray_at(self.i as f32 + self.u, self.j as f32 + self.v);
         let px = *self.pixel(frames);
         let target = blend_straight(blend, [px[0], px[1], px[2]], px[3], self.bg);
-        DrawnRay { ray, jitter: self.jitter, bg: self.bg, target }
+        DrawnRay { frame: self.frame, ray, jitter: self.jitter, bg: self.bg, target }
     }
 }
 
@@ -292,6 +313,7 @@ pub fn train_step(
     let random_bg = cfg.random_background && scene.dataset.has_alpha;
     let fixed_bg = scene.dataset.background;
     let grid = scene.volume.view();
+    let colour = scene.colour.as_ref().map(|c| &c.params[..]);
     let mode = if frozen { GradMode::Skip } else { GradMode::Accumulate };
     let nparams = renderer_grad.len();
     let total_rays = cfg.rays_per_batch;
@@ -313,6 +335,10 @@ pub fn train_step(
         w.dfeat.clear();
         w.buckets.resize_with(parts, Vec::new);
         w.buckets.iter_mut().for_each(|b| b.clear());
+        w.colour_grad.clear();
+        if colour.is_some() {
+            w.colour_grad.resize(frames.len(), [0.0; COLOUR_PARAMS]);
+        }
         w.loss = 0.0;
         w.mse = 0.0;
         w.marched = 0;
@@ -320,6 +346,7 @@ pub fn train_step(
         let mut draws = Vec::with_capacity(MINI_BATCH);
         let mut targets = Vec::with_capacity(MINI_BATCH);
         let mut bgs = Vec::with_capacity(MINI_BATCH);
+        let mut ray_frames = Vec::with_capacity(MINI_BATCH);
         let mut d_rgb = Vec::with_capacity(MINI_BATCH);
         let mut d_tn = Vec::with_capacity(MINI_BATCH);
         let mut done = 0;
@@ -329,6 +356,7 @@ pub fn train_step(
             c.clear();
             targets.clear();
             bgs.clear();
+            ray_frames.clear();
             // draw the mini-batch's pixels and prefetch them (the images are larger than the
             // caches), then build the rays and targets
             draws.clear();
@@ -341,6 +369,7 @@ pub fn train_step(
                 let d = d.ray(frames, cfg.blend);
                 targets.push(d.target);
                 bgs.push(d.bg);
+                ray_frames.push(d.frame);
                 // composited on black: the blend with the background is the loss's
                 c.push_ray(d.ray, d.jitter, [0.0; 3]);
             }
@@ -349,8 +378,9 @@ pub fn train_step(
             d_rgb.clear();
             d_tn.clear();
             let s = 1.0 / total_rays as f32;
-            for ((o, tg), bg) in c.outputs.iter().zip(&targets).zip(&bgs) {
-                let rl = ray_loss(cfg.loss, cfg.blend, o, *bg, *tg);
+            for (((o, tg), bg), &f) in c.outputs.iter().zip(&targets).zip(&bgs).zip(&ray_frames) {
+                let corr = colour.map(|p| (&p[f], &mut w.colour_grad[f]));
+                let rl = ray_loss_corrected(cfg.loss, cfg.blend, o, *bg, *tg, corr);
                 w.loss += rl.loss as f64;
                 w.mse += rl.se as f64;
                 d_rgb.push(rl.d_rgb.map(|v| v * s));
@@ -459,6 +489,28 @@ pub fn train_step(
         w.rows = r;
         w.cgrad = g;
     }
+    // colour corrections: every task's gradient (scaled per ray like the loss), summed in order,
+    // plus the pull towards the identity; dense Adam over the frames
+    if let (Some(cs), Some(cc)) = (scene.colour.as_mut(), cfg.colour_correction) {
+        let n = cs.params.len();
+        let s = 1.0 / total_rays as f32;
+        let mut g = vec![0.0f32; n * COLOUR_PARAMS];
+        for w in works.iter() {
+            for (gi, wg) in g.chunks_exact_mut(COLOUR_PARAMS).zip(&w.colour_grad) {
+                for k in 0..COLOUR_PARAMS {
+                    gi[k] += wg[k] * s;
+                }
+            }
+        }
+        let mut flat: Vec<f32> = cs.params.iter().flatten().copied().collect();
+        for (i, gi) in g.iter_mut().enumerate() {
+            *gi += cc.regularisation * 2.0 * (flat[i] - COLOUR_IDENTITY[i % COLOUR_PARAMS]) / n as f32;
+        }
+        cs.adam.update_dense(&hp, cc.lr * lr_volume / cfg.lr_volume, &mut flat, &g);
+        for (p, f) in cs.params.iter_mut().zip(flat.chunks_exact(COLOUR_PARAMS)) {
+            p.copy_from_slice(f);
+        }
+    }
     // renderer gradient: tasks summed in order
     let t3 = std::time::Instant::now();
     if !frozen {
@@ -554,6 +606,28 @@ mod tests {
             assert!((x - y).abs() <= 1e-6 * (1.0 + x.abs()), "{x} vs {y}");
         }
         assert_eq!(a.2, b.2, "renderer gradients");
+    }
+
+    #[test]
+    fn colour_corrections_learn_which_image_is_darker() {
+        // frame 1 is frame 0's scene at half the exposure (linear light): its correction must
+        // come out darker than frame 0's
+        let cfg = TrainConfig { rays_per_batch: 512, colour_correction: Some(crate::train::config::ColourCorrection { lr: 2e-2, ..Default::default() }), ..Default::default() };
+        let mut scene = tiny_scene(&cfg);
+        let first = scene.dataset.train[0].image.clone();
+        scene.dataset.train[1].image = crate::io::RgbaImage { pixels: first.pixels.iter().map(|p| [0, 1, 2].map(|k| crate::math::srgb::linear_to_srgb(0.5 * crate::math::srgb::srgb_to_linear(p[k])))).map(|c| [c[0], c[1], c[2], 1.0]).collect(), ..first };
+        scene.dataset.train[1].camera = scene.dataset.train[0].camera;
+        let r: crate::renderer::Renderer<f32> = crate::renderer::Renderer::init(Default::default(), 2);
+        let w = Weights::new(&r);
+        let mut works: Vec<TaskWork> = (0..TASKS).map(|_| TaskWork::default()).collect();
+        let mut grad = vec![0.0; r.params.len()];
+        for step in 0..200 {
+            train_step(&mut scene, &w, &cfg, 0.05, 5 + step, &mut works, &mut grad, false);
+        }
+        let c = &scene.colour.as_ref().unwrap().params;
+        let gain = |p: &[f32; COLOUR_PARAMS]| (p[0] + p[4] + p[8]) / 3.0;
+        assert!(gain(&c[1]) < gain(&c[0]) - 0.1, "corrections: frame 0 gain {}, frame 1 gain {}", gain(&c[0]), gain(&c[1]));
+        assert!(c.iter().flatten().all(|v| v.is_finite()));
     }
 
     #[test]

@@ -166,6 +166,22 @@ fn eval_scene_gpu(g: &GpuTrainer, idx: usize, s: &SceneState, cfg: &TrainConfig)
     Ok(sum / s.eval_views.len() as f64)
 }
 
+/// One train image's learnt colour correction, as `OUT/colour/<scene>.json` lists them:
+/// `correct(p) = linear_to_srgb(matrix lin(p) + bias)` ([`crate::math::colour`]).
+#[derive(serde::Serialize, serde::Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ColourCorrectionEntry {
+    pub file: String,
+    pub matrix: [[f32; 3]; 3],
+    pub bias: [f32; 3],
+}
+
+fn write_colour_corrections(path: &std::path::Path, ds: &crate::dataset::Dataset, c: &super::scene::ColourState) -> anyhow::Result<()> {
+    let list: Vec<ColourCorrectionEntry> = ds.train.iter().zip(&c.params).map(|(f, p)| ColourCorrectionEntry { file: f.file.display().to_string(), matrix: [[p[0], p[1], p[2]], [p[3], p[4], p[5]], [p[6], p[7], p[8]]], bias: [p[9], p[10], p[11]] }).collect();
+    crate::io::atomic::create_dir_all_for(path)?;
+    crate::io::atomic_write(path, serde_json::to_string_pretty(&list)?.as_bytes()).with_context(|| format!("writing {}", path.display()))
+}
+
 /// The host copies of what lives on the device during a wgpu run are dropped (metadata stays).
 fn release_host(s: &mut SceneState) {
     s.volume = SparseVolume { space: s.volume.space, ..SparseVolume::empty(s.volume.res, s.volume.channels, s.volume.scene_box, &vec![0.0; s.volume.channels]) };
@@ -277,6 +293,9 @@ pub fn train_on(job: TrainJob, backend: &Backend) -> anyhow::Result<TrainSummary
         Backend::Wgpu(ctx) => {
             if cfg.tv_weight > 0.0 {
                 bail!("tv_weight > 0 is not supported on the wgpu backend yet (use --backend cpu)");
+            }
+            if cfg.colour_correction.is_some() {
+                bail!("per-image colour correction trains on the CPU only for now (use --backend cpu)");
             }
             if let Some(s) = scenes.iter().find(|s| s.volume.space != crate::volume::VolumeSpace::Box) {
                 bail!("scene {}: contracted volumes (an unbounded scene, --space contract) train on the CPU only for now (use --backend cpu, or --space box)", s.name);
@@ -536,6 +555,9 @@ pub fn train_on(job: TrainJob, backend: &Backend) -> anyhow::Result<TrainSummary
     std::fs::create_dir_all(job.out.join("volumes"))?;
     let mut summaries = vec![];
     for s in &scenes {
+        if let Some(c) = &s.colour {
+            write_colour_corrections(&job.out.join("colour").join(format!("{}.json", s.name)), &s.dataset, c)?;
+        }
         let vf = job.out.join("volumes").join(format!("{}.safetensors", s.name));
         // sparse where it keeps at most half the bricks (checkpoints keep the training layout)
         let storage = crate::render::prune::save_volume_auto(&vf, &s.volume, &VolumeMeta { renderer_id: renderer.id.clone() }, &renderer, &weights)?;
