@@ -7,6 +7,7 @@ mod convert;
 mod edit;
 mod eval;
 mod fuzz;
+mod floaters;
 mod import;
 mod info;
 mod render;
@@ -46,6 +47,8 @@ pub enum Command {
     Convert(convert::ConvertArgs),
     /// Import camera poses from another tool (COLMAP) into a dataset.
     Import(import::ImportArgs),
+    /// Measure floaters: opacity left on environment-only rays seen from farther than any training camera.
+    Floaters(floaters::FloatersArgs),
     /// Fuzz the file readers (mutation-based; see src/fuzz).
     #[command(hide = true)]
     Fuzz(fuzz::FuzzArgs),
@@ -66,6 +69,7 @@ pub fn run() -> anyhow::Result<()> {
         Command::Composite(a) => composite::run(&a),
         Command::Convert(a) => convert::run(&a),
         Command::Import(a) => import::run(&a),
+        Command::Floaters(a) => floaters::run(&a),
         Command::Fuzz(a) => fuzz::run(&a),
     }
 }

@@ -83,17 +83,27 @@ fn vertex_range(v: &DenseVolume, b: Aabb) -> Option<[(usize, usize); 3]> {
 }
 
 /// Set every vertex of `v` inside (`inside = true`) or outside the region to the empty feature.
-/// Returns the number of vertices cleared.
+/// Only vertices in the edit box ([`super::plan::edit_box`]) change: a contracted volume keeps its
+/// shell (what lies beyond the box) under `Remove` and `Crop` alike. Returns the number of vertices
+/// cleared.
 pub fn clear(v: &mut DenseVolume, region: &Region, inside: bool, ctx: &EditContext) -> usize {
     let res = v.res;
     let slab = res * res * FEATURES;
     let sig = if region.needs_density() { vertex_densities(v, ctx.weights) } else { vec![0.0; res * res * res] };
     let snapshot = &*v;
+    let edit = super::plan::edit_box(v);
+    let tol = Vec3::splat(1e-4 * v.voxel_size());
+    let in_edit = |p: Vec3| p.cmpge(edit.min - tol).all() && p.cmple(edit.max + tol).all();
     let masks: Vec<Vec<bool>> = (0..res)
         .into_par_iter()
         .map(|z| {
             let sig = &sig[z * res * res..(z + 1) * res * res];
-            (0..res * res).map(|i| region.contains(vertex_position(snapshot, i % res, i / res, z), sig[i]) == inside).collect()
+            (0..res * res)
+                .map(|i| {
+                    let p = vertex_position(snapshot, i % res, i / res, z);
+                    in_edit(p) && region.contains(p, sig[i]) == inside
+                })
+                .collect()
         })
         .collect();
     let mut n = 0;
@@ -124,7 +134,7 @@ pub fn clear_placed(dst: &mut DenseVolume, src: &DenseVolume, region: &Region, d
 
 #[allow(clippy::too_many_arguments)]
 fn paste_or_clear(dst: &mut DenseVolume, src: &DenseVolume, region: &Region, dst_from_src: &Similarity, blend: Blend, ctx: &EditContext, write_empty: bool) -> usize {
-    let Some(src_bounds) = region.bounds(src.scene_box) else { return 0 };
+    let Some(src_bounds) = region.bounds(super::plan::edit_box(src)) else { return 0 };
     let Some([(x0, x1), (y0, y1), (z0, z1)]) = vertex_range(dst, dst_from_src.apply_box(src_bounds)) else { return 0 };
     let need_src_density = region.needs_density() || blend != Blend::Replace;
     let res = dst.res;

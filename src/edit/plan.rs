@@ -99,6 +99,37 @@ pub fn default_pivot(region: &Region, src_box: Aabb) -> Vec3 {
     region.bounds(src_box).map(|b| b.centre()).unwrap_or(src_box.centre())
 }
 
+/// The box edits act in: the volume's box, or the inner box of a contracted (unbounded) volume;
+/// `All` and `Density` regions of a contracted volume mean its inner box.
+pub fn edit_box(v: &DenseVolume) -> Aabb {
+    v.space.inner_box(v.scene_box)
+}
+
+/// `region` with its implicit leaves (`All`, `Density`) limited to `b`.
+fn within(region: &Region, b: Aabb) -> Region {
+    let bx = || Region::Box { min: b.min.to_array(), max: b.max.to_array() };
+    match region {
+        Region::All => bx(),
+        Region::Density { .. } => Region::Intersection(vec![bx(), region.clone()]),
+        Region::Union(rs) => Region::Union(rs.iter().map(|r| within(r, b)).collect()),
+        Region::Intersection(rs) => Region::Intersection(rs.iter().map(|r| within(r, b)).collect()),
+        Region::Difference(a, c) => Region::Difference(Box::new(within(a, b)), Box::new(within(c, b))),
+        other => other.clone(),
+    }
+}
+
+/// A region drawn explicitly (box, oriented box, sphere, or algebra of them) that reaches out of a
+/// contracted volume's inner box into its shell: where it reaches, or `None`.
+fn reaches_into_shell(region: &Region, v: &DenseVolume) -> Option<Aabb> {
+    if v.space == crate::volume::VolumeSpace::Box {
+        return None;
+    }
+    let inner = edit_box(v);
+    let b = within(region, inner).bounds(v.scene_box)?;
+    let tol = Vec3::splat(0.5 * v.voxel_size());
+    (!(b.min.cmpge(inner.min - tol).all() && b.max.cmple(inner.max + tol).all())).then_some(b)
+}
+
 /// Checks of one placement of `region` from `src` into `dst`.
 fn check_placement(at: &str, region: &Region, t: &Transform, src: Option<&DenseVolume>, dst: Option<&DenseVolume>, dst_name: &str, problems: &mut Vec<String>) {
     if let Some(p) = t.problem() {
@@ -106,14 +137,16 @@ fn check_placement(at: &str, region: &Region, t: &Transform, src: Option<&DenseV
         return;
     }
     let (Some(src), Some(dst)) = (src, dst) else { return };
-    let Some(b) = region.bounds(src.scene_box) else { return };
+    let Some(b) = region.bounds(edit_box(src)) else { return };
     let placed = t.similarity(b.centre()).apply_box(b);
     let tol = Vec3::splat(0.5 * dst.voxel_size());
-    if !(placed.min.cmpge(dst.scene_box.min - tol).all() && placed.max.cmple(dst.scene_box.max + tol).all()) {
+    let dst_box = edit_box(dst);
+    if !(placed.min.cmpge(dst_box.min - tol).all() && placed.max.cmple(dst_box.max + tol).all()) {
+        let what = if dst.space == crate::volume::VolumeSpace::Box { "the box" } else { "the inner box (edits stay out of the contracted shell)" };
         problems.push(format!(
-            "{at}: the placed region spans {}, beyond the box of `{dst_name}` {} (cnerf does not grow boxes: shrink the region, change the placement, or start from a larger Empty volume)",
+            "{at}: the placed region spans {}, beyond {what} of `{dst_name}` {} (cnerf does not grow boxes: shrink the region, change the placement, or start from a larger Empty volume)",
             fmt_box(placed),
-            fmt_box(dst.scene_box)
+            fmt_box(dst_box)
         ));
     }
 }
@@ -223,8 +256,10 @@ pub fn plan(script: EditScript, base: &Path, script_path: &Path) -> Result<Plan,
             }
         }
         if let (Some(s), true) = (src, region_ok) {
-            if region.bounds(s.scene_box).is_none() {
-                problems.push(format!("{at}.region: lies outside the box of `{vol_name}` {}", fmt_box(s.scene_box)));
+            if region.bounds(edit_box(s)).is_none() {
+                problems.push(format!("{at}.region: lies outside the box of `{vol_name}` {}", fmt_box(edit_box(s))));
+            } else if let Some(b) = reaches_into_shell(region, s) {
+                problems.push(format!("{at}.region: spans {}, reaching out of the inner box {} of the unbounded volume `{vol_name}` into its contracted shell; edits act on the inner box only", fmt_box(b), fmt_box(edit_box(s))));
             }
         }
         match op {
@@ -300,4 +335,64 @@ pub fn plan(script: EditScript, base: &Path, script_path: &Path) -> Result<Plan,
     let renderer = renderer.expect("no problems means the renderer loaded");
     let weights = Weights::new(&renderer);
     Ok(Plan { script_path: script_path.to_path_buf(), script, weights, renderer, empty: empty.expect("renderer loaded"), volumes })
+}
+
+#[cfg(test)]
+mod shell_tests {
+    use super::*;
+    use crate::volume::VolumeSpace;
+
+    /// A contracted volume: inner box [-1, 1]^3, shell 1 (the grid spans [-2, 2]^3).
+    fn unbounded() -> DenseVolume {
+        let mut v = DenseVolume::filled(9, crate::renderer::FEATURES, Aabb::cube(2.0), 0.0);
+        v.space = VolumeSpace::Contracted { shell: 1.0 };
+        v
+    }
+
+    #[test]
+    fn regions_and_placements_stay_in_the_inner_box_of_an_unbounded_volume() {
+        let v = unbounded();
+        assert_eq!(edit_box(&v), Aabb::cube(1.0));
+        let inside = Region::Box { min: [-0.5; 3], max: [0.5; 3] };
+        let reaching = Region::Box { min: [-0.5; 3], max: [1.5, 0.5, 0.5] };
+        assert!(reaches_into_shell(&inside, &v).is_none());
+        assert!(reaches_into_shell(&Region::All, &v).is_none(), "All means the inner box");
+        assert!(reaches_into_shell(&reaching, &v).is_some());
+        // a bounded volume of the same grid box takes the reaching region
+        let bounded = DenseVolume { space: VolumeSpace::Box, ..v.clone() };
+        assert!(reaches_into_shell(&reaching, &bounded).is_none());
+        // a placement that moves an inside region into the shell is refused, naming the inner box
+        let mut problems = vec![];
+        let t = Transform { translate: [0.9, 0.0, 0.0], ..Default::default() };
+        check_placement("operations[0] (Insert).transform", &inside, &t, Some(&v), Some(&v), "garden", &mut problems);
+        assert_eq!(problems.len(), 1, "{problems:?}");
+        assert!(problems[0].contains("inner box") && problems[0].contains("(-1.000, -1.000, -1.000)"), "{}", problems[0]);
+        problems.clear();
+        check_placement("operations[0] (Insert).transform", &inside, &Transform { translate: [0.4, 0.0, 0.0], ..Default::default() }, Some(&v), Some(&v), "garden", &mut problems);
+        assert!(problems.is_empty(), "{problems:?}");
+    }
+
+    #[test]
+    fn remove_and_crop_keep_the_shell() {
+        let r: crate::renderer::Renderer<f32> = crate::renderer::Renderer::init(Default::default(), 3);
+        let w = crate::renderer::mlp::Weights::new(&r);
+        let ctx = super::super::apply::EditContext { weights: &w, empty: [7.0; crate::renderer::FEATURES], occupied_density: 1.0 };
+        for inside in [true, false] {
+            let mut v = unbounded();
+            let n = super::super::apply::clear(&mut v, &Region::All, inside, &ctx);
+            let mut expect = 0;
+            for z in 0..9 {
+                for y in 0..9 {
+                    for x in 0..9 {
+                        let p = super::super::apply::vertex_position(&v, x, y, z);
+                        let cleared = v.data[crate::volume::vertex_index(9, crate::renderer::FEATURES, x, y, z, 0)] == 7.0;
+                        let in_inner = p.abs().max_element() <= 1.0 + 1e-6;
+                        assert_eq!(cleared, in_inner && inside, "vertex {p} (inside = {inside})");
+                        expect += cleared as usize;
+                    }
+                }
+            }
+            assert_eq!(n, expect);
+        }
+    }
 }

@@ -32,11 +32,14 @@ pub struct RenderOptions {
     /// stratum's centre, and the rays' premultiplied colours, opacities and depths are averaged
     /// (a box filter, the datasets' filter). 1: one ray through the pixel centre.
     pub spp: usize,
+    /// Contracted volumes: end each ray with the sky sample (the default); off renders only what
+    /// lies at a finite distance.
+    pub sky: bool,
 }
 
 impl Default for RenderOptions {
     fn default() -> Self {
-        Self { step_per_voxel: 0.5, max_samples_per_ray: 4096, spp: 1 }
+        Self { step_per_voxel: 0.5, max_samples_per_ray: 4096, spp: 1, sky: true }
     }
 }
 
@@ -178,6 +181,7 @@ pub fn render_image(camera: &Camera, weights: &Weights<f32>, volume: &GridView<'
     let k = camera.intrinsics;
     let spp = opts.spp.max(1);
     let marcher = Marcher::new(volume.scene_box, volume.res, opts.step_per_voxel, occupancy, opts.max_samples_per_ray).in_space(volume.space);
+    let marcher = Marcher { sky: opts.sky, ..marcher };
     let n = k.width * k.height;
     let per_chunk = (RAYS_PER_CHUNK / spp).max(1);
     let chunks: Vec<(usize, usize)> = (0..n).step_by(per_chunk).map(|a| (a, (a + per_chunk).min(n))).collect();

@@ -79,12 +79,15 @@ pub struct Marcher<'a> {
     /// box step by `dt` in contracted length ([`Contraction::stretch`]), and each ray ends with
     /// one sky sample on the outer shell in its direction.
     pub contraction: Option<Contraction>,
+    /// Whether a contracted march ends with the sky sample (off: only what lies at a finite
+    /// distance renders, for measuring floaters against the environment).
+    pub sky: bool,
 }
 
 impl<'a> Marcher<'a> {
     pub fn new(scene_box: Aabb, res: usize, step_per_voxel: f32, occupancy: &'a Occupancy, max_samples: usize) -> Self {
         let voxel = scene_box.size().min_element() / (res - 1) as f32;
-        Self { scene_box, grid_per_world: Vec3::splat((res - 1) as f32) / scene_box.size(), dt: step_per_voxel * voxel, occupancy, max_samples, contraction: None }
+        Self { scene_box, grid_per_world: Vec3::splat((res - 1) as f32) / scene_box.size(), dt: step_per_voxel * voxel, occupancy, max_samples, contraction: None, sky: true }
     }
 
     /// The marcher for a grid over `scene_box` in `space`.
@@ -204,6 +207,9 @@ impl<'a> Marcher<'a> {
                 }
                 Phase::Sky => {
                     st.done = true;
+                    if !self.sky {
+                        break;
+                    }
                     // the point at infinity in the ray's direction, on the far shell
                     let v = ray.dir / c.half();
                     let m = v.abs().max_element();

@@ -1,0 +1,250 @@
+//! `cnerf floaters RUN --geometry FILE`: do the trained scene's empty regions stay empty when seen
+//! from farther away than any photograph was taken?
+//!
+//! Each of `--views` test cameras is moved out along the line from the box centre through it, to
+//! `--farther` times the largest training-camera distance, keeping its orientation. Every pixel's
+//! centre ray is traced against the exact geometry (a cnerf scene file, or the `objects` spheres
+//! and `ground` plane of a Mitsuba-style `scene_info.json`); those that hit nothing see only the
+//! environment. There the scene is rendered **without its sky sample**, so the opacity left is
+//! whatever the volume holds at a finite distance: floaters. The report gives its mean, 99th
+//! percentile, maximum and the share of those rays above 0.02, and writes one opacity picture per
+//! view (grey: opacity; blue tint: the environment-only rays).
+
+use super::render::{load_split, scene_dataset};
+use super::train::DataArgs;
+use crate::camera::Ray;
+use crate::dataset::Split;
+use crate::io::RgbaImage;
+use crate::render::load::load_render_set;
+use crate::render::RenderOptions;
+use anyhow::{bail, Context};
+use clap::Args;
+use glam::{Mat4, Vec3};
+use serde::{Deserialize, Serialize};
+use std::path::PathBuf;
+
+#[derive(Args, Debug)]
+pub struct FloatersArgs {
+    /// A run directory, or volume / instance files (then --renderer and --data are required).
+    #[arg(required = true)]
+    pub inputs: Vec<PathBuf>,
+    #[arg(long)]
+    pub renderer: Option<PathBuf>,
+    /// Dataset (default: the run's): its train cameras set the distance, its test cameras the directions.
+    #[arg(long)]
+    pub data: Option<PathBuf>,
+    /// The exact geometry: a cnerf scene file (`.ron`, as `cnerf synth` reads) or a `scene_info.json`
+    /// with `objects` spheres and a `ground` plane (as ../shared/data/garden has).
+    #[arg(long)]
+    pub geometry: PathBuf,
+    /// How much farther than the farthest training camera the views are placed.
+    #[arg(long, default_value_t = 1.3)]
+    pub farther: f32,
+    /// Test views used (evenly spaced).
+    #[arg(long, default_value_t = 8)]
+    pub views: usize,
+    /// Opacity above which an environment-only ray counts as a floater.
+    #[arg(long, default_value_t = 0.02)]
+    pub threshold: f32,
+    /// Output directory for the pictures and floaters.json (default: RUN/floaters).
+    #[arg(long)]
+    pub out: Option<PathBuf>,
+    #[command(flatten)]
+    pub data_args: DataArgs,
+}
+
+/// What a ray hits in the exact scene.
+enum Geometry {
+    Scene(Box<crate::scene::LoadedScene>),
+    /// Spheres (centre, radius) and a square ground plane `z = height`, `|x|, |y| <= half_size`.
+    Analytic { spheres: Vec<(Vec3, f32)>, ground: Option<(f32, f32)> },
+}
+
+#[derive(Deserialize)]
+struct InfoFile {
+    #[serde(default)]
+    objects: Vec<InfoObject>,
+    ground: Option<InfoGround>,
+}
+#[derive(Deserialize)]
+struct InfoObject {
+    sphere: Option<InfoSphere>,
+}
+#[derive(Deserialize)]
+struct InfoSphere {
+    center: [f32; 3],
+    radius: f32,
+}
+#[derive(Deserialize)]
+struct InfoGround {
+    z: f32,
+    half_size: f32,
+}
+
+impl Geometry {
+    fn load(path: &std::path::Path) -> anyhow::Result<Self> {
+        if path.extension().is_some_and(|e| e == "ron") {
+            return Ok(Geometry::Scene(Box::new(crate::scene::load_scene(path)?)));
+        }
+        let text = std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
+        let info: InfoFile = serde_json::from_str(&text).with_context(|| format!("{}: expected a scene_info.json with `objects` (spheres) and `ground`", path.display()))?;
+        if info.objects.iter().any(|o| o.sphere.is_none()) {
+            bail!("{}: only sphere objects can be traced exactly; use the scene's .ron file instead", path.display());
+        }
+        let spheres = info.objects.iter().filter_map(|o| o.sphere.as_ref()).map(|s| (Vec3::from_array(s.center), s.radius)).collect();
+        Ok(Geometry::Analytic { spheres, ground: info.ground.map(|g| (g.z, g.half_size)) })
+    }
+}
+
+/// Whether `ray` hits any surface of the exact scene.
+fn hits(geom: &Geometry, tracer: Option<&crate::scene::trace::Tracer>, ray: &Ray, scratch: &mut Vec<u32>) -> bool {
+    match geom {
+        Geometry::Scene(_) => tracer.expect("a tracer for a scene").trace(ray, scratch).is_some(),
+        Geometry::Analytic { spheres, ground } => {
+            let sphere = spheres.iter().any(|&(c, r)| {
+                let oc = ray.origin - c;
+                let b = oc.dot(ray.dir);
+                let disc = b * b - (oc.length_squared() - r * r);
+                disc >= 0.0 && -b + disc.sqrt() > 0.0
+            });
+            let plane = ground.is_some_and(|(z, half)| {
+                let t = (z - ray.origin.z) / ray.dir.z;
+                let p = ray.origin + ray.dir * t;
+                t > 0.0 && t.is_finite() && p.x.abs() <= half && p.y.abs() <= half
+            });
+            sphere || plane
+        }
+    }
+}
+
+#[derive(Serialize)]
+struct ViewReport {
+    view: String,
+    camera_distance: f32,
+    environment_rays: usize,
+    mean_opacity: f64,
+    p99_opacity: f64,
+    max_opacity: f64,
+    floater_fraction: f64,
+}
+
+#[derive(Serialize)]
+struct Report {
+    farther: f32,
+    threshold: f32,
+    /// Largest distance of a training camera from the box centre.
+    train_distance_max: f32,
+    views: Vec<ViewReport>,
+    environment_rays: usize,
+    mean_opacity: f64,
+    p99_opacity: f64,
+    max_opacity: f64,
+    floater_fraction: f64,
+}
+
+fn percentile(sorted: &[f32], q: f64) -> f64 {
+    if sorted.is_empty() {
+        return f64::NAN;
+    }
+    sorted[((sorted.len() - 1) as f64 * q).round() as usize] as f64
+}
+
+pub fn run(a: &FloatersArgs) -> anyhow::Result<()> {
+    anyhow::ensure!(a.farther > 0.0 && a.farther.is_finite(), "--farther must be positive");
+    let set = load_render_set(&a.inputs, a.renderer.as_deref())?;
+    let geom = Geometry::load(&a.geometry)?;
+    let tracer = match &geom {
+        Geometry::Scene(s) => Some(crate::scene::trace::Tracer::new(s)),
+        Geometry::Analytic { .. } => None,
+    };
+    let Some(scene) = set.scenes.first() else { bail!("nothing to render") };
+    if set.scenes.len() > 1 {
+        bail!("floaters measures one scene at a time; {} were given", set.scenes.len());
+    }
+    let ds_path = scene_dataset(&set, scene, a.data.as_deref())?;
+    let train = load_split(&ds_path, Split::Train, &a.data_args)?;
+    let test = load_split(&ds_path, Split::Test, &a.data_args)?;
+    let centre = scene.volume.scene_box().centre();
+    let d_max = train.train.iter().map(|f| (f.camera.world_from_camera.w_axis.truncate() - centre).length()).fold(0.0f32, f32::max);
+    let out_dir = match (&a.out, &set.run_dir) {
+        (Some(o), _) => o.clone(),
+        (None, Some(r)) => r.join("floaters"),
+        (None, None) => bail!("--out DIR is required for volume files"),
+    };
+    std::fs::create_dir_all(&out_dir).with_context(|| format!("creating {}", out_dir.display()))?;
+    let opts = RenderOptions { sky: false, ..RenderOptions::default() };
+    let n = a.views.clamp(1, test.test.len());
+    let mut views = vec![];
+    let mut all = vec![];
+    let mut scratch = vec![];
+    for v in 0..n {
+        let f = &test.test[v * test.test.len() / n];
+        let pose = f.camera.world_from_camera;
+        let eye = pose.w_axis.truncate();
+        let dir = (eye - centre).normalize_or(Vec3::Z);
+        let far_eye = centre + dir * (a.farther * d_max);
+        let camera = crate::camera::Camera { world_from_camera: Mat4::from_cols(pose.x_axis, pose.y_axis, pose.z_axis, far_eye.extend(1.0)), ..f.camera };
+        let out = scene.render_cpu(&camera, &set.weights, &opts);
+        let k = camera.intrinsics;
+        let mut env = vec![];
+        let mut pic = RgbaImage { width: k.width, height: k.height, pixels: vec![[0.0, 0.0, 0.0, 1.0]; k.width * k.height] };
+        for j in 0..k.height {
+            for i in 0..k.width {
+                let idx = j * k.width + i;
+                let ray = camera.ray_at(i as f32 + 0.5, j as f32 + 0.5);
+                let a_ = out.opacity[idx];
+                let seen_env = !hits(&geom, tracer.as_ref(), &ray, &mut scratch);
+                if seen_env {
+                    env.push(a_);
+                }
+                // linear grey = opacity; environment-only rays tinted blue
+                pic.pixels[idx] = if seen_env { [a_, a_, 0.25 + 0.75 * a_, 1.0] } else { [a_ * 0.6, a_ * 0.6, a_ * 0.6, 1.0] };
+            }
+        }
+        let view = f.file.file_stem().map(|s| s.to_string_lossy().into_owned()).unwrap_or_default();
+        crate::io::png_io::write_png_opaque(&out_dir.join(format!("{view}_opacity.png")), &pic)?;
+        let mut sorted = env.clone();
+        sorted.sort_by(f32::total_cmp);
+        let count = env.len().max(1) as f64;
+        let r = ViewReport {
+            view: view.clone(),
+            camera_distance: a.farther * d_max,
+            environment_rays: env.len(),
+            mean_opacity: env.iter().map(|&x| x as f64).sum::<f64>() / count,
+            p99_opacity: percentile(&sorted, 0.99),
+            max_opacity: sorted.last().copied().unwrap_or(f32::NAN) as f64,
+            floater_fraction: env.iter().filter(|&&x| x > a.threshold).count() as f64 / count,
+        };
+        println!("{:<12} distance {:.2}  {:>6} environment rays  opacity mean {:.4}  p99 {:.4}  max {:.4}  above {} {:.2} %", r.view, r.camera_distance, r.environment_rays, r.mean_opacity, r.p99_opacity, r.max_opacity, a.threshold, 100.0 * r.floater_fraction);
+        all.extend(env);
+        views.push(r);
+    }
+    all.sort_by(f32::total_cmp);
+    let count = all.len().max(1) as f64;
+    let report = Report {
+        farther: a.farther,
+        threshold: a.threshold,
+        train_distance_max: d_max,
+        environment_rays: all.len(),
+        mean_opacity: all.iter().map(|&x| x as f64).sum::<f64>() / count,
+        p99_opacity: percentile(&all, 0.99),
+        max_opacity: all.last().copied().unwrap_or(f32::NAN) as f64,
+        floater_fraction: all.iter().filter(|&&x| x > a.threshold).count() as f64 / count,
+        views,
+    };
+    println!(
+        "environment-only rays from {:.2}x the farthest training camera ({:.2}): {}  opacity mean {:.4}  p99 {:.4}  max {:.4}  above {}: {:.2} %  (no sky sample; pictures in {})",
+        a.farther,
+        d_max,
+        report.environment_rays,
+        report.mean_opacity,
+        report.p99_opacity,
+        report.max_opacity,
+        a.threshold,
+        100.0 * report.floater_fraction,
+        out_dir.display()
+    );
+    let p = out_dir.join("floaters.json");
+    crate::io::atomic_write(&p, serde_json::to_string_pretty(&report)?.as_bytes()).with_context(|| format!("writing {}", p.display()))?;
+    Ok(())
+}
