@@ -5,10 +5,16 @@
 //! `--farther` times the largest training-camera distance, keeping its orientation. Every pixel's
 //! centre ray is traced against the exact geometry (a cnerf scene file, or the `objects` spheres
 //! and `ground` plane of a Mitsuba-style `scene_info.json`); those that hit nothing see only the
-//! environment. There the scene is rendered **without its sky sample**, so the opacity left is
-//! whatever the volume holds at a finite distance: floaters. The report gives its mean, 99th
-//! percentile, maximum and the share of those rays above 0.02, and writes one opacity picture per
-//! view (grey: opacity; blue tint: the environment-only rays).
+//! environment. On those rays two opacities are measured:
+//! - **near**: what the volume holds within the moved camera's distance `R` of the box centre
+//!   (normalised L-inf radius `R / h`, `h` the inner box's half-size): floaters, things in the
+//!   region the photographs surround that should be empty;
+//! - **finite**: everything but the sky sample, out to the far shell (a contracted scene may keep
+//!   its sky at a large finite distance in the shell rather than on the sky sample; that is not a
+//!   floater, and this figure shows how much it does).
+//! The report gives mean, 99th percentile, maximum and the share of rays above `--threshold`
+//! (0.02), and writes one picture per view of the near opacity (grey; blue tint on the
+//! environment-only rays).
 
 use super::render::{load_split, scene_dataset};
 use super::train::DataArgs;
@@ -117,15 +123,36 @@ fn hits(geom: &Geometry, tracer: Option<&crate::scene::trace::Tracer>, ray: &Ray
     }
 }
 
+/// Opacity statistics over the environment-only rays.
+#[derive(Serialize, Clone, Copy)]
+struct Stats {
+    mean: f64,
+    p99: f64,
+    max: f64,
+    /// Share of the rays above the threshold.
+    above: f64,
+}
+
+impl Stats {
+    fn of(values: &[f32], threshold: f32) -> Self {
+        let mut s = values.to_vec();
+        s.sort_by(f32::total_cmp);
+        let n = s.len().max(1) as f64;
+        Stats { mean: s.iter().map(|&x| x as f64).sum::<f64>() / n, p99: percentile(&s, 0.99), max: s.last().copied().unwrap_or(f32::NAN) as f64, above: s.iter().filter(|&&x| x > threshold).count() as f64 / n }
+    }
+
+    fn text(&self) -> String {
+        format!("mean {:.4}  p99 {:.4}  max {:.4}  above {:.2} %", self.mean, self.p99, self.max, 100.0 * self.above)
+    }
+}
+
 #[derive(Serialize)]
 struct ViewReport {
     view: String,
     camera_distance: f32,
     environment_rays: usize,
-    mean_opacity: f64,
-    p99_opacity: f64,
-    max_opacity: f64,
-    floater_fraction: f64,
+    near: Option<Stats>,
+    finite: Option<Stats>,
 }
 
 #[derive(Serialize)]
@@ -134,12 +161,12 @@ struct Report {
     threshold: f32,
     /// Largest distance of a training camera from the box centre.
     train_distance_max: f32,
+    /// The near region's normalised radius.
+    near_radius: f32,
     views: Vec<ViewReport>,
     environment_rays: usize,
-    mean_opacity: f64,
-    p99_opacity: f64,
-    max_opacity: f64,
-    floater_fraction: f64,
+    near: Stats,
+    finite: Stats,
 }
 
 fn percentile(sorted: &[f32], q: f64) -> f64 {
@@ -172,10 +199,13 @@ pub fn run(a: &FloatersArgs) -> anyhow::Result<()> {
         (None, None) => bail!("--out DIR is required for volume files"),
     };
     std::fs::create_dir_all(&out_dir).with_context(|| format!("creating {}", out_dir.display()))?;
-    let opts = RenderOptions { sky: false, ..RenderOptions::default() };
+    let half = scene.volume.view().space.contraction(scene.volume.scene_box()).map(|c| c.half().min_element()).unwrap_or(0.5 * scene.volume.scene_box().size().min_element());
+    let near_radius = a.farther * d_max / half;
+    let finite_opts = RenderOptions { sky: false, ..RenderOptions::default() };
+    let near_opts = RenderOptions { within: near_radius, ..finite_opts };
     let n = a.views.clamp(1, test.test.len());
     let mut views = vec![];
-    let mut all = vec![];
+    let (mut all_near, mut all_finite) = (vec![], vec![]);
     let mut scratch = vec![];
     for v in 0..n {
         let f = &test.test[v * test.test.len() / n];
@@ -184,64 +214,48 @@ pub fn run(a: &FloatersArgs) -> anyhow::Result<()> {
         let dir = (eye - centre).normalize_or(Vec3::Z);
         let far_eye = centre + dir * (a.farther * d_max);
         let camera = crate::camera::Camera { world_from_camera: Mat4::from_cols(pose.x_axis, pose.y_axis, pose.z_axis, far_eye.extend(1.0)), ..f.camera };
-        let out = scene.render_cpu(&camera, &set.weights, &opts);
+        let near_out = scene.render_cpu(&camera, &set.weights, &near_opts);
+        let finite_out = scene.render_cpu(&camera, &set.weights, &finite_opts);
         let k = camera.intrinsics;
-        let mut env = vec![];
+        let (mut near, mut finite) = (vec![], vec![]);
         let mut pic = RgbaImage { width: k.width, height: k.height, pixels: vec![[0.0, 0.0, 0.0, 1.0]; k.width * k.height] };
         for j in 0..k.height {
             for i in 0..k.width {
                 let idx = j * k.width + i;
                 let ray = camera.ray_at(i as f32 + 0.5, j as f32 + 0.5);
-                let a_ = out.opacity[idx];
+                let o = near_out.opacity[idx];
                 let seen_env = !hits(&geom, tracer.as_ref(), &ray, &mut scratch);
                 if seen_env {
-                    env.push(a_);
+                    near.push(o);
+                    finite.push(finite_out.opacity[idx]);
                 }
-                // linear grey = opacity; environment-only rays tinted blue
-                pic.pixels[idx] = if seen_env { [a_, a_, 0.25 + 0.75 * a_, 1.0] } else { [a_ * 0.6, a_ * 0.6, a_ * 0.6, 1.0] };
+                // linear grey = near opacity; environment-only rays tinted blue
+                pic.pixels[idx] = if seen_env { [o, o, 0.25 + 0.75 * o, 1.0] } else { [o * 0.6, o * 0.6, o * 0.6, 1.0] };
             }
         }
         let view = f.file.file_stem().map(|s| s.to_string_lossy().into_owned()).unwrap_or_default();
-        crate::io::png_io::write_png_opaque(&out_dir.join(format!("{view}_opacity.png")), &pic)?;
-        let mut sorted = env.clone();
-        sorted.sort_by(f32::total_cmp);
-        let count = env.len().max(1) as f64;
-        let r = ViewReport {
-            view: view.clone(),
-            camera_distance: a.farther * d_max,
-            environment_rays: env.len(),
-            mean_opacity: env.iter().map(|&x| x as f64).sum::<f64>() / count,
-            p99_opacity: percentile(&sorted, 0.99),
-            max_opacity: sorted.last().copied().unwrap_or(f32::NAN) as f64,
-            floater_fraction: env.iter().filter(|&&x| x > a.threshold).count() as f64 / count,
-        };
-        println!("{:<12} distance {:.2}  {:>6} environment rays  opacity mean {:.4}  p99 {:.4}  max {:.4}  above {} {:.2} %", r.view, r.camera_distance, r.environment_rays, r.mean_opacity, r.p99_opacity, r.max_opacity, a.threshold, 100.0 * r.floater_fraction);
-        all.extend(env);
+        crate::io::png_io::write_png_opaque(&out_dir.join(format!("{view}_near_opacity.png")), &pic)?;
+        let (ns, fs) = (!near.is_empty()).then(|| (Stats::of(&near, a.threshold), Stats::of(&finite, a.threshold))).unzip();
+        let r = ViewReport { view: view.clone(), camera_distance: a.farther * d_max, environment_rays: near.len(), near: ns, finite: fs };
+        match (ns, fs) {
+            (Some(ns), Some(fs)) => println!("{:<12} {:>6} environment rays  near: {}  finite: {}", r.view, r.environment_rays, ns.text(), fs.text()),
+            _ => println!("{:<12} no environment-only rays", r.view),
+        }
+        all_near.extend(near);
+        all_finite.extend(finite);
         views.push(r);
     }
-    all.sort_by(f32::total_cmp);
-    let count = all.len().max(1) as f64;
-    let report = Report {
-        farther: a.farther,
-        threshold: a.threshold,
-        train_distance_max: d_max,
-        environment_rays: all.len(),
-        mean_opacity: all.iter().map(|&x| x as f64).sum::<f64>() / count,
-        p99_opacity: percentile(&all, 0.99),
-        max_opacity: all.last().copied().unwrap_or(f32::NAN) as f64,
-        floater_fraction: all.iter().filter(|&&x| x > a.threshold).count() as f64 / count,
-        views,
-    };
+    let report = Report { farther: a.farther, threshold: a.threshold, train_distance_max: d_max, near_radius, environment_rays: all_near.len(), near: Stats::of(&all_near, a.threshold), finite: Stats::of(&all_finite, a.threshold), views };
     println!(
-        "environment-only rays from {:.2}x the farthest training camera ({:.2}): {}  opacity mean {:.4}  p99 {:.4}  max {:.4}  above {}: {:.2} %  (no sky sample; pictures in {})",
+        "{} environment-only rays seen from {:.2} x the farthest training camera ({:.2} -> {:.2}):\n  near (within {:.2} of the centre): {}\n  finite (all but the sky sample): {}\n  (threshold {}; pictures in {})",
+        report.environment_rays,
         a.farther,
         d_max,
-        report.environment_rays,
-        report.mean_opacity,
-        report.p99_opacity,
-        report.max_opacity,
+        a.farther * d_max,
+        a.farther * d_max,
+        report.near.text(),
+        report.finite.text(),
         a.threshold,
-        100.0 * report.floater_fraction,
         out_dir.display()
     );
     let p = out_dir.join("floaters.json");

@@ -289,7 +289,7 @@ fn render_check(renderer: &Renderer, volume: &crate::volume::GridView<'_, f32>, 
     let b = volume.scene_box;
     let eye = b.centre() + Vec3::new(0.3, -2.0, 0.7) * b.size().max_element().max(1e-3);
     let cam = Camera::look_at(Intrinsics::from_fov_x(3, 3, 0.9), eye, b.centre(), Vec3::Z);
-    let out = render_image(&cam, &w, volume, occupancy, &RenderOptions { step_per_voxel: 0.5, max_samples_per_ray: 256, spp: 1, sky: true });
+    let out = render_image(&cam, &w, volume, occupancy, &RenderOptions { step_per_voxel: 0.5, max_samples_per_ray: 256, spp: 1, sky: true, within: f32::INFINITY });
     assert!(out.premultiplied.iter().flatten().all(|v| v.is_finite()), "non-finite colour from accepted files");
     assert!(out.opacity.iter().all(|v| v.is_finite() && (0.0..=1.0).contains(v)), "opacity outside [0,1] from accepted files");
 }

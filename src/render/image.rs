@@ -35,11 +35,13 @@ pub struct RenderOptions {
     /// Contracted volumes: end each ray with the sky sample (the default); off renders only what
     /// lies at a finite distance.
     pub sky: bool,
+    /// Contracted volumes: leave out shell samples beyond this normalised radius (infinite: none).
+    pub within: f32,
 }
 
 impl Default for RenderOptions {
     fn default() -> Self {
-        Self { step_per_voxel: 0.5, max_samples_per_ray: 4096, spp: 1, sky: true }
+        Self { step_per_voxel: 0.5, max_samples_per_ray: 4096, spp: 1, sky: true, within: f32::INFINITY }
     }
 }
 
@@ -181,7 +183,7 @@ pub fn render_image(camera: &Camera, weights: &Weights<f32>, volume: &GridView<'
     let k = camera.intrinsics;
     let spp = opts.spp.max(1);
     let marcher = Marcher::new(volume.scene_box, volume.res, opts.step_per_voxel, occupancy, opts.max_samples_per_ray).in_space(volume.space);
-    let marcher = Marcher { sky: opts.sky, ..marcher };
+    let marcher = Marcher { sky: opts.sky, within: opts.within, ..marcher };
     let n = k.width * k.height;
     let per_chunk = (RAYS_PER_CHUNK / spp).max(1);
     let chunks: Vec<(usize, usize)> = (0..n).step_by(per_chunk).map(|a| (a, (a + per_chunk).min(n))).collect();

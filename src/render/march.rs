@@ -82,12 +82,15 @@ pub struct Marcher<'a> {
     /// Whether a contracted march ends with the sky sample (off: only what lies at a finite
     /// distance renders, for measuring floaters against the environment).
     pub sky: bool,
+    /// Contracted marches: shell samples farther than this normalised L-inf radius from the inner
+    /// box's centre are left out (infinite: none).
+    pub within: f32,
 }
 
 impl<'a> Marcher<'a> {
     pub fn new(scene_box: Aabb, res: usize, step_per_voxel: f32, occupancy: &'a Occupancy, max_samples: usize) -> Self {
         let voxel = scene_box.size().min_element() / (res - 1) as f32;
-        Self { scene_box, grid_per_world: Vec3::splat((res - 1) as f32) / scene_box.size(), dt: step_per_voxel * voxel, occupancy, max_samples, contraction: None, sky: true }
+        Self { scene_box, grid_per_world: Vec3::splat((res - 1) as f32) / scene_box.size(), dt: step_per_voxel * voxel, occupancy, max_samples, contraction: None, sky: true, within: f32::INFINITY }
     }
 
     /// The marcher for a grid over `scene_box` in `space`.
@@ -245,8 +248,9 @@ impl<'a> Marcher<'a> {
             st.shell_t = if st.shell_end - (t + d) < 1e-3 * d { st.shell_end } else { t + d };
             let d = st.shell_t - t;
             let ts = t + st.jitter * d;
-            let p = c.contract(at(ts));
-            if self.occupancy.is_occupied(p) {
+            let pw = at(ts);
+            let p = c.contract(pw);
+            if self.occupancy.is_occupied(p) && (self.within.is_infinite() || c.radius(pw) <= self.within) {
                 let g = (p - self.scene_box.min) * self.grid_per_world;
                 out.push(SamplePoint { p_grid: g.to_array(), t: ts, delta: d });
                 st.emitted += 1;
