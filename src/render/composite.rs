@@ -73,10 +73,58 @@ pub fn composite_backward<T: Real>(
     }
 }
 
+/// Adds `lambda * d(sum_i w_i g_i) / d sigma_j` into `dsigma`: the gradient of a penalty on the
+/// weight of the samples with `g_i = 1`. With `w_i = T_i (1 - e^(-sigma_i delta_i))`,
+/// `d/d sigma_j = delta_j (T_(j+1) g_j - sum_(i>j) w_i g_i)` (a suffix sum).
+pub fn weight_penalty_backward<T: Real>(sigma: &[T], delta: &[T], trans: &[T], weight: &[T], g: impl Fn(usize) -> bool, lambda: T, dsigma: &mut [T]) {
+    let mut suffix = T::zero();
+    for i in (0..sigma.len()).rev() {
+        let gi = if g(i) { T::one() } else { T::zero() };
+        let t_next = trans[i] * (-optical_depth(sigma[i], delta[i])).exp();
+        dsigma[i] = dsigma[i] + lambda * delta[i] * (t_next * gi - suffix);
+        suffix = suffix + weight[i] * gi;
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
     use crate::math::composite::composite_reference;
+
+    #[test]
+    fn weight_penalty_gradient_matches_fd() {
+        let sigma = [0.5f64, 2.0, 0.1, 3.0, 0.7];
+        let delta = [0.1f64, 0.3, 0.2, 0.05, 0.4];
+        let g = |i: usize| i == 1 || i == 3;
+        let penalty = |s: &[f64]| -> f64 {
+            let (mut t, mut sum) = (1.0, 0.0);
+            for i in 0..s.len() {
+                let a = 1.0 - (-s[i] * delta[i]).exp();
+                if g(i) {
+                    sum += t * a;
+                }
+                t *= 1.0 - a;
+            }
+            sum
+        };
+        let (mut trans, mut weight) = ([0.0; 5], [0.0; 5]);
+        let mut t = 1.0;
+        for i in 0..5 {
+            trans[i] = t;
+            let a = 1.0 - (-sigma[i] * delta[i]).exp();
+            weight[i] = t * a;
+            t *= 1.0 - a;
+        }
+        let mut ds = [0.0; 5];
+        weight_penalty_backward(&sigma, &delta, &trans, &weight, g, 2.0, &mut ds);
+        for j in 0..5 {
+            let (mut a, mut b) = (sigma, sigma);
+            a[j] += 1e-6;
+            b[j] -= 1e-6;
+            let fd = 2.0 * (penalty(&a) - penalty(&b)) / 2e-6;
+            assert!((fd - ds[j]).abs() < 1e-6, "sigma[{j}]: fd {fd} vs {}", ds[j]);
+        }
+    }
 
 /// Fill `trans[i] = T_i` and `weight[i] = w_i` for the live prefix; return its length and the
 /// accumulated optical depth over it.

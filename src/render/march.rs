@@ -23,6 +23,8 @@ pub struct SamplePoint {
     pub t: f32,
     /// Segment length (world units).
     pub delta: f32,
+    /// A contracted volume's shell sample (beyond the inner box, not the sky sample).
+    pub shell: bool,
 }
 
 /// Progress of one ray's march. Samples sit at `u = u0 + (k + jitter) dt` in a local coordinate
@@ -220,7 +222,7 @@ impl<'a> Marcher<'a> {
                         let p = c.centre() + c.half() * (v / m) * self.far_radius(c);
                         if self.occupancy.is_occupied(p) {
                             let g = (p - self.scene_box.min) * self.grid_per_world;
-                            out.push(SamplePoint { p_grid: g.to_array(), t: st.far_exit.max(st.shell_t), delta: SKY_STRETCH * self.dt });
+                            out.push(SamplePoint { p_grid: g.to_array(), t: st.far_exit.max(st.shell_t), delta: SKY_STRETCH * self.dt, shell: false });
                             st.emitted += 1;
                         }
                     }
@@ -252,7 +254,7 @@ impl<'a> Marcher<'a> {
             let p = c.contract(pw);
             if self.occupancy.is_occupied(p) && (self.within.is_infinite() || c.radius(pw) <= self.within) {
                 let g = (p - self.scene_box.min) * self.grid_per_world;
-                out.push(SamplePoint { p_grid: g.to_array(), t: ts, delta: d });
+                out.push(SamplePoint { p_grid: g.to_array(), t: ts, delta: d, shell: c.radius(pw) > 1.0 });
                 st.emitted += 1;
             }
         }
@@ -319,7 +321,7 @@ impl<'a> Marcher<'a> {
                 }
                 None => {
                     let g = (p - b.min) * self.grid_per_world;
-                    out.push(SamplePoint { p_grid: g.to_array(), t, delta: dt });
+                    out.push(SamplePoint { p_grid: g.to_array(), t, delta: dt, shell: false });
                     emitted += 1;
                     k += 1;
                 }

@@ -37,6 +37,10 @@ pub struct ChunkWork<T> {
     pub outputs: Vec<Composited<T>>,
     /// Samples whose density was evaluated (live plus those of the last segment past termination).
     pub marched: usize,
+    /// Weight of a penalty `sum_i w_i` over each ray's shell samples ([`SamplePoint::shell`]),
+    /// applied by [`ChunkWork::backward`] (0: none). It moves what the photos leave ambiguous (a
+    /// uniform sky) out of the shell onto the sky sample.
+    pub shell_penalty: T,
     trans: Vec<T>,
     weight: Vec<T>,
     delta: Vec<T>,
@@ -167,6 +171,10 @@ impl<T: Real> ChunkWork<T> {
                 &mut self.dsigma[a..b],
                 &mut self.drgb[a..b],
             );
+            if self.shell_penalty > T::zero() {
+                let pts = &self.points[a..b];
+                super::composite::weight_penalty_backward(&m.sigma[a..b], &self.delta[a..b], &self.trans[a..b], &self.weight[a..b], |i| pts[i].shell, self.shell_penalty, &mut self.dsigma[a..b]);
+            }
         }
         m.backward(w, &self.dsigma, &self.drgb, grad, mode);
     }

@@ -48,11 +48,22 @@ pub fn prune_threshold(voxel_size: f32) -> f32 {
 pub fn prune_sparse(s: &SparseVolume, renderer: &Renderer<f32>, w: &Weights<f32>) -> SparseVolume {
     let sigma = row_densities(&s.view(), w);
     let thr = prune_threshold(s.voxel_size());
+    // a contracted volume's shell is marched in longer steps: a lower density is visible there
+    let contraction = s.space.contraction(s.scene_box);
+    let two_voxels = contraction.map(|c| 2.0 * (s.scene_box.size() / (s.res - 1) as f32 / c.half()).max_element()).unwrap_or(0.0);
     let mut hit = vec![false; s.index.len()];
     for slot in 1..s.slots() {
         hit[s.brick_of_slot[slot] as usize] = (0..BRICK3).any(|local| {
             let row = slot * BRICK3 + local;
-            sigma[row] > thr && s.vertex_of_row(row).is_some_and(|p| p.iter().all(|&c| c < s.res))
+            let Some(v) = s.vertex_of_row(row).filter(|p| p.iter().all(|&c| c < s.res)) else { return false };
+            let scale = match &contraction {
+                None => 1.0,
+                Some(c) => {
+                    let p = s.scene_box.min + glam::Vec3::new(v[0] as f32, v[1] as f32, v[2] as f32) / (s.res - 1) as f32 * s.scene_box.size();
+                    crate::train::scene::shell_step_scale(c, p, two_voxels)
+                }
+            };
+            sigma[row] * scale > thr
         });
     }
     let mut out = s.subset(&dilate_bricks(&hit, s.bricks_per_axis, PRUNE_DILATION));

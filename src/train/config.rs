@@ -147,6 +147,10 @@ pub struct TrainConfig {
     pub step_per_voxel: f32,
     /// What each scene's volume spans: its box, or the box and a contracted shell beyond it.
     pub space: SpaceChoice,
+    /// Contracted volumes: weight of a penalty on the opacity of each ray's shell samples (per
+    /// ray, beside the photometric loss): what the photos leave ambiguous, such as a uniform sky,
+    /// goes onto the sky sample instead of hanging in the shell as floaters. 0: off.
+    pub shell_opacity: f32,
     /// Per-image colour correction (`None`: off, the default).
     pub colour_correction: Option<ColourCorrection>,
     /// Random backgrounds for datasets with alpha (so empty space is learnt as empty).
@@ -200,6 +204,7 @@ impl Default for TrainConfig {
             step_per_voxel: 0.5,
             space: SpaceChoice::Auto,
             colour_correction: None,
+            shell_opacity: 0.003,
             random_background: true,
             blend: crate::math::blend::AlphaBlend::Srgb,
             pixel_sampling: PixelSampling::Centre,

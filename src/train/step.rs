@@ -386,6 +386,7 @@ pub fn train_step(
                 d_rgb.push(rl.d_rgb.map(|v| v * s));
                 d_tn.push(rl.d_tn * s);
             }
+            c.shell_penalty = cfg.shell_opacity * s;
             c.backward(weights, &d_rgb, &d_tn, &mut w.grad, mode);
             for (cn, d) in c.corners.iter().zip(&c.mlp.dfeat) {
                 // rows in the empty slot take no gradient
