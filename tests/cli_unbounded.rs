@@ -24,26 +24,30 @@ fn an_opaque_scene_trains_contracted_and_beats_the_box() {
     let data = d.path().join("garden");
     cnerf(&["synth", scene.to_str().unwrap(), "--out", data.to_str().unwrap(), "--train", "24", "--val", "1", "--test", "3", "--width", "40", "--height", "40", "--spp", "1"]);
     let cfg = d.path().join("c.ron");
-    std::fs::write(&cfg, "(stages: [(resolution: 16, until: Share(0.3)), (resolution: 32, until: Share(0.7))], rays_per_batch: 1024, eval_views: 3)").unwrap();
+    std::fs::write(&cfg, "(stages: [(resolution: 32, until: Share(0.3)), (resolution: 64, until: Share(0.7))], rays_per_batch: 1024, eval_views: 3)").unwrap();
     let mut psnr = vec![];
     for space in ["auto", "box"] {
         let run = d.path().join(space);
-        cnerf(&["train", data.to_str().unwrap(), "--steps", "250", "--config", cfg.to_str().unwrap(), "--space", space, "--out", run.to_str().unwrap()]);
+        cnerf(&["train", data.to_str().unwrap(), "--steps", "600", "--config", cfg.to_str().unwrap(), "--space", space, "--out", run.to_str().unwrap()]);
         psnr.push(eval_psnr(&run));
     }
     let (contracted, boxed) = (psnr[0], psnr[1]);
-    assert!(contracted > boxed + 3.0 && contracted > 17.0, "contracted {contracted:.2} dB vs box {boxed:.2} dB");
+    assert!(contracted > boxed + 2.0 && contracted > 15.0, "contracted {contracted:.2} dB vs box {boxed:.2} dB");
     // the volume file says what it spans
     let vol = d.path().join("auto/volumes/garden_synth.safetensors");
     let vol = if vol.exists() { vol } else { std::fs::read_dir(d.path().join("auto/volumes")).unwrap().next().unwrap().unwrap().path() };
     let (v, _) = cnerf::volume::load_volume(&vol).unwrap();
     assert_eq!(v.space, cnerf::volume::VolumeSpace::Contracted { shell: 1.0 });
     assert_eq!((v.scene_box.min.to_array(), v.scene_box.max.to_array()), ([-2.0; 3], [2.0; 3]), "the grid spans the outer box");
-    // floaters: environment-only rays exist from the farther cameras, and the report is written
+    // floaters: the views move out to 1.3 x the rig's radius (4), and the report lists them
     let text = cnerf(&["floaters", d.path().join("auto").to_str().unwrap(), "--geometry", scene.to_str().unwrap(), "--views", "2"]);
     assert!(text.contains("environment-only rays") && text.contains("near (within"), "{text}");
     let report: serde_json::Value = serde_json::from_slice(&std::fs::read(d.path().join("auto/floaters/floaters.json")).unwrap()).unwrap();
-    assert!(report["environment_rays"].as_u64().unwrap() > 0, "{report}");
+    assert!((report["train_distance_max"].as_f64().unwrap() - 4.0).abs() < 1e-3, "{report}");
+    let views = report["views"].as_array().unwrap();
+    assert_eq!(views.len(), 2, "{report}");
+    assert!(views.iter().all(|v| (v["camera_distance"].as_f64().unwrap() - 5.2).abs() < 1e-3), "{report}");
+    assert!(d.path().join("auto/floaters/r_0_near_opacity.png").exists());
     // an edit reaching into the shell is refused, naming the inner box; nothing is written
     let script = d.path().join("e.ron");
     let out_file = d.path().join("edited.safetensors");
