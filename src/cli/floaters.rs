@@ -12,6 +12,7 @@
 //! - **finite**: everything but the sky sample, out to the far shell (a contracted scene may keep
 //!   its sky at a large finite distance in the shell rather than on the sky sample; that is not a
 //!   floater, and this figure shows how much it does).
+//!
 //! The report gives mean, 99th percentile, maximum and the share of rays above `--threshold`
 //! (0.02), and writes one picture per view of the near opacity (grey; blue tint on the
 //! environment-only rays).

@@ -1,4 +1,4 @@
-//! `cnerf import colmap MODEL_DIR --images DIR --out DATASET`: a COLMAP text model (`cameras.txt`,
+//! `cnerf import colmap MODEL_DIR --images DIR --out DATASET`: a COLMAP model, text or binary (`cameras.txt`,
 //! `images.txt`, `points3D.txt`) and its images into a `transforms.json` dataset that `train` reads.
 
 use anyhow::Context;
@@ -13,13 +13,13 @@ pub struct ImportArgs {
 
 #[derive(Subcommand, Debug)]
 pub enum ImportFormat {
-    /// A COLMAP text model (e.g. `sparse/0` after `colmap model_converter --output_type TXT`).
+    /// A COLMAP model folder (e.g. `sparse/0`): text (`cameras.txt`, ...) or binary (`cameras.bin`, ...).
     Colmap(ColmapArgs),
 }
 
 #[derive(Args, Debug)]
 pub struct ColmapArgs {
-    /// The folder with cameras.txt, images.txt and points3D.txt.
+    /// The folder with cameras, images and points3D (.txt, or .bin when there is no cameras.txt).
     pub model: PathBuf,
     /// The folder the image names of images.txt are relative to.
     #[arg(long)]

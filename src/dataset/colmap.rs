@@ -1,4 +1,5 @@
-//! COLMAP's text model (`cameras.txt`, `images.txt`, `points3D.txt`), read and written.
+//! COLMAP's model (`cameras`, `images`, `points3D`), read from its text (`.txt`) or binary (`.bin`)
+//! files, and written as text (and as binary, for tests).
 //!
 //! COLMAP stores **world-to-camera** poses in OpenCV axes (the camera looks down +Z, +Y down):
 //! `x_cam = R(q) x_world + t` with `q = (qw, qx, qy, qz)`. cnerf's datasets are camera-to-world in
@@ -109,7 +110,17 @@ fn parse_cameras(path: &Path) -> Result<BTreeMap<u32, PinholeCamera>, ColmapErro
         let id: u32 = nums(&f[0..1], path, line, "CAMERA_ID")?[0];
         let wh: Vec<usize> = nums(&f[2..4], path, line, "WIDTH HEIGHT")?;
         let p: Vec<f64> = nums(&f[4..], path, line, "PARAMS")?;
-        let model = f[1];
+        out.insert(id, pinhole(path, line, id, f[1], wh[0], wh[1], &p)?);
+    }
+    Ok(out)
+}
+
+/// The pinhole camera of a COLMAP camera `id` of `model` (its name) with `params`; `line` is the
+/// text line, or the record number in a binary file.
+fn pinhole(path: &Path, line: usize, id: u32, model: &str, width: usize, height: usize, p: &[f64]) -> Result<PinholeCamera, ColmapError> {
+    let bad = |msg: String| ColmapError::Line { path: path.display().to_string(), line, msg };
+    let wh = [width, height];
+    {
         let need = |n: usize| if p.len() == n { Ok(()) } else { Err(bad(format!("model {model} takes {n} parameters, got {}", p.len()))) };
         let distorted = |k: &[f64]| {
             if k.iter().any(|v| *v != 0.0) {
@@ -147,9 +158,165 @@ fn parse_cameras(path: &Path) -> Result<BTreeMap<u32, PinholeCamera>, ColmapErro
         if !(fx > 0.0 && fy > 0.0 && fx.is_finite() && fy.is_finite() && cx.is_finite() && cy.is_finite() && wh[0] > 0 && wh[1] > 0) {
             return Err(bad("expected positive focal lengths, finite principal point and a non-empty image".into()));
         }
-        out.insert(id, PinholeCamera { width: wh[0], height: wh[1], fx, fy, cx, cy });
+        Ok(PinholeCamera { width: wh[0], height: wh[1], fx, fy, cx, cy })
+    }
+}
+
+/// COLMAP's camera model ids (`colmap/sensor/models.h`) and their parameter counts.
+const MODELS: [(&str, usize); 11] = [("SIMPLE_PINHOLE", 3), ("PINHOLE", 4), ("SIMPLE_RADIAL", 4), ("RADIAL", 5), ("OPENCV", 8), ("OPENCV_FISHEYE", 8), ("FULL_OPENCV", 12), ("FOV", 5), ("SIMPLE_RADIAL_FISHEYE", 4), ("RADIAL_FISHEYE", 5), ("THIN_PRISM_FISHEYE", 12)];
+
+/// A little-endian reader over a binary model file; errors name the file and the byte offset.
+struct Bin<'a> {
+    data: &'a [u8],
+    pos: usize,
+    path: &'a Path,
+}
+
+impl<'a> Bin<'a> {
+    fn take(&mut self, n: usize, what: &str) -> Result<&'a [u8], ColmapError> {
+        if self.data.len() - self.pos < n {
+            return Err(ColmapError::Invalid { path: self.path.display().to_string(), msg: format!("truncated at byte {} reading {what}", self.pos) });
+        }
+        let s = &self.data[self.pos..self.pos + n];
+        self.pos += n;
+        Ok(s)
+    }
+    fn u64(&mut self, what: &str) -> Result<u64, ColmapError> {
+        Ok(u64::from_le_bytes(self.take(8, what)?.try_into().expect("8 bytes")))
+    }
+    fn i32(&mut self, what: &str) -> Result<i32, ColmapError> {
+        Ok(i32::from_le_bytes(self.take(4, what)?.try_into().expect("4 bytes")))
+    }
+    fn f64(&mut self, what: &str) -> Result<f64, ColmapError> {
+        Ok(f64::from_le_bytes(self.take(8, what)?.try_into().expect("8 bytes")))
+    }
+    fn f64s<const N: usize>(&mut self, what: &str) -> Result<[f64; N], ColmapError> {
+        let mut out = [0.0; N];
+        for v in &mut out {
+            *v = self.f64(what)?;
+        }
+        Ok(out)
+    }
+    /// A count that must fit in what is left of the file at `bytes_each` bytes per item.
+    fn count(&mut self, what: &str, bytes_each: usize) -> Result<usize, ColmapError> {
+        let n = self.u64(what)?;
+        let left = (self.data.len() - self.pos) as u64;
+        if n.saturating_mul(bytes_each as u64) > left {
+            return Err(ColmapError::Invalid { path: self.path.display().to_string(), msg: format!("{what} {n} at byte {} exceeds the file", self.pos - 8) });
+        }
+        Ok(n as usize)
+    }
+    fn name(&mut self) -> Result<String, ColmapError> {
+        let end = self.data[self.pos..].iter().position(|&b| b == 0).ok_or_else(|| ColmapError::Invalid { path: self.path.display().to_string(), msg: format!("unterminated image name at byte {}", self.pos) })?;
+        let s = String::from_utf8_lossy(&self.data[self.pos..self.pos + end]).into_owned();
+        self.pos += end + 1;
+        Ok(s)
+    }
+}
+
+fn read_bytes(path: &Path) -> Result<Vec<u8>, ColmapError> {
+    std::fs::read(path).map_err(|err| ColmapError::Read { path: path.display().to_string(), err })
+}
+
+/// `cameras.bin`: `u64 n`, then per camera `i32 id, i32 model_id, u64 width, u64 height, f64 params[]`.
+fn parse_cameras_bin(path: &Path) -> Result<BTreeMap<u32, PinholeCamera>, ColmapError> {
+    let data = read_bytes(path)?;
+    let mut b = Bin { data: &data, pos: 0, path };
+    let n = b.count("camera count", 24)?;
+    let mut out = BTreeMap::new();
+    for rec in 0..n {
+        let id = b.i32("CAMERA_ID")? as u32;
+        let model_id = b.i32("MODEL_ID")?;
+        let (name, np) = *MODELS.get(model_id as usize).ok_or_else(|| ColmapError::Invalid { path: path.display().to_string(), msg: format!("camera {id}: unknown model id {model_id}") })?;
+        let (w, h) = (b.u64("WIDTH")? as usize, b.u64("HEIGHT")? as usize);
+        let p: Vec<f64> = (0..np).map(|_| b.f64("PARAMS")).collect::<Result<_, _>>()?;
+        out.insert(id, pinhole(path, rec + 1, id, name, w, h, &p)?);
     }
     Ok(out)
+}
+
+/// `images.bin`: `u64 n`, then per image `i32 id, f64 qw qx qy qz, f64 tx ty tz, i32 camera_id,
+/// name\0, u64 points2D, (f64 x, f64 y, i64 point3D_id)[]`.
+fn parse_images_bin(path: &Path) -> Result<Vec<ColmapImage>, ColmapError> {
+    let data = read_bytes(path)?;
+    let mut b = Bin { data: &data, pos: 0, path };
+    let n = b.count("image count", 69)?;
+    let mut out = Vec::with_capacity(n);
+    for rec in 0..n {
+        let id = b.i32("IMAGE_ID")? as u32;
+        let q = b.f64s::<4>("QW QX QY QZ")?;
+        let t = b.f64s::<3>("TX TY TZ")?;
+        let camera_id = b.i32("CAMERA_ID")? as u32;
+        let name = b.name()?;
+        let pts = b.count("2D point count", 24)?;
+        b.take(pts * 24, "2D points")?;
+        let qn = (q.iter().map(|v| v * v).sum::<f64>()).sqrt();
+        if !((qn - 1.0).abs() < 1e-3 && t.iter().all(|v| v.is_finite())) {
+            return Err(ColmapError::Line { path: path.display().to_string(), line: rec + 1, msg: format!("image {id}: expected a unit quaternion and a finite translation") });
+        }
+        out.push(ColmapImage { id, q, t, camera_id, name });
+    }
+    Ok(out)
+}
+
+/// `points3D.bin`: `u64 n`, then per point `u64 id, f64 x y z, u8 r g b, f64 error, u64 track,
+/// (i32 image_id, i32 point2D_idx)[]`.
+fn parse_points_bin(path: &Path) -> Result<Vec<[f64; 3]>, ColmapError> {
+    let data = read_bytes(path)?;
+    let mut b = Bin { data: &data, pos: 0, path };
+    let n = b.count("point count", 51)?;
+    let mut out = Vec::with_capacity(n);
+    for _ in 0..n {
+        b.u64("POINT3D_ID")?;
+        let p = b.f64s::<3>("X Y Z")?;
+        b.take(3, "R G B")?;
+        b.f64("ERROR")?;
+        let track = b.count("track length", 8)?;
+        b.take(track * 8, "track")?;
+        out.push(p);
+    }
+    Ok(out)
+}
+
+/// Write a model as COLMAP binary files into `dir` (PINHOLE cameras, no 2D points, empty tracks):
+/// the fixture for the binary reader.
+pub fn write_model_binary(dir: &Path, model: &ColmapModel) -> Result<(), ColmapError> {
+    std::fs::create_dir_all(dir).map_err(|err| ColmapError::Write { path: dir.display().to_string(), err })?;
+    let w = |name: &str, bytes: Vec<u8>| crate::io::atomic_write(&dir.join(name), &bytes).map_err(|err| ColmapError::Write { path: dir.join(name).display().to_string(), err });
+    let mut c = (model.cameras.len() as u64).to_le_bytes().to_vec();
+    for (id, k) in &model.cameras {
+        c.extend((*id as i32).to_le_bytes());
+        c.extend(1i32.to_le_bytes());
+        c.extend((k.width as u64).to_le_bytes());
+        c.extend((k.height as u64).to_le_bytes());
+        for v in [k.fx, k.fy, k.cx, k.cy] {
+            c.extend(v.to_le_bytes());
+        }
+    }
+    w("cameras.bin", c)?;
+    let mut s = (model.images.len() as u64).to_le_bytes().to_vec();
+    for im in &model.images {
+        s.extend((im.id as i32).to_le_bytes());
+        for v in im.q.iter().chain(&im.t) {
+            s.extend(v.to_le_bytes());
+        }
+        s.extend((im.camera_id as i32).to_le_bytes());
+        s.extend(im.name.as_bytes());
+        s.push(0);
+        s.extend(0u64.to_le_bytes());
+    }
+    w("images.bin", s)?;
+    let mut p = (model.points.len() as u64).to_le_bytes().to_vec();
+    for (i, q) in model.points.iter().enumerate() {
+        p.extend((i as u64 + 1).to_le_bytes());
+        for v in q {
+            p.extend(v.to_le_bytes());
+        }
+        p.extend([128u8; 3]);
+        p.extend(0f64.to_le_bytes());
+        p.extend(0u64.to_le_bytes());
+    }
+    w("points3D.bin", p)
 }
 
 fn parse_images(path: &Path) -> Result<Vec<ColmapImage>, ColmapError> {
@@ -193,11 +360,14 @@ fn parse_points(path: &Path) -> Result<Vec<[f64; 3]>, ColmapError> {
     Ok(out)
 }
 
-/// Read `cameras.txt`, `images.txt` and `points3D.txt` of `dir` (a `sparse/0` folder).
+/// Read `cameras`, `images` and `points3D` of `dir` (a `sparse/0` folder): the text files
+/// (`.txt`) when `cameras.txt` is there, else the binary ones (`.bin`).
 pub fn read_model(dir: &Path) -> Result<ColmapModel, ColmapError> {
-    let cameras = parse_cameras(&dir.join("cameras.txt"))?;
-    let images = parse_images(&dir.join("images.txt"))?;
-    let points = parse_points(&dir.join("points3D.txt"))?;
+    let (cameras, images, points) = if dir.join("cameras.txt").exists() || !dir.join("cameras.bin").exists() {
+        (parse_cameras(&dir.join("cameras.txt"))?, parse_images(&dir.join("images.txt"))?, parse_points(&dir.join("points3D.txt"))?)
+    } else {
+        (parse_cameras_bin(&dir.join("cameras.bin"))?, parse_images_bin(&dir.join("images.bin"))?, parse_points_bin(&dir.join("points3D.bin"))?)
+    };
     for im in &images {
         if !cameras.contains_key(&im.camera_id) {
             return Err(ColmapError::Invalid { path: dir.join("images.txt").display().to_string(), msg: format!("image {} ({}) names camera {}, which cameras.txt lacks", im.id, im.name, im.camera_id) });
@@ -344,5 +514,39 @@ mod tests {
         assert!(e.contains("cameras.txt:3") && e.contains("9x"), "{e}");
         std::fs::write(&p, "1 FISHEYE 100 80 90 50 40 0\n").unwrap();
         assert!(parse_cameras(&p).unwrap_err().to_string().contains("FISHEYE"));
+    }
+
+    #[test]
+    fn binary_models_read_like_text_ones() {
+        let mut cameras = BTreeMap::new();
+        cameras.insert(3, PinholeCamera { width: 64, height: 48, fx: 70.5, fy: 71.25, cx: 32.0, cy: 23.5 });
+        let images = (0..4)
+            .map(|i| {
+                let eye = DVec3::new(3.0 * (i as f64).cos(), 3.0 * (i as f64).sin(), 1.0 + 0.1 * i as f64);
+                ColmapImage::from_world_from_camera_gl(10 + i, 3, format!("img {i}.png"), &DMat4::look_at_rh(eye, DVec3::ZERO, DVec3::Z).inverse())
+            })
+            .collect();
+        let model = ColmapModel { cameras, images, points: vec![[0.1, -0.2, 0.3], [1.5, 2.0, -0.25]] };
+        let (dt, db) = (tempfile::tempdir().unwrap(), tempfile::tempdir().unwrap());
+        write_model(dt.path(), &model).unwrap();
+        write_model_binary(db.path(), &model).unwrap();
+        let (text, bin) = (read_model(dt.path()).unwrap(), read_model(db.path()).unwrap());
+        assert_eq!(bin, model, "binary is exact");
+        assert_eq!(bin.images.iter().map(|i| &i.name).collect::<Vec<_>>(), text.images.iter().map(|i| &i.name).collect::<Vec<_>>());
+        for (a, b) in bin.images.iter().zip(&text.images) {
+            assert!(a.world_from_camera_gl().abs_diff_eq(b.world_from_camera_gl(), 1e-12));
+        }
+        // a truncated file and an unknown model id are named
+        let imgs = db.path().join("images.bin");
+        let bytes = std::fs::read(&imgs).unwrap();
+        std::fs::write(&imgs, &bytes[..bytes.len() - 5]).unwrap();
+        let e = read_model(db.path()).unwrap_err().to_string();
+        assert!(e.contains("images.bin") && (e.contains("truncated") || e.contains("exceeds") || e.contains("unterminated")), "{e}");
+        let cams = db.path().join("cameras.bin");
+        let mut c = std::fs::read(&cams).unwrap();
+        c[12] = 42; // the first camera's model id
+        std::fs::write(&cams, &c).unwrap();
+        let e = read_model(db.path()).unwrap_err().to_string();
+        assert!(e.contains("cameras.bin") && e.contains("model id 42"), "{e}");
     }
 }

@@ -130,7 +130,7 @@ impl<'a> Marcher<'a> {
     fn start_contracted(&self, c: &Contraction, ray: &Ray, jitter: f32) -> MarchState {
         let inner_box = Aabb::new(c.inner_min, c.inner_max);
         let mut st = self.start_in(&inner_box, ray, jitter);
-        let inner = (!st.done).then(|| (st.t_base + st.u0, st.t_base + st.u_end));
+        let inner = (!st.done).then_some((st.t_base + st.u0, st.t_base + st.u_end));
         let r_far = crate::math::contract::uncontract_radius(self.far_radius(c), c.shell);
         let h = c.half() * r_far;
         let far = ray_box_interval(ray.origin.to_array(), ray.dir.to_array(), (c.centre() - h).to_array(), (c.centre() + h).to_array(), 0.0);
