@@ -49,7 +49,7 @@ const SNAP: f32 = 1e-3;
 /// World position of vertex `(x, y, z)`.
 #[inline]
 pub fn vertex_position(v: &DenseVolume, x: usize, y: usize, z: usize) -> Vec3 {
-    v.scene_box.min + Vec3::new(x as f32, y as f32, z as f32) / (v.res - 1) as f32 * v.scene_box.size()
+    v.view().vertex_point([x, y, z])
 }
 
 fn feature_at(v: &DenseVolume, x: usize, y: usize, z: usize) -> [f32; FEATURES] {

@@ -15,6 +15,10 @@
 
 use glam::Vec3;
 
+/// The sky sample's segment length, in marching steps `dt`: far beyond anything a shell step
+/// reaches, so a feature of modest density there is opaque (the sky), and still finite.
+pub const SKY_STRETCH: f32 = 1e5;
+
 /// Contracted radius `s(r)` of a normalised L-inf radius `r >= 1`, for shell thickness `k > 0`.
 #[inline]
 pub fn contract_radius(r: f32, k: f32) -> f32 {
@@ -123,6 +127,21 @@ impl Contraction {
         let g = sr / r;
         let dg = (contract_radius_slope(r, self.shell) * r - sr) / (r * r);
         (h * (du * g + u * (dg * dr))).length()
+    }
+
+    /// How much longer than `dt` a march step at the **contracted** point `p` may be (what a density
+    /// threshold set for `dt` must be scaled by there): 1 in the inner box, [`Contraction::stretch`]
+    /// in the shell, and [`SKY_STRETCH`] within `outer_layer` (normalised) of the outer box, where
+    /// the sky samples sit.
+    pub fn step_scale(&self, p: Vec3, outer_layer: f32) -> f32 {
+        let s = ((p - self.centre()) / self.half()).abs().max_element();
+        if s >= 1.0 + self.shell - outer_layer - 1e-4 {
+            SKY_STRETCH
+        } else if s <= 1.0 {
+            1.0
+        } else {
+            self.stretch(uncontract_radius(s, self.shell)).min(SKY_STRETCH)
+        }
     }
 
     /// How many times longer a world step outside the inner box may be than inside for the same

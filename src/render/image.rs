@@ -45,6 +45,15 @@ impl Default for RenderOptions {
     }
 }
 
+impl RenderOptions {
+    /// The marcher these options render `volume` with, in its space; `step_scale` multiplies the
+    /// step (a volume placed at another scale keeps its voxel-relative step in world units).
+    pub fn marcher<'a>(&self, volume: &GridView<'_, f32>, occupancy: &'a Occupancy, step_scale: f32) -> Marcher<'a> {
+        let m = Marcher::new(volume.scene_box, volume.res, self.step_per_voxel * step_scale, occupancy, self.max_samples_per_ray).in_space(volume.space);
+        Marcher { sky: self.sky, within: self.within, ..m }
+    }
+}
+
 /// Why a rays-per-pixel count is refused.
 pub fn check_spp(spp: usize) -> Result<usize, String> {
     let k = spp.isqrt();
@@ -182,8 +191,7 @@ impl RenderOutputs {
 pub fn render_image(camera: &Camera, weights: &Weights<f32>, volume: &GridView<'_, f32>, occupancy: &Occupancy, opts: &RenderOptions) -> RenderOutputs {
     let k = camera.intrinsics;
     let spp = opts.spp.max(1);
-    let marcher = Marcher::new(volume.scene_box, volume.res, opts.step_per_voxel, occupancy, opts.max_samples_per_ray).in_space(volume.space);
-    let marcher = Marcher { sky: opts.sky, within: opts.within, ..marcher };
+    let marcher = opts.marcher(volume, occupancy, 1.0);
     let n = k.width * k.height;
     let per_chunk = (RAYS_PER_CHUNK / spp).max(1);
     let chunks: Vec<(usize, usize)> = (0..n).step_by(per_chunk).map(|a| (a, (a + per_chunk).min(n))).collect();

@@ -63,9 +63,7 @@ enum Phase {
     Sky,
 }
 
-/// The sky sample's segment length, in steps `dt`: far beyond anything a shell step reaches, so a
-/// feature of modest density there is opaque (the sky), and still finite.
-pub const SKY_STRETCH: f32 = 1e5;
+pub use crate::math::contract::SKY_STRETCH;
 
 /// Fixed per-volume marching setup.
 #[derive(Clone, Copy, Debug)]
@@ -190,10 +188,7 @@ impl<'a> Marcher<'a> {
                     self.march_shell(c, ray, st, stop_at.min(self.max_samples), out);
                     if st.shell_t >= st.shell_end {
                         match (st.phase, st.inner) {
-                            (Phase::ShellIn, Some(_)) => {
-                                st.phase = Phase::Inner;
-                                st.done = false;
-                            }
+                            (Phase::ShellIn, Some(_)) => st.phase = Phase::Inner,
                             _ => st.phase = Phase::Sky,
                         }
                     }
@@ -252,9 +247,10 @@ impl<'a> Marcher<'a> {
             let ts = t + st.jitter * d;
             let pw = at(ts);
             let p = c.contract(pw);
-            if self.occupancy.is_occupied(p) && (self.within.is_infinite() || c.radius(pw) <= self.within) {
+            let r = c.radius(pw);
+            if self.occupancy.is_occupied(p) && r <= self.within {
                 let g = (p - self.scene_box.min) * self.grid_per_world;
-                out.push(SamplePoint { p_grid: g.to_array(), t: ts, delta: d, shell: c.radius(pw) > 1.0 });
+                out.push(SamplePoint { p_grid: g.to_array(), t: ts, delta: d, shell: r > 1.0 });
                 st.emitted += 1;
             }
         }

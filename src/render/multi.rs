@@ -60,7 +60,7 @@ pub fn render_image_multi(camera: &Camera, weights: &Weights<f32>, placed: &[Pla
     let k = camera.intrinsics;
     let marchers: Vec<Marcher> = placed
         .iter()
-        .map(|p| Marcher::new(p.volume.scene_box, p.volume.res, opts.step_per_voxel * p.world_from_volume.scale, p.occupancy, opts.max_samples_per_ray).in_space(p.volume.space)).map(|m| Marcher { sky: opts.sky, within: opts.within, ..m })
+        .map(|p| opts.marcher(&p.volume, p.occupancy, p.world_from_volume.scale))
         .collect();
     let nv = placed.len();
     let spp = opts.spp.max(1);

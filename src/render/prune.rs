@@ -50,6 +50,7 @@ pub fn prune_sparse(s: &SparseVolume, renderer: &Renderer<f32>, w: &Weights<f32>
     let thr = prune_threshold(s.voxel_size());
     // a contracted volume's shell is marched in longer steps: a lower density is visible there
     let contraction = s.space.contraction(s.scene_box);
+    let view = s.view();
     let two_voxels = contraction.map(|c| 2.0 * (s.scene_box.size() / (s.res - 1) as f32 / c.half()).max_element()).unwrap_or(0.0);
     let mut hit = vec![false; s.index.len()];
     for slot in 1..s.slots() {
@@ -58,10 +59,7 @@ pub fn prune_sparse(s: &SparseVolume, renderer: &Renderer<f32>, w: &Weights<f32>
             let Some(v) = s.vertex_of_row(row).filter(|p| p.iter().all(|&c| c < s.res)) else { return false };
             let scale = match &contraction {
                 None => 1.0,
-                Some(c) => {
-                    let p = s.scene_box.min + glam::Vec3::new(v[0] as f32, v[1] as f32, v[2] as f32) / (s.res - 1) as f32 * s.scene_box.size();
-                    crate::train::scene::shell_step_scale(c, p, two_voxels)
-                }
+                Some(c) => c.step_scale(view.vertex_point(v), two_voxels),
             };
             sigma[row] * scale > thr
         });

@@ -66,7 +66,7 @@ pub fn save(dir: &Path, state: &CheckpointState, renderer: &Renderer, renderer_a
             write_tensors(&sub.join(format!("{}_adam.safetensors", s.name)), &moments_file(&s.adam))?;
             if let Some(c) = &s.colour {
                 let mut f = moments_file(&c.adam);
-                f.tensors.insert("params".into(), Tensor { shape: vec![c.params.len(), COLOUR_PARAMS], data: c.params.iter().flatten().copied().collect() });
+                f.tensors.insert("params".into(), Tensor { shape: vec![c.params.len(), COLOUR_PARAMS], data: c.params.as_flattened().to_vec() });
                 write_tensors(&sub.join(format!("{}_colour.safetensors", s.name)), &f)?;
             }
         }
@@ -125,9 +125,7 @@ pub fn load(dir: &Path, scenes: &mut [SceneState]) -> anyhow::Result<(Checkpoint
             let mut f = read_tensors(&cp).with_context(|| format!("{}: this run learns colour corrections; the checkpoint has none", cp.display()))?;
             let params = f.take(&cp, "params", &[c.params.len(), COLOUR_PARAMS])?;
             c.adam = read_moments(&cp, n)?;
-            for (p, v) in c.params.iter_mut().zip(params.chunks_exact(COLOUR_PARAMS)) {
-                p.copy_from_slice(v);
-            }
+            c.params.as_flattened_mut().copy_from_slice(&params);
         }
         let n = v.data.len();
         s.adam = read_moments(&files.join(format!("{}_adam.safetensors", s.name)), n)?;

@@ -171,27 +171,12 @@ pub fn refresh_occupancy_strided(occ: &mut Occupancy, volume: &GridView<'_, f32>
 }
 
 /// Per cell `phase, phase + stride, ...` of a contracted grid: how much longer than `dt` a march
-/// step there may be, so that the density threshold (set for `dt`) sees the opacity of the longest
-/// step: [`Contraction::stretch`] at the cell centre's world radius (1 in the inner box), and
-/// [`crate::render::march::SKY_STRETCH`] in the outermost layer of cells, where the sky samples sit.
+/// step there may be ([`crate::math::contract::Contraction::step_scale`] at the cell centre, the
+/// outermost layer of cells holding the sky samples), so that the density threshold (set for `dt`)
+/// sees the opacity of the longest step.
 fn shell_step_scales(occ: &Occupancy, c: &crate::math::contract::Contraction, stride: usize, phase: usize) -> Vec<f32> {
     let cell_n = (occ.scene_box.size() / occ.cells as f32 / c.half()).max_element();
-    (0..occ.strided_count(stride, phase)).map(|i| shell_step_scale(c, occ.cell_point(phase + i * stride, Vec3::splat(0.5)), cell_n)).collect()
-}
-
-/// How much longer than `dt` a march step at the contracted point `p` may be: 1 in the inner box,
-/// [`crate::math::contract::Contraction::stretch`] in the shell, and
-/// [`crate::render::march::SKY_STRETCH`] within `outer_layer` (normalised) of the outer box, where
-/// the sky samples sit.
-pub fn shell_step_scale(c: &crate::math::contract::Contraction, p: Vec3, outer_layer: f32) -> f32 {
-    let s = ((p - c.centre()) / c.half()).abs().max_element();
-    if s >= 1.0 + c.shell - outer_layer - 1e-4 {
-        crate::render::march::SKY_STRETCH
-    } else if s <= 1.0 {
-        1.0
-    } else {
-        c.stretch(crate::math::contract::uncontract_radius(s, c.shell)).min(crate::render::march::SKY_STRETCH)
-    }
+    (0..occ.strided_count(stride, phase)).map(|i| c.step_scale(occ.cell_point(phase + i * stride, Vec3::splat(0.5)), cell_n)).collect()
 }
 
 /// The jittered grid-unit points [`refresh_occupancy_strided`] evaluates in pass `pass` (same

@@ -503,14 +503,11 @@ pub fn train_step(
                 }
             }
         }
-        let mut flat: Vec<f32> = cs.params.iter().flatten().copied().collect();
+        let flat = cs.params.as_flattened_mut();
         for (i, gi) in g.iter_mut().enumerate() {
             *gi += cc.regularisation * 2.0 * (flat[i] - COLOUR_IDENTITY[i % COLOUR_PARAMS]) / n as f32;
         }
-        cs.adam.update_dense(&hp, cc.lr * lr_volume / cfg.lr_volume, &mut flat, &g);
-        for (p, f) in cs.params.iter_mut().zip(flat.chunks_exact(COLOUR_PARAMS)) {
-            p.copy_from_slice(f);
-        }
+        cs.adam.update_dense(&hp, cc.lr * lr_volume / cfg.lr_volume, flat, &g);
     }
     // renderer gradient: tasks summed in order
     let t3 = std::time::Instant::now();

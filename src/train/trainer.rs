@@ -184,7 +184,7 @@ fn write_colour_corrections(path: &std::path::Path, ds: &crate::dataset::Dataset
 
 /// The host copies of what lives on the device during a wgpu run are dropped (metadata stays).
 fn release_host(s: &mut SceneState) {
-    s.volume = SparseVolume { space: s.volume.space, ..SparseVolume::empty(s.volume.res, s.volume.channels, s.volume.scene_box, &vec![0.0; s.volume.channels]) };
+    s.volume = SparseVolume::empty(s.volume.res, s.volume.channels, s.volume.scene_box, s.volume.space, &vec![0.0; s.volume.channels]);
     s.adam.m = Vec::new();
     s.adam.v = Vec::new();
     s.touched = Vec::new();
@@ -422,7 +422,7 @@ pub fn train_on(job: TrainJob, backend: &Backend) -> anyhow::Result<TrainSummary
                     None => s.upsample(res, cfg.optimizer_at_stage, cfg, prune, &empty),
                     Some(g) => {
                         // the device trains the dense layout; the host keeps only the geometry
-                        s.volume = SparseVolume { space: s.volume.space, ..SparseVolume::empty(res, s.volume.channels, s.volume.scene_box, &empty) };
+                        s.volume = SparseVolume::empty(res, s.volume.channels, s.volume.scene_box, s.volume.space, &empty);
                         s.occupancy = crate::volume::Occupancy::full(occupancy_cells(res, cfg.occupancy_cells_max), s.volume.scene_box);
                         let carry = cfg.optimizer_at_stage == super::config::OptimizerAtStage::Carry;
                         if !carry {

@@ -49,8 +49,7 @@ impl SparseVolume {
     pub fn from_dense(v: &DenseVolume, keep: &[bool], empty: &[f32]) -> Self {
         let nb = v.res.div_ceil(BRICK);
         assert_eq!(keep.len(), nb * nb * nb);
-        let mut s = Self::layout(v.res, v.channels, v.scene_box, keep, empty);
-        s.space = v.space;
+        let mut s = Self::layout(v.res, v.channels, v.scene_box, v.space, keep, empty);
         let f = v.channels;
         let dense = v.view();
         s.fill_bricks(|x, y, z, out| {
@@ -71,13 +70,13 @@ impl SparseVolume {
     }
 
     /// No brick stored: every vertex reads `empty`.
-    pub fn empty(res: usize, channels: usize, scene_box: Aabb, empty: &[f32]) -> Self {
+    pub fn empty(res: usize, channels: usize, scene_box: Aabb, space: super::VolumeSpace, empty: &[f32]) -> Self {
         let nb = res.div_ceil(BRICK);
-        Self::layout(res, channels, scene_box, &vec![false; nb * nb * nb], empty)
+        Self::layout(res, channels, scene_box, space, &vec![false; nb * nb * nb], empty)
     }
 
     /// Index and slots for the kept bricks (in brick order), the empty brick filled, the kept ones zero.
-    fn layout(res: usize, channels: usize, scene_box: Aabb, keep: &[bool], empty: &[f32]) -> Self {
+    fn layout(res: usize, channels: usize, scene_box: Aabb, space: super::VolumeSpace, keep: &[bool], empty: &[f32]) -> Self {
         assert!(res >= 2, "a grid needs at least 2 vertices per axis");
         assert_eq!(empty.len(), channels);
         let nb = res.div_ceil(BRICK);
@@ -91,7 +90,7 @@ impl SparseVolume {
         for row in data[..BRICK3 * channels].chunks_exact_mut(channels) {
             row.copy_from_slice(empty);
         }
-        Self { res, channels, scene_box, space: super::VolumeSpace::Box, bricks_per_axis: nb, index, brick_of_slot, data }
+        Self { res, channels, scene_box, space, bricks_per_axis: nb, index, brick_of_slot, data }
     }
 
     /// Fill every stored vertex (slots 1..) from `f(x, y, z, out)`, in parallel over slots.
@@ -217,8 +216,7 @@ impl SparseVolume {
     /// Trilinear resampling (align-corners, as `grid::resample`) of `src` (any layout, same box) onto
     /// the bricks `keep` of a grid of `new_res` vertices; absent bricks read `empty`.
     pub fn resampled_from(src: &GridView<'_, f32>, new_res: usize, keep: &[bool], empty: &[f32]) -> Self {
-        let mut s = Self::layout(new_res, src.channels, src.scene_box, keep, empty);
-        s.space = src.space;
+        let mut s = Self::layout(new_res, src.channels, src.scene_box, src.space, keep, empty);
         s.fill_resampled(src);
         s
     }
@@ -234,8 +232,7 @@ impl SparseVolume {
     /// feature).
     pub fn subset(&self, keep: &[bool]) -> Self {
         let keep: Vec<bool> = keep.iter().zip(&self.index).map(|(&k, &s)| k && s != EMPTY_SLOT).collect();
-        let mut s = Self::layout(self.res, self.channels, self.scene_box, &keep, self.empty_feature());
-        s.space = self.space;
+        let mut s = Self::layout(self.res, self.channels, self.scene_box, self.space, &keep, self.empty_feature());
         let f = self.channels;
         let bricks = BRICK3 * f;
         for slot in 1..s.slots() {

@@ -60,6 +60,12 @@ impl<'a, T: Real> GridView<'a, T> {
         (p_in_world - self.scene_box.min) / self.scene_box.size() * (self.res - 1) as f32
     }
 
+    /// Grid-box point of vertex `[x, y, z]` (the inverse of [`GridView::grid_from_world`] at a vertex).
+    #[inline]
+    pub fn vertex_point(&self, v: [usize; 3]) -> Vec3 {
+        self.scene_box.min + Vec3::new(v[0] as f32, v[1] as f32, v[2] as f32) / (self.res - 1) as f32 * self.scene_box.size()
+    }
+
     /// World-space edge length of one voxel (the smallest over the axes).
     pub fn voxel_size(&self) -> f32 {
         self.scene_box.size().min_element() / (self.res - 1) as f32
