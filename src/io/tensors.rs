@@ -75,7 +75,24 @@ pub fn write_tensors(path: &Path, file: &TensorFile) -> Result<(), TensorFileErr
         .map_err(|e| TensorFileError::Format { path: p.clone(), reason: e.to_string() })?;
     let meta: HashMap<String, String> = file.metadata.iter().map(|(k, v)| (k.clone(), v.clone())).collect();
     let buf = safetensors::serialize(views, Some(meta)).map_err(|e| TensorFileError::Format { path: p.clone(), reason: e.to_string() })?;
+    let buf = canonical_header(buf).map_err(|reason| TensorFileError::Format { path: p.clone(), reason })?;
     atomic_write(path, &buf).map_err(|e| TensorFileError::Write { path: p, err: e })
+}
+
+/// Rewrite a serialized safetensors buffer's JSON header with its keys sorted (the crate writes the
+/// metadata from a `HashMap`, whose order changes from process to process), so the same tensors and
+/// metadata always give the same bytes. Layout: `u64 LE header length`, the header padded with spaces
+/// to a multiple of 8 bytes, then the data (offsets are relative to the data, so they are unchanged).
+fn canonical_header(buf: Vec<u8>) -> Result<Vec<u8>, String> {
+    let n = u64::from_le_bytes(buf[..8].try_into().expect("8 bytes")) as usize;
+    let header: serde_json::Value = serde_json::from_slice(&buf[8..8 + n]).map_err(|e| e.to_string())?;
+    let mut json = serde_json::to_vec(&header).map_err(|e| e.to_string())?; // serde_json's map is sorted
+    json.resize(json.len().div_ceil(8) * 8, b' ');
+    let mut out = Vec::with_capacity(8 + json.len() + buf.len() - 8 - n);
+    out.extend_from_slice(&(json.len() as u64).to_le_bytes());
+    out.extend_from_slice(&json);
+    out.extend_from_slice(&buf[8 + n..]);
+    Ok(out)
 }
 
 /// Read every f32 tensor and the metadata; other dtypes, truncation and non-finite values are errors.
@@ -101,6 +118,29 @@ pub fn read_tensors(path: &Path) -> Result<TensorFile, TensorFileError> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// The crate writes metadata from a `HashMap` (a random order per map); the canonical header makes
+    /// the bytes a function of the content. Many metadata keys make an unsorted order near certain.
+    #[test]
+    fn same_content_same_bytes() {
+        let d = tempfile::tempdir().unwrap();
+        let mut f = TensorFile::default();
+        for k in 0..12 {
+            f.metadata.insert(format!("key{k}"), format!("v{k}"));
+        }
+        f.tensors.insert("b".into(), Tensor { shape: vec![3], data: vec![1.0, 2.0, 3.0] });
+        f.tensors.insert("a".into(), Tensor { shape: vec![1], data: vec![4.0] });
+        let first = d.path().join("0.safetensors");
+        write_tensors(&first, &f).unwrap();
+        let bytes = std::fs::read(&first).unwrap();
+        assert_eq!((u64::from_le_bytes(bytes[..8].try_into().unwrap()) % 8), 0, "header padded to 8 bytes");
+        for i in 1..6 {
+            let p = d.path().join(format!("{i}.safetensors"));
+            write_tensors(&p, &f).unwrap();
+            assert_eq!(std::fs::read(&p).unwrap(), bytes, "write {i} differs");
+        }
+        assert_eq!(read_tensors(&first).unwrap(), f);
+    }
 
     #[test]
     fn round_trip_and_refusals() {
