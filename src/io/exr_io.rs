@@ -41,7 +41,10 @@ pub fn write_exr(path: &Path, rgba: &RgbaImage, depth: Option<&[f32]>) -> std::r
         list.push(AnyChannel::new("Z", FlatSamples::F32(z.to_vec())));
     }
     let channels = AnyChannels::sort(list.into());
-    let layer = Layer::new((w, h), LayerAttributes::default(), Encoding::FAST_LOSSLESS, channels);
+    // increasing line order: the parallel compressor writes its blocks in order, so the same image
+    // always gives the same bytes (`FAST_LOSSLESS` leaves the order to whichever thread finishes first)
+    let encoding = Encoding { line_order: LineOrder::Increasing, ..Encoding::FAST_LOSSLESS };
+    let layer = Layer::new((w, h), LayerAttributes::default(), encoding, channels);
     let image = Image::from_layer(layer);
     let mut buf = std::io::Cursor::new(Vec::new());
     image.write().to_buffered(&mut buf).map_err(|e| ExrError::Exr { path: path.display().to_string(), err: e })?;
@@ -129,5 +132,24 @@ mod tests {
         let back = read_exr(&p).unwrap();
         assert_eq!(back.rgba, img);
         assert_eq!(back.depth.unwrap(), z);
+    }
+
+    /// Many tiles compressed on several threads: the bytes must not depend on which finishes first.
+    #[test]
+    fn same_image_same_bytes() {
+        let d = tempfile::tempdir().unwrap();
+        let mut img = RgbaImage::new(300, 260);
+        for (i, px) in img.pixels.iter_mut().enumerate() {
+            *px = [((i * 7919) % 1000) as f32 / 999.0, (i % 13) as f32, 0.25, 1.0];
+        }
+        let first = d.path().join("0.exr");
+        write_exr(&first, &img, None).unwrap();
+        let bytes = std::fs::read(&first).unwrap();
+        for i in 1..8 {
+            let p = d.path().join(format!("{i}.exr"));
+            write_exr(&p, &img, None).unwrap();
+            assert!(std::fs::read(&p).unwrap() == bytes, "write {i} differs");
+        }
+        assert_eq!(read_exr(&first).unwrap().rgba, img);
     }
 }

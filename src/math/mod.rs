@@ -2,6 +2,7 @@
 //! these by name and is tested against them. All functions are generic over [`Real`] so the same code
 //! runs in f32 (speed) and f64 (finite-difference gradient checks).
 
+pub mod adam;
 pub mod activation;
 pub mod blend;
 pub mod colour;

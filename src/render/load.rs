@@ -9,8 +9,7 @@
 
 use crate::renderer::mlp::Weights;
 use crate::renderer::{load_renderer, Renderer};
-use crate::train::scene::{occupancy_cells, occupancy_threshold, refresh_occupancy};
-use crate::train::trainer::is_run_dir;
+use crate::render::occupancy::{occupancy_cells, occupancy_threshold, refresh_occupancy};
 use crate::render::multi::PlacedVolume;
 use crate::volume::instance_file::{is_instance_file, read_instance_file, InstanceFileError};
 use crate::volume::{load_volume_any, GridView, Occupancy, Similarity, Volume, VolumeFileError};
@@ -118,6 +117,11 @@ pub struct RenderSet {
     pub scenes: Vec<LoadedScene>,
     /// The run directory, when the set came from one.
     pub run_dir: Option<PathBuf>,
+}
+
+/// Does a path look like a run directory written by `train`?
+pub fn is_run_dir(p: &Path) -> bool {
+    p.join("volumes").is_dir()
 }
 
 /// The parts of `summary.json` this module reads.

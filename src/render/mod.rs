@@ -8,6 +8,7 @@ pub mod image;
 pub mod layers;
 pub mod load;
 pub mod multi;
+pub mod occupancy;
 pub mod march;
 pub mod pipeline;
 pub mod prune;

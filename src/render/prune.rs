@@ -6,7 +6,7 @@ use super::load::RENDER_OCCUPANCY_ALPHA;
 use crate::renderer::empty::empty_feature;
 use crate::renderer::mlp::{densities, Weights};
 use crate::renderer::{Renderer, FEATURES};
-use crate::train::scene::occupancy_threshold;
+use crate::render::occupancy::occupancy_threshold;
 use crate::volume::{dilate_bricks, save_sparse_volume, save_volume, DenseVolume, GridView, SparseVolume, VolumeFileError, VolumeMeta, VolumeStorage, BRICK3};
 use rayon::prelude::*;
 use std::borrow::Cow;

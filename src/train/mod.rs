@@ -2,11 +2,17 @@
 //! a new volume against a frozen renderer. All of it runs through [`trainer::train`].
 
 pub mod adam;
+pub mod backend;
 pub mod checkpoint;
+pub mod clock;
 pub mod config;
-pub mod scene;
-pub mod step;
+pub mod evaluation;
+pub mod outputs;
 mod prefetch;
+pub mod progress;
+pub mod scene;
+pub mod schedule;
+pub mod step;
 pub mod trainer;
 
 pub use config::{Stage, TrainConfig, Until};

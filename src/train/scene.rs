@@ -4,11 +4,8 @@ use super::adam::AdamState;
 use super::config::{OptimizerAtStage, TrainConfig};
 use crate::dataset::Dataset;
 use crate::renderer::mlp::Weights;
-use crate::renderer::{MlpBatch, FEATURES};
-use crate::volume::{dilate_bricks, resample_rows, GridView, Occupancy, SparseVolume, BRICK};
-use glam::Vec3;
-use rand::{Rng, SeedableRng};
-use rayon::prelude::*;
+use crate::render::occupancy::{occupancy_cells, refresh_occupancy, refresh_occupancy_strided};
+use crate::volume::{dilate_bricks, resample_rows, Occupancy, SparseVolume, BRICK};
 
 /// A row no gradient reached in the current step.
 pub const UNTOUCHED: u32 = u32::MAX;
@@ -45,10 +42,6 @@ impl ColourState {
     }
 }
 
-/// Occupancy cells for a volume resolution: one cell per voxel, at most `max` per axis.
-pub fn occupancy_cells(res: usize, max: usize) -> usize {
-    (res - 1).clamp(1, max.max(1))
-}
 
 impl SceneState {
     pub fn new(name: String, dataset: Dataset, volume: SparseVolume, cfg: &TrainConfig) -> Self {
@@ -111,95 +104,6 @@ impl SceneState {
     }
 }
 
-thread_local! {
-    /// Per thread: the density batch, and which of the chunk's cells it holds.
-    static OCC_WORK: std::cell::RefCell<(MlpBatch<f32>, Vec<u32>)> = std::cell::RefCell::new(Default::default());
-}
-
-/// Density at one jittered point per cell, folded into the occupancy grid `passes` times.
-pub fn refresh_occupancy(occ: &mut Occupancy, volume: &GridView<'_, f32>, weights: &Weights<f32>, decay: f32, threshold: f32, passes: usize, seed: u64) {
-    refresh_occupancy_strided(occ, volume, weights, decay, threshold, passes, 1, 0, seed);
-}
-
-/// [`refresh_occupancy`] over the cells `phase, phase + stride, ...` only.
-#[allow(clippy::too_many_arguments)]
-pub fn refresh_occupancy_strided(occ: &mut Occupancy, volume: &GridView<'_, f32>, weights: &Weights<f32>, decay: f32, threshold: f32, passes: usize, stride: usize, phase: usize, seed: u64) {
-    let cells = occ.strided_count(stride, phase);
-    // cells whose point reads only absent bricks see the empty feature: one density for them all
-    // (slot 0 of a brick layout holds the empty feature at every vertex)
-    let sigma_empty = match volume.bricks {
-        Some(_) => crate::renderer::mlp::densities(weights, &[std::array::from_fn(|c| volume.data[c])])[0],
-        None => 0.0,
-    };
-    for pass in 0..passes {
-        let chunk = 4096;
-        let occ_ref = &*occ;
-        let sigma: Vec<f32> = (0..cells.div_ceil(chunk))
-            .into_par_iter()
-            .map(|c| OCC_WORK.with_borrow_mut(|(m, at)| {
-                let mut rng = rand_pcg::Pcg64::seed_from_u64(seed ^ ((pass as u64) << 40) ^ (c as u64).wrapping_mul(0x9e37_79b9_7f4a_7c15));
-                let (a, b) = (c * chunk, ((c + 1) * chunk).min(cells));
-                m.feat.clear();
-                at.clear();
-                for i in a..b {
-                    let jitter = Vec3::new(rng.random(), rng.random(), rng.random());
-                    let g = volume.grid_from_world(occ_ref.cell_point(phase + i * stride, jitter));
-                    let cn = volume.corners([g.x, g.y, g.z]);
-                    if !volume.all_empty(&cn) {
-                        at.push((i - a) as u32);
-                        m.feat.push(volume.gather_corners::<FEATURES>(&cn));
-                    }
-                }
-                m.density_forward(weights);
-                let mut out = vec![sigma_empty; b - a];
-                for (&j, &s) in at.iter().zip(&m.sigma) {
-                    out[j as usize] = s;
-                }
-                out
-            }))
-            .flatten()
-            .collect();
-        let sigma = match volume.space.contraction(volume.scene_box) {
-            None => sigma,
-            Some(c) => {
-                let scale = shell_step_scales(occ, &c, stride, phase);
-                sigma.iter().zip(scale).map(|(s, k)| s * k).collect()
-            }
-        };
-        occ.update_strided(&sigma, stride, phase, if pass == 0 { decay } else { 1.0 }, threshold);
-    }
-}
-
-/// Per cell `phase, phase + stride, ...` of a contracted grid: how much longer than `dt` a march
-/// step there may be ([`crate::math::contract::Contraction::step_scale`] at the cell centre, the
-/// outermost layer of cells holding the sky samples), so that the density threshold (set for `dt`)
-/// sees the opacity of the longest step.
-fn shell_step_scales(occ: &Occupancy, c: &crate::math::contract::Contraction, stride: usize, phase: usize) -> Vec<f32> {
-    let cell_n = (occ.scene_box.size() / occ.cells as f32 / c.half()).max_element();
-    (0..occ.strided_count(stride, phase)).map(|i| c.step_scale(occ.cell_point(phase + i * stride, Vec3::splat(0.5)), cell_n)).collect()
-}
-
-/// The jittered grid-unit points [`refresh_occupancy_strided`] evaluates in pass `pass` (same
-/// generator and order), for backends that evaluate the density elsewhere.
-pub fn occupancy_points(occ: &Occupancy, volume: &GridView<'_, f32>, pass: usize, stride: usize, phase: usize, seed: u64) -> Vec<[f32; 3]> {
-    let cells = occ.strided_count(stride, phase);
-    let chunk = 4096;
-    let mut out = Vec::with_capacity(cells);
-    for c in 0..cells.div_ceil(chunk) {
-        let mut rng = rand_pcg::Pcg64::seed_from_u64(seed ^ ((pass as u64) << 40) ^ (c as u64).wrapping_mul(0x9e37_79b9_7f4a_7c15));
-        let (a, b) = (c * chunk, ((c + 1) * chunk).min(cells));
-        out.extend((a..b).map(|i| {
-            let jitter = Vec3::new(rng.random(), rng.random(), rng.random());
-            volume.grid_from_world(occ.cell_point(phase + i * stride, jitter)).to_array()
-        }));
-    }
-    out
-}
-
-/// Density threshold for an alpha of `alpha` over one step `dt`: `-ln(1 - alpha) / dt`.
-pub fn occupancy_threshold(alpha: f32, dt: f32) -> f32 {
-    -(1.0 - alpha).ln() / dt
-}
 
 /// Bricks of a grid of `res` vertices over the occupancy's box holding a vertex of an occupied cell
 /// (a cell spans grid units `[i (R-1)/c, (i+1)(R-1)/c]` on each axis; its vertices are those from the

@@ -5,6 +5,9 @@
 
 use bytemuck::{Pod, Zeroable};
 
+/// Cells per axis of one coarse block of the WGSL march's two-level skip (`OCC_COARSE`).
+pub const OCC_COARSE: usize = 8;
+
 /// The uniform block of every kernel (`struct Params`).
 #[repr(C)]
 #[derive(Clone, Copy, Debug, Default, PartialEq, Pod, Zeroable)]

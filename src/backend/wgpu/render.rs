@@ -11,8 +11,7 @@ use crate::render::{RenderOptions, RenderOutputs};
 use crate::renderer::Renderer;
 use crate::volume::{DenseVolume, Occupancy};
 
-/// Cells per axis of one coarse block of the WGSL march's two-level skip (`OCC_COARSE`).
-pub const OCC_COARSE: usize = 8;
+pub use super::layout::OCC_COARSE;
 
 /// Occupancy on the device: one u32 per fine cell and per coarse block of [`OCC_COARSE`]^3 cells
 /// (occupied if any of its cells is; derived here, the CPU march uses free distances instead).

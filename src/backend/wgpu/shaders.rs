@@ -161,7 +161,7 @@ pub fn prelude() -> String {
     u(&mut s, "CUT_COUNT", CUT_COUNT as usize);
     u(&mut s, "WG", WG as usize);
     u(&mut s, "REDUCE_WG", REDUCE_WG as usize);
-    u(&mut s, "OCC_COARSE", super::render::OCC_COARSE);
+    u(&mut s, "OCC_COARSE", super::layout::OCC_COARSE);
     for (name, v) in [("FEAT", act::FEAT), ("H1", act::H1), ("G", act::G), ("SH", act::SH), ("H3", act::H3), ("DZ4", act::DZ4), ("DH3", act::DH3), ("DG", act::DG), ("DH1", act::DH1), ("STRIDE", act::STRIDE)] {
         u(&mut s, &format!("ACT_{name}"), v);
     }

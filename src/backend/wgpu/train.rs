@@ -23,7 +23,7 @@ use crate::dataset::Aabb;
 use crate::render::{RenderOptions, RenderOutputs};
 use crate::renderer::{Renderer, FEATURES};
 use crate::math::blend::AlphaBlend;
-use crate::train::adam::AdamParams;
+use crate::math::adam::AdamParams;
 use crate::volume::{DenseVolume, Occupancy};
 use std::sync::Arc;
 

@@ -1,0 +1,270 @@
+//! The step's one interface, [`StepBackend`], and its two implementations: the CPU reference
+//! ([`CpuSteps`]) and wgpu ([`WgpuSteps`], where the renderer, the volumes and their optimiser
+//! state stay on the device for the whole run and are read back for checkpoints and outputs).
+//!
+//! The trainer's loop calls these in the same order on either backend, and draws every random
+//! seed itself, so both train on the same rays.
+
+use super::adam::{AdamParams, AdamState};
+use super::config::{Loss, OptimizerAtStage, TrainConfig};
+use super::scene::SceneState;
+use super::schedule::Refresh;
+use super::step::{train_step, StepStats, TaskWork, TASKS};
+use crate::backend::wgpu::train::GpuTrainer;
+use crate::backend::wgpu::GpuContext;
+use std::sync::Arc;
+use crate::metrics::{score_render, score_view, Scoring};
+use crate::render::occupancy::{occupancy_cells, occupancy_points};
+use crate::render::RenderOptions;
+use crate::renderer::mlp::Weights;
+use crate::renderer::Renderer;
+use crate::volume::{DenseVolume, Occupancy, SparseVolume, VolumeSpace};
+use anyhow::{bail, Context};
+
+/// What the trainer asks of a backend. `idx` is the scene's index in the run.
+pub trait StepBackend {
+    /// Mean PSNR of the scene's evaluation views (NaN without any).
+    fn eval_psnr(&self, idx: usize, s: &SceneState, weights: &Weights<f32>, cfg: &TrainConfig) -> anyhow::Result<f64>;
+    /// Upsample the scene to `res` for the next stage; `prune` keeps only the bricks near occupied
+    /// cells (dilated by that many bricks), the others read `empty`.
+    fn upsample(&mut self, idx: usize, s: &mut SceneState, res: usize, cfg: &TrainConfig, prune: Option<usize>, empty: &[f32]) -> anyhow::Result<()>;
+    /// Fold the density at jittered cell points into the occupancy grid (`decay` first, then the
+    /// running maximum, then `threshold`).
+    fn refresh_occupancy(&mut self, idx: usize, s: &mut SceneState, weights: &Weights<f32>, decay: f32, threshold: f32, which: Refresh, seed: u64) -> anyhow::Result<()>;
+    /// One optimisation step of the scene's volume (and its colour corrections); the renderer's
+    /// gradient is kept for [`StepBackend::update_renderer`] unless `frozen`.
+    fn step(&mut self, idx: usize, s: &mut SceneState, weights: &Weights<f32>, cfg: &TrainConfig, lr_volume: f32, seed: u64, frozen: bool) -> anyhow::Result<StepStats>;
+    /// Adam on the renderer from the last step's gradient; `weights` follow. An `Err` of
+    /// [`Diverged`] says why the run cannot go on.
+    fn update_renderer(&mut self, renderer: &mut Renderer, adam: &mut AdamState, weights: &mut Weights<f32>, lr: f32) -> anyhow::Result<()>;
+    /// Bring the host copies up to date (before checkpoints and outputs).
+    fn sync_host(&mut self, scenes: &mut [SceneState], renderer: &mut Renderer, adam: &mut AdamState) -> anyhow::Result<()>;
+    /// After a checkpoint in mid-run: drop what [`StepBackend::sync_host`] copied, if the device
+    /// holds it.
+    fn release_host(&mut self, scenes: &mut [SceneState]);
+    /// Whether the host volume is the one trained (so absent bricks can be given the current
+    /// renderer's empty feature before a refresh).
+    fn trains_host_volume(&self) -> bool;
+    /// The end of the run: the host holds everything; anything to report.
+    fn finish(&mut self, scenes: &mut [SceneState], renderer: &mut Renderer, adam: &mut AdamState) -> anyhow::Result<()>;
+}
+
+/// The run cannot go on: a value left the supported range (the message says which, and what to
+/// lower).
+#[derive(Debug, thiserror::Error)]
+#[error("{0}")]
+pub struct Diverged(pub String);
+
+/// The backend a run trains on.
+pub fn for_backend(backend: &crate::backend::Backend, cfg: &TrainConfig, scenes: &mut [SceneState], renderer: &Renderer, renderer_adam: &AdamState) -> anyhow::Result<Box<dyn StepBackend>> {
+    Ok(match backend {
+        crate::backend::Backend::Cpu => Box::new(CpuSteps::new(renderer.params.len())),
+        crate::backend::Backend::Wgpu(ctx) => Box::new(WgpuSteps::new(ctx, cfg, scenes, renderer, renderer_adam)?),
+    })
+}
+
+/// The CPU reference: [`train_step`] on all cores, with its per-task buffers kept between steps.
+pub struct CpuSteps {
+    works: Vec<TaskWork>,
+    renderer_grad: Vec<f32>,
+}
+
+impl CpuSteps {
+    pub fn new(renderer_params: usize) -> Self {
+        Self { works: (0..TASKS).map(|_| TaskWork::default()).collect(), renderer_grad: vec![0.0; renderer_params] }
+    }
+}
+
+fn eval_options(cfg: &TrainConfig) -> RenderOptions {
+    RenderOptions { step_per_voxel: cfg.step_per_voxel, ..Default::default() }
+}
+
+impl StepBackend for CpuSteps {
+    fn eval_psnr(&self, _idx: usize, s: &SceneState, weights: &Weights<f32>, cfg: &TrainConfig) -> anyhow::Result<f64> {
+        if s.eval_views.is_empty() {
+            return Ok(f64::NAN);
+        }
+        let scoring = Scoring { blend: cfg.blend, background: s.dataset.background };
+        let sum: f64 = s.eval_views.iter().map(|&i| score_view(&s.dataset.test[i], weights, &s.volume.view(), &s.occupancy, &eval_options(cfg), scoring, false).0.psnr).sum();
+        Ok(sum / s.eval_views.len() as f64)
+    }
+
+    fn upsample(&mut self, _idx: usize, s: &mut SceneState, res: usize, cfg: &TrainConfig, prune: Option<usize>, empty: &[f32]) -> anyhow::Result<()> {
+        s.upsample(res, cfg.optimizer_at_stage, cfg, prune, empty);
+        Ok(())
+    }
+
+    fn refresh_occupancy(&mut self, _idx: usize, s: &mut SceneState, weights: &Weights<f32>, decay: f32, threshold: f32, which: Refresh, seed: u64) -> anyhow::Result<()> {
+        match which {
+            Refresh::All { passes } => s.refresh_occupancy(weights, decay, threshold, passes, seed),
+            Refresh::Part { of, index } => s.refresh_occupancy_part(weights, decay, threshold, of, index, seed),
+        }
+        Ok(())
+    }
+
+    fn step(&mut self, _idx: usize, s: &mut SceneState, weights: &Weights<f32>, cfg: &TrainConfig, lr_volume: f32, seed: u64, frozen: bool) -> anyhow::Result<StepStats> {
+        Ok(train_step(s, weights, cfg, lr_volume, seed, &mut self.works, &mut self.renderer_grad, frozen))
+    }
+
+    fn update_renderer(&mut self, renderer: &mut Renderer, adam: &mut AdamState, weights: &mut Weights<f32>, lr: f32) -> anyhow::Result<()> {
+        if let Some((i, g)) = self.renderer_grad.iter().enumerate().find(|(_, g)| !g.is_finite()) {
+            return Err(Diverged(format!("renderer gradient {i} is {g} (lower the learning rates)")).into());
+        }
+        adam.update_dense(&AdamParams::default(), lr, &mut renderer.params, &self.renderer_grad);
+        if let Some((i, x)) = crate::math::first_out_of_range(&renderer.params) {
+            return Err(Diverged(format!("renderer parameter {i} is {x}, beyond the supported ±{} (lower lr_renderer)", crate::math::VALUE_ABS_MAX)).into());
+        }
+        *weights = Weights::new(renderer);
+        Ok(())
+    }
+
+    fn sync_host(&mut self, _: &mut [SceneState], _: &mut Renderer, _: &mut AdamState) -> anyhow::Result<()> {
+        Ok(())
+    }
+
+    fn release_host(&mut self, _: &mut [SceneState]) {}
+
+    fn trains_host_volume(&self) -> bool {
+        true
+    }
+
+    fn finish(&mut self, _: &mut [SceneState], _: &mut Renderer, _: &mut AdamState) -> anyhow::Result<()> {
+        Ok(())
+    }
+}
+
+/// wgpu: the device trains the dense layout; the host keeps each scene's geometry (resolution,
+/// box, space), its occupancy and Adam's step count.
+pub struct WgpuSteps {
+    g: GpuTrainer,
+}
+
+impl WgpuSteps {
+    /// Upload the run (a resumed sparse volume is densified); refuses what the device cannot train.
+    pub fn new(ctx: &Arc<GpuContext>, cfg: &TrainConfig, scenes: &mut [SceneState], renderer: &Renderer, renderer_adam: &AdamState) -> anyhow::Result<Self> {
+        if cfg.tv_weight > 0.0 {
+            bail!("tv_weight > 0 is not supported on the wgpu backend yet (use --backend cpu)");
+        }
+        if cfg.colour_correction.is_some() {
+            bail!("per-image colour correction trains on the CPU only for now (use --backend cpu)");
+        }
+        if let Some(s) = scenes.iter().find(|s| s.volume.space != VolumeSpace::Box) {
+            bail!("scene {}: contracted volumes (an unbounded scene, --space contract) train on the CPU only for now (use --backend cpu, or --space box)", s.name);
+        }
+        let dense: Vec<_> = scenes.iter().map(|s| (s.volume.to_dense(), s.volume.rows_to_dense(&s.adam.m), s.volume.rows_to_dense(&s.adam.v))).collect();
+        let list: Vec<_> = scenes.iter().zip(&dense).map(|(s, (v, m, vv))| (v, &m[..], &vv[..], &s.occupancy)).collect();
+        let g = GpuTrainer::new(ctx.clone(), renderer, &renderer_adam.m, &renderer_adam.v, &list).context("uploading the run to the device")?;
+        scenes.iter_mut().for_each(release_scene);
+        Ok(Self { g })
+    }
+}
+
+/// The host copies of what lives on the device are dropped (metadata stays).
+fn release_scene(s: &mut SceneState) {
+    s.volume = SparseVolume::empty(s.volume.res, s.volume.channels, s.volume.scene_box, s.volume.space, &vec![0.0; s.volume.channels]);
+    s.adam.m = Vec::new();
+    s.adam.v = Vec::new();
+    s.touched = Vec::new();
+}
+
+impl StepBackend for WgpuSteps {
+    fn eval_psnr(&self, idx: usize, s: &SceneState, _: &Weights<f32>, cfg: &TrainConfig) -> anyhow::Result<f64> {
+        if s.eval_views.is_empty() {
+            return Ok(f64::NAN);
+        }
+        let scoring = Scoring { blend: cfg.blend, background: s.dataset.background };
+        let mut sum = 0.0;
+        for &i in &s.eval_views {
+            let f = &s.dataset.test[i];
+            sum += score_render(f, &self.g.render(idx, &f.camera, &eval_options(cfg))?, scoring, false).psnr;
+        }
+        Ok(sum / s.eval_views.len() as f64)
+    }
+
+    fn upsample(&mut self, idx: usize, s: &mut SceneState, res: usize, cfg: &TrainConfig, _prune: Option<usize>, empty: &[f32]) -> anyhow::Result<()> {
+        s.volume = SparseVolume::empty(res, s.volume.channels, s.volume.scene_box, s.volume.space, empty);
+        s.occupancy = Occupancy::full(occupancy_cells(res, cfg.occupancy_cells_max), s.volume.scene_box);
+        let carry = cfg.optimizer_at_stage == OptimizerAtStage::Carry;
+        if !carry {
+            s.adam.step = 0;
+        }
+        Ok(self.g.upsample(idx, res, carry, &s.occupancy)?)
+    }
+
+    /// The CPU's jittered points, densities from the device, the CPU's running-maximum update, the
+    /// result uploaded.
+    fn refresh_occupancy(&mut self, idx: usize, s: &mut SceneState, _: &Weights<f32>, decay: f32, threshold: f32, which: Refresh, seed: u64) -> anyhow::Result<()> {
+        let (passes, stride, phase) = match which {
+            Refresh::All { passes } => (passes, 1, 0),
+            Refresh::Part { of, index } => (1, of, index % of),
+        };
+        for pass in 0..passes {
+            let pts = occupancy_points(&s.occupancy, &s.volume.view(), pass, stride, phase, seed);
+            let sigma = self.g.density_at(idx, &pts)?;
+            s.occupancy.update_strided(&sigma, stride, phase, if pass == 0 { decay } else { 1.0 }, threshold);
+        }
+        self.g.set_occupancy(idx, &s.occupancy);
+        Ok(())
+    }
+
+    /// A step on the rays the CPU step would draw.
+    fn step(&mut self, idx: usize, s: &mut SceneState, _: &Weights<f32>, cfg: &TrainConfig, lr_volume: f32, seed: u64, frozen: bool) -> anyhow::Result<StepStats> {
+        let drawn = super::step::draw_rays(s, cfg, seed);
+        let rays: Vec<_> = drawn.iter().map(|d| crate::backend::wgpu::render::gpu_ray(&d.ray, d.jitter, d.bg)).collect();
+        let targets: Vec<[f32; 4]> = drawn.iter().map(|d| [d.target[0], d.target[1], d.target[2], 0.0]).collect();
+        let loss_kind = match cfg.loss {
+            Loss::Mse => 0,
+            Loss::Huber => 1,
+        };
+        let out = self.g.forward_backward(idx, &rays, &targets, loss_kind, cfg.blend, cfg.step_per_voxel, 4096, frozen)?;
+        s.adam.step += 1;
+        self.g.adam_volume(idx, lr_volume, s.adam.step);
+        let n = rays.len();
+        let (mut loss, mut mse) = (0.0f64, 0.0f64);
+        for r in 0..n {
+            loss += out.ray_out[2 * r + 1][0] as f64;
+            mse += out.ray_out[2 * r + 1][1] as f64;
+        }
+        Ok(StepStats { loss: loss / n as f64, mse: mse / n as f64, rays: n, live_samples: out.samples, marched_samples: out.samples, volume_out_of_range: false, touched_rows: 0, phases: Default::default() })
+    }
+
+    /// The parameters stay on the device; they are range-checked when read back (every checkpoint
+    /// and the end).
+    fn update_renderer(&mut self, _: &mut Renderer, adam: &mut AdamState, _: &mut Weights<f32>, lr: f32) -> anyhow::Result<()> {
+        adam.step += 1;
+        self.g.adam_renderer(lr, adam.step);
+        Ok(())
+    }
+
+    fn sync_host(&mut self, scenes: &mut [SceneState], renderer: &mut Renderer, renderer_adam: &mut AdamState) -> anyhow::Result<()> {
+        let (p, m, v) = self.g.read_renderer()?;
+        renderer.params = p;
+        renderer_adam.m = m;
+        renderer_adam.v = v;
+        for (i, s) in scenes.iter_mut().enumerate() {
+            // the device trains the dense layout: every brick kept
+            let (d, m, v) = self.g.read_scene(i)?;
+            let (res, ch, b) = (s.volume.res, s.volume.channels, s.volume.scene_box);
+            s.volume = SparseVolume::full(&DenseVolume { res, channels: ch, scene_box: b, space: s.volume.space, data: d }, &vec![0.0; ch]);
+            s.adam.m = s.volume.dense_to_rows(&m);
+            s.adam.v = s.volume.dense_to_rows(&v);
+        }
+        Ok(())
+    }
+
+    fn release_host(&mut self, scenes: &mut [SceneState]) {
+        scenes.iter_mut().for_each(release_scene);
+    }
+
+    fn trains_host_volume(&self) -> bool {
+        false
+    }
+
+    fn finish(&mut self, scenes: &mut [SceneState], renderer: &mut Renderer, adam: &mut AdamState) -> anyhow::Result<()> {
+        self.sync_host(scenes, renderer, adam)?;
+        if let Some(r) = self.g.ctx.profile_report() {
+            eprint!("{r}");
+        }
+        Ok(())
+    }
+}
