@@ -1,5 +1,8 @@
 //! `cnerf convert VOLUME --renderer R --out FILE [--storage auto|dense|sparse]`: rewrite a volume
 //! file dense or sparse (only the bricks near density; the rest the renderer's empty feature).
+//! `cnerf convert HASH.safetensors --renderer R --to volume --resolution N --out FILE`: bake a
+//! hash-grid scene into a feature volume the same renderer renders (the hash features sampled at
+//! the vertices of the bricks under its occupancy), so every edit works on it.
 
 use crate::render::prune::{prune, save_dense_volume_auto};
 use crate::renderer::load_renderer;
@@ -29,6 +32,62 @@ pub struct ConvertArgs {
     pub out: PathBuf,
     #[arg(long, value_enum, default_value_t = Storage::Auto)]
     pub storage: Storage,
+    /// What to write: `volume` (a feature volume; a hash grid is baked into one).
+    #[arg(long, value_enum, default_value_t = ConvertTo::Volume)]
+    pub to: ConvertTo,
+    /// Vertices per axis of the volume a hash grid is baked into.
+    #[arg(long, default_value_t = 128)]
+    pub resolution: usize,
+}
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
+pub enum ConvertTo {
+    Volume,
+}
+
+/// A hash grid baked into a sparse volume at `res`: occupancy from its density (as renders rebuild
+/// it), the bricks under occupied cells dilated by one, each stored vertex the hash features at
+/// its point; the other bricks read the renderer's empty feature.
+pub fn bake_hash(g: &crate::volume::hash::HashGrid, res: usize, r: &crate::renderer::Renderer, w: &Weights<f32>) -> crate::volume::SparseVolume {
+    use crate::render::load::{RENDER_OCCUPANCY_ALPHA, RENDER_OCCUPANCY_CELLS_MAX, RENDER_OCCUPANCY_PASSES};
+    use crate::render::occupancy::{occupancy_cells, occupancy_threshold, refresh_field_strided};
+    use crate::renderer::FEATURES;
+    let empty = crate::renderer::empty::empty_feature(r).feature;
+    let geometry = crate::volume::SparseVolume::empty(res, FEATURES, g.scene_box, g.space, &empty);
+    // the hash read at this grid's units (a view's resolution only scales its input)
+    let field = g.view(res);
+    let mut occ = crate::volume::Occupancy::full(occupancy_cells(res, RENDER_OCCUPANCY_CELLS_MAX), g.scene_box);
+    let threshold = occupancy_threshold(RENDER_OCCUPANCY_ALPHA, 0.5 * geometry.voxel_size());
+    refresh_field_strided(&mut occ, &geometry.view(), &field, w, 0.0, threshold, RENDER_OCCUPANCY_PASSES, 1, 0, 0x5eed);
+    let keep = crate::volume::dilate_bricks(&crate::train::scene::bricks_under_occupied_cells(&occ, res), res.div_ceil(crate::volume::BRICK), 1);
+    crate::volume::SparseVolume::sampled_from::<FEATURES, _>(res, g.scene_box, g.space, &keep, &empty, &field, res)
+}
+
+fn run_bake(a: &ConvertArgs, r: &crate::renderer::Renderer, w: &Weights<f32>) -> anyhow::Result<()> {
+    if !(2..=1024).contains(&a.resolution) {
+        bail!("--resolution {}: expected 2..=1024 vertices per axis", a.resolution);
+    }
+    let (g, meta, _) = crate::volume::load_hash_grid(&a.volume, crate::renderer::FEATURES)?;
+    if meta.renderer_id != r.id {
+        bail!("renderer mismatch: {} was trained for renderer id {}, {} has id {}", a.volume.display(), meta.renderer_id, a.renderer.display(), r.id);
+    }
+    let t0 = std::time::Instant::now();
+    let v = bake_hash(&g, a.resolution, r, w);
+    crate::io::create_dir_all_for(&a.out)?;
+    let to = crate::render::prune::save_volume_auto(&a.out, &v, &meta, r, w)?;
+    println!(
+        "{} (hash grid, {} levels, {:.1} MB) -> {} ({:?}, {:.1} MB): baked at {}^3 in {:.1} s, {:.1}% of the bricks",
+        a.volume.display(),
+        g.spec.levels,
+        g.bytes() as f64 / 1e6,
+        a.out.display(),
+        to,
+        std::fs::metadata(&a.out).map(|m| m.len()).unwrap_or(0) as f64 / 1e6,
+        a.resolution,
+        t0.elapsed().as_secs_f64(),
+        v.kept_fraction() * 100.0
+    );
+    Ok(())
 }
 
 pub fn run(a: &ConvertArgs) -> anyhow::Result<()> {
@@ -37,6 +96,9 @@ pub fn run(a: &ConvertArgs) -> anyhow::Result<()> {
     }
     let r = load_renderer(&a.renderer).with_context(|| format!("loading renderer {}", a.renderer.display()))?;
     let w = Weights::new(&r);
+    if crate::volume::is_hash_grid_file(&a.volume) {
+        return run_bake(a, &r, &w);
+    }
     let (v, meta, from) = if crate::volume::instance_file::is_instance_file(&a.volume) {
         // an instance file is baked into its first volume's grid
         let empty = crate::renderer::empty::empty_feature(&r).feature;

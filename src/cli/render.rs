@@ -200,7 +200,8 @@ pub fn run(a: &RenderArgs) -> anyhow::Result<()> {
             true => Some(backend.scene(&set.renderer, &set.weights, scene.volume.view(), &scene.occupancy).with_context(|| format!("scene `{}`", scene.name))?),
             false => {
                 if backend.is_gpu() {
-                    eprintln!("note: {} holds several placed volumes: composited on the CPU", scene.volume_file.display());
+                    let what = if scene.hash.is_some() { "is a hash-grid scene: rendered on the CPU (not on wgpu yet)" } else { "holds several placed volumes: composited on the CPU" };
+                    eprintln!("note: {} {what}", scene.volume_file.display());
                 }
                 None
             }

@@ -88,9 +88,21 @@ pub struct BudgetArgs {
     /// with `cnerf eval --colour-fit left-half`.
     #[arg(long)]
     pub colour_correction: bool,
+    /// How each scene is encoded: volume (a feature volume, coarse to fine, sparse bricks) or hash
+    /// (a multiresolution hash grid, Instant-NGP; the config's `Hash(..)` spec, or the default one:
+    /// 8 levels × 2 features, 2^16 entries per level, resolutions 16 to 512). Overrides the config's
+    /// `encoding` kind.
+    #[arg(long, value_enum)]
+    pub encoding: Option<EncodingArg>,
     /// Compute backend: cpu (reference), wgpu (GPU, or a software adapter), auto (a hardware GPU if any, else cpu).
     #[arg(long, value_enum, default_value_t = BackendChoice::Cpu)]
     pub backend: BackendChoice,
+}
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
+pub enum EncodingArg {
+    Volume,
+    Hash,
 }
 
 impl BudgetArgs {
@@ -104,6 +116,15 @@ impl BudgetArgs {
         }
         if self.colour_correction && cfg.colour_correction.is_none() {
             cfg.colour_correction = Some(Default::default());
+        }
+        match (self.encoding, cfg.encoding) {
+            (Some(EncodingArg::Volume), _) => cfg.encoding = crate::train::config::EncodingChoice::Volume,
+            (Some(EncodingArg::Hash), crate::train::config::EncodingChoice::Volume) => cfg.encoding = crate::train::config::EncodingChoice::default_hash(),
+            _ => {}
+        }
+        if cfg.encoding.hash_spec().is_some() {
+            // the TV term is a feature-volume regulariser
+            cfg.tv_weight = 0.0;
         }
         if let Some(s) = &self.space {
             cfg.space = crate::train::config::SpaceChoice::parse(s).map_err(|e| anyhow::anyhow!("--space {e}"))?;
@@ -166,6 +187,7 @@ fn report(s: &crate::train::TrainSummary, out: &std::path::Path) {
         let storage = match sc.storage {
             crate::volume::VolumeStorage::Dense => "dense".to_string(),
             crate::volume::VolumeStorage::Sparse { kept } => format!("sparse, {:.1}% of bricks", kept * 100.0),
+            crate::volume::VolumeStorage::Hash { bytes } => format!("hash grid, {:.1} MB", bytes as f64 / 1e6),
         };
         println!("  {:<16} {:>4}^3  test PSNR {:6.2} dB  occupied {:4.1}%  ({storage}) -> {}", sc.name, sc.resolution, sc.final_test_psnr, sc.occupied_fraction * 100.0, sc.volume_file);
         println!("  {:<16} trained on {:.1}% of the bricks: {:.1} MB of features, optimiser state and gradient slots", "", sc.trained_bricks_kept * 100.0, sc.training_bytes as f64 / 1e6);

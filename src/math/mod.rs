@@ -8,6 +8,7 @@ pub mod blend;
 pub mod colour;
 pub mod composite;
 pub mod contract;
+pub mod hash;
 pub mod ray_box;
 pub mod sh;
 pub mod srgb;

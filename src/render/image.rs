@@ -9,6 +9,7 @@ use crate::io::{write_exr, write_png, RgbaImage};
 use crate::math::blend::{blend_premultiplied, AlphaBlend};
 use crate::math::srgb::srgb_to_linear;
 use crate::renderer::mlp::Weights;
+use crate::volume::FeatureField;
 use crate::volume::{GridView, Occupancy};
 use rayon::prelude::*;
 
@@ -189,6 +190,25 @@ impl RenderOutputs {
 
 /// Render one camera view of `volume` (`opts.spp` rays per pixel).
 pub fn render_image(camera: &Camera, weights: &Weights<f32>, volume: &GridView<'_, f32>, occupancy: &Occupancy, opts: &RenderOptions) -> RenderOutputs {
+    render_with(camera, weights, volume, volume, occupancy, opts, |f| WORK.with_borrow_mut(f))
+}
+
+/// Render one camera view of any encoding `field` (a hash grid), marched on the grid geometry
+/// `volume` (resolution, box, space).
+pub fn render_field<E: FeatureField<f32>>(camera: &Camera, weights: &Weights<f32>, volume: &GridView<'_, f32>, field: &E, occupancy: &Occupancy, opts: &RenderOptions) -> RenderOutputs {
+    render_with(camera, weights, volume, field, occupancy, opts, |f| f(&mut ChunkWork::default()))
+}
+
+/// The render, with `with_work` lending each chunk its buffers.
+fn render_with<E: FeatureField<f32>>(
+    camera: &Camera,
+    weights: &Weights<f32>,
+    volume: &GridView<'_, f32>,
+    field: &E,
+    occupancy: &Occupancy,
+    opts: &RenderOptions,
+    with_work: impl Fn(&mut dyn FnMut(&mut ChunkWork<f32, E::Lookup>) -> ChunkPixels) -> ChunkPixels + Sync,
+) -> RenderOutputs {
     let k = camera.intrinsics;
     let spp = opts.spp.max(1);
     let marcher = opts.marcher(volume, occupancy, 1.0);
@@ -198,7 +218,7 @@ pub fn render_image(camera: &Camera, weights: &Weights<f32>, volume: &GridView<'
     let parts: Vec<ChunkPixels> = chunks
         .par_iter()
         .map(|&(a, b)| {
-            WORK.with_borrow_mut(|work| {
+            with_work(&mut |work| {
                 work.clear();
                 let mut z_per_t = Vec::with_capacity((b - a) * spp);
                 for px in a..b {
@@ -207,7 +227,7 @@ pub fn render_image(camera: &Camera, weights: &Weights<f32>, volume: &GridView<'
                         z_per_t.push(ray.z_per_t);
                     }
                 }
-                work.forward(weights, volume, &marcher);
+                work.forward(weights, field, &marcher);
                 let rgb = work.outputs.iter().map(|o| o.rgb).collect();
                 let op = work.outputs.iter().map(|o| o.opacity).collect();
                 let depth: Vec<f32> = work.outputs.iter().map(|o| o.depth).collect();

@@ -76,12 +76,14 @@ pub struct LoadedScene {
     pub dataset: Option<PathBuf>,
     /// The file the volume came from (the instance file, for one).
     pub volume_file: PathBuf,
+    /// A hash-grid scene's table; `volume` then holds only its march geometry (no bricks).
+    pub hash: Option<crate::volume::hash::HashGrid>,
 }
 
 impl LoadedScene {
     /// One volume at the identity: renders through the single-volume path (and on any backend).
     pub fn is_plain(&self) -> bool {
-        self.instances.is_empty() && self.placement.is_identity()
+        self.hash.is_none() && self.instances.is_empty() && self.placement.is_identity()
     }
 
     /// Every volume of the scene with its placement, each composed after `world_from_scene`.
@@ -99,6 +101,10 @@ impl LoadedScene {
     /// Render one view: the single-volume path for a plain scene, else the instances composited
     /// by depth ([`crate::render::multi::render_image_multi`], on the CPU).
     pub fn render_cpu(&self, camera: &crate::camera::Camera, weights: &Weights<f32>, opts: &crate::render::RenderOptions) -> crate::render::RenderOutputs {
+        if let Some(h) = &self.hash {
+            let v = self.volume.view();
+            return crate::render::image::render_field(camera, weights, &v, &h.view(v.res), &self.occupancy, opts);
+        }
         if self.is_plain() {
             crate::render::render_image(camera, weights, &self.volume.view(), &self.occupancy, opts)
         } else {
@@ -174,8 +180,27 @@ fn load_scene(name: String, path: &Path, dataset: Option<PathBuf>, renderer: &Re
     if is_instance_file(path) {
         return load_instances(name, path, renderer, renderer_file, weights);
     }
+    if crate::volume::is_hash_grid_file(path) {
+        return load_hash(name, path, dataset, renderer, renderer_file, weights);
+    }
     let (volume, occupancy) = load_one(path, renderer, renderer_file, weights)?;
-    Ok(LoadedScene { name, volume, occupancy, placement: Similarity::IDENTITY, instances: vec![], dataset, volume_file: path.to_path_buf() })
+    Ok(LoadedScene { name, volume, occupancy, placement: Similarity::IDENTITY, instances: vec![], dataset, volume_file: path.to_path_buf(), hash: None })
+}
+
+/// A hash-grid scene: the table, a march geometry at the resolution it was trained to, and the
+/// render occupancy from its density.
+fn load_hash(name: String, path: &Path, dataset: Option<PathBuf>, renderer: &Renderer, renderer_file: &Path, weights: &Weights<f32>) -> Result<LoadedScene, LoadError> {
+    let (grid, meta, march_res) = crate::volume::load_hash_grid(path, crate::renderer::FEATURES).map_err(LoadError::Volume)?;
+    if meta.renderer_id != renderer.id {
+        return Err(LoadError::RendererMismatch { volume: path.display().to_string(), volume_renderer_id: meta.renderer_id, renderer: renderer_file.display().to_string(), renderer_id: renderer.id.clone() });
+    }
+    let empty = crate::renderer::empty::empty_feature(renderer).feature;
+    let geometry = crate::volume::SparseVolume::empty(march_res, crate::renderer::FEATURES, grid.scene_box, grid.space, &empty);
+    let view = geometry.view();
+    let mut occupancy = Occupancy::full(occupancy_cells(march_res, RENDER_OCCUPANCY_CELLS_MAX), grid.scene_box);
+    let threshold = occupancy_threshold(RENDER_OCCUPANCY_ALPHA, 0.5 * view.voxel_size());
+    crate::render::occupancy::refresh_field_strided(&mut occupancy, &view, &grid.view(march_res), weights, 0.0, threshold, RENDER_OCCUPANCY_PASSES, 1, 0, 0);
+    Ok(LoadedScene { name, volume: Volume::Sparse(geometry), occupancy, placement: Similarity::IDENTITY, instances: vec![], dataset, volume_file: path.to_path_buf(), hash: Some(grid) })
 }
 
 /// A scene from an instance file: its first volume and placement, the others as [`PlacedPart`]s.
@@ -190,7 +215,7 @@ fn load_instances(name: String, path: &Path, renderer: &Renderer, renderer_file:
         .map(|(vf, sim)| load_one(vf, renderer, renderer_file, weights).map(|(volume, occupancy)| PlacedPart { volume, occupancy, world_from_volume: *sim, volume_file: vf.clone() }))
         .collect::<Result<Vec<_>, _>>()?;
     let first = parts.remove(0);
-    Ok(LoadedScene { name, volume: first.volume, occupancy: first.occupancy, placement: first.world_from_volume, instances: parts, dataset: None, volume_file: path.to_path_buf() })
+    Ok(LoadedScene { name, volume: first.volume, occupancy: first.occupancy, placement: first.world_from_volume, instances: parts, dataset: None, volume_file: path.to_path_buf(), hash: None })
 }
 
 /// One volume file, checked against the renderer, with its render occupancy.

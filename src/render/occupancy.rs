@@ -3,7 +3,7 @@
 
 use crate::renderer::mlp::Weights;
 use crate::renderer::{MlpBatch, FEATURES};
-use crate::volume::{GridView, Occupancy};
+use crate::volume::{FeatureField, GridView, Occupancy};
 use glam::Vec3;
 use rand::{Rng, SeedableRng};
 use rayon::prelude::*;
@@ -26,6 +26,13 @@ pub fn refresh_occupancy(occ: &mut Occupancy, volume: &GridView<'_, f32>, weight
 /// [`refresh_occupancy`] over the cells `phase, phase + stride, ...` only.
 #[allow(clippy::too_many_arguments)]
 pub fn refresh_occupancy_strided(occ: &mut Occupancy, volume: &GridView<'_, f32>, weights: &Weights<f32>, decay: f32, threshold: f32, passes: usize, stride: usize, phase: usize, seed: u64) {
+    refresh_field_strided(occ, volume, volume, weights, decay, threshold, passes, stride, phase, seed);
+}
+
+/// [`refresh_occupancy_strided`] of any encoding `field`, marched on the grid geometry `volume`
+/// (its resolution, box and space; its values only for the empty feature of absent bricks).
+#[allow(clippy::too_many_arguments)]
+pub fn refresh_field_strided<E: FeatureField<f32>>(occ: &mut Occupancy, volume: &GridView<'_, f32>, field: &E, weights: &Weights<f32>, decay: f32, threshold: f32, passes: usize, stride: usize, phase: usize, seed: u64) {
     let cells = occ.strided_count(stride, phase);
     // cells whose point reads only absent bricks see the empty feature: one density for them all
     // (slot 0 of a brick layout holds the empty feature at every vertex)
@@ -46,10 +53,10 @@ pub fn refresh_occupancy_strided(occ: &mut Occupancy, volume: &GridView<'_, f32>
                 for i in a..b {
                     let jitter = Vec3::new(rng.random(), rng.random(), rng.random());
                     let g = volume.grid_from_world(occ_ref.cell_point(phase + i * stride, jitter));
-                    let cn = volume.corners([g.x, g.y, g.z]);
-                    if !volume.all_empty(&cn) {
+                    let cn = field.lookup([g.x, g.y, g.z]);
+                    if !field.all_empty(&cn) {
                         at.push((i - a) as u32);
-                        m.feat.push(volume.gather_corners::<FEATURES>(&cn));
+                        m.feat.push(field.gather::<FEATURES>(&cn));
                     }
                 }
                 m.density_forward(weights);

@@ -12,7 +12,7 @@ use crate::math::sh::sh_encode;
 use crate::math::Real;
 use crate::renderer::mlp::Weights;
 use crate::renderer::{GradMode, MlpBatch, COLOR_HIDDEN, FEATURES};
-use crate::volume::{Corners, GridView};
+use crate::volume::{Corners, FeatureField};
 
 /// Samples marched per ray before the first termination check; each further segment doubles, up
 /// to [`SEGMENT_MAX`]. Most rays end within a few samples of the first surface, so short first
@@ -23,15 +23,16 @@ pub const SEGMENT_MAX: usize = 32;
 
 /// Buffers and results for one chunk of rays.
 #[derive(Clone, Debug, Default)]
-pub struct ChunkWork<T> {
+pub struct ChunkWork<T, L = Corners<T>> {
     /// Rays of the chunk with their jitter (in [0, 1)) and background.
     pub rays: Vec<Ray>,
     pub jitter: Vec<f32>,
     pub bg: Vec<[T; 3]>,
     /// Live samples (up to termination), ray after ray: `live_start[r]..live_start[r+1]`.
     pub points: Vec<SamplePoint>,
-    /// Per live sample (matching `points`): its corner rows and trilinear weights in the grid.
-    pub corners: Vec<Corners<T>>,
+    /// Per live sample (matching `points`): its lookup in the encoding (for a volume, the corner
+    /// rows and trilinear weights).
+    pub corners: Vec<L>,
     pub live_start: Vec<u32>,
     pub mlp: MlpBatch<T>,
     pub outputs: Vec<Composited<T>>,
@@ -50,7 +51,7 @@ pub struct ChunkWork<T> {
     drgb: Vec<[T; 3]>,
 }
 
-impl<T: Real> ChunkWork<T> {
+impl<T: Real, L: Copy> ChunkWork<T, L> {
     /// Start a chunk: no rays.
     pub fn clear(&mut self) {
         self.rays.clear();
@@ -76,7 +77,7 @@ impl<T: Real> ChunkWork<T> {
 
     /// Forward: march each ray in segments ([`SEGMENT_FIRST`] samples, doubling), evaluating features and density
     /// as it goes and stopping at `T < T_MIN`; then colour and compositing -> `outputs`.
-    pub fn forward(&mut self, w: &Weights<T>, grid: &GridView<'_, T>, marcher: &Marcher) {
+    pub fn forward<E: FeatureField<T, Lookup = L>>(&mut self, w: &Weights<T>, grid: &E, marcher: &Marcher) {
         let rays = self.ray_count();
         self.points.clear();
         self.corners.clear();
@@ -104,8 +105,8 @@ impl<T: Real> ChunkWork<T> {
                     continue;
                 }
                 self.marched += b - a;
-                self.corners.extend(self.points[a..b].iter().map(|p| grid.corners([T::c(p.p_grid[0] as f64), T::c(p.p_grid[1] as f64), T::c(p.p_grid[2] as f64)])));
-                m.feat.extend(self.corners[a..b].iter().map(|c| grid.gather_corners::<FEATURES>(c)));
+                self.corners.extend(self.points[a..b].iter().map(|p| grid.lookup([T::c(p.p_grid[0] as f64), T::c(p.p_grid[1] as f64), T::c(p.p_grid[2] as f64)])));
+                m.feat.extend(self.corners[a..b].iter().map(|c| grid.gather::<FEATURES>(c)));
                 m.ray_of.extend(std::iter::repeat_n(r as u32, b - a));
                 m.density_forward_from(w, a);
                 let mut end = b;
@@ -183,6 +184,7 @@ impl<T: Real> ChunkWork<T> {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::volume::GridView;
     use crate::dataset::Aabb;
     use crate::render::march::Marcher;
     use crate::renderer::{Renderer, RendererSpec};

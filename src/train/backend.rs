@@ -30,9 +30,11 @@ pub trait StepBackend {
     fn upsample(&mut self, idx: usize, s: &mut SceneState, res: usize, cfg: &TrainConfig, prune: Option<usize>, empty: &[f32]) -> anyhow::Result<()>;
     /// Fold the density at jittered cell points into the occupancy grid (`decay` first, then the
     /// running maximum, then `threshold`).
+    #[allow(clippy::too_many_arguments)]
     fn refresh_occupancy(&mut self, idx: usize, s: &mut SceneState, weights: &Weights<f32>, decay: f32, threshold: f32, which: Refresh, seed: u64) -> anyhow::Result<()>;
     /// One optimisation step of the scene's volume (and its colour corrections); the renderer's
     /// gradient is kept for [`StepBackend::update_renderer`] unless `frozen`.
+    #[allow(clippy::too_many_arguments)]
     fn step(&mut self, idx: usize, s: &mut SceneState, weights: &Weights<f32>, cfg: &TrainConfig, lr_volume: f32, seed: u64, frozen: bool) -> anyhow::Result<StepStats>;
     /// Adam on the renderer from the last step's gradient; `weights` follow. An `Err` of
     /// [`Diverged`] says why the run cannot go on.
@@ -66,12 +68,13 @@ pub fn for_backend(backend: &crate::backend::Backend, cfg: &TrainConfig, scenes:
 /// The CPU reference: [`train_step`] on all cores, with its per-task buffers kept between steps.
 pub struct CpuSteps {
     works: Vec<TaskWork>,
+    hash: super::hash_step::HashWork,
     renderer_grad: Vec<f32>,
 }
 
 impl CpuSteps {
     pub fn new(renderer_params: usize) -> Self {
-        Self { works: (0..TASKS).map(|_| TaskWork::default()).collect(), renderer_grad: vec![0.0; renderer_params] }
+        Self { works: (0..TASKS).map(|_| TaskWork::default()).collect(), hash: Default::default(), renderer_grad: vec![0.0; renderer_params] }
     }
 }
 
@@ -85,7 +88,17 @@ impl StepBackend for CpuSteps {
             return Ok(f64::NAN);
         }
         let scoring = Scoring { blend: cfg.blend, background: s.dataset.background };
-        let sum: f64 = s.eval_views.iter().map(|&i| score_view(&s.dataset.test[i], weights, &s.volume.view(), &s.occupancy, &eval_options(cfg), scoring, false).0.psnr).sum();
+        let score = |i: usize| {
+            let frame = &s.dataset.test[i];
+            match &s.hash {
+                None => score_view(frame, weights, &s.volume.view(), &s.occupancy, &eval_options(cfg), scoring, false).0.psnr,
+                Some(h) => {
+                    let out = crate::render::image::render_field(&frame.camera, weights, &s.volume.view(), &h.grid.view(s.volume.res), &s.occupancy, &eval_options(cfg));
+                    score_render(frame, &out, scoring, false).psnr
+                }
+            }
+        };
+        let sum: f64 = s.eval_views.iter().map(|&i| score(i)).sum();
         Ok(sum / s.eval_views.len() as f64)
     }
 
@@ -103,7 +116,10 @@ impl StepBackend for CpuSteps {
     }
 
     fn step(&mut self, _idx: usize, s: &mut SceneState, weights: &Weights<f32>, cfg: &TrainConfig, lr_volume: f32, seed: u64, frozen: bool) -> anyhow::Result<StepStats> {
-        Ok(train_step(s, weights, cfg, lr_volume, seed, &mut self.works, &mut self.renderer_grad, frozen))
+        Ok(match s.hash {
+            None => train_step(s, weights, cfg, lr_volume, seed, &mut self.works, &mut self.renderer_grad, frozen),
+            Some(_) => super::hash_step::train_step_hash(s, weights, cfg, lr_volume, seed, &mut self.hash, &mut self.renderer_grad, frozen),
+        })
     }
 
     fn update_renderer(&mut self, renderer: &mut Renderer, adam: &mut AdamState, weights: &mut Weights<f32>, lr: f32) -> anyhow::Result<()> {
@@ -147,6 +163,9 @@ impl WgpuSteps {
         }
         if cfg.colour_correction.is_some() {
             bail!("per-image colour correction trains on the CPU only for now (use --backend cpu)");
+        }
+        if cfg.encoding.hash_spec().is_some() {
+            bail!("hash-grid scenes (encoding: Hash) train on the CPU only for now: not on wgpu yet (use --backend cpu)");
         }
         if let Some(s) = scenes.iter().find(|s| s.volume.space != VolumeSpace::Box) {
             bail!("scene {}: contracted volumes (an unbounded scene, --space contract) train on the CPU only for now (use --backend cpu, or --space box)", s.name);

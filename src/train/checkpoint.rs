@@ -64,6 +64,11 @@ pub fn save(dir: &Path, state: &CheckpointState, renderer: &Renderer, renderer_a
             // resume continues exactly
             save_sparse_volume(&sub.join(format!("{}.safetensors", s.name)), &s.volume, &VolumeMeta { renderer_id: renderer.id.clone() })?;
             write_tensors(&sub.join(format!("{}_adam.safetensors", s.name)), &moments_file(&s.adam))?;
+            if let Some(h) = &s.hash {
+                // a hash scene: the volume above is its march geometry; the table and its moments
+                crate::volume::save_hash_grid(&sub.join(format!("{}_hash.safetensors", s.name)), &h.grid, &VolumeMeta { renderer_id: renderer.id.clone() }, s.volume.res)?;
+                write_tensors(&sub.join(format!("{}_hash_adam.safetensors", s.name)), &moments_file(&h.adam))?;
+            }
             if let Some(c) = &s.colour {
                 let mut f = moments_file(&c.adam);
                 f.tensors.insert("params".into(), Tensor { shape: vec![c.params.len(), COLOUR_PARAMS], data: c.params.as_flattened().to_vec() });
@@ -118,6 +123,16 @@ pub fn load(dir: &Path, scenes: &mut [SceneState]) -> anyhow::Result<(Checkpoint
         };
         if v.channels != s.volume.channels || v.scene_box != s.volume.scene_box || v.space != s.volume.space {
             anyhow::bail!("{}: checkpoint volume has {} channels over {:?} ({:?}), this run needs {} over {:?} ({:?})", vp.display(), v.channels, v.scene_box, v.space, s.volume.channels, s.volume.scene_box, s.volume.space);
+        }
+        if let Some(h) = &mut s.hash {
+            let hp = files.join(format!("{}_hash.safetensors", s.name));
+            let (g, _, _) = crate::volume::load_hash_grid(&hp, crate::renderer::FEATURES).with_context(|| format!("{}: this run trains a hash grid; the checkpoint has none", hp.display()))?;
+            if g.spec != h.grid.spec || g.scene_box != h.grid.scene_box || g.space != h.grid.space {
+                anyhow::bail!("{}: checkpoint hash grid is {:?} over {:?}, this run needs {:?} over {:?}", hp.display(), g.spec, g.scene_box, h.grid.spec, h.grid.scene_box);
+            }
+            let adam = read_moments(&files.join(format!("{}_hash_adam.safetensors", s.name)), g.data.len())?;
+            *h = super::hash_step::HashState::new(g);
+            h.adam = adam;
         }
         if let Some(c) = &mut s.colour {
             let cp = files.join(format!("{}_colour.safetensors", s.name));

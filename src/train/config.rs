@@ -67,6 +67,32 @@ pub enum PixelSampling {
     Centre,
 }
 
+/// How each scene is encoded: a feature volume (dense, then sparse bricks), or a multiresolution
+/// hash grid (Instant-NGP) whose concatenated levels give the renderer its `F` features.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub enum EncodingChoice {
+    #[default]
+    Volume,
+    /// `Hash(levels: 8, table_size_log2: 16, features_per_level: 2, base_resolution: 16, max_resolution: 512)`.
+    Hash { levels: usize, table_size_log2: u32, features_per_level: usize, base_resolution: usize, max_resolution: usize },
+}
+
+impl EncodingChoice {
+    /// The hash grid's spec (`None` for a volume).
+    pub fn hash_spec(&self) -> Option<crate::volume::hash::HashSpec> {
+        match *self {
+            EncodingChoice::Volume => None,
+            EncodingChoice::Hash { levels, table_size_log2, features_per_level, base_resolution, max_resolution } => Some(crate::volume::hash::HashSpec { levels, table_size_log2, features_per_level, base_resolution, max_resolution }),
+        }
+    }
+
+    /// `Hash` with the default spec ([`crate::volume::hash::HashSpec::default`]).
+    pub fn default_hash() -> Self {
+        let s = crate::volume::hash::HashSpec::default();
+        EncodingChoice::Hash { levels: s.levels, table_size_log2: s.table_size_log2, features_per_level: s.features_per_level, base_resolution: s.base_resolution, max_resolution: s.max_resolution }
+    }
+}
+
 /// What a scene's volume spans.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
 pub enum SpaceChoice {
@@ -145,6 +171,10 @@ pub struct TrainConfig {
     pub tv_weight: f32,
     /// Marching step in voxels of the current resolution.
     pub step_per_voxel: f32,
+    /// How each scene is encoded (`Volume`, or `Hash(..)`).
+    pub encoding: EncodingChoice,
+    /// Hash grids: table entries start uniform in `[-hash_init_scale, hash_init_scale]`.
+    pub hash_init_scale: f32,
     /// What each scene's volume spans: its box, or the box and a contracted shell beyond it.
     pub space: SpaceChoice,
     /// Contracted volumes: weight of a penalty on the opacity of each ray's shell samples (per
@@ -202,6 +232,8 @@ impl Default for TrainConfig {
             loss: Loss::Mse,
             tv_weight: 0.0,
             step_per_voxel: 0.5,
+            encoding: EncodingChoice::Volume,
+            hash_init_scale: 1e-4,
             space: SpaceChoice::Auto,
             colour_correction: None,
             shell_opacity: 0.003,
@@ -247,6 +279,15 @@ impl TrainConfig {
 
     /// Checks that do not fit the types.
     pub fn validate(&self) -> Result<(), String> {
+        if let Some(h) = self.encoding.hash_spec() {
+            h.validate(crate::renderer::FEATURES)?;
+            if self.tv_weight > 0.0 {
+                return Err("encoding Hash: tv_weight applies to feature volumes only (set it to 0)".into());
+            }
+        }
+        if !(self.hash_init_scale.is_finite() && self.hash_init_scale >= 0.0 && self.hash_init_scale <= 1.0) {
+            return Err("hash_init_scale: expected a number in [0, 1]".into());
+        }
         if self.stages.is_empty() {
             return Err("stages: at least one stage is needed".into());
         }

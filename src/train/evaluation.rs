@@ -45,6 +45,7 @@ impl Evaluation {
 
     /// Evaluate every scene, log a row each (and a line), write `log.csv`, and move to the next
     /// due time after `secs`.
+    #[allow(clippy::too_many_arguments)]
     pub fn run(&mut self, secs: f64, step: u64, scenes: &[SceneState], backend: &dyn StepBackend, weights: &Weights<f32>, cfg: &TrainConfig, progress: &Progress) -> anyhow::Result<()> {
         let train_loss = if self.loss_n > 0 { self.loss_sum / self.loss_n as f64 } else { f64::NAN };
         for (idx, s) in scenes.iter().enumerate() {

@@ -7,6 +7,7 @@ pub mod checkpoint;
 pub mod clock;
 pub mod config;
 pub mod evaluation;
+pub mod hash_step;
 pub mod outputs;
 mod prefetch;
 pub mod progress;

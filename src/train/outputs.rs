@@ -126,8 +126,15 @@ pub fn write_run(out: &Path, frozen: bool, renderer: &Renderer, weights: &Weight
             write_colour_corrections(&out.join("colour").join(format!("{}.json", s.name)), &s.dataset, c)?;
         }
         let vf = out.join("volumes").join(format!("{}.safetensors", s.name));
-        // sparse where it keeps at most half the bricks (checkpoints keep the training layout)
-        let storage = crate::render::prune::save_volume_auto(&vf, &s.volume, &VolumeMeta { renderer_id: renderer.id.clone() }, renderer, weights)?;
+        let meta = VolumeMeta { renderer_id: renderer.id.clone() };
+        let storage = match &s.hash {
+            Some(h) => {
+                crate::volume::save_hash_grid(&vf, &h.grid, &meta, s.volume.res)?;
+                crate::volume::VolumeStorage::Hash { bytes: h.grid.bytes() }
+            }
+            // sparse where it keeps at most half the bricks (checkpoints keep the training layout)
+            None => crate::render::prune::save_volume_auto(&vf, &s.volume, &meta, renderer, weights)?,
+        };
         let last = log.rows.iter().rev().find(|r| r.scene == s.name).map(|r| r.test_psnr).unwrap_or(f64::NAN);
         summaries.push(SceneSummary {
             name: s.name.clone(),

@@ -4,7 +4,7 @@ use super::adam::AdamState;
 use super::config::{OptimizerAtStage, TrainConfig};
 use crate::dataset::Dataset;
 use crate::renderer::mlp::Weights;
-use crate::render::occupancy::{occupancy_cells, refresh_occupancy, refresh_occupancy_strided};
+use crate::render::occupancy::{occupancy_cells, refresh_field_strided, refresh_occupancy, refresh_occupancy_strided};
 use crate::volume::{dilate_bricks, resample_rows, Occupancy, SparseVolume, BRICK};
 
 /// A row no gradient reached in the current step.
@@ -26,6 +26,9 @@ pub struct SceneState {
     pub eval_views: Vec<usize>,
     /// Per-image colour corrections of the train frames, when the run learns them.
     pub colour: Option<ColourState>,
+    /// The scene's hash grid, when it is encoded by one (`encoding: Hash(..)`); `volume` then holds
+    /// only the march geometry (resolution, box, space) and no features.
+    pub hash: Option<super::hash_step::HashState>,
 }
 
 /// One correction per train frame ([`crate::math::colour`]) and its Adam state.
@@ -50,7 +53,7 @@ impl SceneState {
         let k = cfg.eval_views.min(dataset.test.len());
         let eval_views = (0..k).map(|i| i * views / k.max(1)).collect();
         let colour = cfg.colour_correction.map(|_| ColourState::identity(dataset.train.len()));
-        let mut s = Self { name, dataset, volume, adam: AdamState::new(0), touched: Vec::new(), occupancy, eval_views, colour };
+        let mut s = Self { name, dataset, volume, adam: AdamState::new(0), touched: Vec::new(), occupancy, eval_views, colour, hash: None };
         s.reset_buffers();
         s
     }
@@ -58,7 +61,17 @@ impl SceneState {
     /// Bytes held for this volume: features, Adam's moments, the per-row gradient slots and the
     /// brick index (the step's compact gradients come on top, a few MB).
     pub fn training_bytes(&self) -> usize {
-        self.volume.bytes() + 4 * (self.adam.m.len() + self.adam.v.len() + self.touched.len())
+        let hash = self.hash.as_ref().map_or(0, |h| h.training_bytes());
+        hash + self.volume.bytes() + 4 * (self.adam.m.len() + self.adam.v.len() + self.touched.len())
+    }
+
+    /// A hash-grid scene: `grid` encodes it; the volume is the march geometry at `res` (no bricks).
+    pub fn new_hash(name: String, dataset: Dataset, mut grid: crate::volume::hash::HashGrid, res: usize, cfg: &TrainConfig) -> Self {
+        grid.active = grid.levels_for_resolution(res);
+        let geometry = SparseVolume::empty(res, crate::renderer::FEATURES, grid.scene_box, grid.space, &[0.0; crate::renderer::FEATURES]);
+        let mut s = Self::new(name, dataset, geometry, cfg);
+        s.hash = Some(super::hash_step::HashState::new(grid));
+        s
     }
 
     /// Fresh optimiser state, gradient and touched flags for the current volume layout.
@@ -72,6 +85,15 @@ impl SceneState {
     /// of the new grid near an occupied occupancy cell (dilated by `prune` bricks) are kept; the
     /// others read `empty`, the renderer's empty feature.
     pub fn upsample(&mut self, res: usize, mode: OptimizerAtStage, cfg: &TrainConfig, prune: Option<usize>, empty: &[f32]) {
+        if let Some(h) = &mut self.hash {
+            // a hash grid keeps its table; the march goes finer and the levels up to it are read
+            // (every level in the last stage)
+            let last = cfg.stages.last().is_some_and(|s| s.resolution == res);
+            h.grid.active = if last { h.grid.levels.len() } else { h.grid.levels_for_resolution(res) };
+            self.volume = SparseVolume::empty(res, self.volume.channels, self.volume.scene_box, self.volume.space, empty);
+            self.occupancy = Occupancy::full(occupancy_cells(res, cfg.occupancy_cells_max), self.volume.scene_box);
+            return;
+        }
         let nb = res.div_ceil(BRICK);
         let keep = match prune {
             Some(dilation) => dilate_bricks(&bricks_under_occupied_cells(&self.occupancy, res), nb, dilation),
@@ -95,12 +117,18 @@ impl SceneState {
 
     /// Refresh the occupancy grid from the current density: one jittered sample per cell per pass.
     pub fn refresh_occupancy(&mut self, weights: &Weights<f32>, decay: f32, threshold: f32, passes: usize, seed: u64) {
-        refresh_occupancy(&mut self.occupancy, &self.volume.view(), weights, decay, threshold, passes, seed);
+        match &self.hash {
+            Some(h) => refresh_field_strided(&mut self.occupancy, &self.volume.view(), &h.grid.view(self.volume.res), weights, decay, threshold, passes, 1, 0, seed),
+            None => refresh_occupancy(&mut self.occupancy, &self.volume.view(), weights, decay, threshold, passes, seed),
+        }
     }
 
     /// Refresh one of `stride` interleaved subsets of the cells (`phase` picks which).
     pub fn refresh_occupancy_part(&mut self, weights: &Weights<f32>, decay: f32, threshold: f32, stride: usize, phase: usize, seed: u64) {
-        refresh_occupancy_strided(&mut self.occupancy, &self.volume.view(), weights, decay, threshold, 1, stride, phase % stride, seed);
+        match &self.hash {
+            Some(h) => refresh_field_strided(&mut self.occupancy, &self.volume.view(), &h.grid.view(self.volume.res), weights, decay, threshold, 1, stride, phase % stride, seed),
+            None => refresh_occupancy_strided(&mut self.occupancy, &self.volume.view(), weights, decay, threshold, 1, stride, phase % stride, seed),
+        }
     }
 }
 

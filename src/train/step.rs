@@ -18,7 +18,7 @@ use crate::render::march::Marcher;
 use crate::render::pipeline::ChunkWork;
 use crate::renderer::mlp::Weights;
 use crate::renderer::{GradMode, FEATURES};
-use crate::volume::{in_empty_slot, Corners, BRICK3};
+use crate::volume::{in_empty_slot, Corners, FeatureField, BRICK3};
 use rand::{Rng, SeedableRng};
 use rayon::prelude::*;
 
@@ -29,14 +29,14 @@ pub const MINI_BATCH: usize = 128;
 /// Huber threshold in display units.
 pub const HUBER_DELTA: f32 = 0.1;
 
-/// Per-task buffers, kept between steps.
+/// Per-task buffers, kept between steps; `L` is the encoding's per-sample lookup.
 #[derive(Default)]
-pub struct TaskWork {
-    chunk: ChunkWork<f32>,
+pub struct TaskWork<L = Corners<f32>> {
+    chunk: ChunkWork<f32, L>,
     pub grad: Vec<f32>,
     /// Per live sample: where its gradient goes, and the gradient.
-    recs: Vec<Corners<f32>>,
-    dfeat: Vec<[f32; FEATURES]>,
+    pub(super) recs: Vec<L>,
+    pub(super) dfeat: Vec<[f32; FEATURES]>,
     /// Per row range: indices into `recs` of the samples with a corner in that range.
     buckets: Vec<Vec<u32>>,
     /// Scatter phase: rows (relative to the range) touched in the range this task's index owns,
@@ -294,38 +294,32 @@ fn range_state<'a>(scene: &'a mut SceneState, bounds: &[usize]) -> (Vec<&'a mut 
     (split_rows(&mut scene.volume.data[..], bounds, f), split_rows(&mut scene.adam.m[..], bounds, f), split_rows(&mut scene.adam.v[..], bounds, f), split_rows(&mut scene.touched[..], bounds, 1))
 }
 
-/// Run one step. `renderer_grad` receives the summed renderer gradient unless `frozen`.
+/// Phase 1 of a step, for any encoding: `TASKS` tasks draw their rays (own seeded generators),
+/// march them through `field`, run forward, loss and backward in mini-batches, sum their renderer
+/// gradient in their own buffer (unless `mode` skips it) and keep each live sample's lookup and
+/// feature gradient. `span` gives a lookup's range of trainable rows (`None`: nothing to train,
+/// the record is dropped); with row ranges `bounds` (`parts + 1` bounds), each record is listed in
+/// the bucket of every range its span meets.
 #[allow(clippy::too_many_arguments)]
-pub fn train_step(
-    scene: &mut SceneState,
+pub(super) fn ray_phase<E: FeatureField<f32>>(
+    scene: &SceneState,
+    field: &E,
+    marcher: &Marcher,
     weights: &Weights<f32>,
     cfg: &TrainConfig,
-    lr_volume: f32,
     seed: u64,
-    works: &mut [TaskWork],
-    renderer_grad: &mut [f32],
-    frozen: bool,
-) -> StepStats {
-    assert_eq!(works.len(), TASKS);
-    let res = scene.volume.res;
-    let marcher = Marcher::new(scene.volume.scene_box, res, cfg.step_per_voxel, &scene.occupancy, 4096).in_space(scene.volume.space);
+    works: &mut [TaskWork<E::Lookup>],
+    nparams: usize,
+    mode: GradMode,
+    bounds: &[usize],
+    span: impl Fn(&E::Lookup) -> Option<(u32, u32)> + Sync,
+) {
     let frames = &scene.dataset.train;
     let random_bg = cfg.random_background && scene.dataset.has_alpha;
     let fixed_bg = scene.dataset.background;
-    let grid = scene.volume.view();
     let colour = scene.colour.as_ref().map(|c| &c.params[..]);
-    let mode = if frozen { GradMode::Skip } else { GradMode::Accumulate };
-    let nparams = renderer_grad.len();
     let total_rays = cfg.rays_per_batch;
-    // row ranges: whole brick slots, the empty slot 0 in none
-    let slots = scene.volume.slots();
-    // more ranges than threads, so rayon balances scenes whose occupied bricks sit unevenly
-    let parts = (slots - 1).clamp(1, TASKS);
-    let bounds: Vec<usize> = (0..=parts).map(|p| (1 + p * (slots - 1) / parts) * BRICK3).collect();
-    let bounds_ref = &bounds;
-    let mut phases = StepPhases::default();
-    let t0 = std::time::Instant::now();
-    // 1. rays, forward, backward
+    let parts = bounds.len().saturating_sub(1);
     works.par_iter_mut().enumerate().for_each(|(t, w)| {
         let mut rng = task_rng(seed, t);
         let n_rays = total_rays / TASKS + usize::from(t < total_rays % TASKS);
@@ -373,7 +367,7 @@ pub fn train_step(
                 // composited on black: the blend with the background is the loss's
                 c.push_ray(d.ray, d.jitter, [0.0; 3]);
             }
-            c.forward(weights, &grid, &marcher);
+            c.forward(weights, field, marcher);
             w.marched += c.marched;
             d_rgb.clear();
             d_tn.clear();
@@ -389,16 +383,12 @@ pub fn train_step(
             c.shell_penalty = cfg.shell_opacity * s;
             c.backward(weights, &d_rgb, &d_tn, &mut w.grad, mode);
             for (cn, d) in c.corners.iter().zip(&c.mlp.dfeat) {
-                // rows in the empty slot take no gradient
-                let (lo, hi) = cn.rows.iter().filter(|&&r| !in_empty_slot(r)).fold((u32::MAX, 0), |(lo, hi), &r| (lo.min(r), hi.max(r)));
-                if lo > hi {
-                    continue;
-                }
+                let Some((lo, hi)) = span(cn) else { continue };
                 let i = w.recs.len() as u32;
                 w.recs.push(*cn);
                 w.dfeat.push(*d);
                 for (part, bucket) in w.buckets.iter_mut().enumerate() {
-                    if (hi as usize) >= bounds_ref[part] && (lo as usize) < bounds_ref[part + 1] {
+                    if (hi as usize) >= bounds[part] && (lo as usize) < bounds[part + 1] {
                         bucket.push(i);
                     }
                 }
@@ -407,6 +397,86 @@ pub fn train_step(
             done += m;
         }
     });
+}
+
+/// The colour corrections' update and the renderer gradient, after any encoding's step: every
+/// task's correction gradient (scaled per ray like the loss), summed in order, plus the pull
+/// towards the identity, dense Adam over the frames; the tasks' renderer gradients summed in order
+/// (unless `frozen`). Returns the step's totals with `phases` and `touched_rows`.
+#[allow(clippy::too_many_arguments)]
+pub(super) fn finish_step<L>(scene: &mut SceneState, cfg: &TrainConfig, lr_volume: f32, works: &[TaskWork<L>], renderer_grad: &mut [f32], frozen: bool, mut phases: StepPhases, touched_rows: usize, out_of_range: bool) -> StepStats {
+    let total_rays = cfg.rays_per_batch;
+    let hp = AdamParams::default();
+    if let (Some(cs), Some(cc)) = (scene.colour.as_mut(), cfg.colour_correction) {
+        let n = cs.params.len();
+        let s = 1.0 / total_rays as f32;
+        let mut g = vec![0.0f32; n * COLOUR_PARAMS];
+        for w in works.iter() {
+            for (gi, wg) in g.chunks_exact_mut(COLOUR_PARAMS).zip(&w.colour_grad) {
+                for k in 0..COLOUR_PARAMS {
+                    gi[k] += wg[k] * s;
+                }
+            }
+        }
+        let flat = cs.params.as_flattened_mut();
+        for (i, gi) in g.iter_mut().enumerate() {
+            *gi += cc.regularisation * 2.0 * (flat[i] - COLOUR_IDENTITY[i % COLOUR_PARAMS]) / n as f32;
+        }
+        cs.adam.update_dense(&hp, cc.lr * lr_volume / cfg.lr_volume, flat, &g);
+    }
+    let t3 = std::time::Instant::now();
+    if !frozen {
+        renderer_grad.fill(0.0);
+        for w in works.iter() {
+            for (a, b) in renderer_grad.iter_mut().zip(&w.grad) {
+                *a += b;
+            }
+        }
+    }
+    phases.adam += t3.elapsed().as_secs_f64();
+    let mut s = StepStats { rays: total_rays, phases, touched_rows, volume_out_of_range: out_of_range, ..Default::default() };
+    for w in works.iter() {
+        s.loss += w.loss;
+        s.mse += w.mse;
+        s.live_samples += w.live;
+        s.marched_samples += w.marched;
+    }
+    s.loss /= total_rays as f64;
+    s.mse /= total_rays as f64;
+    s
+}
+
+/// Run one step. `renderer_grad` receives the summed renderer gradient unless `frozen`.
+#[allow(clippy::too_many_arguments)]
+pub fn train_step(
+    scene: &mut SceneState,
+    weights: &Weights<f32>,
+    cfg: &TrainConfig,
+    lr_volume: f32,
+    seed: u64,
+    works: &mut [TaskWork],
+    renderer_grad: &mut [f32],
+    frozen: bool,
+) -> StepStats {
+    assert_eq!(works.len(), TASKS);
+    let res = scene.volume.res;
+    let marcher = Marcher::new(scene.volume.scene_box, res, cfg.step_per_voxel, &scene.occupancy, 4096).in_space(scene.volume.space);
+    let mode = if frozen { GradMode::Skip } else { GradMode::Accumulate };
+    let nparams = renderer_grad.len();
+    // row ranges: whole brick slots, the empty slot 0 in none
+    let slots = scene.volume.slots();
+    // more ranges than threads, so rayon balances scenes whose occupied bricks sit unevenly
+    let parts = (slots - 1).clamp(1, TASKS);
+    let bounds: Vec<usize> = (0..=parts).map(|p| (1 + p * (slots - 1) / parts) * BRICK3).collect();
+    let bounds_ref = &bounds;
+    let mut phases = StepPhases::default();
+    let t0 = std::time::Instant::now();
+    // 1. rays, forward, backward; rows in the empty slot take no gradient
+    let span = |cn: &Corners<f32>| {
+        let (lo, hi) = cn.rows.iter().filter(|&&r| !in_empty_slot(r)).fold((u32::MAX, 0), |(lo, hi), &r| (lo.min(r), hi.max(r)));
+        (lo <= hi).then_some((lo, hi))
+    };
+    ray_phase(scene, &scene.volume.view(), &marcher, weights, cfg, seed, works, nparams, mode, &bounds, span);
     let t1 = std::time::Instant::now();
     phases.rays = (t1 - t0).as_secs_f64();
     // 2. scatter, then TV, then sparse Adam, one row range per worker; each range's gradient is a
@@ -490,46 +560,7 @@ pub fn train_step(
         w.rows = r;
         w.cgrad = g;
     }
-    // colour corrections: every task's gradient (scaled per ray like the loss), summed in order,
-    // plus the pull towards the identity; dense Adam over the frames
-    if let (Some(cs), Some(cc)) = (scene.colour.as_mut(), cfg.colour_correction) {
-        let n = cs.params.len();
-        let s = 1.0 / total_rays as f32;
-        let mut g = vec![0.0f32; n * COLOUR_PARAMS];
-        for w in works.iter() {
-            for (gi, wg) in g.chunks_exact_mut(COLOUR_PARAMS).zip(&w.colour_grad) {
-                for k in 0..COLOUR_PARAMS {
-                    gi[k] += wg[k] * s;
-                }
-            }
-        }
-        let flat = cs.params.as_flattened_mut();
-        for (i, gi) in g.iter_mut().enumerate() {
-            *gi += cc.regularisation * 2.0 * (flat[i] - COLOUR_IDENTITY[i % COLOUR_PARAMS]) / n as f32;
-        }
-        cs.adam.update_dense(&hp, cc.lr * lr_volume / cfg.lr_volume, flat, &g);
-    }
-    // renderer gradient: tasks summed in order
-    let t3 = std::time::Instant::now();
-    if !frozen {
-        renderer_grad.fill(0.0);
-        for w in works.iter() {
-            for (a, b) in renderer_grad.iter_mut().zip(&w.grad) {
-                *a += b;
-            }
-        }
-    }
-    phases.adam += t3.elapsed().as_secs_f64();
-    let mut s = StepStats { rays: total_rays, phases, touched_rows, volume_out_of_range: out_of_range.load(std::sync::atomic::Ordering::Relaxed), ..Default::default() };
-    for w in works.iter() {
-        s.loss += w.loss;
-        s.mse += w.mse;
-        s.live_samples += w.live;
-        s.marched_samples += w.marched;
-    }
-    s.loss /= total_rays as f64;
-    s.mse /= total_rays as f64;
-    s
+    finish_step(scene, cfg, lr_volume, works, renderer_grad, frozen, phases, touched_rows, out_of_range.load(std::sync::atomic::Ordering::Relaxed))
 }
 
 #[cfg(test)]

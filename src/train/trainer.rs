@@ -77,6 +77,10 @@ fn start(job: &mut TrainJob, ck_dir: &Path) -> anyhow::Result<(Model, Checkpoint
         .enumerate()
         .map(|(i, (name, ds))| {
             let space = cfg.space.resolve(ds.has_alpha);
+            if let Some(spec) = cfg.encoding.hash_spec() {
+                let grid = crate::volume::hash::HashGrid::random(spec, space.grid_box(ds.scene_box), space, cfg.hash_init_scale, cfg.seed.wrapping_add(1 + i as u64));
+                return SceneState::new_hash(name, ds, grid, res0, cfg);
+            }
             let mut v = DenseVolume::random(res0, crate::renderer::FEATURES, space.grid_box(ds.scene_box), cfg.init_scale, cfg.seed.wrapping_add(1 + i as u64));
             v.space = space;
             SceneState::new(name, ds, SparseVolume::full(&v, &[0.0; crate::renderer::FEATURES]), cfg)
@@ -283,12 +287,15 @@ fn check_state(step: u64, model: &Model, ck_dir: &Path) -> anyhow::Result<()> {
         bail!("training diverged by step {step}: renderer parameter {i} is {x}, beyond ±{lim} (lower lr_renderer); {}", kept(ck_dir));
     }
     for s in scenes {
+        if let Some((i, x)) = s.hash.as_ref().and_then(|h| crate::math::first_out_of_range(&h.grid.data)) {
+            bail!("training diverged by step {step}: hash grid `{}` value {i} is {x}, beyond ±{lim} (lower lr_volume); {}", s.name, kept(ck_dir));
+        }
         if let Some((i, x)) = crate::math::first_out_of_range(&s.volume.data) {
             bail!("training diverged by step {step}: volume `{}` value {i} is {x}, beyond ±{lim} (lower lr_volume); {}", s.name, kept(ck_dir));
         }
     }
     let finite = |a: &AdamState| a.m.iter().chain(&a.v).all(|v| v.is_finite());
-    if !finite(renderer_adam) || !scenes.iter().all(|s| finite(&s.adam)) {
+    if !finite(renderer_adam) || !scenes.iter().all(|s| finite(&s.adam) && s.hash.as_ref().is_none_or(|h| finite(&h.adam))) {
         bail!("training diverged by step {step}: optimiser moments overflowed (lower the learning rates); {}", kept(ck_dir));
     }
     Ok(())

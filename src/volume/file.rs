@@ -138,6 +138,12 @@ pub fn load_volume_any(path: &Path) -> Result<(Volume, VolumeMeta), VolumeFileEr
     let mut f = read_tensors(path)?;
     let content = |what: String| TensorFileError::Content { path: path.display().to_string(), what };
     let format = f.meta(path, "format")?.to_string();
+    if format == HASH_FORMAT {
+        return Err(content(format!(
+            "a hash-grid scene, not a feature volume: bake it into one for this command with `cnerf convert {} --renderer RENDERER --to volume --resolution 256 --out VOLUME.safetensors`",
+            path.display()
+        )));
+    }
     if format != VOLUME_FORMAT && format != SPARSE_VOLUME_FORMAT {
         return Err(content(format!("metadata `format` is `{format}`, expected `{VOLUME_FORMAT}` or `{SPARSE_VOLUME_FORMAT}`")));
     }
@@ -176,6 +182,8 @@ pub enum VolumeStorage {
     Dense,
     /// Only occupied bricks; `kept` of the grid's bricks.
     Sparse { kept: f64 },
+    /// A multiresolution hash grid of `bytes` bytes ([`super::hash`]).
+    Hash { bytes: usize },
 }
 
 /// [`load_volume`], also saying how the file stored the features.
@@ -282,4 +290,68 @@ mod tests {
         write_tensors(&p, &f).unwrap();
         assert!(load_volume(&p).unwrap_err().to_string().contains("outside"));
     }
+}
+
+/// The `format` of a hash-grid file ([`super::hash`]): tensor `table` `[entries, features_per_level]`
+/// (levels one after another); metadata `levels`, `table_size_log2`, `features_per_level`,
+/// `base_resolution`, `max_resolution`, `active`, `box_min`, `box_max`, `space`, `renderer_id`.
+pub const HASH_FORMAT: &str = "cnerf-hash-grid-1";
+
+/// Write a hash grid atomically (refused, writing nothing, if a value is non-finite).
+/// `march_res`: the vertices per axis of the march it was trained with (renders march the same).
+pub fn save_hash_grid(path: &Path, g: &super::hash::HashGrid, meta: &VolumeMeta, march_res: usize) -> Result<(), VolumeFileError> {
+    let mut f = TensorFile::default();
+    f.metadata.insert("march_resolution".into(), march_res.to_string());
+    let s = &g.spec;
+    for (k, v) in [("levels", s.levels), ("table_size_log2", s.table_size_log2 as usize), ("features_per_level", s.features_per_level), ("base_resolution", s.base_resolution), ("max_resolution", s.max_resolution), ("active", g.active)] {
+        f.metadata.insert(k.into(), v.to_string());
+    }
+    f.metadata.insert("format".into(), HASH_FORMAT.into());
+    f.metadata.insert("box_min".into(), vec3_str(g.scene_box.min));
+    f.metadata.insert("box_max".into(), vec3_str(g.scene_box.max));
+    f.metadata.insert("space".into(), space_str(g.space));
+    f.metadata.insert("renderer_id".into(), meta.renderer_id.clone());
+    f.tensors.insert("table".into(), Tensor { shape: vec![g.data.len() / s.features_per_level, s.features_per_level], data: g.data.clone() });
+    Ok(write_tensors(path, &f)?)
+}
+
+/// Whether a tensor file holds a hash grid (reads the header only as far as the metadata).
+pub fn is_hash_grid_file(path: &Path) -> bool {
+    read_tensors(path).ok().and_then(|f| f.metadata.get("format").cloned()).is_some_and(|f| f == HASH_FORMAT)
+}
+
+/// Read a hash grid; every field is checked (the spec against `features`, the table's shape
+/// against the spec's levels, the box, the values' range).
+/// Also returns the march resolution it was trained with.
+pub fn load_hash_grid(path: &Path, features: usize) -> Result<(super::hash::HashGrid, VolumeMeta, usize), VolumeFileError> {
+    let mut f = read_tensors(path)?;
+    let content = |what: String| VolumeFileError::from(TensorFileError::Content { path: path.display().to_string(), what });
+    let format = f.meta(path, "format")?.to_string();
+    if format != HASH_FORMAT {
+        return Err(content(format!("metadata `format` is `{format}`, expected `{HASH_FORMAT}`")));
+    }
+    let n = |f: &TensorFile, k: &str| f.meta_parse::<usize>(path, k, "an integer");
+    let spec = super::hash::HashSpec { levels: n(&f, "levels")?, table_size_log2: n(&f, "table_size_log2")? as u32, features_per_level: n(&f, "features_per_level")?, base_resolution: n(&f, "base_resolution")?, max_resolution: n(&f, "max_resolution")? };
+    spec.validate(features).map_err(content)?;
+    let active = n(&f, "active")?;
+    if active == 0 || active > spec.levels {
+        return Err(content(format!("metadata `active` is {active}, expected 1..={}", spec.levels)));
+    }
+    let lo = parse_vec3(f.meta(path, "box_min")?).ok_or_else(|| content("metadata `box_min`: expected x,y,z".into()))?;
+    let hi = parse_vec3(f.meta(path, "box_max")?).ok_or_else(|| content("metadata `box_max`: expected x,y,z".into()))?;
+    if !lo.cmplt(hi).all() {
+        return Err(content("box_min must be below box_max on every axis".into()));
+    }
+    let space = parse_space(path, &f)?;
+    let renderer_id = f.meta(path, "renderer_id")?.to_string();
+    let levels = super::hash::levels_of(&spec);
+    let entries = levels.last().map(|l| l.offset + l.entries).unwrap_or(0);
+    let data = f.take(path, "table", &[entries, spec.features_per_level])?;
+    let scene_box = Aabb::new(lo, hi);
+    check_box_and_values(path, scene_box, &[&data])?;
+    let march_res = n(&f, "march_resolution")?;
+    if !(2..=2048).contains(&march_res) {
+        return Err(content(format!("metadata `march_resolution` is {march_res}, expected 2..=2048")));
+    }
+    Ok((super::hash::HashGrid { spec, levels, scene_box, space, active, data }, VolumeMeta { renderer_id }, march_res))
 }

@@ -3,19 +3,22 @@
 //! Layout (one function defines it, [`vertex_index`]): channels-last, x fastest,
 //! `index = ((z R + y) R + x) F + c`. Vertex 0 is on the box minimum, vertex `R-1` on the maximum.
 
+mod field;
 mod file;
 mod grid;
+pub mod hash;
 pub mod instance_file;
 mod occupancy;
 mod similarity;
 mod sparse;
 mod view;
 
-pub use file::{check_volume, load_volume, load_volume_any, load_volume_with_format, save_sparse_volume, save_volume, VolumeFileError, VolumeMeta, VolumeStorage};
+pub use file::{check_volume, is_hash_grid_file, load_hash_grid, load_volume, load_volume_any, load_volume_with_format, save_hash_grid, save_sparse_volume, save_volume, VolumeFileError, VolumeMeta, VolumeStorage, HASH_FORMAT};
 pub use grid::{gather, resample, scatter_add, vertex_index};
 pub use occupancy::{cell_scale as occupancy_cell_scale, Occupancy};
 pub use similarity::Similarity;
 pub use sparse::{dilate_bricks, in_empty_slot, resample_rows, SparseVolume, BRICK, BRICK3, EMPTY_SLOT};
+pub use field::FeatureField;
 pub use view::{Corners, GridView};
 
 use crate::dataset::Aabb;

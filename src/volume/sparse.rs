@@ -228,6 +228,21 @@ impl SparseVolume {
         self.fill_bricks(|x, y, z, o| src.gather([x as f32 * scale, y as f32 * scale, z as f32 * scale], o));
     }
 
+    /// A volume of `res` vertices per axis over `scene_box` holding the bricks in `keep` (the others
+    /// read `empty`), each stored vertex sampled from `field` at its grid point: `field` is read at
+    /// grid units of a march at `field_res` vertices per axis (vertex `x` reads
+    /// `x (field_res - 1) / (res - 1)`).
+    #[allow(clippy::too_many_arguments)]
+    pub fn sampled_from<const F: usize, E: super::FeatureField<f32>>(res: usize, scene_box: Aabb, space: super::VolumeSpace, keep: &[bool], empty: &[f32], field: &E, field_res: usize) -> Self {
+        let mut s = Self::layout(res, F, scene_box, space, keep, empty);
+        let scale = (field_res - 1) as f32 / (res - 1) as f32;
+        s.fill_bricks(|x, y, z, o| {
+            let l = field.lookup([x as f32 * scale, y as f32 * scale, z as f32 * scale]);
+            o.copy_from_slice(&field.gather::<F>(&l));
+        });
+        s
+    }
+
     /// A copy holding only the bricks in `keep` that are stored here (the others read the empty
     /// feature).
     pub fn subset(&self, keep: &[bool]) -> Self {

@@ -1,0 +1,133 @@
+//! One training step of a hash-grid scene ([`crate::volume::hash`]): the rays as for a volume
+//! ([`super::step`]), then the scatter and sparse Adam per level, levels in parallel.
+//!
+//! Each level's worker walks every task's records in order (so sums are deterministic), adds
+//! `w_k dfeat[l P + c]` into its level's dense gradient at the 8 corner entries, lists the entries
+//! it touched, then runs Adam (LazyAdam: the global step's bias correction) on those entries only
+//! and zeroes their gradient again.
+
+use super::adam::{adam_one, AdamParams, AdamState};
+use super::config::TrainConfig;
+use super::scene::{SceneState, UNTOUCHED};
+use super::step::{finish_step, ray_phase, StepPhases, StepStats, TaskWork, TASKS};
+use crate::render::march::Marcher;
+use crate::renderer::mlp::Weights;
+use crate::renderer::GradMode;
+use crate::volume::hash::{HashGrid, HashLookup};
+use rayon::prelude::*;
+
+/// A hash grid being trained: the table, Adam's moments (same layout), and the step's gradient
+/// (zero outside a step) with its touched marks.
+pub struct HashState {
+    pub grid: HashGrid,
+    pub adam: AdamState,
+    grad: Vec<f32>,
+    touched: Vec<u32>,
+}
+
+impl HashState {
+    pub fn new(grid: HashGrid) -> Self {
+        let n = grid.data.len();
+        let entries = n / grid.spec.features_per_level;
+        Self { grid, adam: AdamState::new(n), grad: vec![0.0; n], touched: vec![UNTOUCHED; entries] }
+    }
+
+    /// Bytes held: the table, Adam's two moments, the gradient and the touched marks.
+    pub fn training_bytes(&self) -> usize {
+        4 * (self.grid.data.len() * 4 + self.touched.len())
+    }
+}
+
+/// The per-task buffers of hash steps, and each level's touched-entry list, kept between steps.
+pub struct HashWork {
+    works: Vec<TaskWork<HashLookup<f32>>>,
+    lists: Vec<Vec<u32>>,
+}
+
+impl Default for HashWork {
+    fn default() -> Self {
+        Self { works: (0..TASKS).map(|_| TaskWork::default()).collect(), lists: Vec::new() }
+    }
+}
+
+/// `buf` cut into one slice per level (`len(l)` values each, in order).
+fn per_level<T>(mut buf: &mut [T], lens: impl Iterator<Item = usize>) -> Vec<&mut [T]> {
+    lens.map(|n| {
+        let (a, b) = std::mem::take(&mut buf).split_at_mut(n);
+        buf = b;
+        a
+    })
+    .collect()
+}
+
+/// Run one step of `scene` (which must hold a hash grid).
+#[allow(clippy::too_many_arguments)]
+pub fn train_step_hash(scene: &mut SceneState, weights: &Weights<f32>, cfg: &TrainConfig, lr: f32, seed: u64, hw: &mut HashWork, renderer_grad: &mut [f32], frozen: bool) -> StepStats {
+    let res = scene.volume.res;
+    let marcher = Marcher::new(scene.volume.scene_box, res, cfg.step_per_voxel, &scene.occupancy, 4096).in_space(scene.volume.space);
+    let mode = if frozen { GradMode::Skip } else { GradMode::Accumulate };
+    let mut phases = StepPhases::default();
+    let t0 = std::time::Instant::now();
+    {
+        let hash = scene.hash.as_ref().expect("a hash scene");
+        ray_phase(scene, &hash.grid.view(res), &marcher, weights, cfg, seed, &mut hw.works, renderer_grad.len(), mode, &[], |_| Some((0, 0)));
+    }
+    let t1 = std::time::Instant::now();
+    phases.rays = (t1 - t0).as_secs_f64();
+    let h = scene.hash.as_mut().expect("a hash scene");
+    h.adam.step += 1;
+    let (hp, step) = (AdamParams::default(), h.adam.step);
+    let t = step.max(1) as i32;
+    let (a, c2) = (lr / (1.0 - hp.beta1.powi(t)), 1.0 / (1.0 - hp.beta2.powi(t)));
+    let p = h.grid.spec.features_per_level;
+    let levels = h.grid.levels.clone();
+    let active = h.grid.active;
+    hw.lists.resize_with(levels.len(), Vec::new);
+    // the levels' geometry, for the corners (the values are borrowed per level below)
+    let view_grid = HashGrid { data: Vec::new(), levels: levels.clone(), spec: h.grid.spec, scene_box: h.grid.scene_box, space: h.grid.space, active };
+    let lens = || levels.iter().map(|l| l.entries * p);
+    let datas = per_level(&mut h.grid.data[..], lens());
+    let ms = per_level(&mut h.adam.m[..], lens());
+    let vs = per_level(&mut h.adam.v[..], lens());
+    let grads = per_level(&mut h.grad[..], lens());
+    let touched = per_level(&mut h.touched[..], levels.iter().map(|l| l.entries));
+    let works = &hw.works;
+    let out_of_range = std::sync::atomic::AtomicBool::new(false);
+    let view = view_grid.view(res);
+    datas.into_par_iter().zip(ms).zip(vs).zip(grads).zip(touched).zip(hw.lists.par_iter_mut()).enumerate().for_each(|(l, (((((data, m), v), grad), slot), list))| {
+        list.clear();
+        if l >= active {
+            return;
+        }
+        let off = levels[l].offset as u32;
+        for w in works {
+            for (rec, d) in w.recs.iter().zip(&w.dfeat) {
+                let (idx, wt) = view.level_corners(l, &rec.x);
+                for k in 0..8 {
+                    let e = (idx[k] - off) as usize;
+                    if slot[e] == UNTOUCHED {
+                        slot[e] = list.len() as u32;
+                        list.push(e as u32);
+                    }
+                    for c in 0..p {
+                        grad[e * p + c] = wt[k].mul_add(d[l * p + c], grad[e * p + c]);
+                    }
+                }
+            }
+        }
+        for &e in list.iter() {
+            let e = e as usize;
+            for i in e * p..(e + 1) * p {
+                adam_one(&hp, a, c2, &mut data[i], &mut m[i], &mut v[i], grad[i]);
+                grad[i] = 0.0;
+            }
+            slot[e] = UNTOUCHED;
+            if crate::math::first_out_of_range(&data[e * p..(e + 1) * p]).is_some() {
+                out_of_range.store(true, std::sync::atomic::Ordering::Relaxed);
+            }
+        }
+    });
+    phases.adam = t1.elapsed().as_secs_f64();
+    let touched_rows = hw.lists.iter().map(|l| l.len()).sum();
+    finish_step(scene, cfg, lr, &hw.works, renderer_grad, frozen, phases, touched_rows, out_of_range.load(std::sync::atomic::Ordering::Relaxed))
+}

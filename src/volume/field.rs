@@ -1,0 +1,38 @@
+//! What marching, rendering and the gradient scatter read from a scene's encoding: the features at
+//! a sample point. A [`GridView`] (the feature volume, dense or bricked) and a
+//! [`super::hash::HashView`] (the multiresolution hash grid) implement it.
+
+use super::view::{Corners, GridView};
+use crate::math::Real;
+
+/// Features at grid-unit points (`[0, R-1]^3` of the march's nominal resolution `R`).
+pub trait FeatureField<T: Real>: Sync {
+    /// What a sample keeps for the backward (where its gradient goes).
+    type Lookup: Copy + Send + Sync + Default + std::fmt::Debug;
+    /// The lookup at grid-unit point `g`.
+    fn lookup(&self, g: [T; 3]) -> Self::Lookup;
+    /// The `F` features of a lookup.
+    fn gather<const F: usize>(&self, l: &Self::Lookup) -> [T; F];
+    /// Whether the lookup reads only the empty feature (absent bricks): no gradient, no density
+    /// worth evaluating.
+    fn all_empty(&self, l: &Self::Lookup) -> bool;
+}
+
+impl<T: Real> FeatureField<T> for GridView<'_, T> {
+    type Lookup = Corners<T>;
+
+    #[inline(always)]
+    fn lookup(&self, g: [T; 3]) -> Corners<T> {
+        self.corners(g)
+    }
+
+    #[inline(always)]
+    fn gather<const F: usize>(&self, l: &Corners<T>) -> [T; F] {
+        self.gather_corners::<F>(l)
+    }
+
+    #[inline(always)]
+    fn all_empty(&self, l: &Corners<T>) -> bool {
+        GridView::all_empty(self, l)
+    }
+}

@@ -1,0 +1,78 @@
+//! The hash-grid encoding end to end: `train --encoding hash` on the toy clears a quality floor,
+//! writes a hash-grid file that `eval` reads, resumes from its checkpoint, bakes into a feature
+//! volume (`convert --to volume`) that renders within a bound of the hash scene, and is refused
+//! on wgpu and by edits with errors that say what to do.
+
+mod common;
+
+use assert_cmd::Command;
+use std::path::Path;
+
+fn cnerf() -> Command {
+    Command::new(common::cnerf_bin())
+}
+
+fn run(args: &[&str]) -> String {
+    let out = cnerf().args(args).assert().success();
+    String::from_utf8_lossy(&out.get_output().stdout).to_string()
+}
+
+fn eval_psnr(text: &str) -> f64 {
+    let line = text.lines().find(|l| l.starts_with("PSNR")).unwrap_or_else(|| panic!("no PSNR line in {text}"));
+    line.split_whitespace().nth(1).unwrap().parse().unwrap()
+}
+
+#[test]
+fn hash_grid_trains_evaluates_resumes_and_bakes() {
+    let t = tempfile::tempdir().unwrap();
+    let data = t.path().join("toy");
+    let scene = Path::new(env!("CARGO_MANIFEST_DIR")).join("scenes/toy.ron");
+    run(&["synth", scene.to_str().unwrap(), "--out", data.to_str().unwrap(), "--width", "48", "--height", "48", "--train", "40", "--val", "1", "--test", "3"]);
+    let cfg = t.path().join("h.ron");
+    std::fs::write(
+        &cfg,
+        "(encoding: Hash(levels: 8, table_size_log2: 14, features_per_level: 2, base_resolution: 8, max_resolution: 96), stages: [(resolution: 16, until: Share(0.2)), (resolution: 32, until: Share(0.3)), (resolution: 64, until: Share(0.5))], rays_per_batch: 1024, eval_views: 3, eval_every_seconds: 1000.0, seed: 3)",
+    )
+    .unwrap();
+    let out = t.path().join("run");
+    let text = run(&["train", data.to_str().unwrap(), "--out", out.to_str().unwrap(), "--steps", "600", "--config", cfg.to_str().unwrap()]);
+    assert!(text.contains("hash grid"), "{text}");
+    let vol = out.join("volumes/toy.safetensors");
+    assert!(cnerf::volume::is_hash_grid_file(&vol));
+    let (g, _, march) = cnerf::volume::load_hash_grid(&vol, cnerf::renderer::FEATURES).unwrap();
+    assert_eq!((g.active, march), (8, 64), "every level read at the last stage, marched at its resolution");
+    // quality floor on held-out views, through `eval` (which reads the hash file)
+    let psnr = eval_psnr(&run(&["eval", out.to_str().unwrap()]));
+    assert!(psnr > 24.0, "hash grid on the toy: {psnr:.2} dB");
+    // resume continues from the checkpoint (its table and moments)
+    run(&["train", data.to_str().unwrap(), "--out", out.to_str().unwrap(), "--steps", "650", "--config", cfg.to_str().unwrap(), "--resume"]);
+    let s: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).unwrap()).unwrap();
+    assert_eq!(s["steps"].as_u64(), Some(650));
+    let after = eval_psnr(&run(&["eval", out.to_str().unwrap()]));
+    assert!(after > psnr - 1.0, "resumed run fell from {psnr:.2} to {after:.2} dB");
+    // bake into a volume the same renderer renders; scored like any volume
+    let renderer = out.join("renderer.safetensors");
+    let baked = t.path().join("baked.safetensors");
+    let text = run(&["convert", vol.to_str().unwrap(), "--renderer", renderer.to_str().unwrap(), "--to", "volume", "--resolution", "96", "--out", baked.to_str().unwrap()]);
+    assert!(text.contains("baked at 96^3"), "{text}");
+    let (v, _) = cnerf::volume::load_volume(&baked).unwrap();
+    assert_eq!(v.res, 96);
+    let baked_psnr = eval_psnr(&run(&["eval", baked.to_str().unwrap(), "--renderer", renderer.to_str().unwrap(), "--data", data.to_str().unwrap(), "--out", t.path().join("ev").to_str().unwrap()]));
+    assert!(baked_psnr > after - 2.0, "baked {baked_psnr:.2} dB vs hash {after:.2} dB");
+    // an edit reading the hash file is told to bake it first
+    let script = t.path().join("e.ron");
+    std::fs::write(&script, format!("Edit(renderer: {renderer:?}, inputs: {{ \"t\": File({vol:?}) }}, operations: [], outputs: [(volume: \"t\", file: {:?})])", t.path().join("o.safetensors"))).unwrap();
+    let e = cnerf().args(["edit", script.to_str().unwrap()]).assert().failure();
+    let err = String::from_utf8_lossy(&e.get_output().stderr).to_string();
+    assert!(err.contains("hash-grid scene") && err.contains("cnerf convert"), "{err}");
+}
+
+#[test]
+fn a_hash_spec_that_does_not_fill_the_features_is_refused() {
+    let t = tempfile::tempdir().unwrap();
+    let cfg = t.path().join("h.ron");
+    std::fs::write(&cfg, "(encoding: Hash(levels: 4, table_size_log2: 14, features_per_level: 2, base_resolution: 8, max_resolution: 64))").unwrap();
+    let e = cnerf().args(["train", t.path().to_str().unwrap(), "--out", t.path().join("r").to_str().unwrap(), "--steps", "1", "--config", cfg.to_str().unwrap()]).assert().failure();
+    let err = String::from_utf8_lossy(&e.get_output().stderr).to_string();
+    assert!(err.contains("levels × features_per_level") && err.contains("4 × 2"), "{err}");
+}
