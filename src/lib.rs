@@ -7,7 +7,7 @@
 //! once, or a new volume against a frozen renderer. [`math`] is the single definition of the numerics
 //! that every kernel mirrors. Data comes in through [`dataset`] (NeRF-synthetic and instant-ngp
 //! `transforms.json`) and [`scene`] (exact procedural ground truth); [`metrics`] reports PSNR / SSIM
-//! and error against run time; [`cli`] is the command line.
+//! and error against run time; [`mesh`] exports surfaces; [`viewer`] serves the live view; [`cli`] is the command line.
 
 pub mod backend;
 pub mod camera;
@@ -17,9 +17,11 @@ pub mod fuzz;
 pub mod cli;
 pub mod io;
 pub mod math;
+pub mod mesh;
 pub mod metrics;
 pub mod render;
 pub mod renderer;
 pub mod scene;
 pub mod train;
+pub mod viewer;
 pub mod volume;

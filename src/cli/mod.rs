@@ -6,6 +6,7 @@ mod composite;
 mod convert;
 mod edit;
 mod eval;
+mod export;
 mod fuzz;
 mod floaters;
 mod import;
@@ -13,6 +14,7 @@ mod info;
 mod render;
 mod synth;
 mod train;
+mod view;
 
 use clap::{Parser, Subcommand};
 
@@ -49,6 +51,10 @@ pub enum Command {
     Import(import::ImportArgs),
     /// Measure floaters: opacity left on environment-only rays seen from farther than any training camera.
     Floaters(floaters::FloatersArgs),
+    /// Serve a live view in the browser: a run, volume files or an edit script (followed as it changes).
+    View(view::ViewArgs),
+    /// Export a volume's surface: a coloured mesh (.ply, .obj, .glb) or point cloud (.ply).
+    Export(export::ExportArgs),
     /// Fuzz the file readers (mutation-based; see src/fuzz).
     #[command(hide = true)]
     Fuzz(fuzz::FuzzArgs),
@@ -70,6 +76,8 @@ pub fn run() -> anyhow::Result<()> {
         Command::Convert(a) => convert::run(&a),
         Command::Import(a) => import::run(&a),
         Command::Floaters(a) => floaters::run(&a),
+        Command::Export(a) => export::run(&a),
+        Command::View(a) => view::run(&a),
         Command::Fuzz(a) => fuzz::run(&a),
     }
 }

@@ -6,6 +6,7 @@ use crate::backend::{Backend, BackendChoice};
 use crate::camera::{Camera, Intrinsics};
 use crate::dataset::{load, LoadOptions, Split};
 use crate::render::camera_path::{load_camera_path, Orbit, UpAxis};
+use crate::render::camera_range::orbit_cameras;
 use crate::render::load::{load_render_set, LoadedScene, RenderSet};
 use crate::edit::Transform;
 use crate::render::multi::{render_image_multi, world_box, PlacedVolume};
@@ -57,6 +58,11 @@ pub struct RenderArgs {
     /// Rays per pixel, a square number (1, 4, 9, ...): stratified over the pixel, box filtered.
     #[arg(long, default_value_t = 1)]
     pub spp: usize,
+    /// What an orbit circles: `train` follows the training cameras' range when the scene's dataset
+    /// is known (their median distance and elevation, over their azimuth arc), else the box;
+    /// `box` always circles the scene box (fitted to the view, at --elevation).
+    #[arg(long, value_enum, default_value_t = OrbitRange::Train)]
+    pub orbit_range: OrbitRange,
     /// Orbit up axis.
     #[arg(long, value_enum, default_value_t = UpAxis::Z)]
     pub up: UpAxis,
@@ -80,6 +86,21 @@ pub struct RenderArgs {
     /// Volumes without one stay where they are.
     #[arg(long, requires = "together")]
     pub place: Vec<String>,
+}
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
+pub enum OrbitRange {
+    Train,
+    Box,
+}
+
+/// The range of the training cameras of `scene`'s dataset about its box centre, if known.
+pub(super) fn training_range(scene: &LoadedScene, up: UpAxis) -> anyhow::Result<Option<crate::render::camera_range::CameraRange>> {
+    let Some(ds) = &scene.dataset else { return Ok(None) };
+    let data = DataArgs { downscale: 1, scene_box: None, background: DataBackground::White, blend: None };
+    let ds = load_split(ds, Split::Train, &data)?;
+    let cams: Vec<Camera> = ds.split(Split::Train).iter().map(|f| f.camera).collect();
+    Ok(crate::render::camera_range::CameraRange::of(&cams, scene.world_box().centre(), up))
 }
 
 #[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
@@ -190,7 +211,19 @@ pub fn run(a: &RenderArgs) -> anyhow::Result<()> {
                 let ds = load_split(&ds_path, *split, &data_args)?;
                 split_cameras(&ds, *split, a)
             }
-            Views::Orbit(o) => o.cameras(scene.world_box()).into_iter().enumerate().map(|(i, c)| (format!("orbit_{i:03}"), c)).collect(),
+            Views::Orbit(o) => {
+                let range = match a.orbit_range {
+                    OrbitRange::Train => training_range(scene, a.up)?,
+                    OrbitRange::Box => None,
+                };
+                if let Some(r) = &range {
+                    println!(
+                        "{}: orbit follows the {} training cameras: distance {:.2}, elevation {:.1} deg, azimuth {:.0}..{:.0} deg (--orbit-range box circles the box)",
+                        scene.name, r.cameras, r.distance[1], r.elevation_deg[1], r.azimuth_deg[0], r.azimuth_deg[1]
+                    );
+                }
+                orbit_cameras(o, scene.world_box(), range.as_ref()).into_iter().enumerate().map(|(i, c)| (format!("orbit_{i:03}"), c)).collect()
+            }
             Views::Path(cams) => cams.iter().enumerate().map(|(i, c)| (format!("frame_{i:05}"), *c)).collect(),
         };
         let dir = a.out.join(&scene.name);

@@ -9,6 +9,7 @@
 
 pub mod apply;
 pub mod instances;
+pub mod locate;
 pub mod plan;
 pub mod region;
 pub mod run;

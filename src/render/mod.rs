@@ -3,6 +3,7 @@
 
 pub mod analytic;
 pub mod camera_path;
+pub mod camera_range;
 pub mod composite;
 pub mod image;
 pub mod layers;

@@ -1,0 +1,161 @@
+//! `cnerf export mesh | points`: a volume's surface as a coloured mesh (PLY, OBJ, glTF binary) or
+//! point cloud (PLY), by marching cubes on the renderer's density ([`crate::mesh`]).
+
+use crate::dataset::Aabb;
+use crate::edit::Region;
+use crate::mesh::chamfer::{chamfer, Truth};
+use crate::mesh::{extract_mesh, write_mesh, write_points, Level, MeshFormat, MeshOptions, DEFAULT_OPACITY};
+use crate::render::load::load_render_set;
+use anyhow::{bail, Context};
+use clap::{Args, Subcommand};
+use glam::Vec3;
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+#[derive(Args, Debug)]
+pub struct ExportArgs {
+    #[command(subcommand)]
+    pub what: ExportWhat,
+}
+
+#[derive(Subcommand, Debug)]
+pub enum ExportWhat {
+    /// A triangle mesh of the surface (.ply, .obj or .glb), with vertex colours from the renderer.
+    Mesh(SurfaceArgs),
+    /// A coloured point cloud on the surface (.ply): the mesh's vertices with normals and colours.
+    Points(SurfaceArgs),
+}
+
+#[derive(Args, Debug)]
+pub struct SurfaceArgs {
+    /// A run directory, or a volume file (then --renderer is required).
+    #[arg(required = true)]
+    pub inputs: Vec<PathBuf>,
+    /// Output file: .ply, .obj or .glb (points: .ply).
+    #[arg(long)]
+    pub out: PathBuf,
+    /// Renderer file (default: the run's).
+    #[arg(long)]
+    pub renderer: Option<PathBuf>,
+    /// Which scene of a run with several (default: the first).
+    #[arg(long)]
+    pub scene: Option<String>,
+    /// Surface level as the opacity one voxel of the volume would have (alpha = 1 - exp(-sigma voxel)).
+    #[arg(long, default_value_t = DEFAULT_OPACITY, conflicts_with = "density")]
+    pub opacity: f32,
+    /// Surface level as a density per world unit instead.
+    #[arg(long)]
+    pub density: Option<f32>,
+    /// Density samples per voxel edge (1: the volume's vertices; 2 halves the cells).
+    #[arg(long, default_value_t = 1)]
+    pub refine: usize,
+    /// Only the part inside this edit-language region (RON), e.g. "Box(min: (-0.4, -0.4, -0.4), max: (0.4, 0.4, 0.4))".
+    #[arg(long)]
+    pub region: Option<String>,
+    /// Measure the mesh against an exact surface: a `cnerf synth` scene (.ron) or a dataset's
+    /// scene_info.json listing "spheres" (centre, radius); prints the Chamfer distance in voxels.
+    #[arg(long)]
+    pub truth: Option<PathBuf>,
+}
+
+/// The exact surface of a scene file or of a scene_info.json with spheres.
+pub fn load_truth(path: &Path) -> anyhow::Result<Truth> {
+    if path.extension().and_then(|e| e.to_str()) == Some("ron") {
+        let s = crate::scene::load_scene(path).with_context(|| format!("--truth {}", path.display()))?;
+        return Ok(Truth::Objects(s.objects));
+    }
+    #[derive(serde::Deserialize)]
+    struct Sphere {
+        center: [f32; 3],
+        radius: f32,
+    }
+    #[derive(serde::Deserialize)]
+    struct Info {
+        spheres: Vec<Sphere>,
+    }
+    let text = std::fs::read_to_string(path).with_context(|| format!("--truth: cannot read {}", path.display()))?;
+    let info: Info = serde_json::from_str(&text).with_context(|| format!("--truth {}: expected a scene file (.ron) or JSON with \"spheres\": [{{\"center\": [x, y, z], \"radius\": r}}]", path.display()))?;
+    Ok(Truth::Spheres(info.spheres.iter().map(|s| (Vec3::from(s.center), s.radius)).collect()))
+}
+
+pub fn run(a: &ExportArgs) -> anyhow::Result<()> {
+    let (s, points) = match &a.what {
+        ExportWhat::Mesh(s) => (s, false),
+        ExportWhat::Points(s) => (s, true),
+    };
+    // resolve the job before loading anything
+    let format = MeshFormat::from_path(&s.out).map_err(anyhow::Error::msg)?;
+    if points && format != MeshFormat::Ply {
+        bail!("{}: a point cloud is written as .ply", s.out.display());
+    }
+    let level = match s.density {
+        Some(d) => Level::Density(d),
+        None => Level::Opacity(s.opacity),
+    };
+    if let Some(p) = level.problem() {
+        bail!("--{}: {p}", if s.density.is_some() { "density" } else { "opacity" });
+    }
+    anyhow::ensure!((1..=8).contains(&s.refine), "--refine must be in 1..=8, got {}", s.refine);
+    let region = match &s.region {
+        None => None,
+        Some(text) => {
+            let r: Region = crate::edit::plan::ron_options().from_str(text).map_err(|e| anyhow::anyhow!("--region `{text}`: column {}: {}", e.position.col, e.code))?;
+            let mut problems = vec![];
+            r.problems("--region", &mut problems);
+            if !problems.is_empty() {
+                bail!("{}", problems.join("; "));
+            }
+            Some(r)
+        }
+    };
+    let truth = s.truth.as_deref().map(load_truth).transpose()?;
+    let t0 = Instant::now();
+    let set = load_render_set(&s.inputs, s.renderer.as_deref())?;
+    let scene = match &s.scene {
+        Some(n) => set.scenes.iter().find(|sc| &sc.name == n).with_context(|| format!("--scene {n}: no such scene (scenes: {})", set.scenes.iter().map(|s| s.name.as_str()).collect::<Vec<_>>().join(", ")))?,
+        None => &set.scenes[0],
+    };
+    if !scene.is_plain() {
+        bail!("{}: an instance file holds several placed volumes; bake it into one volume first (`cnerf convert`)", scene.volume_file.display());
+    }
+    let view = scene.volume.view();
+    let opts = MeshOptions { level, refine: s.refine, region };
+    let (mesh, rep) = extract_mesh(&view, &set.weights, &opts).map_err(anyhow::Error::msg)?;
+    let voxel = view.voxel_size();
+    println!(
+        "{}: {}^3 volume, field {:?} points (spacing {:.4}), level {:.3} per unit -> {} vertices, {} triangles ({:.2} s)",
+        scene.name,
+        view.res,
+        rep.field_points,
+        rep.spacing,
+        rep.level_density,
+        mesh.surface.positions.len(),
+        mesh.surface.triangles.len(),
+        t0.elapsed().as_secs_f64()
+    );
+    if rep.dark_vertices > 0 {
+        println!("note: {} vertices saw opacity below {} along their inverse normal (colour over black)", rep.dark_vertices, crate::mesh::extract::COLOUR_OPACITY_MIN);
+    }
+    if points {
+        write_points(&s.out, &mesh).map_err(anyhow::Error::msg)?;
+    } else {
+        write_mesh(&s.out, &mesh).map_err(anyhow::Error::msg)?;
+    }
+    println!("wrote {}", s.out.display());
+    if let Some(t) = &truth {
+        let within: Aabb = view.space.inner_box(view.scene_box);
+        let c = chamfer(&mesh.surface, t, within, 0.5 * voxel);
+        println!(
+            "chamfer against {}: mean {:.3} voxel (mesh->truth {:.3}, truth->mesh {:.3}), hausdorff {:.2} voxel; voxel {:.5}; {} vertices, {} truth points",
+            s.truth.as_ref().expect("truth").display(),
+            c.mean / voxel,
+            c.mesh_to_truth_mean / voxel,
+            c.truth_to_mesh_mean / voxel,
+            c.hausdorff / voxel,
+            voxel,
+            c.vertices,
+            c.truth_points
+        );
+    }
+    Ok(())
+}
