@@ -52,6 +52,10 @@ pub struct SurfaceArgs {
     /// Only the part inside this edit-language region (RON), e.g. "Box(min: (-0.4, -0.4, -0.4), max: (0.4, 0.4, 0.4))".
     #[arg(long)]
     pub region: Option<String>,
+    /// Keep the walls of low-density pockets inside objects, which the outside cannot reach
+    /// (filled by default: a trained volume's interiors are unconstrained).
+    #[arg(long)]
+    pub keep_cavities: bool,
     /// Measure the mesh against an exact surface: a `cnerf synth` scene (.ron) or a dataset's
     /// scene_info.json listing "spheres" (centre, radius); prints the Chamfer distance in voxels.
     #[arg(long)]
@@ -119,7 +123,7 @@ pub fn run(a: &ExportArgs) -> anyhow::Result<()> {
         bail!("{}: an instance file holds several placed volumes; bake it into one volume first (`cnerf convert`)", scene.volume_file.display());
     }
     let view = scene.volume.view();
-    let opts = MeshOptions { level, refine: s.refine, region };
+    let opts = MeshOptions { level, refine: s.refine, region, keep_cavities: s.keep_cavities };
     let (mesh, rep) = extract_mesh(&view, &set.weights, &opts).map_err(anyhow::Error::msg)?;
     let voxel = view.voxel_size();
     println!(

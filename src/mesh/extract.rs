@@ -9,6 +9,11 @@
 //! - **Level.** [`Level::Density`] in density per world unit, or [`Level::Opacity`]: the opacity
 //!   one voxel of the volume would have, `alpha = 1 - exp(-sigma · voxel)`, i.e.
 //!   `sigma = -ln(1 - alpha) / voxel`. The default is [`DEFAULT_OPACITY`] per voxel.
+//! - **Cavities.** Nothing constrains the density inside an opaque object (no photograph sees
+//!   it), so trained volumes hold low-density pockets inside their objects, and marching cubes
+//!   would mesh their walls too. By default every sample below the level that the outside (the
+//!   zero layer) cannot reach through 6-connected below-level samples is filled (set to the level's
+//!   double), so only surfaces visible from outside the box remain. `keep_cavities` turns it off.
 //! - **Region.** Optional: the density is zero outside an edit-language region (world space of
 //!   the volume), so only the region's part is meshed, closed along the region's boundary.
 //! - **Colours.** Each vertex looks along its inverse normal: a ray from `p + 2 voxel · n` in
@@ -29,8 +34,9 @@ use crate::volume::GridView;
 use glam::Vec3;
 use rayon::prelude::*;
 
-/// Default level: half the light a voxel of the volume passes (`alpha = 0.5` per voxel).
-pub const DEFAULT_OPACITY: f32 = 0.5;
+/// Default level: a voxel of the volume would stop 5% of the light (`alpha = 0.05` per voxel; on
+/// the trained spheres it gives the smallest Chamfer distance of 0.02, 0.05, 0.1, 0.2, 0.5, 0.9).
+pub const DEFAULT_OPACITY: f32 = 0.05;
 /// Below this opacity a vertex's colour ray counts as having seen nothing.
 pub const COLOUR_OPACITY_MIN: f32 = 0.05;
 /// Largest grid (points per axis) the field may be sampled on.
@@ -70,12 +76,58 @@ pub struct MeshOptions {
     /// Field samples per voxel edge (1: the volume's vertices).
     pub refine: usize,
     pub region: Option<Region>,
+    /// Keep the surfaces of pockets the outside cannot reach (module docs).
+    pub keep_cavities: bool,
 }
 
 impl Default for MeshOptions {
     fn default() -> Self {
-        Self { level: Level::Opacity(DEFAULT_OPACITY), refine: 1, region: None }
+        Self { level: Level::Opacity(DEFAULT_OPACITY), refine: 1, region: None, keep_cavities: false }
     }
+}
+
+/// Fill every sample below `level` that the grid's border cannot reach through 6-connected
+/// samples below `level` (set to `2 level`); returns how many were filled.
+pub fn fill_cavities(g: &mut ScalarGrid, level: f32) -> usize {
+    let [nx, ny, nz] = g.n;
+    let mut outside = vec![false; g.values.len()];
+    let mut stack = vec![];
+    for z in 0..nz {
+        for y in 0..ny {
+            for x in 0..nx {
+                if x == 0 || y == 0 || z == 0 || x == nx - 1 || y == ny - 1 || z == nz - 1 {
+                    let i = g.index(x, y, z);
+                    if g.values[i] < level {
+                        outside[i] = true;
+                        stack.push((x, y, z));
+                    }
+                }
+            }
+        }
+    }
+    while let Some((x, y, z)) = stack.pop() {
+        let mut visit = |x: usize, y: usize, z: usize| {
+            let i = g.index(x, y, z);
+            if !outside[i] && g.values[i] < level {
+                outside[i] = true;
+                stack.push((x, y, z));
+            }
+        };
+        if x > 0 { visit(x - 1, y, z) }
+        if y > 0 { visit(x, y - 1, z) }
+        if z > 0 { visit(x, y, z - 1) }
+        if x + 1 < nx { visit(x + 1, y, z) }
+        if y + 1 < ny { visit(x, y + 1, z) }
+        if z + 1 < nz { visit(x, y, z + 1) }
+    }
+    let mut filled = 0;
+    for (v, o) in g.values.iter_mut().zip(&outside) {
+        if !o && *v < level {
+            *v = 2.0 * level;
+            filled += 1;
+        }
+    }
+    filled
 }
 
 /// A surface with per-vertex unit normals (area-weighted) and linear RGB colours.
@@ -96,6 +148,8 @@ pub struct MeshReport {
     pub spacing: f32,
     /// Vertices whose colour ray gathered opacity below [`COLOUR_OPACITY_MIN`].
     pub dark_vertices: usize,
+    /// Field samples filled as cavities.
+    pub filled: usize,
 }
 
 /// The renderer's density on the field grid of `opts` (with its zero layer) over `box_` of `volume`.
@@ -146,15 +200,16 @@ pub fn extract_mesh(volume: &GridView<'_, f32>, weights: &Weights<f32>, opts: &M
     if opts.refine == 0 {
         return Err("refine must be at least 1".into());
     }
-    let field = density_field(volume, weights, opts)?;
+    let mut field = density_field(volume, weights, opts)?;
     let level = opts.level.density(volume.voxel_size());
+    let filled = if opts.keep_cavities { 0 } else { fill_cavities(&mut field, level) };
     let mut surface = marching_cubes(&field, level);
     // the caps the zero layer closes lie between the box's last samples and the layer: onto the box
     let b = volume.space.inner_box(volume.scene_box);
     surface.positions.iter_mut().for_each(|p| *p = p.clamp(b.min, b.max));
     let normals = vertex_normals(&surface);
     let (colours, dark_vertices) = vertex_colours(volume, weights, &surface.positions, &normals);
-    let report = MeshReport { field_points: field.n.map(|v| v - 2), level_density: level, spacing: field.spacing.min_element(), dark_vertices };
+    let report = MeshReport { field_points: field.n.map(|v| v - 2), level_density: level, spacing: field.spacing.min_element(), dark_vertices, filled };
     Ok((Mesh { surface, normals, colours }, report))
 }
 
@@ -226,6 +281,29 @@ mod tests {
     }
 
     #[test]
+    fn a_hollow_ball_keeps_only_its_outer_wall() {
+        let r: crate::renderer::Renderer<f32> = passthrough_renderer();
+        let w = Weights::new(&r);
+        let mut vol = ball(33, Vec3::ZERO, 0.6, 20.0);
+        // hollow it: density far below the level inside radius 0.3
+        for z in 0..33 {
+            for y in 0..33 {
+                for x in 0..33 {
+                    if vol.view().vertex_point([x, y, z]).length() < 0.3 {
+                        vol.data[crate::volume::vertex_index(33, FEATURES, x, y, z, 0)] = -5.0;
+                    }
+                }
+            }
+        }
+        let (m, rep) = extract_mesh(&vol.view(), &w, &MeshOptions { level: Level::Density(20.0), ..Default::default() }).unwrap();
+        assert!(rep.filled > 100);
+        assert!(m.surface.positions.iter().all(|p| (p.length() - 0.6).abs() < 0.1 * vol.voxel_size()));
+        let (kept, _) = extract_mesh(&vol.view(), &w, &MeshOptions { level: Level::Density(20.0), keep_cavities: true, ..Default::default() }).unwrap();
+        assert!(kept.surface.positions.iter().any(|p| p.length() < 0.35), "the cavity's wall");
+        assert_eq!(open_edges(&kept.surface), 0);
+    }
+
+    #[test]
     fn level_units() {
         assert!((Level::Opacity(0.5).density(0.1) - std::f32::consts::LN_2 / 0.1).abs() < 1e-4);
         assert_eq!(Level::Density(3.0).density(0.1), 3.0);
@@ -240,7 +318,7 @@ mod tests {
         let vol = ball(33, c, rad, 20.0);
         let voxel = vol.voxel_size();
         for refine in [1, 2] {
-            let opts = MeshOptions { level: Level::Density(20.0), refine, region: None };
+            let opts = MeshOptions { level: Level::Density(20.0), refine, ..Default::default() };
             let (m, rep) = extract_mesh(&vol.view(), &w, &opts).unwrap();
             assert_eq!(rep.field_points, [33 * refine - refine + 1; 3]);
             assert_eq!(open_edges(&m.surface), 0);
@@ -267,7 +345,7 @@ mod tests {
         assert!(m.surface.positions.iter().all(|p| p.x <= 1.0 + 1e-5));
         // a box region keeps only y < 0: the mesh stays closed along the cut
         let half = Region::Box { min: [-1.0; 3], max: [1.0, 0.0, 1.0] };
-        let (m2, _) = extract_mesh(&vol.view(), &w, &MeshOptions { level: Level::Density(20.0), region: Some(half), refine: 1 }).unwrap();
+        let (m2, _) = extract_mesh(&vol.view(), &w, &MeshOptions { level: Level::Density(20.0), region: Some(half), ..Default::default() }).unwrap();
         assert_eq!(open_edges(&m2.surface), 0);
         assert!(m2.surface.positions.iter().all(|p| p.y <= vol.voxel_size()));
         assert!(enclosed_volume(&m2.surface) < 0.75 * enclosed_volume(&m.surface));
