@@ -119,6 +119,9 @@ pub fn run(a: &ExportArgs) -> anyhow::Result<()> {
         Some(n) => set.scenes.iter().find(|sc| &sc.name == n).with_context(|| format!("--scene {n}: no such scene (scenes: {})", set.scenes.iter().map(|s| s.name.as_str()).collect::<Vec<_>>().join(", ")))?,
         None => &set.scenes[0],
     };
+    if scene.hash.is_some() {
+        bail!("{}: a hash-grid scene; bake it into a volume first (`cnerf convert {} --renderer R --to volume --resolution 256 --out V.safetensors`)", scene.volume_file.display(), scene.volume_file.display());
+    }
     if !scene.is_plain() {
         bail!("{}: an instance file holds several placed volumes; bake it into one volume first (`cnerf convert`)", scene.volume_file.display());
     }

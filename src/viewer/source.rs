@@ -69,6 +69,9 @@ pub fn load_run(inputs: &[PathBuf], renderer: Option<&Path>, scene: Option<&str>
         Some(n) => set.scenes.iter().find(|s| s.name == n).ok_or_else(|| format!("--scene {n}: no such scene (scenes: {})", set.scenes.iter().map(|s| s.name.as_str()).collect::<Vec<_>>().join(", ")))?,
         None => &set.scenes[0],
     };
+    if sc.hash.is_some() {
+        return Err(format!("{}: a hash-grid scene; bake it into a volume for the viewer (`cnerf convert {} --renderer R --to volume --resolution 256 --out V.safetensors`)", sc.volume_file.display(), sc.volume_file.display()));
+    }
     let mut parts = vec![Part { volume: sc.volume.clone(), occupancy: sc.occupancy.clone(), world_from_volume: sc.placement }];
     parts.extend(sc.instances.iter().map(|p| Part { volume: p.volume.clone(), occupancy: p.occupancy.clone(), world_from_volume: p.world_from_volume }));
     let after = ViewScene::new(parts, &set.renderer, backend)?;
