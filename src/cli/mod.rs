@@ -2,6 +2,7 @@
 //! jobs of the library before any work starts.
 
 mod bench;
+mod compare;
 mod composite;
 mod convert;
 mod edit;
@@ -43,6 +44,9 @@ pub enum Command {
     Eval(eval::EvalArgs),
     /// Apply a RON edit script: insert, copy, move, remove or crop regions of volumes; write and render.
     Edit(edit::EditArgs),
+    /// Runs side by side: one PSNR-against-seconds plot of them all, a table of PSNR at given
+    /// seconds, samples/s and memory.
+    Compare(compare::CompareArgs),
     /// Merge rendered EXR layers (RGBA + Z) by depth, per pixel.
     Composite(composite::CompositeArgs),
     /// Rewrite a volume file dense or sparse (only the bricks near density); bake an instance file.
@@ -73,6 +77,7 @@ pub fn run() -> anyhow::Result<()> {
         Command::Eval(a) => eval::run(&a),
         Command::Edit(a) => edit::run(&a),
         Command::Composite(a) => composite::run(&a),
+        Command::Compare(a) => compare::run(&a),
         Command::Convert(a) => convert::run(&a),
         Command::Import(a) => import::run(&a),
         Command::Floaters(a) => floaters::run(&a),
