@@ -34,7 +34,17 @@ pub fn plot_psnr_vs_time(path: &Path, rows: &[LogRow], title: &str) -> anyhow::R
             .x_label_area_size(45)
             .y_label_area_size(55)
             .build_cartesian_2d((x0 * 0.8..x1 * 1.25).log_scale(), y0..y1)?;
-        chart.configure_mesh().x_desc("training seconds (log)").y_desc("test PSNR (dB)").label_style(("sans-serif", 15)).draw()?;
+        // a log axis gets a label at every minor tick (they crowd between 60 and 100): label only
+        // 1, 2 and 5 times a power of ten
+        let nice = |x: &f64| {
+            let m = x / 10f64.powf(x.log10().floor());
+            if [1.0, 2.0, 5.0].iter().any(|k| (m - k).abs() < 1e-6) {
+                format!("{x}")
+            } else {
+                String::new()
+            }
+        };
+        chart.configure_mesh().x_desc("training seconds (log)").y_desc("test PSNR (dB)").x_label_formatter(&nice).label_style(("sans-serif", 15)).draw()?;
         let mut scenes: Vec<&str> = pts.iter().map(|r| r.scene.as_str()).collect();
         scenes.dedup();
         scenes.sort();
