@@ -12,6 +12,7 @@
 pub mod backend;
 pub mod camera;
 pub mod dataset;
+pub mod deform;
 pub mod edit;
 pub mod fuzz;
 pub mod cli;

@@ -52,7 +52,12 @@ pub fn run(a: &EditArgs) -> anyhow::Result<()> {
     let report = execute(&plan, &backend)?;
     for (i, op) in report.operations.iter().enumerate() {
         let kept = if op.instances > 0 { format!("  ({} kept as instance{})", op.instances, if op.instances > 1 { "s" } else { "" }) } else { String::new() };
-        println!("operations[{i}] {:7} {:9} vertices{kept}", op.kind, op.vertices);
+        let newton = if op.newton.solves > 0 {
+            format!("  Newton: {} solves, {:.2} iterations mean, {} max, last step <= {:.1e} world units", op.newton.solves, op.newton.mean_iterations(), op.newton.max_iterations, op.newton.max_last_step)
+        } else {
+            String::new()
+        };
+        println!("operations[{i}] {:7} {:9} vertices in {:.3} s{kept}{newton}", op.kind, op.vertices, op.seconds);
     }
     for o in &report.outputs {
         println!("wrote {}", o.display());

@@ -250,6 +250,9 @@ fn placements(a: &RenderArgs, set: &RenderSet) -> anyhow::Result<Vec<Similarity>
             if let Some(p) = t.problem() {
                 bail!("--place #{} `{text}`: degenerate transform: {p}", i + 1);
             }
+            if t.deform.is_some() {
+                bail!("--place #{} `{text}`: `deform` is not a placement --together can render (volumes are placed by similarities); deform with `cnerf edit` first", i + 1);
+            }
             Ok(t.similarity(sc.world_box().centre()))
         })
         .collect()

@@ -16,6 +16,7 @@ use crate::render::prune::vertex_densities;
 use crate::renderer::mlp::densities;
 use crate::renderer::FEATURES;
 use crate::volume::{vertex_index, DenseVolume};
+use crate::deform::{InversionFailure, Map, NewtonStats, Solver};
 use glam::Vec3;
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
@@ -119,39 +120,169 @@ pub fn clear(v: &mut DenseVolume, region: &Region, inside: bool, ctx: &EditConte
     n
 }
 
+/// Where destination vertices come from: a similarity, or a deformation followed by one
+/// ([`DeformedPlacement`]). `State` is per-thread solver state (Newton hints and statistics).
+pub trait BackwardMap: Sync {
+    type State: Send;
+    fn new_state(&self) -> Self::State;
+    /// Called at the start of each row of destination vertices.
+    fn start_row(&self, _state: &mut Self::State) {}
+    /// The source point of destination point `q` (`Ok(None)`: nothing maps there).
+    fn source_of(&self, q: Vec3, state: &mut Self::State) -> Result<Option<Vec3>, InversionFailure>;
+    /// A box holding the image of the source box `b`.
+    fn image_bounds(&self, b: Aabb) -> Aabb;
+    /// The Newton statistics a state gathered.
+    fn newton_stats(&self, _state: &Self::State) -> NewtonStats {
+        NewtonStats::default()
+    }
+}
+
+impl BackwardMap for Similarity {
+    type State = ();
+    fn new_state(&self) {}
+    #[inline]
+    fn source_of(&self, q: Vec3, _: &mut ()) -> Result<Option<Vec3>, InversionFailure> {
+        Ok(Some(self.apply_inverse(q)))
+    }
+    fn image_bounds(&self, b: Aabb) -> Aabb {
+        self.apply_box(b)
+    }
+}
+
+/// `p_dst = then(map(p_src))`: a deformation in the source's space, then a similarity. Backward:
+/// `map^-1(then^-1(q))`, lattices by Newton to `tol` (world units: 1e-3 source voxels).
+#[derive(Clone, Debug)]
+pub struct DeformedPlacement {
+    pub map: Map,
+    pub then: Similarity,
+    pub tol: f64,
+    /// Spacing at which [`BackwardMap::image_bounds`] samples the region's boundary (a source voxel).
+    pub spacing: f32,
+}
+
+/// Newton tolerance of backward solves, in source voxels.
+pub const NEWTON_TOL_VOXELS: f64 = 1e-3;
+
+impl DeformedPlacement {
+    pub fn new(map: Map, then: Similarity, src: &DenseVolume) -> Self {
+        let h = src.voxel_size();
+        Self { map, then, tol: NEWTON_TOL_VOXELS * f64::from(h), spacing: h }
+    }
+}
+
+impl BackwardMap for DeformedPlacement {
+    type State = Solver;
+    fn new_state(&self) -> Solver {
+        Solver::new(self.tol)
+    }
+    fn start_row(&self, s: &mut Solver) {
+        s.reset_hints();
+    }
+    fn newton_stats(&self, s: &Solver) -> NewtonStats {
+        s.stats
+    }
+    fn source_of(&self, q: Vec3, s: &mut Solver) -> Result<Option<Vec3>, InversionFailure> {
+        let x = self.then.apply_inverse(q).as_dvec3();
+        Ok(self.map.backward(x, s)?.map(|p| p.as_vec3()))
+    }
+    /// The deformed boundary of `b` sampled at [`DeformedPlacement::spacing`] (a continuous one-to-one
+    /// map takes a box's interior inside its boundary's image), grown by three samples, then placed.
+    fn image_bounds(&self, b: Aabb) -> Aabb {
+        let n = |s: f32| ((s / self.spacing).ceil() as usize + 1).max(2);
+        let c = [n(b.size().x), n(b.size().y), n(b.size().z)];
+        let at = |i: usize, k: usize| b.min[k] + b.size()[k] * i as f32 / (c[k] - 1) as f32;
+        let (mut lo, mut hi) = (glam::DVec3::INFINITY, glam::DVec3::NEG_INFINITY);
+        for face in 0..6 {
+            let (k, side) = (face / 2, face % 2);
+            let (k1, k2) = ((k + 1) % 3, (k + 2) % 3);
+            for i in 0..c[k1] {
+                for j in 0..c[k2] {
+                    let mut p = Vec3::ZERO;
+                    p[k] = if side == 0 { b.min[k] } else { b.max[k] };
+                    p[k1] = at(i, k1);
+                    p[k2] = at(j, k2);
+                    let q = self.map.forward(p.as_dvec3());
+                    lo = lo.min(q);
+                    hi = hi.max(q);
+                }
+            }
+        }
+        let grow = glam::DVec3::splat(3.0 * f64::from(self.spacing));
+        self.then.apply_box(Aabb::new((lo - grow).as_vec3(), (hi + grow).as_vec3()))
+    }
+}
+
+/// What a deformed paste did: vertices written and the Newton statistics of its lattice solves.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct PasteReport {
+    pub vertices: usize,
+    pub newton: NewtonStats,
+}
+
+/// A destination vertex whose backward solve did not converge.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct PasteFailure {
+    pub vertex: [usize; 3],
+    pub at: Vec3,
+    pub failure: InversionFailure,
+}
+
+impl std::fmt::Display for PasteFailure {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        let [x, y, z] = self.vertex;
+        write!(
+            f,
+            "the lattice inversion did not converge at destination vertex ({x}, {y}, {z}) = ({:.4}, {:.4}, {:.4}) after {} Newton iterations (last step {:.3e} world units); nothing was written",
+            self.at.x, self.at.y, self.at.z, self.failure.iterations, self.failure.last_step
+        )
+    }
+}
+
 /// Place `region` of `src` into `dst` under `dst_from_src` with `blend`. Returns the number of
 /// destination vertices written.
 pub fn paste(dst: &mut DenseVolume, src: &DenseVolume, region: &Region, dst_from_src: &Similarity, blend: Blend, ctx: &EditContext) -> usize {
-    paste_or_clear(dst, src, region, dst_from_src, blend, ctx, false)
+    paste_or_clear(dst, src, region, dst_from_src, blend, ctx, false).expect("a similarity always inverts").0
+}
+
+/// Place `region` of `src` into `dst` deformed by `placement`, with `blend`. A destination vertex
+/// whose lattice inversion does not converge fails the paste (and `dst` is left unchanged).
+pub fn paste_deformed(dst: &mut DenseVolume, src: &DenseVolume, region: &Region, placement: &DeformedPlacement, blend: Blend, ctx: &EditContext) -> Result<PasteReport, PasteFailure> {
+    let (vertices, newton) = paste_or_clear(dst, src, region, placement, blend, ctx, false)?;
+    Ok(PasteReport { vertices, newton })
 }
 
 /// Set to the empty feature exactly the destination vertices that `paste` with `Blend::Replace`
 /// would write (those whose preimage lies in the region): what a `Replace` placement kept as an
 /// instance clears beneath itself. Returns the number of vertices cleared.
 pub fn clear_placed(dst: &mut DenseVolume, src: &DenseVolume, region: &Region, dst_from_src: &Similarity, ctx: &EditContext) -> usize {
-    paste_or_clear(dst, src, region, dst_from_src, Blend::Replace, ctx, true)
+    paste_or_clear(dst, src, region, dst_from_src, Blend::Replace, ctx, true).expect("a similarity always inverts").0
 }
 
+type SlabWrites = Vec<(usize, [f32; FEATURES])>;
+
 #[allow(clippy::too_many_arguments)]
-fn paste_or_clear(dst: &mut DenseVolume, src: &DenseVolume, region: &Region, dst_from_src: &Similarity, blend: Blend, ctx: &EditContext, write_empty: bool) -> usize {
-    let Some(src_bounds) = region.bounds(super::plan::edit_box(src)) else { return 0 };
-    let Some([(x0, x1), (y0, y1), (z0, z1)]) = vertex_range(dst, dst_from_src.apply_box(src_bounds)) else { return 0 };
+fn paste_or_clear<M: BackwardMap>(dst: &mut DenseVolume, src: &DenseVolume, region: &Region, placement: &M, blend: Blend, ctx: &EditContext, write_empty: bool) -> Result<(usize, NewtonStats), PasteFailure> {
+    let Some(src_bounds) = region.bounds(super::plan::edit_box(src)) else { return Ok((0, NewtonStats::default())) };
+    let Some([(x0, x1), (y0, y1), (z0, z1)]) = vertex_range(dst, placement.image_bounds(src_bounds)) else { return Ok((0, NewtonStats::default())) };
     let need_src_density = region.needs_density() || blend != Blend::Replace;
     let res = dst.res;
     let slab = res * res * FEATURES;
     let eps = 1e-5 * src.scene_box.size().max_element();
     let grown = Aabb::new(src_bounds.min - eps, src_bounds.max + eps);
     let dst_ref = &*dst;
-    // per z-slab: (vertex index in slab, new feature)
-    let writes: Vec<Vec<(usize, [f32; FEATURES])>> = (z0..=z1)
+    // per z-slab: (vertex index in slab, new feature), or the first vertex that failed to invert
+    let writes: Vec<Result<(SlabWrites, Option<M::State>), PasteFailure>> = (z0..=z1)
         .into_par_iter()
         .map(|z| {
+            let mut state = placement.new_state();
             let mut idx = Vec::new();
             let mut pts = Vec::new();
             let mut feats = Vec::new();
             for y in y0..=y1 {
+                placement.start_row(&mut state);
                 for x in x0..=x1 {
-                    let p = dst_from_src.apply_inverse(vertex_position(dst_ref, x, y, z));
+                    let q = vertex_position(dst_ref, x, y, z);
+                    let Some(p) = placement.source_of(q, &mut state).map_err(|failure| PasteFailure { vertex: [x, y, z], at: q, failure })? else { continue };
                     if grown.contains(p) {
                         idx.push((y * res + x, x, y));
                         pts.push(p);
@@ -167,7 +298,8 @@ fn paste_or_clear(dst: &mut DenseVolume, src: &DenseVolume, region: &Region, dst
             } else {
                 vec![]
             };
-            keep.iter()
+            let w = keep
+                .iter()
                 .enumerate()
                 .filter(|&(k, &i)| match blend {
                     Blend::Replace => true,
@@ -178,11 +310,23 @@ fn paste_or_clear(dst: &mut DenseVolume, src: &DenseVolume, region: &Region, dst
                     }
                 })
                 .map(|(_, &i)| (idx[i].0, if write_empty { ctx.empty } else { feats[i] }))
-                .collect()
+                .collect();
+            Ok((w, Some(state)))
         })
         .collect();
+    let mut slabs = Vec::with_capacity(writes.len());
+    let mut states = Vec::new();
+    for w in writes {
+        let (w, st) = w?;
+        slabs.push(w);
+        states.extend(st);
+    }
+    let newton = states.iter().fold(NewtonStats::default(), |mut a, s| {
+        a.merge(&placement.newton_stats(s));
+        a
+    });
     let mut n = 0;
-    for (k, w) in writes.iter().enumerate() {
+    for (k, w) in slabs.iter().enumerate() {
         let z = z0 + k;
         let s = &mut dst.data[z * slab..(z + 1) * slab];
         for (i, f) in w {
@@ -190,5 +334,5 @@ fn paste_or_clear(dst: &mut DenseVolume, src: &DenseVolume, region: &Region, dst
             n += 1;
         }
     }
-    n
+    Ok((n, newton))
 }

@@ -179,15 +179,15 @@ mod tests {
             let mut state = EditedVolumes::new(vols);
             for (kind, blend, t, s, deg, radius) in ops {
                 let region = Region::Sphere { center: [0.1, -0.1, 0.0], radius };
-                let transform = Transform { translate: [t, -t, 0.5 * t], rotate: Some(Rotation { axis: [0.3, 1.0, 0.2], degrees: deg }), scale: s, pivot: Some([0.0; 3]) };
+                let transform = Transform { translate: [t, -t, 0.5 * t], rotate: Some(Rotation { axis: [0.3, 1.0, 0.2], degrees: deg }), scale: s, pivot: Some([0.0; 3]), deform: None };
                 let op = match kind {
                     0 => Operation::Insert { from: "a".into(), region, into: "b".into(), transform, blend },
-                    1 => Operation::Copy { volume: "b".into(), region, to: vec![transform, Transform { translate: [-t, t, 0.0], ..transform }], blend },
+                    1 => Operation::Copy { volume: "b".into(), region, to: vec![transform.clone(), Transform { translate: [-t, t, 0.0], ..transform }], blend },
                     2 => Operation::Move { volume: "b".into(), region, transform, blend },
                     _ => Operation::Remove { volume: "b".into(), region },
                 };
-                apply_op_direct(&op, &mut direct, &ctx);
-                apply_op_instanced(&op, &mut state, &ctx);
+                apply_op_direct(&op, &mut direct, &ctx).unwrap();
+                apply_op_instanced(&op, &mut state, &ctx).unwrap();
             }
             let baked = state.baked("b", &ctx);
             state.bake_all(&ctx);

@@ -6,6 +6,7 @@
 use crate::renderer::empty::{empty_feature, EmptyFeature, EMPTY_DENSITY_MAX};
 use super::script::{EditScript, Input, Operation, Views};
 use super::transform::Transform;
+use crate::deform::{jacobian_problem, sample_jacobian, Deformation, Map};
 use super::Region;
 use crate::dataset::Aabb;
 use crate::renderer::mlp::Weights;
@@ -136,19 +137,70 @@ fn check_placement(at: &str, region: &Region, t: &Transform, src: Option<&DenseV
         problems.push(format!("{at}: degenerate transform: {p}"));
         return;
     }
+    let deform_at = format!("{at}.deform");
+    if let Some(d) = &t.deform {
+        let before = problems.len();
+        d.problems(&deform_at, problems);
+        if problems.len() > before {
+            return;
+        }
+    }
     let (Some(src), Some(dst)) = (src, dst) else { return };
     let Some(b) = region.bounds(edit_box(src)) else { return };
-    let placed = t.similarity(b.centre()).apply_box(b);
+    let sim = t.similarity(b.centre());
+    let placed = match &t.deform {
+        None => sim.apply_box(b),
+        Some(d) => match check_deformation(&deform_at, d, region, b, src, problems) {
+            Some(image) => sim.apply_box(image),
+            None => return,
+        },
+    };
     let tol = Vec3::splat(0.5 * dst.voxel_size());
     let dst_box = edit_box(dst);
     if !(placed.min.cmpge(dst_box.min - tol).all() && placed.max.cmple(dst_box.max + tol).all()) {
         let what = if dst.space == crate::volume::VolumeSpace::Box { "the box" } else { "the inner box (edits stay out of the contracted shell)" };
+        let (at, placed_what) = if t.deform.is_some() { (deform_at.as_str(), "the deformed, placed region") } else { (at, "the placed region") };
         problems.push(format!(
-            "{at}: the placed region spans {}, beyond {what} of `{dst_name}` {} (cnerf does not grow boxes: shrink the region, change the placement, or start from a larger Empty volume)",
+            "{at}: {placed_what} spans {}, beyond {what} of `{dst_name}` {} (cnerf does not grow boxes: shrink the region, change the placement, or start from a larger Empty volume)",
             fmt_box(placed),
             fmt_box(dst_box)
         ));
     }
+}
+
+/// Jacobian checks of deformation `d` of `region` (bounds `b`) of `src`, sampled at the source's
+/// voxel spacing: folding, degenerate, a lattice that tears. Returns the bounds of the deformed
+/// samples, or `None` after pushing a problem.
+fn check_deformation(at: &str, d: &Deformation, region: &Region, b: Aabb, src: &DenseVolume, problems: &mut Vec<String>) -> Option<Aabb> {
+    let map = Map::compile(d, b.centre());
+    // the first lattice the region meets (a top-level one, or the first of a chain) acts on the region itself
+    let first = match d {
+        Deformation::Lattice { min, max, .. } => Some((min, max)),
+        Deformation::Chain(list) => match list.first() {
+            Some(Deformation::Lattice { min, max, .. }) => Some((min, max)),
+            _ => None,
+        },
+        _ => None,
+    };
+    if let (Some((min, max)), Some(l)) = (first, map.lattices().first()) {
+        let inside = b.min.cmpge(Vec3::from(*min)).all() && b.max.cmple(Vec3::from(*max)).all();
+        if l.boundary_moved && !inside {
+            problems.push(format!(
+                "{at}: the region spans {}, reaching out of the lattice box {} while control points on the lattice's boundary move: the map would tear at the box's faces (keep the boundary points at rest, or the region inside the box)",
+                fmt_box(b),
+                fmt_box(Aabb::new(Vec3::from(*min), Vec3::from(*max)))
+            ));
+            return None;
+        }
+    }
+    let needs_density = region.needs_density();
+    let keep = move |p: Vec3| needs_density || region.contains(p, 0.0);
+    let Some(s) = sample_jacobian(&map, b, src.voxel_size(), &keep) else { return Some(b) };
+    if let Some(p) = jacobian_problem(&s) {
+        problems.push(format!("{at}: {p}"));
+        return None;
+    }
+    Some(s.image)
 }
 
 /// Validate a parsed script (paths relative to `base`), loading its renderer and volumes.
@@ -243,7 +295,7 @@ pub fn plan(script: EditScript, base: &Path, script_path: &Path) -> Result<Plan,
         let at = format!("operations[{i}] ({})", op.kind());
         let (vol_name, region) = match op {
             Operation::Insert { from, region, .. } => (from, region),
-            Operation::Copy { volume, region, .. } | Operation::Move { volume, region, .. } | Operation::Remove { volume, region } | Operation::Crop { volume, region } => (volume, region),
+            Operation::Copy { volume, region, .. } | Operation::Move { volume, region, .. } | Operation::Deform { volume, region, .. } | Operation::Remove { volume, region } | Operation::Crop { volume, region } => (volume, region),
         };
         let src_known = known(&at, vol_name, &mut problems);
         let src = volumes.get(vol_name.as_str());
@@ -277,6 +329,22 @@ pub fn plan(script: EditScript, base: &Path, script_path: &Path) -> Result<Plan,
                 }
             }
             Operation::Move { transform, .. } => check_placement(&format!("{at}.transform"), region, transform, src, src, vol_name, &mut problems),
+            Operation::Deform { deformation, .. } => {
+                let before = problems.len();
+                let at = format!("{at}.deformation");
+                deformation.problems(&at, &mut problems);
+                if let (Some(s), true, true) = (src, problems.len() == before, region_ok) {
+                    if let Some(b) = region.bounds(edit_box(s)) {
+                        if let Some(image) = check_deformation(&at, deformation, region, b, s, &mut problems) {
+                            let tol = Vec3::splat(0.5 * s.voxel_size());
+                            let eb = edit_box(s);
+                            if !(image.min.cmpge(eb.min - tol).all() && image.max.cmple(eb.max + tol).all()) {
+                                problems.push(format!("{at}: the deformed region spans {}, beyond the box of `{vol_name}` {} (cnerf does not grow boxes: shrink the region or the deformation)", fmt_box(image), fmt_box(eb)));
+                            }
+                        }
+                    }
+                }
+            }
             Operation::Remove { .. } | Operation::Crop { .. } => {}
         }
     }

@@ -2,7 +2,9 @@
 //! (each volume file written atomically, sparse where that keeps at most half the bricks), then the renders. Inputs are never written unless the
 //! script names them as outputs.
 
-use super::apply::{clear, paste, Blend, EditContext};
+use super::apply::{clear, paste, paste_deformed, Blend, DeformedPlacement, EditContext, PasteFailure};
+use super::transform::Transform;
+use crate::deform::{Map, NewtonStats};
 use super::instances::EditedVolumes;
 use std::sync::Arc;
 use super::plan::{default_pivot, EditError, Plan};
@@ -30,6 +32,16 @@ pub struct OpReport {
     pub vertices: usize,
     /// Placements the operation kept as instances.
     pub instances: usize,
+    /// Newton statistics of its lattice inversions (zero without lattices).
+    pub newton: NewtonStats,
+    /// Wall-clock seconds the operation took (baking included).
+    pub seconds: f64,
+}
+
+impl OpReport {
+    fn new(op: &Operation, vertices: usize, instances: usize, newton: NewtonStats) -> Self {
+        Self { kind: op.kind(), vertices, instances, newton, seconds: 0.0 }
+    }
 }
 
 #[derive(Clone, Debug, Default)]
@@ -45,81 +57,158 @@ fn edit_context(plan: &Plan) -> EditContext<'_> {
     EditContext { weights: &plan.weights, empty: plan.empty.feature, occupied_density: plan.script.occupied_density }
 }
 
-/// Apply one operation, keeping its placements as instances ([`super::instances`]).
-pub fn apply_op_instanced(op: &Operation, state: &mut EditedVolumes, ctx: &EditContext) -> OpReport {
-    match op {
+/// The deformed placement of `t` for `region` of `src`, if `t` deforms.
+fn deformed(t: &Transform, region: &super::Region, src: &DenseVolume) -> Option<DeformedPlacement> {
+    let pivot = default_pivot(region, src.scene_box);
+    t.deform.as_ref().map(|d| DeformedPlacement::new(Map::compile(d, pivot), t.similarity(pivot), src))
+}
+
+/// Paste `region` of `src` deformed into `dst`, adding to `total`.
+fn paste_deformed_into(dst: &mut DenseVolume, src: &DenseVolume, region: &super::Region, p: &DeformedPlacement, blend: Blend, ctx: &EditContext, total: &mut NewtonStats) -> Result<usize, PasteFailure> {
+    let r = paste_deformed(dst, src, region, p, blend, ctx)?;
+    total.merge(&r.newton);
+    Ok(r.vertices)
+}
+
+/// Apply one operation, keeping its similarity placements as instances ([`super::instances`]);
+/// deformed placements are resampled into the destination at once (after baking it).
+pub fn apply_op_instanced(op: &Operation, state: &mut EditedVolumes, ctx: &EditContext) -> Result<OpReport, PasteFailure> {
+    let mut newton = NewtonStats::default();
+    Ok(match op {
         Operation::Insert { from, region, into, transform, blend } => {
             state.bake(from, ctx);
+            let src = Arc::new(state.volumes[from].clone());
+            if let Some(p) = deformed(transform, region, &src) {
+                state.bake(into, ctx);
+                let n = paste_deformed_into(state.volumes.get_mut(into).expect("planned"), &src, region, &p, *blend, ctx, &mut newton)?;
+                return Ok(OpReport::new(op, n, 0, newton));
+            }
             if *blend == Blend::Replace {
                 state.bake(into, ctx);
             }
-            let src = Arc::new(state.volumes[from].clone());
             let sim = transform.similarity(default_pivot(region, src.scene_box));
-            OpReport { kind: op.kind(), vertices: state.place(into, src, region, sim, *blend, ctx), instances: 1 }
+            OpReport::new(op, state.place(into, src, region, sim, *blend, ctx), 1, newton)
         }
         Operation::Copy { volume, region, to, blend } => {
             state.bake(volume, ctx);
             let snapshot = Arc::new(state.volumes[volume].clone());
             let pivot = default_pivot(region, snapshot.scene_box);
-            let vertices = to.iter().map(|t| state.place(volume, snapshot.clone(), region, t.similarity(pivot), *blend, ctx)).sum();
-            OpReport { kind: op.kind(), vertices, instances: to.len() }
+            let (mut vertices, mut kept) = (0, 0);
+            for t in to {
+                if let Some(p) = deformed(t, region, &snapshot) {
+                    state.bake(volume, ctx);
+                    vertices += paste_deformed_into(state.volumes.get_mut(volume).expect("planned"), &snapshot, region, &p, *blend, ctx, &mut newton)?;
+                } else {
+                    vertices += state.place(volume, snapshot.clone(), region, t.similarity(pivot), *blend, ctx);
+                    kept += 1;
+                }
+            }
+            OpReport::new(op, vertices, kept, newton)
         }
         Operation::Move { volume, region, transform, blend } => {
             state.bake(volume, ctx);
             let snapshot = Arc::new(state.volumes[volume].clone());
-            let sim = transform.similarity(default_pivot(region, snapshot.scene_box));
             let cleared = clear(state.volumes.get_mut(volume).expect("planned"), region, true, ctx);
-            OpReport { kind: op.kind(), vertices: cleared + state.place(volume, snapshot, region, sim, *blend, ctx), instances: 1 }
+            if let Some(p) = deformed(transform, region, &snapshot) {
+                let n = paste_deformed_into(state.volumes.get_mut(volume).expect("planned"), &snapshot, region, &p, *blend, ctx, &mut newton)?;
+                return Ok(OpReport::new(op, cleared + n, 0, newton));
+            }
+            let sim = transform.similarity(default_pivot(region, snapshot.scene_box));
+            OpReport::new(op, cleared + state.place(volume, snapshot, region, sim, *blend, ctx), 1, newton)
+        }
+        Operation::Deform { volume, region, deformation, blend } => {
+            state.bake(volume, ctx);
+            let n = deform_in_place(state.volumes.get_mut(volume).expect("planned"), region, deformation, *blend, ctx, &mut newton)?;
+            OpReport::new(op, n, 0, newton)
         }
         Operation::Remove { volume, region } => {
             state.bake(volume, ctx);
-            OpReport { kind: op.kind(), vertices: clear(state.volumes.get_mut(volume).expect("planned"), region, true, ctx), instances: 0 }
+            OpReport::new(op, clear(state.volumes.get_mut(volume).expect("planned"), region, true, ctx), 0, newton)
         }
         Operation::Crop { volume, region } => {
             state.bake(volume, ctx);
-            OpReport { kind: op.kind(), vertices: clear(state.volumes.get_mut(volume).expect("planned"), region, false, ctx), instances: 0 }
+            OpReport::new(op, clear(state.volumes.get_mut(volume).expect("planned"), region, false, ctx), 0, newton)
+        }
+    })
+}
+
+/// `Deform`: clear the region of `v`, then paste what it held deformed (like a `Move`).
+fn deform_in_place(v: &mut DenseVolume, region: &super::Region, d: &crate::deform::Deformation, blend: Blend, ctx: &EditContext, newton: &mut NewtonStats) -> Result<usize, PasteFailure> {
+    let snapshot = v.clone();
+    let t = Transform { deform: Some(d.clone()), ..Transform::default() };
+    let p = deformed(&t, region, &snapshot).expect("a deformation");
+    let cleared = clear(v, region, true, ctx);
+    match paste_deformed_into(v, &snapshot, region, &p, blend, ctx, newton) {
+        Ok(n) => Ok(cleared + n),
+        Err(e) => {
+            *v = snapshot;
+            Err(e)
         }
     }
 }
 
 /// Apply one operation, every placement resampled into its destination's grid at once.
-pub fn apply_op_direct(op: &Operation, volumes: &mut BTreeMap<String, DenseVolume>, ctx: &EditContext) -> OpReport {
+pub fn apply_op_direct(op: &Operation, volumes: &mut BTreeMap<String, DenseVolume>, ctx: &EditContext) -> Result<OpReport, PasteFailure> {
+    let mut newton = NewtonStats::default();
+    let place = |dst: &mut DenseVolume, src: &DenseVolume, region: &super::Region, t: &Transform, blend: Blend, newton: &mut NewtonStats| -> Result<usize, PasteFailure> {
+        match deformed(t, region, src) {
+            Some(p) => paste_deformed_into(dst, src, region, &p, blend, ctx, newton),
+            None => Ok(paste(dst, src, region, &t.similarity(default_pivot(region, src.scene_box)), blend, ctx)),
+        }
+    };
     let vertices = match op {
         Operation::Insert { from, region, into, transform, blend } => {
             let src = volumes[from].clone();
-            let sim = transform.similarity(default_pivot(region, src.scene_box));
-            paste(volumes.get_mut(into).expect("planned"), &src, region, &sim, *blend, ctx)
+            place(volumes.get_mut(into).expect("planned"), &src, region, transform, *blend, &mut newton)?
         }
         Operation::Copy { volume, region, to, blend } => {
             let v = volumes.get_mut(volume).expect("planned");
             let snapshot = v.clone();
-            let pivot = default_pivot(region, snapshot.scene_box);
-            to.iter().map(|t| paste(v, &snapshot, region, &t.similarity(pivot), *blend, ctx)).sum()
+            let mut n = 0;
+            for t in to {
+                n += place(v, &snapshot, region, t, *blend, &mut newton)?;
+            }
+            n
         }
         Operation::Move { volume, region, transform, blend } => {
             let v = volumes.get_mut(volume).expect("planned");
             let snapshot = v.clone();
-            let sim = transform.similarity(default_pivot(region, snapshot.scene_box));
             clear(v, region, true, ctx);
-            paste(v, &snapshot, region, &sim, *blend, ctx)
+            place(v, &snapshot, region, transform, *blend, &mut newton)?
         }
+        Operation::Deform { volume, region, deformation, blend } => deform_in_place(volumes.get_mut(volume).expect("planned"), region, deformation, *blend, ctx, &mut newton)?,
         Operation::Remove { volume, region } => clear(volumes.get_mut(volume).expect("planned"), region, true, ctx),
         Operation::Crop { volume, region } => clear(volumes.get_mut(volume).expect("planned"), region, false, ctx),
     };
-    OpReport { kind: op.kind(), vertices, instances: 0 }
+    Ok(OpReport::new(op, vertices, 0, newton))
+}
+
+/// An operation's failure as an edit error naming it.
+fn op_error(plan: &Plan, i: usize, op: &Operation, e: PasteFailure) -> EditError {
+    EditError::Output { path: plan.script_path.display().to_string(), what: format!("operations[{i}] ({}): {e}", op.kind()) }
 }
 
 /// Apply the operations of a plan, keeping placements as instances ([`super::instances`]).
-pub fn apply_operations_instanced(plan: &Plan, state: &mut EditedVolumes) -> Vec<OpReport> {
+pub fn apply_operations_instanced(plan: &Plan, state: &mut EditedVolumes) -> Result<Vec<OpReport>, EditError> {
     let ctx = edit_context(plan);
-    plan.script.operations.iter().map(|op| apply_op_instanced(op, state, &ctx)).collect()
+    plan.script
+        .operations
+        .iter()
+        .enumerate()
+        .map(|(i, op)| {
+            let t0 = Instant::now();
+            let mut r = apply_op_instanced(op, state, &ctx).map_err(|e| op_error(plan, i, op, e))?;
+            r.seconds = t0.elapsed().as_secs_f64();
+            Ok(r)
+        })
+        .collect()
 }
 
 /// Apply the operations of a plan to its volumes (in memory), every placement resampled into its
 /// destination's grid.
-pub fn apply_operations(plan: &Plan, volumes: &mut BTreeMap<String, DenseVolume>) -> Vec<OpReport> {
+pub fn apply_operations(plan: &Plan, volumes: &mut BTreeMap<String, DenseVolume>) -> Result<Vec<OpReport>, EditError> {
     let ctx = edit_context(plan);
-    plan.script.operations.iter().map(|op| apply_op_direct(op, volumes, &ctx)).collect()
+    plan.script.operations.iter().enumerate().map(|(i, op)| apply_op_direct(op, volumes, &ctx).map_err(|e| op_error(plan, i, op, e))).collect()
 }
 
 fn output_error(path: &Path, what: impl std::fmt::Display) -> EditError {
@@ -222,7 +311,7 @@ fn write_output(file: &Path, name: &str, state: &EditedVolumes, plan: &Plan) -> 
 /// Run a plan: operations, then the renders' cameras, then outputs, then renders (on `backend`).
 pub fn execute(plan: &Plan, backend: &Backend) -> Result<EditReport, EditError> {
     let mut state = EditedVolumes::new(plan.volumes.clone());
-    let mut report = EditReport { operations: apply_operations_instanced(plan, &mut state), ..Default::default() };
+    let mut report = EditReport { operations: apply_operations_instanced(plan, &mut state)?, ..Default::default() };
     for v in state.volumes.values() {
         if !v.is_finite() {
             return Err(EditError::Output { path: plan.script_path.display().to_string(), what: "an edited volume holds non-finite values; nothing was written".into() });

@@ -20,6 +20,7 @@
 use super::apply::Blend;
 use super::region::Region;
 use super::transform::Transform;
+use crate::deform::Deformation;
 use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
 use std::path::PathBuf;
@@ -88,6 +89,15 @@ pub enum Operation {
         #[serde(default)]
         blend: Blend,
     },
+    /// Reshape `region` of `volume` in place: clear it, then paste what it held deformed by
+    /// `deformation` (pivots default to the centre of the region's bounds) with `blend`.
+    Deform {
+        volume: String,
+        region: Region,
+        deformation: Deformation,
+        #[serde(default)]
+        blend: Blend,
+    },
     /// Clear `region` (set it to the empty feature).
     Remove { volume: String, region: Region },
     /// Clear everything outside `region`.
@@ -100,6 +110,7 @@ impl Operation {
             Operation::Insert { .. } => "Insert",
             Operation::Copy { .. } => "Copy",
             Operation::Move { .. } => "Move",
+            Operation::Deform { .. } => "Deform",
             Operation::Remove { .. } => "Remove",
             Operation::Crop { .. } => "Crop",
         }

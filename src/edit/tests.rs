@@ -99,11 +99,11 @@ proptest! {
         let v = affine_volume(res, Aabb::cube(1.0));
         let cx = ctx(&w, &r);
         let rot = Rotation { axis: [0.2, 1.0, 0.5], degrees: deg };
-        let fwd = Transform { translate: t, rotate: Some(rot), scale, pivot: Some(c) };
+        let fwd = Transform { translate: t, rotate: Some(rot), scale, pivot: Some(c), deform: None };
         let region = Region::Sphere { center: c, radius };
         let s = fwd.similarity(Vec3::ZERO);
         let moved_c = s.apply(Vec3::from(c));
-        let back = Transform { translate: (Vec3::from(c) - moved_c).to_array(), rotate: Some(Rotation { degrees: -deg, ..rot }), scale: 1.0 / scale, pivot: Some(moved_c.to_array()) };
+        let back = Transform { translate: (Vec3::from(c) - moved_c).to_array(), rotate: Some(Rotation { degrees: -deg, ..rot }), scale: 1.0 / scale, pivot: Some(moved_c.to_array()), deform: None };
         let mut out = v.clone();
         let snap = out.clone();
         clear(&mut out, &region, true, &cx);

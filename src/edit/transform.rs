@@ -1,7 +1,9 @@
 //! Placements of edit operations: a similarity `p_dst = R (s (p - c)) + c + t`, that is **scale,
-//! then rotate, about the pivot `c`, then translate** (all in world units of the volumes).
+//! then rotate, about the pivot `c`, then translate** (all in world units of the volumes), after an
+//! optional deformation `deform` in the source's space: `p_dst = S(D(p_src))`.
 
 pub use crate::volume::Similarity;
+use crate::deform::Deformation;
 use glam::{Quat, Vec3};
 use serde::{Deserialize, Serialize};
 
@@ -28,9 +30,12 @@ impl Rotation {
     }
 }
 
-/// How a region is placed: `translate`, `rotate`, uniform `scale`, about `pivot` (default: the
-/// centre of the region's bounds). Every field is optional; the default is the identity.
-#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+/// How a region is placed: `deform` first (in the source's space; its pivots default to the
+/// centre of the region's bounds), then `translate`, `rotate`, uniform `scale`, about `pivot`
+/// (default: the centre of the region's bounds). Every field is optional; the default is the
+/// identity. A placement with a deformation is resampled into its destination at once (instances
+/// keep similarities only).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct Transform {
     pub translate: [f32; 3],
@@ -38,11 +43,13 @@ pub struct Transform {
     /// Uniform scale, `> 0`.
     pub scale: f32,
     pub pivot: Option<[f32; 3]>,
+    /// A non-rigid deformation applied before the similarity ([`crate::deform`]).
+    pub deform: Option<Deformation>,
 }
 
 impl Default for Transform {
     fn default() -> Self {
-        Self { translate: [0.0; 3], rotate: None, scale: 1.0, pivot: None }
+        Self { translate: [0.0; 3], rotate: None, scale: 1.0, pivot: None, deform: None }
     }
 }
 
@@ -82,7 +89,7 @@ mod tests {
 
     #[test]
     fn order_is_scale_rotate_about_pivot_then_translate() {
-        let t = Transform { translate: [1.0, 0.0, 0.0], rotate: Some(Rotation { axis: [0.0, 0.0, 2.0], degrees: 90.0 }), scale: 2.0, pivot: Some([0.0, 1.0, 0.0]) };
+        let t = Transform { translate: [1.0, 0.0, 0.0], rotate: Some(Rotation { axis: [0.0, 0.0, 2.0], degrees: 90.0 }), scale: 2.0, pivot: Some([0.0, 1.0, 0.0]), deform: None };
         let s = t.similarity(Vec3::ZERO);
         // p - c = (1, 0, 0) -> scaled (2, 0, 0) -> rotated (0, 2, 0) -> + c + t = (1, 3, 0)
         let q = s.apply(Vec3::new(1.0, 1.0, 0.0));

@@ -456,7 +456,7 @@ fn edit_ron(dir: &Path, input: &[u8]) -> Result<(), String> {
     }
     let plan = crate::edit::plan(script, dir, &path).map_err(s)?;
     let mut volumes = plan.volumes.clone();
-    crate::edit::run::apply_operations(&plan, &mut volumes);
+    crate::edit::run::apply_operations(&plan, &mut volumes).map_err(s)?;
     for (name, v) in &volumes {
         assert!(v.is_finite(), "edit produced non-finite values in `{name}`");
         assert_eq!(v.data.len(), v.res * v.res * v.res * v.channels);

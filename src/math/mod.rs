@@ -3,6 +3,7 @@
 //! runs in f32 (speed) and f64 (finite-difference gradient checks).
 
 pub mod activation;
+pub mod bernstein;
 pub mod blend;
 pub mod colour;
 pub mod composite;
