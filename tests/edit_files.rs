@@ -53,7 +53,7 @@ fn every_example_script_parses_and_plans() {
         let p = plan(script, &base, f).unwrap_or_else(|e| panic!("{e}"));
         assert!(!p.script.operations.is_empty());
     }
-    for kind in ["Insert", "Copy", "Move", "Remove", "Crop"] {
+    for kind in ["Insert", "Copy", "Move", "Remove", "Crop", "Deform"] {
         assert!(ops.contains(kind), "no example in edits/ uses {kind}");
     }
 }

@@ -290,3 +290,133 @@ fn sparse_volume_renders_like_the_dense_one() {
     assert!(diff < 2e-3, "dense vs sparse: max abs {diff}");
     eprintln!("sparse kept {:.1}% of bricks; render max abs diff {diff:.2e}", s.kept_fraction() * 100.0);
 }
+
+/// Deformations through the destination-driven resampler.
+mod deform {
+    use super::*;
+    use crate::deform::{ControlMove, Deformation, Map};
+    use crate::edit::apply::{paste_deformed, DeformedPlacement};
+
+    /// Analytic and lattice deformations of moderate amount about the origin.
+    fn arb_deformation() -> impl Strategy<Value = Deformation> {
+        prop_oneof![
+            (0.7f32..1.4, -0.3f32..0.3).prop_map(|(s, sh)| Deformation::Affine { matrix: [[s, sh, 0.0], [0.0, 1.0, 0.0], [0.1, 0.0, 1.0 / s]], translate: [0.05, 0.0, -0.05], pivot: Some([0.0; 3]) }),
+            (-150.0f32..150.0).prop_map(|k| Deformation::Twist { axis: [0.2, 0.1, 1.0], pivot: Some([0.0; 3]), degrees_per_unit: k }),
+            (-60.0f32..60.0).prop_map(|d| Deformation::Bend { axis: [0.0, 0.0, 1.0], toward: [1.0, 0.3, 0.0], pivot: Some([0.0, 0.0, -0.3]), degrees: d, length: 0.6 }),
+            (-0.6f32..0.6).prop_map(|r| Deformation::Taper { axis: [0.0, 1.0, 0.0], pivot: Some([0.0; 3]), rate: r }),
+            (-0.12f32..0.12, -0.12f32..0.12).prop_map(|(a, b)| Deformation::Lattice {
+                min: [-0.7; 3],
+                max: [0.7; 3],
+                points: [4, 3, 4],
+                moves: vec![ControlMove { at: [1, 1, 1], by: [a, b, 0.0] }, ControlMove { at: [2, 1, 2], by: [b, 0.0, a] }, ControlMove { at: [1, 1, 2], by: [0.0, a, b] }],
+            }),
+        ]
+    }
+
+    fn placement(map: Map, v: &DenseVolume) -> DeformedPlacement {
+        DeformedPlacement::new(map, Similarity::IDENTITY, v)
+    }
+
+    proptest! {
+        #![proptest_config(ProptestConfig { cases: 24, ..ProptestConfig::default() })]
+
+        /// `D` then `D^-1`, each resampled through the grid: an affine feature field (which
+        /// trilinear interpolation reproduces) comes back on the interior `|p| <= 0.35` within
+        /// `2 (sqrt(3) SNAP + NEWTON_TOL) h |grad f|` (two resamplings, each off by at most the
+        /// vertex snap of 1e-3 voxels per axis and the Newton tolerance of 1e-3 voxels; `h` the
+        /// voxel, `|grad f| <= 2.6` here), about 9e-4.
+        #[test]
+        fn deformation_then_inverse_restores_an_affine_field(d in arb_deformation()) {
+            let r = renderer();
+            let w = Weights::new(&r);
+            let cx = ctx(&w, &r);
+            let b = Aabb::cube(1.0);
+            let v = affine_volume(33, b);
+            let region = Region::Sphere { center: [0.0; 3], radius: 0.5 };
+            let map = Map::compile(&d, Vec3::ZERO);
+            let mut there = DenseVolume::filled(33, FEATURES, b, 0.0);
+            paste_deformed(&mut there, &v, &region, &placement(map.clone(), &v), Blend::Replace, &cx).unwrap();
+            let mut back = DenseVolume::filled(33, FEATURES, b, 0.0);
+            let grown = Region::Sphere { center: [0.0; 3], radius: 0.9 };
+            paste_deformed(&mut back, &there, &grown, &placement(Map::Inverse(Box::new(map.clone())), &there), Blend::Replace, &cx).unwrap();
+            let h = 2.0 / 32.0;
+            let tol = 2.0 * (3f32.sqrt() * 1e-3 + 1e-3) * h * 2.6 + 1e-5;
+            let mut checked = 0;
+            for z in 0..33 {
+                for y in 0..33 {
+                    for x in 0..33 {
+                        let p = vertex_position(&v, x, y, z);
+                        if p.length() > 0.35 {
+                            continue;
+                        }
+                        checked += 1;
+                        for c in 0..FEATURES {
+                            let i = vertex_index(33, FEATURES, x, y, z, c);
+                            prop_assert!((back.data[i] - v.data[i]).abs() < tol, "{} at {p} channel {c}: {} vs {} (tolerance {tol})", d.kind(), back.data[i], v.data[i]);
+                        }
+                    }
+                }
+            }
+            prop_assert!(checked > 700);
+        }
+    }
+
+    /// A zero twist (and a lattice at rest) through `Deform` leaves the volume bit for bit.
+    #[test]
+    fn zero_deformations_leave_the_volume_as_it_is() {
+        let r = renderer();
+        let w = Weights::new(&r);
+        let cx = ctx(&w, &r);
+        let v = DenseVolume::random(17, FEATURES, Aabb::cube(1.0), 1.0, 5);
+        for d in [
+            Deformation::Twist { axis: [0.0, 0.0, 1.0], pivot: None, degrees_per_unit: 0.0 },
+            Deformation::Lattice { min: [-0.8; 3], max: [0.8; 3], points: [3, 3, 3], moves: vec![ControlMove { at: [1, 1, 1], by: [0.0; 3] }] },
+        ] {
+            let mut vols: std::collections::BTreeMap<String, DenseVolume> = [("v".to_string(), v.clone())].into_iter().collect();
+            let op = Operation::Deform { volume: "v".into(), region: Region::Box { min: [-0.5; 3], max: [0.5; 3] }, deformation: d, blend: Blend::Replace };
+            let rep = crate::edit::run::apply_op_direct(&op, &mut vols, &cx).unwrap();
+            assert!(rep.vertices > 0);
+            assert!(vols["v"].data == v.data, "{:?} changed the volume", op.kind());
+        }
+    }
+}
+
+/// What a deformation does to opacity (density is kept, see `crate::deform`): stretching a
+/// semi-transparent ball 1.5x along x multiplies the optical depth of a ray along x by 1.5
+/// (transmittance `T -> T^1.5`) and leaves a ray along y as it was; an opaque ball stays opaque.
+#[test]
+fn stretching_keeps_density_so_optical_depth_scales_with_the_stretch() {
+    use crate::deform::Deformation;
+    let r = renderer();
+    let w = Weights::new(&r);
+    let e = empty_feature(&r).feature;
+    let cx = EditContext { weights: &w, empty: e, occupied_density: 1.0 };
+    let stretch = Operation::Deform {
+        volume: "v".into(),
+        region: Region::Sphere { center: [0.0; 3], radius: 0.55 },
+        deformation: Deformation::Affine { matrix: [[1.5, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]], translate: [0.0; 3], pivot: None },
+        blend: Blend::Replace,
+    };
+    // the centre pixel of a 9x9 view from far along an axis: one ray through the ball's centre
+    let tau = |v: &DenseVolume, from: Vec3| {
+        let cam = Camera::look_at(Intrinsics::from_fov_x(9, 9, 0.02), from, Vec3::ZERO, if from.z.abs() > 0.0 { Vec3::Y } else { Vec3::Z });
+        let out = render_image(&cam, &w, &v.view(), &render_occupancy(&v.view(), &w), &RenderOptions::default());
+        -(1.0 - out.opacity[4 * 9 + 4] as f64).ln()
+    };
+    for (target, semi) in [(2.0, true), (80.0, false)] {
+        let v = ball_volume(&r, 41, Aabb::cube(1.0), Vec3::ZERO, 0.3, dense_feature(&r, e, target));
+        let mut vols: std::collections::BTreeMap<String, DenseVolume> = [("v".to_string(), v.clone())].into_iter().collect();
+        crate::edit::run::apply_op_direct(&stretch, &mut vols, &cx).unwrap();
+        let s = &vols["v"];
+        let (x0, x1) = (tau(&v, Vec3::new(8.0, 0.0, 0.0)), tau(s, Vec3::new(8.0, 0.0, 0.0)));
+        let (y0, y1) = (tau(&v, Vec3::new(0.0, 8.0, 0.0)), tau(s, Vec3::new(0.0, 8.0, 0.0)));
+        eprintln!("density target {target}: tau along x {x0:.4} -> {x1:.4} (ratio {:.4}), along y {y0:.4} -> {y1:.4} (ratio {:.4})", x1 / x0, y1 / y0);
+        if semi {
+            assert!(x0 > 0.3 && x0 < 3.0, "semi-transparent: tau {x0}");
+            assert!((x1 / x0 - 1.5).abs() < 0.05, "along the stretch: ratio {}", x1 / x0);
+            assert!((y1 / y0 - 1.0).abs() < 0.03, "across the stretch: ratio {}", y1 / y0);
+        } else {
+            assert!(x0 > 7.0 && x1 > 7.0 && y1 > 7.0, "an opaque ball stays opaque: {x0} {x1} {y1}");
+        }
+    }
+}

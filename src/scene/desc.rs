@@ -131,6 +131,12 @@ pub struct Object {
     #[serde(default)]
     pub placement: Placement,
     pub material: Material,
+    /// A deformation of the placed object, in the scene's world space (applied after the
+    /// placement); its pivots default to the placement's `translate`. Rendered exactly: the SDF
+    /// is evaluated at the backward-mapped point, the step divided by the backward map's Lipschitz
+    /// bound ([`super::deformed`]). A lattice's boundary control points must stay at rest here.
+    #[serde(default)]
+    pub deform: Option<crate::deform::Deformation>,
 }
 
 /// Analytic SDF primitives, centred at the object-space origin. Torus and cylinder axes are object +Z.

@@ -2,7 +2,9 @@
 
 use super::desc::{self, Lighting, Material, Object, RigDesc, SceneFile, Shape};
 use super::sdf::{shape_bounding_radius, world_aabb, Similarity};
+use super::deformed::DeformedFrame;
 use super::SceneError;
+use crate::deform::{jacobian_problem, sample_jacobian, Deformation, Map};
 use glam::{Mat3, Vec3};
 use std::path::{Path, PathBuf};
 
@@ -21,21 +23,48 @@ pub struct PlacedObject {
     pub world_from_object: Similarity,
     /// `R^T`, so `p_object = object_from_world_rot * (p_world - t) / s`.
     pub object_from_world_rot: Mat3,
-    /// World-space bounding sphere: centre `t`, radius `s * r_object`.
+    /// World-space bounding sphere: centre `bound_centre` (`t` unless deformed), radius
+    /// `s * r_object` (of the deformed box's corners when deformed).
     pub bound_radius: f32,
+    pub bound_centre: Vec3,
+    /// The object's deformation, if it has one ([`super::deformed`]).
+    pub deform: Option<Box<DeformedFrame>>,
 }
 
 impl PlacedObject {
     pub fn new(name: String, shape: Shape, material: Material, world_from_object: Similarity) -> Self {
         let object_from_world_rot = Mat3::from_quat(world_from_object.rotation).transpose();
         let bound_radius = shape_bounding_radius(&shape) * world_from_object.scale;
-        Self { name, shape, material, world_from_object, object_from_world_rot, bound_radius }
+        Self { name, shape, material, world_from_object, object_from_world_rot, bound_radius, bound_centre: world_from_object.translate, deform: None }
     }
 
-    /// World point to object space: `R^T (p - t) / s`.
+    /// The object deformed by `frame` (its bounding sphere: about the deformed box).
+    pub fn deformed(mut self, frame: DeformedFrame) -> Self {
+        let (lo, hi) = frame.world_box;
+        self.bound_centre = 0.5 * (lo + hi);
+        self.bound_radius = 0.5 * (hi - lo).length();
+        self.deform = Some(Box::new(frame));
+        self
+    }
+
+    /// World point to object space: `R^T (p - t) / s`, or through the deformation's backward map
+    /// (a point without preimage maps to itself through the placement alone).
     #[inline]
     pub fn to_object(&self, p_in_world: Vec3) -> Vec3 {
+        if let Some(f) = &self.deform {
+            if let Some(q) = f.to_object(p_in_world) {
+                return q;
+            }
+        }
         self.object_from_world_rot * (p_in_world - self.world_from_object.translate) / self.world_from_object.scale
+    }
+
+    /// World-space AABB of the object (deformed if it is).
+    pub fn world_aabb(&self) -> (Vec3, Vec3) {
+        match &self.deform {
+            Some(f) => f.world_box,
+            None => world_aabb(&self.shape, &self.world_from_object),
+        }
     }
 }
 
@@ -83,7 +112,14 @@ fn flatten(parsed: SceneFile, path: &Path, depth: usize) -> Result<LoadedScene, 
             for (k, o) in s.objects.iter().enumerate() {
                 validate_object(o, &file, k)?;
                 let name = o.name.clone().unwrap_or_else(|| format!("object {k}"));
-                objects.push(PlacedObject::new(name, o.shape, o.material, Similarity::from_placement(&o.placement)));
+                let placed = PlacedObject::new(name, o.shape, o.material, Similarity::from_placement(&o.placement));
+                objects.push(match &o.deform {
+                    None => placed,
+                    Some(d) => {
+                        let frame = deformed_frame(d, &placed, &file, k)?;
+                        placed.deformed(frame)
+                    }
+                });
             }
             LoadedScene { name: s.name, bounds: s.bounds, light: s.light, rig: s.dataset, objects, environment: s.environment, ground: s.ground }
         }
@@ -98,7 +134,11 @@ fn flatten(parsed: SceneFile, path: &Path, depth: usize) -> Result<LoadedScene, 
                 let world_from_scene = Similarity::from_placement(&placed.placement);
                 for o in &inner.objects {
                     let name = format!("{}/{}", inner.name, o.name);
-                    objects.push(PlacedObject::new(name, o.shape, o.material, world_from_scene.compose(&o.world_from_object)));
+                    let placed = PlacedObject::new(name, o.shape, o.material, world_from_scene.compose(&o.world_from_object));
+                    objects.push(match &o.deform {
+                        None => placed,
+                        Some(f) => placed.deformed(f.placed(&world_from_scene)),
+                    });
                 }
                 if first_loaded.is_none() {
                     first_loaded = Some(inner);
@@ -118,6 +158,30 @@ fn flatten(parsed: SceneFile, path: &Path, depth: usize) -> Result<LoadedScene, 
     };
     validate_scene(&loaded, &file)?;
     Ok(loaded)
+}
+
+/// Check and compile object `k`'s deformation: its numbers, a lattice's boundary at rest, and the
+/// Jacobian sampled over the placed object's box (64 samples along its longest side) neither
+/// folding nor degenerate.
+fn deformed_frame(d: &Deformation, o: &PlacedObject, file: &str, k: usize) -> Result<DeformedFrame, SceneError> {
+    let who = format!("object {k} ({}).deform", o.name);
+    let mut problems = vec![];
+    d.problems(&who, &mut problems);
+    if !problems.is_empty() {
+        return Err(invalid(file, problems.join("; ")));
+    }
+    let map = Map::compile(d, o.world_from_object.translate);
+    if map.lattices().iter().any(|l| l.boundary_moved) {
+        return Err(invalid(file, format!("{who}: a lattice in a scene keeps its boundary control points at rest (the map is the identity outside its box)")));
+    }
+    let (lo, hi) = world_aabb(&o.shape, &o.world_from_object);
+    let b = crate::dataset::Aabb::new(lo, hi);
+    if let Some(s) = sample_jacobian(&map, b, b.size().max_element() / 64.0, &|_| true) {
+        if let Some(p) = jacobian_problem(&s) {
+            return Err(invalid(file, format!("{who}: {p}")));
+        }
+    }
+    Ok(DeformedFrame::new(map, &o.shape, o.world_from_object))
 }
 
 fn invalid(file: &str, what: String) -> SceneError {
@@ -194,7 +258,7 @@ fn validate_scene(s: &LoadedScene, file: &str) -> Result<(), SceneError> {
         return Err(invalid(file, "scene has no objects".into()));
     }
     for o in &s.objects {
-        let (lo, hi) = world_aabb(&o.shape, &o.world_from_object);
+        let (lo, hi) = o.world_aabb();
         if lo.cmplt(bmin).any() || hi.cmpgt(bmax).any() {
             return Err(SceneError::OutsideBounds { file: file.to_string(), object: o.name.clone(), min: lo.to_array(), max: hi.to_array() });
         }

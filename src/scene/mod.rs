@@ -11,6 +11,7 @@
 //! - [`synth`]: the NeRF-synthetic dataset writer behind `cnerf synth`.
 
 pub mod capture;
+pub mod deformed;
 pub mod desc;
 pub mod env;
 pub mod load;

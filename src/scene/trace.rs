@@ -28,6 +28,8 @@ pub const HIT_EPS: f32 = 1e-4;
 /// Sphere-tracing step limit; at the limit a ray counts as a hit only if `sdf < GRAZE_EPS`.
 pub const MAX_STEPS: usize = 384;
 pub const GRAZE_EPS: f32 = 1e-3;
+/// Step of the tracer where a deformed object's backward map has no preimage (world units).
+pub const NO_PREIMAGE_STEP: f32 = 1e-3;
 /// Shadow rays start this far off the surface along the normal.
 pub const SHADOW_OFFSET: f32 = 2e-3;
 
@@ -82,10 +84,18 @@ impl<'a> Tracer<'a> {
         self.env.as_ref()
     }
 
-    /// World SDF of one object: `s * sdf_object(R^T (p - t) / s)`.
+    /// World SDF of one object: `s * sdf_object(R^T (p - t) / s)`; of a deformed object, the
+    /// Lipschitz-scaled lower bound of [`super::deformed`] (a point without preimage creeps on by
+    /// [`NO_PREIMAGE_STEP`]).
     #[inline]
     fn object_sdf(o: &PlacedObject, p: Vec3) -> f32 {
-        o.world_from_object.scale * shape_sdf(&o.shape, o.to_object(p))
+        match &o.deform {
+            None => o.world_from_object.scale * shape_sdf(&o.shape, o.to_object(p)),
+            Some(f) => match f.to_object(p) {
+                Some(q) => f.distance_scale() * shape_sdf(&o.shape, q),
+                None => NO_PREIMAGE_STEP,
+            },
+        }
     }
 
     /// Union SDF over `candidates`, skipping objects whose bounding-sphere distance already exceeds
@@ -96,7 +106,7 @@ impl<'a> Tracer<'a> {
         let mut who = usize::MAX;
         for &k in candidates {
             let o = &self.scene.objects[k as usize];
-            let lower = (p - o.world_from_object.translate).length() - o.bound_radius;
+            let lower = (p - o.bound_centre).length() - o.bound_radius;
             if lower >= best {
                 continue;
             }
@@ -127,7 +137,7 @@ impl<'a> Tracer<'a> {
         scratch.clear();
         let (mut lo, mut hi) = (f32::INFINITY, f32::NEG_INFINITY);
         for (k, o) in self.scene.objects.iter().enumerate() {
-            let c = o.world_from_object.translate - ray.origin;
+            let c = o.bound_centre - ray.origin;
             let tc = c.dot(ray.dir);
             let r2 = o.bound_radius * o.bound_radius;
             let disc = r2 - (c.length_squared() - tc * tc);
@@ -170,6 +180,13 @@ impl<'a> Tracer<'a> {
     /// Unit world-space outward normal of object `k` at `p`.
     pub fn normal(&self, k: usize, p: Vec3) -> Vec3 {
         let o = &self.scene.objects[k];
+        if o.deform.is_some() {
+            // world-space central differences of the (scaled) deformed SDF
+            let h = 1e-4;
+            let f = |v: Vec3| Self::object_sdf(o, v);
+            let g = Vec3::new(f(p + Vec3::X * h) - f(p - Vec3::X * h), f(p + Vec3::Y * h) - f(p - Vec3::Y * h), f(p + Vec3::Z * h) - f(p - Vec3::Z * h));
+            return g.normalize_or_zero();
+        }
         let q = o.to_object(p);
         let n_obj = match o.shape {
             Shape::Sphere { .. } => q,
