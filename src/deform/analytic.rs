@@ -98,8 +98,8 @@ fn outer(u: DVec3, v: DVec3) -> DMat3 {
 ///
 /// (`sinc(phi) t_c = sin(phi) / kappa`, `versinc(phi) t_c = (1 - cos phi) / kappa`): the span goes
 /// onto arcs about the centre of curvature `C = c + R d`, what lies before it stays put, what lies
-/// after it follows the end tangent rigidly. Continuous and C1 in `t`; `det J = 1 - kappa u` in the
-/// span (it folds at `u >= R`), 1 outside.
+/// after it follows the end tangent rigidly. Continuous everywhere (its Jacobian jumps at the span's
+/// ends off the axis line); `det J = 1 - kappa u` in the span (it folds at `u >= R`), 1 outside.
 #[derive(Clone, Debug, PartialEq)]
 pub struct Bend {
     pub a: DVec3,

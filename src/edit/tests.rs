@@ -320,44 +320,52 @@ mod deform {
     proptest! {
         #![proptest_config(ProptestConfig { cases: 24, ..ProptestConfig::default() })]
 
-        /// `D` then `D^-1`, each resampled through the grid: an affine feature field (which
-        /// trilinear interpolation reproduces) comes back on the interior `|p| <= 0.35` within
-        /// `2 (sqrt(3) SNAP + NEWTON_TOL) h |grad f|` (two resamplings, each off by at most the
-        /// vertex snap of 1e-3 voxels per axis and the Newton tolerance of 1e-3 voxels; `h` the
-        /// voxel, `|grad f| <= 2.6` here), about 9e-4.
+        /// `D` then `D^-1`, each resampled through the grid: an affine feature field comes back on
+        /// the interior `|p| <= 0.35` within 1.5e-3 (features of size up to 2.6; voxel h = 1/32).
+        /// The first resampling is exact up to the vertex snap (1e-3 voxels) and the Newton
+        /// tolerance (1e-3 voxels), since trilinear interpolation reproduces an affine field; the
+        /// intermediate field `f(D^-1(q))` is not affine, so reading it back trilinearly errs by
+        /// about `h^2 / 8 |grad f| |D''|`, up to 8e-4 for the amounts drawn here. A bend's Jacobian
+        /// jumps at its span's ends (off the axis line), where trilinear reading errs to first
+        /// order; vertices within two voxels of those planes are left out.
         #[test]
         fn deformation_then_inverse_restores_an_affine_field(d in arb_deformation()) {
             let r = renderer();
             let w = Weights::new(&r);
             let cx = ctx(&w, &r);
             let b = Aabb::cube(1.0);
-            let v = affine_volume(33, b);
+            let v = affine_volume(65, b);
             let region = Region::Sphere { center: [0.0; 3], radius: 0.5 };
             let map = Map::compile(&d, Vec3::ZERO);
-            let mut there = DenseVolume::filled(33, FEATURES, b, 0.0);
+            let mut there = DenseVolume::filled(65, FEATURES, b, 0.0);
             paste_deformed(&mut there, &v, &region, &placement(map.clone(), &v), Blend::Replace, &cx).unwrap();
-            let mut back = DenseVolume::filled(33, FEATURES, b, 0.0);
+            let mut back = DenseVolume::filled(65, FEATURES, b, 0.0);
             let grown = Region::Sphere { center: [0.0; 3], radius: 0.9 };
             paste_deformed(&mut back, &there, &grown, &placement(Map::Inverse(Box::new(map.clone())), &there), Blend::Replace, &cx).unwrap();
-            let h = 2.0 / 32.0;
-            let tol = 2.0 * (3f32.sqrt() * 1e-3 + 1e-3) * h * 2.6 + 1e-5;
+            let tol = 1.5e-3;
             let mut checked = 0;
-            for z in 0..33 {
-                for y in 0..33 {
-                    for x in 0..33 {
+            for z in 0..65 {
+                for y in 0..65 {
+                    for x in 0..65 {
                         let p = vertex_position(&v, x, y, z);
                         if p.length() > 0.35 {
                             continue;
                         }
+                        if let Deformation::Bend { axis, pivot, length, .. } = &d {
+                            let t = Vec3::from(*axis).normalize().dot(p - Vec3::from(pivot.unwrap_or_default()));
+                            if t.abs() < 2.0 * 2.0 / 64.0 || (t - length).abs() < 2.0 * 2.0 / 64.0 {
+                                continue;
+                            }
+                        }
                         checked += 1;
                         for c in 0..FEATURES {
-                            let i = vertex_index(33, FEATURES, x, y, z, c);
+                            let i = vertex_index(65, FEATURES, x, y, z, c);
                             prop_assert!((back.data[i] - v.data[i]).abs() < tol, "{} at {p} channel {c}: {} vs {} (tolerance {tol})", d.kind(), back.data[i], v.data[i]);
                         }
                     }
                 }
             }
-            prop_assert!(checked > 700);
+            prop_assert!(checked > 3000, "{checked} vertices checked");
         }
     }
 

@@ -31,6 +31,8 @@ pub struct DeformedFrame {
     pub lipschitz: f32,
     /// World-space bounding box of the deformed object.
     pub world_box: (Vec3, Vec3),
+    /// Shade with the undeformed normal at the preimage ([`super::desc::DeformShading::Carried`]).
+    pub carried_shading: bool,
 }
 
 fn inverse_point(s: &Similarity, p: Vec3) -> Vec3 {
@@ -110,7 +112,7 @@ impl DeformedFrame {
     pub fn new(map: Map, shape: &Shape, inner: Similarity) -> Self {
         let (lo, hi) = deformed_box(&map, shape, &inner);
         let lipschitz = lipschitz_bound(&map, lo, hi) as f32;
-        Self { map, inner, outer: Similarity::IDENTITY, lipschitz, world_box: (lo.as_vec3(), hi.as_vec3()) }
+        Self { map, inner, outer: Similarity::IDENTITY, lipschitz, world_box: (lo.as_vec3(), hi.as_vec3()), carried_shading: false }
     }
 
     /// The frame placed by `world_from_scene` (a composite's placement of the scene).

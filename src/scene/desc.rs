@@ -137,6 +137,20 @@ pub struct Object {
     /// bound ([`super::deformed`]). A lattice's boundary control points must stay at rest here.
     #[serde(default)]
     pub deform: Option<crate::deform::Deformation>,
+    /// How a deformed object is shaded: `Relit` (default: the deformed surface's own normal, the
+    /// physical ground truth) or `Carried` (the undeformed surface's normal at the preimage, as if
+    /// the radiance moved with the material: what an edit of a feature volume, whose lighting is
+    /// baked, can reproduce).
+    #[serde(default)]
+    pub deform_shading: DeformShading,
+}
+
+/// See [`Object::deform_shading`].
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+pub enum DeformShading {
+    #[default]
+    Relit,
+    Carried,
 }
 
 /// Analytic SDF primitives, centred at the object-space origin. Torus and cylinder axes are object +Z.

@@ -116,7 +116,8 @@ fn flatten(parsed: SceneFile, path: &Path, depth: usize) -> Result<LoadedScene, 
                 objects.push(match &o.deform {
                     None => placed,
                     Some(d) => {
-                        let frame = deformed_frame(d, &placed, &file, k)?;
+                        let mut frame = deformed_frame(d, &placed, &file, k)?;
+                        frame.carried_shading = o.deform_shading == desc::DeformShading::Carried;
                         placed.deformed(frame)
                     }
                 });

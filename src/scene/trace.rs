@@ -177,10 +177,11 @@ impl<'a> Tracer<'a> {
         None
     }
 
-    /// Unit world-space outward normal of object `k` at `p`.
+    /// Unit world-space outward normal of object `k` at `p` (of a deformed object with carried
+    /// shading: the undeformed object's normal at the preimage).
     pub fn normal(&self, k: usize, p: Vec3) -> Vec3 {
         let o = &self.scene.objects[k];
-        if o.deform.is_some() {
+        if o.deform.as_ref().is_some_and(|f| !f.carried_shading) {
             // world-space central differences of the (scaled) deformed SDF
             let h = 1e-4;
             let f = |v: Vec3| Self::object_sdf(o, v);
