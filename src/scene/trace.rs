@@ -25,7 +25,8 @@ use rayon::prelude::*;
 
 /// A surface is hit where the SDF falls below this (world units).
 pub const HIT_EPS: f32 = 1e-4;
-/// Sphere-tracing step limit; at the limit a ray counts as a hit only if `sdf < GRAZE_EPS`.
+/// Sphere-tracing step limit; at the limit a ray counts as a hit only if `sdf < GRAZE_EPS` (both
+/// scaled by the largest Lipschitz bound of the deformed objects a ray meets).
 pub const MAX_STEPS: usize = 384;
 pub const GRAZE_EPS: f32 = 1e-3;
 /// Step of the tracer where a deformed object's backward map has no preimage (world units).
@@ -159,11 +160,16 @@ impl<'a> Tracer<'a> {
         let mut t = t0.max(lo);
         let t_end = t1.min(hi);
         let mut last = (f32::INFINITY, usize::MAX);
-        for _ in 0..MAX_STEPS {
+        // a deformed object's SDF is divided by its Lipschitz bound L: hit and graze thresholds
+        // shrink by L (so hits stay within HIT_EPS of the true surface) and the step budget grows by it
+        let l = scratch.iter().map(|&k| self.scene.objects[k as usize].deform.as_ref().map_or(1.0, |f| f.lipschitz)).fold(1.0f32, f32::max);
+        let (hit_eps, graze_eps) = (HIT_EPS / l, GRAZE_EPS / l);
+        let max_steps = MAX_STEPS * (l.ceil() as usize).min(32);
+        for _ in 0..max_steps {
             let p = ray.origin + ray.dir * t;
             let (d, k) = self.union_sdf(p, scratch);
             last = (d, k);
-            if d < HIT_EPS {
+            if d < hit_eps {
                 return Some(Hit { t, surface: Surface::Object(k), p_in_world: p });
             }
             t += d;
@@ -171,7 +177,7 @@ impl<'a> Tracer<'a> {
                 return None;
             }
         }
-        if last.0 < GRAZE_EPS {
+        if last.0 < graze_eps {
             return Some(Hit { t, surface: Surface::Object(last.1), p_in_world: ray.origin + ray.dir * t });
         }
         None
