@@ -3,8 +3,9 @@
 //!
 //! `script` (the AST users write) -> `plan` (every path resolved, inputs loaded, all problems
 //! collected before any work) -> `run` (operations in memory, then atomic writes and renders).
-//! `apply` holds the destination-driven resampling and blend modes, `region` the regions,
-//! `transform` the placements; clearing writes the renderer's canonical empty feature
+//! `apply` holds the destination-driven resampling (similarities, and deformations through their
+//! backward maps, [`crate::deform`]) and blend modes, `region` the regions, `transform` the
+//! placements; clearing writes the renderer's canonical empty feature
 //! (`renderer::empty`).
 
 pub mod apply;

@@ -159,7 +159,11 @@ fn check_placement(at: &str, region: &Region, t: &Transform, src: Option<&DenseV
     let dst_box = edit_box(dst);
     if !(placed.min.cmpge(dst_box.min - tol).all() && placed.max.cmple(dst_box.max + tol).all()) {
         let what = if dst.space == crate::volume::VolumeSpace::Box { "the box" } else { "the inner box (edits stay out of the contracted shell)" };
-        let (at, placed_what) = if t.deform.is_some() { (deform_at.as_str(), "the deformed, placed region") } else { (at, "the placed region") };
+        let deform_at = t.deform.as_ref().map(|d| format!("{deform_at} ({})", d.kind()));
+        let (at, placed_what) = match &deform_at {
+            Some(a) => (a.as_str(), "the deformed, placed region"),
+            None => (at, "the placed region"),
+        };
         problems.push(format!(
             "{at}: {placed_what} spans {}, beyond {what} of `{dst_name}` {} (cnerf does not grow boxes: shrink the region, change the placement, or start from a larger Empty volume)",
             fmt_box(placed),
@@ -172,6 +176,7 @@ fn check_placement(at: &str, region: &Region, t: &Transform, src: Option<&DenseV
 /// voxel spacing: folding, degenerate, a lattice that tears. Returns the bounds of the deformed
 /// samples, or `None` after pushing a problem.
 fn check_deformation(at: &str, d: &Deformation, region: &Region, b: Aabb, src: &DenseVolume, problems: &mut Vec<String>) -> Option<Aabb> {
+    let at = &format!("{at} ({})", d.kind());
     let map = Map::compile(d, b.centre());
     // the first lattice the region meets (a top-level one, or the first of a chain) acts on the region itself
     let first = match d {
@@ -339,7 +344,7 @@ pub fn plan(script: EditScript, base: &Path, script_path: &Path) -> Result<Plan,
                             let tol = Vec3::splat(0.5 * s.voxel_size());
                             let eb = edit_box(s);
                             if !(image.min.cmpge(eb.min - tol).all() && image.max.cmple(eb.max + tol).all()) {
-                                problems.push(format!("{at}: the deformed region spans {}, beyond the box of `{vol_name}` {} (cnerf does not grow boxes: shrink the region or the deformation)", fmt_box(image), fmt_box(eb)));
+                                problems.push(format!("{at} ({}): the deformed region spans {}, beyond the box of `{vol_name}` {} (cnerf does not grow boxes: shrink the region or the deformation)", deformation.kind(), fmt_box(image), fmt_box(eb)));
                             }
                         }
                     }
