@@ -64,7 +64,7 @@ impl Lattice {
             let dr = rest(*at) - mean_r;
             cross += DMat3::from_cols(*b * dr.x, *b * dr.y, *b * dr.z);
         }
-        cross = cross * (1.0 / n); // the unmoved points add -mean_by (r - mean_r)^T, which sums to zero
+        cross *= 1.0 / n; // the unmoved points add -mean_by (r - mean_r)^T, which sums to zero
         let a = DMat3::IDENTITY + DMat3::from_cols(cross.x_axis / var.x, cross.y_axis / var.y, cross.z_axis / var.z);
         let b = mean_r + mean_by - a * mean_r;
         let affine_inv = if a.determinant().abs() > 1e-9 {

@@ -259,6 +259,8 @@ pub fn clear_placed(dst: &mut DenseVolume, src: &DenseVolume, region: &Region, d
 }
 
 type SlabWrites = Vec<(usize, [f32; FEATURES])>;
+/// One z-slab's writes and its solver state, or the first vertex that failed to invert.
+type SlabResult<S> = Result<(SlabWrites, Option<S>), PasteFailure>;
 
 #[allow(clippy::too_many_arguments)]
 fn paste_or_clear<M: BackwardMap>(dst: &mut DenseVolume, src: &DenseVolume, region: &Region, placement: &M, blend: Blend, ctx: &EditContext, write_empty: bool) -> Result<(usize, NewtonStats), PasteFailure> {
@@ -271,7 +273,7 @@ fn paste_or_clear<M: BackwardMap>(dst: &mut DenseVolume, src: &DenseVolume, regi
     let grown = Aabb::new(src_bounds.min - eps, src_bounds.max + eps);
     let dst_ref = &*dst;
     // per z-slab: (vertex index in slab, new feature), or the first vertex that failed to invert
-    let writes: Vec<Result<(SlabWrites, Option<M::State>), PasteFailure>> = (z0..=z1)
+    let writes: Vec<SlabResult<M::State>> = (z0..=z1)
         .into_par_iter()
         .map(|z| {
             let mut state = placement.new_state();

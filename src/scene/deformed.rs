@@ -118,7 +118,7 @@ impl DeformedFrame {
     /// The frame placed by `world_from_scene` (a composite's placement of the scene).
     pub fn placed(&self, world_from_scene: &Similarity) -> Self {
         let outer = world_from_scene.compose(&self.outer);
-        let (lo, hi) = (Vec3::from(self.world_box.0), Vec3::from(self.world_box.1));
+        let (lo, hi) = self.world_box;
         let (mut a, mut b) = (Vec3::INFINITY, Vec3::NEG_INFINITY);
         for k in 0..8 {
             let c = Vec3::new(if k & 1 == 0 { lo.x } else { hi.x }, if k & 2 == 0 { lo.y } else { hi.y }, if k & 4 == 0 { lo.z } else { hi.z });
