@@ -100,6 +100,7 @@ pub fn sample_jacobian(map: &Map, b: Aabb, spacing: f32, keep: &(dyn Fn(Vec3) ->
 pub fn jacobian_problem(s: &JacobianSummary) -> Option<String> {
     let w = s.worst;
     let at = format!("at ({:.4}, {:.4}, {:.4}), the worst of {} samples {:.4} apart", w.x, w.y, w.z, s.samples, s.spacing);
+    // NaN (a map that breaks down) counts as folding
     if !(s.min_det > 0.0) {
         Some(format!("the deformation folds: det J = {:.4} <= 0 {at}", s.min_det))
     } else if s.min_det < DET_FLOOR {
