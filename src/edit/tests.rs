@@ -369,6 +369,41 @@ mod deform {
         }
     }
 
+    /// Deformed placements in `Insert`, `Copy` (beside a similarity one) and `Move`: the
+    /// instanced path (which bakes before a deformed paste) gives exactly the volumes of pasting
+    /// at once.
+    #[test]
+    fn deformed_placements_bake_like_pasting_at_once() {
+        use crate::edit::instances::EditedVolumes;
+        use crate::edit::run::{apply_op_direct, apply_op_instanced};
+        let r = renderer();
+        let w = Weights::new(&r);
+        let cx = ctx(&w, &r);
+        let vols: std::collections::BTreeMap<String, DenseVolume> =
+            [("a".to_string(), DenseVolume::random(13, FEATURES, Aabb::cube(1.0), 1.0, 3)), ("b".to_string(), DenseVolume::random(17, FEATURES, Aabb::cube(1.0), 1.0, 4))].into_iter().collect();
+        let twist = Transform { translate: [0.1, 0.0, 0.0], deform: Some(Deformation::Twist { axis: [0.0, 0.0, 1.0], pivot: None, degrees_per_unit: 90.0 }), ..Transform::default() };
+        let lattice = Transform { deform: Some(Deformation::Lattice { min: [-0.6; 3], max: [0.6; 3], points: [3, 3, 3], moves: vec![ControlMove { at: [1, 1, 1], by: [0.1, 0.05, 0.0] }] }), ..Transform::default() };
+        let region = Region::Sphere { center: [0.0; 3], radius: 0.4 };
+        let ops = [
+            Operation::Insert { from: "a".into(), region: region.clone(), into: "b".into(), transform: Transform::translation(Vec3::new(-0.3, 0.0, 0.0)), blend: Blend::Over },
+            Operation::Insert { from: "a".into(), region: region.clone(), into: "b".into(), transform: twist, blend: Blend::Over },
+            Operation::Copy { volume: "b".into(), region: region.clone(), to: vec![Transform::translation(Vec3::new(0.0, 0.4, 0.0)), lattice.clone()], blend: Blend::Max },
+            Operation::Move { volume: "b".into(), region: Region::Sphere { center: [0.1; 3], radius: 0.3 }, transform: lattice, blend: Blend::Replace },
+        ];
+        let mut direct = vols.clone();
+        let mut state = EditedVolumes::new(vols);
+        let mut newton = 0;
+        for op in &ops {
+            let d = apply_op_direct(op, &mut direct, &cx).unwrap();
+            let i = apply_op_instanced(op, &mut state, &cx).unwrap();
+            assert_eq!(d.newton, i.newton, "{}", op.kind());
+            newton += d.newton.solves;
+        }
+        assert!(newton > 0, "the lattice placements were solved by Newton");
+        state.bake_all(&cx);
+        assert!(state.volumes["b"].data == direct["b"].data, "instanced and direct differ");
+    }
+
     /// A zero twist (and a lattice at rest) through `Deform` leaves the volume bit for bit.
     #[test]
     fn zero_deformations_leave_the_volume_as_it_is() {
