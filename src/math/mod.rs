@@ -4,6 +4,7 @@
 
 pub mod adam;
 pub mod activation;
+pub mod bernstein;
 pub mod blend;
 pub mod colour;
 pub mod composite;
