@@ -90,8 +90,23 @@ fn op_parts(op: &Operation) -> (&Region, &str, Vec<&crate::edit::Transform>) {
         Operation::Insert { from, region, transform, .. } => (region, from, vec![transform]),
         Operation::Copy { volume, region, to, .. } => (region, volume, to.iter().collect()),
         Operation::Move { volume, region, transform, .. } => (region, volume, vec![transform]),
-        Operation::Remove { volume, region } | Operation::Crop { volume, region } => (region, volume, vec![]),
+        Operation::Remove { volume, region } | Operation::Crop { volume, region } | Operation::Deform { volume, region, .. } => (region, volume, vec![]),
     }
+}
+
+/// `segments` (in the source's space) cut into 8 pieces each and carried through the deformation
+/// `d` (pivot `pivot`), then `sim`: the deformed image of a region's wireframe.
+fn deformed_segments(segments: Vec<[f32; 6]>, d: &crate::deform::spec::Deformation, pivot: Vec3, sim: &Similarity) -> Vec<[f32; 6]> {
+    let map = crate::deform::map::Map::compile(d, pivot);
+    let carry = |p: Vec3| sim.apply(map.forward(p.as_dvec3()).as_vec3());
+    let mut out = Vec::with_capacity(segments.len() * 8);
+    for q in segments {
+        let (a, b) = (Vec3::new(q[0], q[1], q[2]), Vec3::new(q[3], q[4], q[5]));
+        for k in 0..8 {
+            out.push(seg(carry(a.lerp(b, k as f32 / 8.0)), carry(a.lerp(b, (k + 1) as f32 / 8.0))));
+        }
+    }
+    out
 }
 
 /// The wires of every operation of `plan`.
@@ -103,12 +118,20 @@ pub fn plan_wires(plan: &Plan) -> Vec<Wire> {
         let vb = edit_box(v);
         let (segments, exact) = region_segments(region, vb, &Similarity::IDENTITY);
         let label = format!("operations[{i}] {} region of `{src}`", op.kind());
-        out.push(Wire { kind: if exact { WireKind::Region } else { WireKind::RegionBounds }, label: label.clone(), segments });
         let pivot = default_pivot(region, vb);
+        if let Operation::Deform { deformation, .. } = op {
+            // the region's image under the deformation, as a placement
+            let image = deformed_segments(segments.clone(), deformation, pivot, &Similarity::IDENTITY);
+            out.push(Wire { kind: WireKind::Placement, label: format!("operations[{i}] Deform image"), segments: image });
+        }
+        out.push(Wire { kind: if exact { WireKind::Region } else { WireKind::RegionBounds }, label: label.clone(), segments });
         let size = region.bounds(vb).map(|b| b.size().min_element()).unwrap_or(vb.size().min_element());
         for (k, t) in placements.iter().enumerate() {
             let sim = t.similarity(pivot);
-            let (segments, _) = region_segments(region, vb, &sim);
+            let segments = match &t.deform {
+                None => region_segments(region, vb, &sim).0,
+                Some(d) => deformed_segments(region_segments(region, vb, &Similarity::IDENTITY).0, d, pivot, &sim),
+            };
             let name = match op {
                 Operation::Copy { .. } => format!("operations[{i}] {} to[{k}]", op.kind()),
                 _ => format!("operations[{i}] {} placement", op.kind()),

@@ -105,7 +105,8 @@ pub fn script_errors(path: &Path, err: &EditError) -> Vec<String> {
 pub fn load_script(path: &Path, backend: &Backend) -> Result<Loaded, Vec<String>> {
     let plan = plan_file(path).map_err(|e| script_errors(path, &e))?;
     let mut state = EditedVolumes::new(plan.volumes.clone());
-    apply_operations_instanced(&plan, &mut state);
+    // a lattice whose inversion does not converge is an error of the script (nothing is shown)
+    apply_operations_instanced(&plan, &mut state).map_err(|e| vec![format!("{}: {e}", path.display())])?;
     let ctx = EditContext { weights: &plan.weights, empty: plan.empty.feature, occupied_density: plan.script.occupied_density };
     let names: Vec<String> = match (plan.script.renders.first(), plan.script.outputs.first()) {
         (Some(r), _) => r.volumes.clone(),
