@@ -56,6 +56,10 @@ pub struct SurfaceArgs {
     /// (filled by default: a trained volume's interiors are unconstrained).
     #[arg(long)]
     pub keep_cavities: bool,
+    /// Drop connected pieces of the surface with fewer than this fraction of its triangles
+    /// (floaters); 0 keeps every piece.
+    #[arg(long, default_value_t = crate::mesh::extract::DEFAULT_MIN_COMPONENT)]
+    pub min_component: f32,
     /// Measure the mesh against an exact surface: a `cnerf synth` scene (.ron) or a dataset's
     /// scene_info.json listing "spheres" (centre, radius); prints the Chamfer distance in voxels.
     #[arg(long)]
@@ -126,7 +130,7 @@ pub fn run(a: &ExportArgs) -> anyhow::Result<()> {
         bail!("{}: an instance file holds several placed volumes; bake it into one volume first (`cnerf convert`)", scene.volume_file.display());
     }
     let view = scene.volume.view();
-    let opts = MeshOptions { level, refine: s.refine, region, keep_cavities: s.keep_cavities };
+    let opts = MeshOptions { level, refine: s.refine, region, keep_cavities: s.keep_cavities, min_component: s.min_component };
     let (mesh, rep) = extract_mesh(&view, &set.weights, &opts).map_err(anyhow::Error::msg)?;
     let voxel = view.voxel_size();
     println!(
@@ -140,6 +144,9 @@ pub fn run(a: &ExportArgs) -> anyhow::Result<()> {
         mesh.surface.triangles.len(),
         t0.elapsed().as_secs_f64()
     );
+    if rep.dropped_components > 0 {
+        println!("dropped {} small pieces (under {} of the triangles: floaters; --min-component 0 keeps them)", rep.dropped_components, s.min_component);
+    }
     if rep.dark_vertices > 0 {
         println!("note: {} vertices saw opacity below {} along their inverse normal (colour over black)", rep.dark_vertices, crate::mesh::extract::COLOUR_OPACITY_MIN);
     }

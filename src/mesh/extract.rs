@@ -70,6 +70,9 @@ impl Level {
     }
 }
 
+/// Pieces of the surface with fewer than this fraction of its triangles are floaters, dropped.
+pub const DEFAULT_MIN_COMPONENT: f32 = 0.01;
+
 #[derive(Clone, Debug)]
 pub struct MeshOptions {
     pub level: Level,
@@ -78,11 +81,13 @@ pub struct MeshOptions {
     pub region: Option<Region>,
     /// Keep the surfaces of pockets the outside cannot reach (module docs).
     pub keep_cavities: bool,
+    /// Drop connected pieces with fewer than this fraction of the triangles (floaters); 0 keeps all.
+    pub min_component: f32,
 }
 
 impl Default for MeshOptions {
     fn default() -> Self {
-        Self { level: Level::Opacity(DEFAULT_OPACITY), refine: 1, region: None, keep_cavities: false }
+        Self { level: Level::Opacity(DEFAULT_OPACITY), refine: 1, region: None, keep_cavities: false, min_component: DEFAULT_MIN_COMPONENT }
     }
 }
 
@@ -150,6 +155,8 @@ pub struct MeshReport {
     pub dark_vertices: usize,
     /// Field samples filled as cavities.
     pub filled: usize,
+    /// Pieces dropped as floaters ([`MeshOptions::min_component`]).
+    pub dropped_components: usize,
 }
 
 /// The renderer's density on the field grid of `opts` (with its zero layer) over `box_` of `volume`.
@@ -204,12 +211,13 @@ pub fn extract_mesh(volume: &GridView<'_, f32>, weights: &Weights<f32>, opts: &M
     let level = opts.level.density(volume.voxel_size());
     let filled = if opts.keep_cavities { 0 } else { fill_cavities(&mut field, level) };
     let mut surface = marching_cubes(&field, level);
+    let dropped_components = super::marching::drop_small_components(&mut surface, opts.min_component);
     // the caps the zero layer closes lie between the box's last samples and the layer: onto the box
     let b = volume.space.inner_box(volume.scene_box);
     surface.positions.iter_mut().for_each(|p| *p = p.clamp(b.min, b.max));
     let normals = vertex_normals(&surface);
     let (colours, dark_vertices) = vertex_colours(volume, weights, &surface.positions, &normals);
-    let report = MeshReport { field_points: field.n.map(|v| v - 2), level_density: level, spacing: field.spacing.min_element(), dark_vertices, filled };
+    let report = MeshReport { field_points: field.n.map(|v| v - 2), level_density: level, spacing: field.spacing.min_element(), dark_vertices, filled, dropped_components };
     Ok((Mesh { surface, normals, colours }, report))
 }
 

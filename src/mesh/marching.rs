@@ -214,3 +214,75 @@ mod tests {
         assert!(cases.len() > 200, "only {} cases exercised", cases.len());
     }
 }
+
+/// Drop the connected pieces (triangles sharing vertices) with fewer than `min_fraction` of the
+/// surface's triangles (floaters: small blobs of density away from the surfaces), and the vertices
+/// only they used. Returns how many pieces were dropped. `min_fraction = 0` keeps everything.
+pub fn drop_small_components(s: &mut Surface, min_fraction: f32) -> usize {
+    let n = s.positions.len();
+    if n == 0 || min_fraction <= 0.0 {
+        return 0;
+    }
+    let mut parent: Vec<u32> = (0..n as u32).collect();
+    fn find(parent: &mut [u32], mut x: u32) -> u32 {
+        while parent[x as usize] != x {
+            parent[x as usize] = parent[parent[x as usize] as usize];
+            x = parent[x as usize];
+        }
+        x
+    }
+    for t in &s.triangles {
+        for k in 1..3 {
+            let (a, b) = (find(&mut parent, t[0]), find(&mut parent, t[k]));
+            if a != b {
+                parent[a.max(b) as usize] = a.min(b);
+            }
+        }
+    }
+    let mut count = vec![0usize; n];
+    let roots: Vec<u32> = s.triangles.iter().map(|t| find(&mut parent, t[0])).collect();
+    for &r in &roots {
+        count[r as usize] += 1;
+    }
+    let min = (min_fraction as f64 * s.triangles.len() as f64).ceil() as usize;
+    let dropped = count.iter().filter(|&&c| c > 0 && c < min).count();
+    if dropped == 0 {
+        return 0;
+    }
+    let mut new_index = vec![u32::MAX; n];
+    let mut positions = Vec::new();
+    let mut triangles = Vec::new();
+    for (t, &r) in s.triangles.iter().zip(&roots) {
+        if count[r as usize] < min {
+            continue;
+        }
+        triangles.push(t.map(|v| {
+            if new_index[v as usize] == u32::MAX {
+                new_index[v as usize] = positions.len() as u32;
+                positions.push(s.positions[v as usize]);
+            }
+            new_index[v as usize]
+        }));
+    }
+    s.positions = positions;
+    s.triangles = triangles;
+    dropped
+}
+
+#[cfg(test)]
+mod component_tests {
+    use super::*;
+
+    #[test]
+    fn small_pieces_are_dropped_and_the_rest_reindexed() {
+        // a big piece of 4 triangles (a fan) and a lone triangle: 1/5 of the triangles
+        let p = |x: f32| Vec3::new(x, 0.0, 0.0);
+        let mut s = Surface { positions: (0..9).map(|i| p(i as f32)).collect(), triangles: vec![[0, 1, 2], [0, 2, 3], [0, 3, 4], [0, 4, 5], [6, 7, 8]] };
+        assert_eq!(drop_small_components(&mut s.clone(), 0.1), 0, "a fifth is above a tenth");
+        assert_eq!(drop_small_components(&mut s, 0.25), 1);
+        assert_eq!(s.triangles.len(), 4);
+        assert_eq!(s.positions.len(), 6);
+        assert!(s.triangles.iter().flatten().all(|&v| (v as usize) < s.positions.len()));
+        assert_eq!(s.positions[5], p(5.0));
+    }
+}
