@@ -15,9 +15,11 @@ use std::time::Instant;
 
 #[derive(Args, Debug)]
 pub struct BenchArgs {
-    /// Dataset to train on for the throughput figures.
-    #[arg(long, default_value = "../shared/data/spheres")]
-    pub data: PathBuf,
+    /// Dataset to train on for the throughput figures. Default: `../shared/data/spheres` where it
+    /// exists, else the built-in tabletop scene synthesized at 200 × 200 (60 train / 5 test views)
+    /// into a temporary directory, so the bench runs anywhere.
+    #[arg(long)]
+    pub data: Option<PathBuf>,
     /// Training seconds for the throughput measurement (coarse to fine to 128^3).
     #[arg(long, default_value_t = 20.0)]
     pub seconds: f64,
@@ -32,6 +34,28 @@ pub struct BenchArgs {
     /// shrinks (steps per ray -> error, ms), on an analytic scene.
     #[arg(long)]
     pub convergence: bool,
+}
+
+/// The tabletop scene, built into the binary for [`bench_data`].
+const BUILT_IN_SCENE: &str = include_str!("../../scenes/tabletop.ron");
+
+/// The bench's dataset: `data`, else `../shared/data/spheres` when present, else the built-in
+/// scene synthesized into a temporary directory (returned, so it lives as long as the bench).
+fn bench_data(data: Option<&std::path::Path>) -> anyhow::Result<(PathBuf, Option<tempfile::TempDir>)> {
+    if let Some(d) = data {
+        return Ok((d.to_path_buf(), None));
+    }
+    let shared = PathBuf::from("../shared/data/spheres");
+    if shared.join("transforms_train.json").is_file() {
+        return Ok((shared, None));
+    }
+    let dir = tempfile::tempdir()?;
+    let scene = crate::scene::load_scene_str(BUILT_IN_SCENE, std::path::Path::new("built-in:scenes/tabletop.ron"))?;
+    let rig = crate::scene::RigDesc { width: 200, height: 200, train: 60, val: 1, test: 5, spp: 1, ..scene.rig };
+    let t = Instant::now();
+    crate::scene::synth::synthesize(&scene, &rig, dir.path())?;
+    println!("no --data and no ../shared/data/spheres: synthesized the built-in tabletop scene (200 x 200, 60 train views) in {:.1} s", t.elapsed().as_secs_f64());
+    Ok((dir.path().to_path_buf(), Some(dir)))
 }
 
 /// `--convergence`: the table of `render::analytic::convergence`.
@@ -63,7 +87,9 @@ pub fn run(a: &BenchArgs) -> anyhow::Result<()> {
             println!("layer {shape:>12} single thread: hand kernels {hand:6.1} GFLOP/s, gemm crate {crate_gemm:6.1} GFLOP/s ({:.2}x)", hand / crate_gemm);
         }
     }
-    let ds = load(&a.data, &LoadOptions::default())?;
+    let (data, _built_in) = bench_data(a.data.as_deref())?;
+    println!("data: {}", data.display());
+    let ds = load(&data, &LoadOptions::default())?;
     let mut rows = vec![];
     // every backend renders the volume the first one trained (same work per frame)
     let mut first_run: Option<tempfile::TempDir> = None;
