@@ -82,3 +82,35 @@ fn a_hash_spec_that_does_not_fill_the_features_is_refused() {
     let err = String::from_utf8_lossy(&e.get_output().stderr).to_string();
     assert!(err.contains("levels × features_per_level") && err.contains("4 × 2"), "{err}");
 }
+
+/// The NeRF baseline trains through the same loop (a short run learns something), writes its MLP,
+/// and is refused, saying why, by `fit` and by commands that read volumes.
+#[test]
+fn nerf_baseline_trains_and_is_refused_where_it_cannot_go() {
+    let t = tempfile::tempdir().unwrap();
+    let data = t.path().join("toy");
+    let scene = Path::new(env!("CARGO_MANIFEST_DIR")).join("scenes/toy.ron");
+    run(&["synth", scene.to_str().unwrap(), "--out", data.to_str().unwrap(), "--width", "24", "--height", "24", "--train", "12", "--val", "1", "--test", "2"]);
+    let cfg = t.path().join("n.ron");
+    std::fs::write(&cfg, "(encoding: Nerf(frequencies: 4, width: 32, depth: 2), stages: [(resolution: 16, until: Share(1.0))], rays_per_batch: 256, eval_views: 2, eval_every_seconds: 1000.0, occupancy_warmup: 10, seed: 2)").unwrap();
+    let out = t.path().join("run");
+    let text = run(&["train", data.to_str().unwrap(), "--out", out.to_str().unwrap(), "--steps", "120", "--config", cfg.to_str().unwrap()]);
+    assert!(text.contains("NeRF MLP"), "{text}");
+    let s: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).unwrap()).unwrap();
+    let log = s["log"].as_array().unwrap();
+    let loss = |r: &serde_json::Value| r["train_loss"].as_f64().unwrap();
+    let psnr = s["scenes"][0]["final_test_psnr"].as_f64().unwrap();
+    // one step scores 18.9 dB here (an empty scene on white); 120 steps reached 27.1 dB
+    assert!(psnr > 24.0 && loss(log.last().unwrap()).is_finite(), "NeRF baseline after 120 steps: {psnr:.2} dB");
+    let vol = out.join("volumes/toy.safetensors");
+    let f = cnerf::volume::load_nerf_field(&vol).unwrap();
+    assert_eq!(f.params.len(), f.spec.params(cnerf::renderer::FEATURES));
+    // fit: refused, saying why
+    let e = cnerf().args(["fit", "--renderer", out.join("renderer.safetensors").to_str().unwrap(), data.to_str().unwrap(), "--out", t.path().join("f").to_str().unwrap(), "--steps", "2", "--config", cfg.to_str().unwrap()]).assert().failure();
+    let err = String::from_utf8_lossy(&e.get_output().stderr).to_string();
+    assert!(err.contains("cannot be fitted") && err.contains("baseline"), "{err}");
+    // eval / render read volumes: the file says what it is
+    let e = cnerf().args(["eval", out.to_str().unwrap()]).assert().failure();
+    let err = String::from_utf8_lossy(&e.get_output().stderr).to_string();
+    assert!(err.contains("NeRF-baseline scene") && err.contains("cannot be rendered"), "{err}");
+}

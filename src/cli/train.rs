@@ -103,6 +103,8 @@ pub struct BudgetArgs {
 pub enum EncodingArg {
     Volume,
     Hash,
+    /// NeRF's positional-encoding MLP (a baseline: not editable, not fitted).
+    Nerf,
 }
 
 impl BudgetArgs {
@@ -119,10 +121,11 @@ impl BudgetArgs {
         }
         match (self.encoding, cfg.encoding) {
             (Some(EncodingArg::Volume), _) => cfg.encoding = crate::train::config::EncodingChoice::Volume,
-            (Some(EncodingArg::Hash), crate::train::config::EncodingChoice::Volume) => cfg.encoding = crate::train::config::EncodingChoice::default_hash(),
+            (Some(EncodingArg::Hash), c) if c.hash_spec().is_none() => cfg.encoding = crate::train::config::EncodingChoice::default_hash(),
+            (Some(EncodingArg::Nerf), c) if c.nerf_spec().is_none() => cfg.encoding = crate::train::config::EncodingChoice::default_nerf(),
             _ => {}
         }
-        if cfg.encoding.hash_spec().is_some() {
+        if cfg.encoding != crate::train::config::EncodingChoice::Volume {
             // the TV term is a feature-volume regulariser
             cfg.tv_weight = 0.0;
         }
@@ -188,6 +191,7 @@ fn report(s: &crate::train::TrainSummary, out: &std::path::Path) {
             crate::volume::VolumeStorage::Dense => "dense".to_string(),
             crate::volume::VolumeStorage::Sparse { kept } => format!("sparse, {:.1}% of bricks", kept * 100.0),
             crate::volume::VolumeStorage::Hash { bytes } => format!("hash grid, {:.1} MB", bytes as f64 / 1e6),
+            crate::volume::VolumeStorage::Mlp { params } => format!("NeRF MLP, {params} parameters"),
         };
         println!("  {:<16} {:>4}^3  test PSNR {:6.2} dB  occupied {:4.1}%  ({storage}) -> {}", sc.name, sc.resolution, sc.final_test_psnr, sc.occupied_fraction * 100.0, sc.volume_file);
         println!("  {:<16} trained on {:.1}% of the bricks: {:.1} MB of features, optimiser state and gradient slots", "", sc.trained_bricks_kept * 100.0, sc.training_bytes as f64 / 1e6);

@@ -69,12 +69,13 @@ pub fn for_backend(backend: &crate::backend::Backend, cfg: &TrainConfig, scenes:
 pub struct CpuSteps {
     works: Vec<TaskWork>,
     hash: super::hash_step::HashWork,
+    nerf: super::nerf_step::NerfWork,
     renderer_grad: Vec<f32>,
 }
 
 impl CpuSteps {
     pub fn new(renderer_params: usize) -> Self {
-        Self { works: (0..TASKS).map(|_| TaskWork::default()).collect(), hash: Default::default(), renderer_grad: vec![0.0; renderer_params] }
+        Self { works: (0..TASKS).map(|_| TaskWork::default()).collect(), hash: Default::default(), nerf: Default::default(), renderer_grad: vec![0.0; renderer_params] }
     }
 }
 
@@ -90,13 +91,13 @@ impl StepBackend for CpuSteps {
         let scoring = Scoring { blend: cfg.blend, background: s.dataset.background };
         let score = |i: usize| {
             let frame = &s.dataset.test[i];
-            match &s.hash {
-                None => score_view(frame, weights, &s.volume.view(), &s.occupancy, &eval_options(cfg), scoring, false).0.psnr,
-                Some(h) => {
-                    let out = crate::render::image::render_field(&frame.camera, weights, &s.volume.view(), &h.grid.view(s.volume.res), &s.occupancy, &eval_options(cfg));
-                    score_render(frame, &out, scoring, false).psnr
-                }
-            }
+            let (geometry, res, opts) = (s.volume.view(), s.volume.res, eval_options(cfg));
+            let out = match (&s.hash, &s.nerf) {
+                (Some(h), _) => crate::render::image::render_field(&frame.camera, weights, &geometry, &h.grid.view(res), &s.occupancy, &opts),
+                (_, Some(n)) => crate::render::image::render_field(&frame.camera, weights, &geometry, &n.field.view(res), &s.occupancy, &opts),
+                (None, None) => return score_view(frame, weights, &geometry, &s.occupancy, &opts, scoring, false).0.psnr,
+            };
+            score_render(frame, &out, scoring, false).psnr
         };
         let sum: f64 = s.eval_views.iter().map(|&i| score(i)).sum();
         Ok(sum / s.eval_views.len() as f64)
@@ -116,9 +117,10 @@ impl StepBackend for CpuSteps {
     }
 
     fn step(&mut self, _idx: usize, s: &mut SceneState, weights: &Weights<f32>, cfg: &TrainConfig, lr_volume: f32, seed: u64, frozen: bool) -> anyhow::Result<StepStats> {
-        Ok(match s.hash {
-            None => train_step(s, weights, cfg, lr_volume, seed, &mut self.works, &mut self.renderer_grad, frozen),
-            Some(_) => super::hash_step::train_step_hash(s, weights, cfg, lr_volume, seed, &mut self.hash, &mut self.renderer_grad, frozen),
+        Ok(match (&s.hash, &s.nerf) {
+            (Some(_), _) => super::hash_step::train_step_hash(s, weights, cfg, lr_volume, seed, &mut self.hash, &mut self.renderer_grad, frozen),
+            (_, Some(_)) => super::nerf_step::train_step_nerf(s, weights, cfg, lr_volume, seed, &mut self.nerf, &mut self.renderer_grad, frozen),
+            (None, None) => train_step(s, weights, cfg, lr_volume, seed, &mut self.works, &mut self.renderer_grad, frozen),
         })
     }
 
@@ -163,6 +165,9 @@ impl WgpuSteps {
         }
         if cfg.colour_correction.is_some() {
             bail!("per-image colour correction trains on the CPU only for now (use --backend cpu)");
+        }
+        if cfg.encoding.nerf_spec().is_some() {
+            bail!("the NeRF baseline (encoding: Nerf) trains on the CPU only: not on wgpu (use --backend cpu)");
         }
         if cfg.encoding.hash_spec().is_some() {
             bail!("hash-grid scenes (encoding: Hash) train on the CPU only for now: not on wgpu yet (use --backend cpu)");

@@ -64,6 +64,10 @@ pub fn save(dir: &Path, state: &CheckpointState, renderer: &Renderer, renderer_a
             // resume continues exactly
             save_sparse_volume(&sub.join(format!("{}.safetensors", s.name)), &s.volume, &VolumeMeta { renderer_id: renderer.id.clone() })?;
             write_tensors(&sub.join(format!("{}_adam.safetensors", s.name)), &moments_file(&s.adam))?;
+            if let Some(n) = &s.nerf {
+                crate::volume::save_nerf_field(&sub.join(format!("{}_nerf.safetensors", s.name)), &n.field, &VolumeMeta { renderer_id: renderer.id.clone() }, s.volume.res)?;
+                write_tensors(&sub.join(format!("{}_nerf_adam.safetensors", s.name)), &moments_file(&n.adam))?;
+            }
             if let Some(h) = &s.hash {
                 // a hash scene: the volume above is its march geometry; the table and its moments
                 crate::volume::save_hash_grid(&sub.join(format!("{}_hash.safetensors", s.name)), &h.grid, &VolumeMeta { renderer_id: renderer.id.clone() }, s.volume.res)?;
@@ -123,6 +127,15 @@ pub fn load(dir: &Path, scenes: &mut [SceneState]) -> anyhow::Result<(Checkpoint
         };
         if v.channels != s.volume.channels || v.scene_box != s.volume.scene_box || v.space != s.volume.space {
             anyhow::bail!("{}: checkpoint volume has {} channels over {:?} ({:?}), this run needs {} over {:?} ({:?})", vp.display(), v.channels, v.scene_box, v.space, s.volume.channels, s.volume.scene_box, s.volume.space);
+        }
+        if let Some(n) = &mut s.nerf {
+            let np = files.join(format!("{}_nerf.safetensors", s.name));
+            let f = crate::volume::load_nerf_field(&np).with_context(|| format!("{}: this run trains a NeRF MLP; the checkpoint has none", np.display()))?;
+            if f.spec != n.field.spec || f.scene_box != n.field.scene_box {
+                anyhow::bail!("{}: checkpoint MLP is {:?} over {:?}, this run needs {:?} over {:?}", np.display(), f.spec, f.scene_box, n.field.spec, n.field.scene_box);
+            }
+            let adam = read_moments(&files.join(format!("{}_nerf_adam.safetensors", s.name)), f.params.len())?;
+            *n = super::nerf_step::NerfState { field: f, adam };
         }
         if let Some(h) = &mut s.hash {
             let hp = files.join(format!("{}_hash.safetensors", s.name));

@@ -75,15 +75,32 @@ pub enum EncodingChoice {
     Volume,
     /// `Hash(levels: 8, table_size_log2: 16, features_per_level: 2, base_resolution: 16, max_resolution: 512)`.
     Hash { levels: usize, table_size_log2: u32, features_per_level: usize, base_resolution: usize, max_resolution: usize },
+    /// `Nerf(frequencies: 10, width: 64, depth: 3)`: NeRF's positional-encoding MLP per scene, a
+    /// baseline for error against time (not editable, not fitted).
+    Nerf { frequencies: usize, width: usize, depth: usize },
 }
 
 impl EncodingChoice {
     /// The hash grid's spec (`None` for a volume).
     pub fn hash_spec(&self) -> Option<crate::volume::hash::HashSpec> {
         match *self {
-            EncodingChoice::Volume => None,
+            EncodingChoice::Volume | EncodingChoice::Nerf { .. } => None,
             EncodingChoice::Hash { levels, table_size_log2, features_per_level, base_resolution, max_resolution } => Some(crate::volume::hash::HashSpec { levels, table_size_log2, features_per_level, base_resolution, max_resolution }),
         }
+    }
+
+    /// The NeRF baseline's spec (`None` otherwise).
+    pub fn nerf_spec(&self) -> Option<crate::volume::nerf::NerfSpec> {
+        match *self {
+            EncodingChoice::Nerf { frequencies, width, depth } => Some(crate::volume::nerf::NerfSpec { frequencies, width, depth }),
+            _ => None,
+        }
+    }
+
+    /// `Nerf` with the default spec ([`crate::volume::nerf::NerfSpec::default`]).
+    pub fn default_nerf() -> Self {
+        let s = crate::volume::nerf::NerfSpec::default();
+        EncodingChoice::Nerf { frequencies: s.frequencies, width: s.width, depth: s.depth }
     }
 
     /// `Hash` with the default spec ([`crate::volume::hash::HashSpec::default`]).
@@ -279,6 +296,12 @@ impl TrainConfig {
 
     /// Checks that do not fit the types.
     pub fn validate(&self) -> Result<(), String> {
+        if let Some(n) = self.encoding.nerf_spec() {
+            n.validate()?;
+            if self.tv_weight > 0.0 {
+                return Err("encoding Nerf: tv_weight applies to feature volumes only (set it to 0)".into());
+            }
+        }
         if let Some(h) = self.encoding.hash_spec() {
             h.validate(crate::renderer::FEATURES)?;
             if self.tv_weight > 0.0 {

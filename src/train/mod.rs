@@ -8,6 +8,7 @@ pub mod clock;
 pub mod config;
 pub mod evaluation;
 pub mod hash_step;
+pub mod nerf_step;
 pub mod outputs;
 mod prefetch;
 pub mod progress;

@@ -128,6 +128,11 @@ pub fn write_run(out: &Path, frozen: bool, renderer: &Renderer, weights: &Weight
         let vf = out.join("volumes").join(format!("{}.safetensors", s.name));
         let meta = VolumeMeta { renderer_id: renderer.id.clone() };
         let storage = match &s.hash {
+            None if s.nerf.is_some() => {
+                let n = &s.nerf.as_ref().expect("nerf").field;
+                crate::volume::save_nerf_field(&vf, n, &meta, s.volume.res)?;
+                crate::volume::VolumeStorage::Mlp { params: n.params.len() }
+            }
             Some(h) => {
                 crate::volume::save_hash_grid(&vf, &h.grid, &meta, s.volume.res)?;
                 crate::volume::VolumeStorage::Hash { bytes: h.grid.bytes() }

@@ -29,6 +29,9 @@ pub struct SceneState {
     /// The scene's hash grid, when it is encoded by one (`encoding: Hash(..)`); `volume` then holds
     /// only the march geometry (resolution, box, space) and no features.
     pub hash: Option<super::hash_step::HashState>,
+    /// The scene's MLP, when it is the NeRF baseline (`encoding: Nerf(..)`); `volume` then holds
+    /// only the march geometry.
+    pub nerf: Option<super::nerf_step::NerfState>,
 }
 
 /// One correction per train frame ([`crate::math::colour`]) and its Adam state.
@@ -53,7 +56,7 @@ impl SceneState {
         let k = cfg.eval_views.min(dataset.test.len());
         let eval_views = (0..k).map(|i| i * views / k.max(1)).collect();
         let colour = cfg.colour_correction.map(|_| ColourState::identity(dataset.train.len()));
-        let mut s = Self { name, dataset, volume, adam: AdamState::new(0), touched: Vec::new(), occupancy, eval_views, colour, hash: None };
+        let mut s = Self { name, dataset, volume, adam: AdamState::new(0), touched: Vec::new(), occupancy, eval_views, colour, hash: None, nerf: None };
         s.reset_buffers();
         s
     }
@@ -61,8 +64,16 @@ impl SceneState {
     /// Bytes held for this volume: features, Adam's moments, the per-row gradient slots and the
     /// brick index (the step's compact gradients come on top, a few MB).
     pub fn training_bytes(&self) -> usize {
-        let hash = self.hash.as_ref().map_or(0, |h| h.training_bytes());
+        let hash = self.hash.as_ref().map_or(0, |h| h.training_bytes()) + self.nerf.as_ref().map_or(0, |n| n.training_bytes());
         hash + self.volume.bytes() + 4 * (self.adam.m.len() + self.adam.v.len() + self.touched.len())
+    }
+
+    /// A NeRF-baseline scene: `field` encodes it; the volume is the march geometry at `res`.
+    pub fn new_nerf(name: String, dataset: Dataset, field: crate::volume::nerf::NerfField, res: usize, cfg: &TrainConfig) -> Self {
+        let geometry = SparseVolume::empty(res, crate::renderer::FEATURES, field.scene_box, field.space, &[0.0; crate::renderer::FEATURES]);
+        let mut s = Self::new(name, dataset, geometry, cfg);
+        s.nerf = Some(super::nerf_step::NerfState::new(field));
+        s
     }
 
     /// A hash-grid scene: `grid` encodes it; the volume is the march geometry at `res` (no bricks).
@@ -85,6 +96,12 @@ impl SceneState {
     /// of the new grid near an occupied occupancy cell (dilated by `prune` bricks) are kept; the
     /// others read `empty`, the renderer's empty feature.
     pub fn upsample(&mut self, res: usize, mode: OptimizerAtStage, cfg: &TrainConfig, prune: Option<usize>, empty: &[f32]) {
+        if self.nerf.is_some() {
+            // the MLP is resolution-free: only the march goes finer
+            self.volume = SparseVolume::empty(res, self.volume.channels, self.volume.scene_box, self.volume.space, empty);
+            self.occupancy = Occupancy::full(occupancy_cells(res, cfg.occupancy_cells_max), self.volume.scene_box);
+            return;
+        }
         if let Some(h) = &mut self.hash {
             // a hash grid keeps its table; the march goes finer and the levels up to it are read
             // (every level in the last stage)
@@ -117,17 +134,23 @@ impl SceneState {
 
     /// Refresh the occupancy grid from the current density: one jittered sample per cell per pass.
     pub fn refresh_occupancy(&mut self, weights: &Weights<f32>, decay: f32, threshold: f32, passes: usize, seed: u64) {
-        match &self.hash {
-            Some(h) => refresh_field_strided(&mut self.occupancy, &self.volume.view(), &h.grid.view(self.volume.res), weights, decay, threshold, passes, 1, 0, seed),
-            None => refresh_occupancy(&mut self.occupancy, &self.volume.view(), weights, decay, threshold, passes, seed),
-        }
+        self.refresh(weights, decay, threshold, passes, 1, 0, seed);
     }
 
     /// Refresh one of `stride` interleaved subsets of the cells (`phase` picks which).
     pub fn refresh_occupancy_part(&mut self, weights: &Weights<f32>, decay: f32, threshold: f32, stride: usize, phase: usize, seed: u64) {
-        match &self.hash {
-            Some(h) => refresh_field_strided(&mut self.occupancy, &self.volume.view(), &h.grid.view(self.volume.res), weights, decay, threshold, 1, stride, phase % stride, seed),
-            None => refresh_occupancy_strided(&mut self.occupancy, &self.volume.view(), weights, decay, threshold, 1, stride, phase % stride, seed),
+        self.refresh(weights, decay, threshold, 1, stride, phase % stride, seed);
+    }
+
+    /// The refresh through whichever encoding the scene has.
+    #[allow(clippy::too_many_arguments)]
+    fn refresh(&mut self, weights: &Weights<f32>, decay: f32, threshold: f32, passes: usize, stride: usize, phase: usize, seed: u64) {
+        let (geometry, res) = (self.volume.view(), self.volume.res);
+        match (&self.hash, &self.nerf) {
+            (Some(h), _) => refresh_field_strided(&mut self.occupancy, &geometry, &h.grid.view(res), weights, decay, threshold, passes, stride, phase, seed),
+            (_, Some(n)) => refresh_field_strided(&mut self.occupancy, &geometry, &n.field.view(res), weights, decay, threshold, passes, stride, phase, seed),
+            (None, None) if stride == 1 => refresh_occupancy(&mut self.occupancy, &geometry, weights, decay, threshold, passes, seed),
+            (None, None) => refresh_occupancy_strided(&mut self.occupancy, &geometry, weights, decay, threshold, passes, stride, phase, seed),
         }
     }
 }

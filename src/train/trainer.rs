@@ -77,6 +77,10 @@ fn start(job: &mut TrainJob, ck_dir: &Path) -> anyhow::Result<(Model, Checkpoint
         .enumerate()
         .map(|(i, (name, ds))| {
             let space = cfg.space.resolve(ds.has_alpha);
+            if let Some(spec) = cfg.encoding.nerf_spec() {
+                let field = crate::volume::nerf::NerfField::random(spec, crate::renderer::FEATURES, space.grid_box(ds.scene_box), space, cfg.init_scale, cfg.seed.wrapping_add(1 + i as u64));
+                return SceneState::new_nerf(name, ds, field, res0, cfg);
+            }
             if let Some(spec) = cfg.encoding.hash_spec() {
                 let grid = crate::volume::hash::HashGrid::random(spec, space.grid_box(ds.scene_box), space, cfg.hash_init_scale, cfg.seed.wrapping_add(1 + i as u64));
                 return SceneState::new_hash(name, ds, grid, res0, cfg);
@@ -130,6 +134,9 @@ pub fn train_on(mut job: TrainJob, backend: &Backend) -> anyhow::Result<TrainSum
     job.config.validate().map_err(|e| anyhow::anyhow!("training config: {e}"))?;
     if job.scenes.is_empty() {
         bail!("no datasets given");
+    }
+    if matches!(job.renderer, RendererSource::Frozen(..)) && job.config.encoding.nerf_spec().is_some() {
+        bail!("encoding Nerf cannot be fitted: the NeRF baseline is an MLP per scene trained with its own head, a baseline for error against time, with no voxels to edit; fit a feature volume (the default) or a hash grid (--encoding hash)");
     }
     let ck_dir = job.out.join("checkpoint");
     let (mut model, mut st) = start(&mut job, &ck_dir)?;
@@ -287,6 +294,9 @@ fn check_state(step: u64, model: &Model, ck_dir: &Path) -> anyhow::Result<()> {
         bail!("training diverged by step {step}: renderer parameter {i} is {x}, beyond ±{lim} (lower lr_renderer); {}", kept(ck_dir));
     }
     for s in scenes {
+        if let Some((i, x)) = s.nerf.as_ref().and_then(|n| crate::math::first_out_of_range(&n.field.params)) {
+            bail!("training diverged by step {step}: NeRF MLP `{}` parameter {i} is {x}, beyond ±{lim} (lower lr_volume); {}", s.name, kept(ck_dir));
+        }
         if let Some((i, x)) = s.hash.as_ref().and_then(|h| crate::math::first_out_of_range(&h.grid.data)) {
             bail!("training diverged by step {step}: hash grid `{}` value {i} is {x}, beyond ±{lim} (lower lr_volume); {}", s.name, kept(ck_dir));
         }
@@ -295,7 +305,7 @@ fn check_state(step: u64, model: &Model, ck_dir: &Path) -> anyhow::Result<()> {
         }
     }
     let finite = |a: &AdamState| a.m.iter().chain(&a.v).all(|v| v.is_finite());
-    if !finite(renderer_adam) || !scenes.iter().all(|s| finite(&s.adam) && s.hash.as_ref().is_none_or(|h| finite(&h.adam))) {
+    if !finite(renderer_adam) || !scenes.iter().all(|s| finite(&s.adam) && s.hash.as_ref().is_none_or(|h| finite(&h.adam)) && s.nerf.as_ref().is_none_or(|n| finite(&n.adam))) {
         bail!("training diverged by step {step}: optimiser moments overflowed (lower the learning rates); {}", kept(ck_dir));
     }
     Ok(())

@@ -138,6 +138,12 @@ pub fn load_volume_any(path: &Path) -> Result<(Volume, VolumeMeta), VolumeFileEr
     let mut f = read_tensors(path)?;
     let content = |what: String| TensorFileError::Content { path: path.display().to_string(), what };
     let format = f.meta(path, "format")?.to_string();
+    if format == NERF_FORMAT {
+        return Err(content(format!(
+            "a NeRF-baseline scene (`encoding: Nerf`): an MLP with no voxels, trained to compare encodings by error against time (`cnerf compare`); it cannot be rendered from a file, edited, exported or fitted — train a feature volume or a hash grid for that (`{}`)",
+            path.display()
+        )));
+    }
     if format == HASH_FORMAT {
         return Err(content(format!(
             "a hash-grid scene, not a feature volume: bake it into one for this command with `cnerf convert {} --renderer RENDERER --to volume --resolution 256 --out VOLUME.safetensors`",
@@ -184,6 +190,8 @@ pub enum VolumeStorage {
     Sparse { kept: f64 },
     /// A multiresolution hash grid of `bytes` bytes ([`super::hash`]).
     Hash { bytes: usize },
+    /// The NeRF baseline's MLP of `params` parameters ([`super::nerf`]).
+    Mlp { params: usize },
 }
 
 /// [`load_volume`], also saying how the file stored the features.
@@ -354,4 +362,43 @@ pub fn load_hash_grid(path: &Path, features: usize) -> Result<(super::hash::Hash
         return Err(content(format!("metadata `march_resolution` is {march_res}, expected 2..=2048")));
     }
     Ok((super::hash::HashGrid { spec, levels, scene_box, space, active, data }, VolumeMeta { renderer_id }, march_res))
+}
+
+/// The `format` of a NeRF-baseline file ([`super::nerf`]): tensor `params` (the MLP's flat
+/// parameters); metadata `frequencies`, `width`, `depth`, `features`, `box_min`, `box_max`, `space`,
+/// `march_resolution`, `renderer_id`.
+pub const NERF_FORMAT: &str = "cnerf-nerf-mlp-1";
+
+/// Write a NeRF-baseline MLP atomically (refused, writing nothing, if a value is non-finite).
+pub fn save_nerf_field(path: &Path, n: &super::nerf::NerfField, meta: &VolumeMeta, march_res: usize) -> Result<(), VolumeFileError> {
+    let mut f = TensorFile::default();
+    for (k, v) in [("frequencies", n.spec.frequencies), ("width", n.spec.width), ("depth", n.spec.depth), ("features", n.features), ("march_resolution", march_res)] {
+        f.metadata.insert(k.into(), v.to_string());
+    }
+    f.metadata.insert("format".into(), NERF_FORMAT.into());
+    f.metadata.insert("box_min".into(), vec3_str(n.scene_box.min));
+    f.metadata.insert("box_max".into(), vec3_str(n.scene_box.max));
+    f.metadata.insert("space".into(), space_str(n.space));
+    f.metadata.insert("renderer_id".into(), meta.renderer_id.clone());
+    f.tensors.insert("params".into(), Tensor { shape: vec![n.params.len()], data: n.params.clone() });
+    Ok(write_tensors(path, &f)?)
+}
+
+/// Read a NeRF-baseline MLP (checkpoints resume from it).
+pub fn load_nerf_field(path: &Path) -> Result<super::nerf::NerfField, VolumeFileError> {
+    let mut f = read_tensors(path)?;
+    let content = |what: String| VolumeFileError::from(TensorFileError::Content { path: path.display().to_string(), what });
+    let format = f.meta(path, "format")?.to_string();
+    if format != NERF_FORMAT {
+        return Err(content(format!("metadata `format` is `{format}`, expected `{NERF_FORMAT}`")));
+    }
+    let n = |f: &TensorFile, k: &str| f.meta_parse::<usize>(path, k, "an integer");
+    let spec = super::nerf::NerfSpec { frequencies: n(&f, "frequencies")?, width: n(&f, "width")?, depth: n(&f, "depth")? };
+    spec.validate().map_err(content)?;
+    let features = n(&f, "features")?;
+    let lo = parse_vec3(f.meta(path, "box_min")?).ok_or_else(|| content("metadata `box_min`: expected x,y,z".into()))?;
+    let hi = parse_vec3(f.meta(path, "box_max")?).ok_or_else(|| content("metadata `box_max`: expected x,y,z".into()))?;
+    let space = parse_space(path, &f)?;
+    let params = f.take(path, "params", &[spec.params(features)])?;
+    Ok(super::nerf::NerfField { spec, features, scene_box: Aabb::new(lo, hi), space, params })
 }

@@ -7,13 +7,14 @@ mod field;
 mod file;
 mod grid;
 pub mod hash;
+pub mod nerf;
 pub mod instance_file;
 mod occupancy;
 mod similarity;
 mod sparse;
 mod view;
 
-pub use file::{check_volume, is_hash_grid_file, load_hash_grid, load_volume, load_volume_any, load_volume_with_format, save_hash_grid, save_sparse_volume, save_volume, VolumeFileError, VolumeMeta, VolumeStorage, HASH_FORMAT};
+pub use file::{check_volume, is_hash_grid_file, load_hash_grid, load_volume, load_volume_any, load_volume_with_format, save_hash_grid, save_nerf_field, load_nerf_field, NERF_FORMAT, save_sparse_volume, save_volume, VolumeFileError, VolumeMeta, VolumeStorage, HASH_FORMAT};
 pub use grid::{gather, resample, scatter_add, vertex_index};
 pub use occupancy::{cell_scale as occupancy_cell_scale, Occupancy};
 pub use similarity::Similarity;
