@@ -190,6 +190,8 @@ pub struct TrainConfig {
     pub step_per_voxel: f32,
     /// How each scene is encoded (`Volume`, or `Hash(..)`).
     pub encoding: EncodingChoice,
+    /// The NeRF baseline's MLP learning rate (NeRF's 5e-4; decays like `lr_volume`).
+    pub lr_nerf: f32,
     /// Hash grids: table entries start uniform in `[-hash_init_scale, hash_init_scale]`.
     pub hash_init_scale: f32,
     /// What each scene's volume spans: its box, or the box and a contracted shell beyond it.
@@ -251,6 +253,7 @@ impl Default for TrainConfig {
             step_per_voxel: 0.5,
             encoding: EncodingChoice::Volume,
             hash_init_scale: 1e-4,
+            lr_nerf: 5e-4,
             space: SpaceChoice::Auto,
             colour_correction: None,
             shell_opacity: 0.003,
@@ -298,6 +301,9 @@ impl TrainConfig {
     pub fn validate(&self) -> Result<(), String> {
         if let Some(n) = self.encoding.nerf_spec() {
             n.validate()?;
+            if !(self.lr_nerf.is_finite() && self.lr_nerf > 0.0) {
+                return Err("lr_nerf: expected a positive number".into());
+            }
             if self.tv_weight > 0.0 {
                 return Err("encoding Nerf: tv_weight applies to feature volumes only (set it to 0)".into());
             }

@@ -74,7 +74,8 @@ pub fn train_step_nerf(scene: &mut SceneState, weights: &Weights<f32>, cfg: &Tra
     phases.scatter = t1.elapsed().as_secs_f64();
     let t2 = std::time::Instant::now();
     let st = scene.nerf.as_mut().expect("a NeRF scene");
-    st.adam.update_dense(&AdamParams::default(), lr, &mut st.field.params, &grad);
+    // the MLP's own rate, decayed as the volume's (`lr` is `lr_volume` times the decay)
+    st.adam.update_dense(&AdamParams::default(), cfg.lr_nerf * lr / cfg.lr_volume, &mut st.field.params, &grad);
     let out_of_range = crate::math::first_out_of_range(&st.field.params).is_some();
     phases.adam = t2.elapsed().as_secs_f64();
     finish_step(scene, cfg, lr, &nw.works, renderer_grad, frozen, phases, n, out_of_range)
