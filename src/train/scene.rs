@@ -148,7 +148,14 @@ impl SceneState {
         let (geometry, res) = (self.volume.view(), self.volume.res);
         match (&self.hash, &self.nerf) {
             (Some(h), _) => refresh_field_strided(&mut self.occupancy, &geometry, &h.grid.view(res), weights, decay, threshold, passes, stride, phase, seed),
-            (_, Some(n)) => refresh_field_strided(&mut self.occupancy, &geometry, &n.field.view(res), weights, decay, threshold, passes, stride, phase, seed),
+            (_, Some(n)) => {
+                refresh_field_strided(&mut self.occupancy, &geometry, &n.field.view(res), weights, decay, threshold, passes, stride, phase, seed);
+                // an MLP learns slowly: a refresh before it has any density would mark every cell
+                // empty, and no sample (so no gradient) would ever reach it again
+                if self.occupancy.fraction() == 0.0 {
+                    self.occupancy = Occupancy::full(self.occupancy.cells, self.occupancy.scene_box);
+                }
+            }
             (None, None) if stride == 1 => refresh_occupancy(&mut self.occupancy, &geometry, weights, decay, threshold, passes, seed),
             (None, None) => refresh_occupancy_strided(&mut self.occupancy, &geometry, weights, decay, threshold, passes, stride, phase, seed),
         }
