@@ -215,12 +215,36 @@ fn output_error(path: &Path, what: impl std::fmt::Display) -> EditError {
     EditError::Output { path: path.display().to_string(), what: what.to_string() }
 }
 
-/// Cameras of a render request; an orbit circles `world` (the union of the rendered boxes).
-fn cameras(r: &RenderRequest, world: Aabb) -> Result<Vec<(String, Camera)>, EditError> {
+/// The training cameras of the first rendered volume that comes from a run directory
+/// (`RUN/volumes/<scene>.safetensors`, the scene's dataset named in `RUN/summary.json`), if any.
+fn training_cameras(plan: &Plan, r: &RenderRequest) -> Option<Vec<Camera>> {
+    r.volumes.iter().find_map(|name| {
+        let Some(crate::edit::script::Input::File(path)) = plan.script.inputs.get(name) else { return None };
+        let dir = path.parent().filter(|d| d.file_name().is_some_and(|n| n == "volumes"))?.parent()?;
+        let summary: serde_json::Value = serde_json::from_slice(&std::fs::read(dir.join("summary.json")).ok()?).ok()?;
+        let stem = path.file_stem()?.to_string_lossy().into_owned();
+        let scene = summary["scenes"].as_array()?.iter().find(|s| s["name"].as_str() == Some(stem.as_str()))?;
+        let ds = PathBuf::from(scene["dataset"].as_str()?);
+        let opts = LoadOptions { splits: vec![Split::Train], ..Default::default() };
+        let cams: Vec<Camera> = load(&ds, &opts).ok()?.split(Split::Train).iter().map(|f| f.camera).collect();
+        (!cams.is_empty()).then_some(cams)
+    })
+}
+
+/// Cameras of a render request; an orbit follows the training cameras' range (distance, elevation
+/// and azimuth arc, [`crate::render::camera_range`]) about the centre of `world` (the union of the
+/// rendered boxes) when a rendered volume comes from a run directory, else circles `world`.
+fn cameras(plan: &Plan, r: &RenderRequest, world: Aabb) -> Result<Vec<(String, Camera)>, EditError> {
     Ok(match &r.views {
         Views::Orbit { views, width, height, elevation } => {
             let o = Orbit { views: *views, width: *width, height: *height, elevation_deg: *elevation, ..Orbit::default() };
-            o.cameras(world).into_iter().enumerate().map(|(i, c)| (format!("orbit_{i:03}"), c)).collect()
+            let range = training_cameras(plan, r).and_then(|cams| crate::render::camera_range::CameraRange::of(&cams, world.centre(), o.up));
+            // (with training cameras their median elevation replaces `elevation`)
+            let cams = match &range {
+                Some(range) => range.orbit_cameras(&o),
+                None => o.cameras(world),
+            };
+            cams.into_iter().enumerate().map(|(i, c)| (format!("orbit_{i:03}"), c)).collect()
         }
         Views::Dataset { path, split, downscale } => {
             let split = match split {
@@ -248,7 +272,7 @@ fn all_cameras(plan: &Plan, volumes: &BTreeMap<String, DenseVolume>) -> Result<V
         .iter()
         .map(|r| {
             let world = r.volumes.iter().map(|n| volumes[n].scene_box).reduce(|a, b| a.union(&b)).expect("planned: at least one volume");
-            cameras(r, world)
+            cameras(plan, r, world)
         })
         .collect()
 }

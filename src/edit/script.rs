@@ -186,7 +186,10 @@ fn one() -> usize {
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub enum Views {
-    /// `views` cameras on an orbit (up +Z) around the union of the rendered boxes.
+    /// `views` cameras on an orbit (up +Z) around the union of the rendered boxes. When a rendered
+    /// volume comes from a run directory (`RUN/volumes/<scene>.safetensors`), the orbit follows its
+    /// training cameras instead (their median distance and elevation, over their azimuth arc), so
+    /// it shows what the photographs saw; `elevation` applies to the box orbit only.
     Orbit {
         #[serde(default = "default_views")]
         views: usize,
