@@ -269,3 +269,35 @@ fn instance_outputs_render_like_together_and_bake_on_request() {
     let err = stderr_of(&a);
     assert!(err.contains("ident.ron:3:") && err.contains("instancs"), "{err}");
 }
+
+/// An edit script's orbit follows the training cameras of a volume that sits in its run directory
+/// (as `render --orbit` does), and circles the box for a volume file elsewhere.
+#[test]
+fn edit_orbits_follow_the_training_cameras_of_a_run() {
+    let t = tempfile::tempdir().unwrap();
+    let data = t.path().join("toy");
+    let scene = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("scenes/toy.ron");
+    let ok = |args: &[&str]| String::from_utf8_lossy(&assert_cmd::Command::new(env!("CARGO_BIN_EXE_cnerf")).args(args).assert().success().get_output().stdout).to_string();
+    ok(&["synth", scene.to_str().unwrap(), "--out", data.to_str().unwrap(), "--width", "16", "--height", "16", "--train", "7", "--val", "1", "--test", "1"]);
+    let cfg = t.path().join("c.ron");
+    std::fs::write(&cfg, "(stages: [(resolution: 16, until: Share(1.0))], rays_per_batch: 256, eval_views: 1, eval_every_seconds: 1000.0)").unwrap();
+    let run = t.path().join("run");
+    ok(&["train", data.to_str().unwrap(), "--out", run.to_str().unwrap(), "--steps", "5", "--config", cfg.to_str().unwrap()]);
+    let outside = t.path().join("loose.safetensors");
+    std::fs::copy(run.join("volumes/toy.safetensors"), &outside).unwrap();
+    for (vol, follows) in [(run.join("volumes/toy.safetensors"), true), (outside, false)] {
+        let script = t.path().join("e.ron");
+        std::fs::write(
+            &script,
+            format!(
+                "Edit(renderer: {:?}, inputs: {{ \"t\": File({vol:?}) }}, operations: [], renders: [(volumes: [\"t\"], out: {:?}, views: Orbit(views: 2, width: 8, height: 8))])",
+                run.join("renderer.safetensors"),
+                t.path().join("r")
+            ),
+        )
+        .unwrap();
+        let text = ok(&["edit", script.to_str().unwrap()]);
+        assert_eq!(text.contains("the orbit follows the 7 training cameras"), follows, "{}: {text}", vol.display());
+        assert!(text.contains("rendered 2 views"), "{text}");
+    }
+}

@@ -49,6 +49,13 @@ pub fn run(a: &EditArgs) -> anyhow::Result<()> {
     if backend.is_gpu() {
         println!("backend {}", backend.describe());
     }
+    for (i, r) in plan.script.renders.iter().enumerate() {
+        if matches!(r.views, crate::edit::script::Views::Orbit { .. }) {
+            if let Some(cams) = crate::edit::run::training_cameras(&plan, r) {
+                println!("renders[{i}]: the orbit follows the {} training cameras of its run (distance, elevation, azimuth arc)", cams.len());
+            }
+        }
+    }
     let report = execute(&plan, &backend)?;
     for (i, op) in report.operations.iter().enumerate() {
         let kept = if op.instances > 0 { format!("  ({} kept as instance{})", op.instances, if op.instances > 1 { "s" } else { "" }) } else { String::new() };

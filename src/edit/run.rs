@@ -217,7 +217,7 @@ fn output_error(path: &Path, what: impl std::fmt::Display) -> EditError {
 
 /// The training cameras of the first rendered volume that comes from a run directory
 /// (`RUN/volumes/<scene>.safetensors`, the scene's dataset named in `RUN/summary.json`), if any.
-fn training_cameras(plan: &Plan, r: &RenderRequest) -> Option<Vec<Camera>> {
+pub fn training_cameras(plan: &Plan, r: &RenderRequest) -> Option<Vec<Camera>> {
     r.volumes.iter().find_map(|name| {
         let Some(crate::edit::script::Input::File(path)) = plan.script.inputs.get(name) else { return None };
         let dir = path.parent().filter(|d| d.file_name().is_some_and(|n| n == "volumes"))?.parent()?;
