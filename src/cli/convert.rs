@@ -49,16 +49,12 @@ pub enum ConvertTo {
 /// it), the bricks under occupied cells dilated by one, each stored vertex the hash features at
 /// its point; the other bricks read the renderer's empty feature.
 pub fn bake_hash(g: &crate::volume::hash::HashGrid, res: usize, r: &crate::renderer::Renderer, w: &Weights<f32>) -> crate::volume::SparseVolume {
-    use crate::render::load::{RENDER_OCCUPANCY_ALPHA, RENDER_OCCUPANCY_CELLS_MAX, RENDER_OCCUPANCY_PASSES};
-    use crate::render::occupancy::{occupancy_cells, occupancy_threshold, refresh_field_strided};
     use crate::renderer::FEATURES;
     let empty = crate::renderer::empty::empty_feature(r).feature;
     let geometry = crate::volume::SparseVolume::empty(res, FEATURES, g.scene_box, g.space, &empty);
     // the hash read at this grid's units (a view's resolution only scales its input)
     let field = g.view(res);
-    let mut occ = crate::volume::Occupancy::full(occupancy_cells(res, RENDER_OCCUPANCY_CELLS_MAX), g.scene_box);
-    let threshold = occupancy_threshold(RENDER_OCCUPANCY_ALPHA, 0.5 * geometry.voxel_size());
-    refresh_field_strided(&mut occ, &geometry.view(), &field, w, 0.0, threshold, RENDER_OCCUPANCY_PASSES, 1, 0, 0x5eed);
+    let occ = crate::render::load::render_occupancy_of(&geometry.view(), &field, w);
     let keep = crate::volume::dilate_bricks(&crate::train::scene::bricks_under_occupied_cells(&occ, res), res.div_ceil(crate::volume::BRICK), 1);
     crate::volume::SparseVolume::sampled_from::<FEATURES, _>(res, g.scene_box, g.space, &keep, &empty, &field, res)
 }

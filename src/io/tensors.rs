@@ -95,6 +95,24 @@ fn canonical_header(buf: Vec<u8>) -> Result<Vec<u8>, String> {
     Ok(out)
 }
 
+/// A tensor file's metadata value `key`, reading only the header (not the tensors): `None` when the
+/// file cannot be read, is not safetensors, or lacks the key.
+pub fn read_metadata_value(path: &Path, key: &str) -> Option<String> {
+    use std::io::Read;
+    let mut f = std::fs::File::open(path).ok()?;
+    let mut len = [0u8; 8];
+    f.read_exact(&mut len).ok()?;
+    let n = u64::from_le_bytes(len);
+    // safetensors' own limit on the header
+    if n > 100_000_000 {
+        return None;
+    }
+    let mut header = vec![0u8; n as usize];
+    f.read_exact(&mut header).ok()?;
+    let v: serde_json::Value = serde_json::from_slice(&header).ok()?;
+    v.get("__metadata__")?.get(key)?.as_str().map(str::to_string)
+}
+
 /// Read every f32 tensor and the metadata; other dtypes, truncation and non-finite values are errors.
 pub fn read_tensors(path: &Path) -> Result<TensorFile, TensorFileError> {
     let p = path.display().to_string();

@@ -9,7 +9,7 @@
 
 use crate::renderer::mlp::Weights;
 use crate::renderer::{load_renderer, Renderer};
-use crate::render::occupancy::{occupancy_cells, occupancy_threshold, refresh_occupancy};
+use crate::render::occupancy::{occupancy_cells, occupancy_threshold};
 use crate::render::multi::PlacedVolume;
 use crate::volume::instance_file::{is_instance_file, read_instance_file, InstanceFileError};
 use crate::volume::{load_volume_any, GridView, Occupancy, Similarity, Volume, VolumeFileError};
@@ -150,9 +150,14 @@ struct RunScene {
 /// [`RENDER_OCCUPANCY_PASSES`] jittered density samples per cell (no decay, seed 0) against the
 /// threshold of alpha [`RENDER_OCCUPANCY_ALPHA`] over half a voxel.
 pub fn render_occupancy(volume: &GridView<'_, f32>, weights: &Weights<f32>) -> Occupancy {
+    render_occupancy_of(volume, volume, weights)
+}
+
+/// [`render_occupancy`] of any encoding `field` (a hash grid), marched on the geometry `volume`.
+pub fn render_occupancy_of<E: crate::volume::FeatureField<f32>>(volume: &GridView<'_, f32>, field: &E, weights: &Weights<f32>) -> Occupancy {
     let mut occ = Occupancy::full(occupancy_cells(volume.res, RENDER_OCCUPANCY_CELLS_MAX), volume.scene_box);
     let threshold = occupancy_threshold(RENDER_OCCUPANCY_ALPHA, 0.5 * volume.voxel_size());
-    refresh_occupancy(&mut occ, volume, weights, 0.0, threshold, RENDER_OCCUPANCY_PASSES, 0);
+    crate::render::occupancy::refresh_field_strided(&mut occ, volume, field, weights, 0.0, threshold, RENDER_OCCUPANCY_PASSES, 1, 0, 0);
     occ
 }
 
@@ -196,10 +201,7 @@ fn load_hash(name: String, path: &Path, dataset: Option<PathBuf>, renderer: &Ren
     }
     let empty = crate::renderer::empty::empty_feature(renderer).feature;
     let geometry = crate::volume::SparseVolume::empty(march_res, crate::renderer::FEATURES, grid.scene_box, grid.space, &empty);
-    let view = geometry.view();
-    let mut occupancy = Occupancy::full(occupancy_cells(march_res, RENDER_OCCUPANCY_CELLS_MAX), grid.scene_box);
-    let threshold = occupancy_threshold(RENDER_OCCUPANCY_ALPHA, 0.5 * view.voxel_size());
-    crate::render::occupancy::refresh_field_strided(&mut occupancy, &view, &grid.view(march_res), weights, 0.0, threshold, RENDER_OCCUPANCY_PASSES, 1, 0, 0);
+    let occupancy = render_occupancy_of(&geometry.view(), &grid.view(march_res), weights);
     Ok(LoadedScene { name, volume: Volume::Sparse(geometry), occupancy, placement: Similarity::IDENTITY, instances: vec![], dataset, volume_file: path.to_path_buf(), hash: Some(grid) })
 }
 

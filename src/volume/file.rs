@@ -323,9 +323,9 @@ pub fn save_hash_grid(path: &Path, g: &super::hash::HashGrid, meta: &VolumeMeta,
     Ok(write_tensors(path, &f)?)
 }
 
-/// Whether a tensor file holds a hash grid (reads the header only as far as the metadata).
+/// Whether a tensor file holds a hash grid (reads its header only).
 pub fn is_hash_grid_file(path: &Path) -> bool {
-    read_tensors(path).ok().and_then(|f| f.metadata.get("format").cloned()).is_some_and(|f| f == HASH_FORMAT)
+    crate::io::tensors::read_metadata_value(path, "format").is_some_and(|f| f == HASH_FORMAT)
 }
 
 /// Read a hash grid; every field is checked (the spec against `features`, the table's shape
