@@ -60,54 +60,68 @@ pub fn gemm_rows<T: Real, const K: usize, const O: usize>(a: &[[T; K]], b: &[[T;
 
 /// [`gemm_rows`] with an [`Epilogue`] on each output row.
 ///
-/// Rows go in blocks whose accumulators fit the vector registers: 4 rows up to 32 outputs, 2 rows
-/// for wider outputs (4 x 64 floats spill 256-bit registers).
+/// Rows go in blocks of `R` rows by a tile of `C` outputs whose `R x C` accumulators take 8 of
+/// AVX2's 16 vector registers, leaving room for the tile of `b` and the broadcasts (a block of
+/// 4 rows x 32 outputs, 16 accumulators, spilled: 16 -> 32 ran at 55 GFLOP/s, 16 -> 64 at 41):
+/// up to 16 outputs 4 rows, else 2 rows by tiles of 32 outputs.
 #[inline(never)]
 pub fn gemm_rows_then<T: Real, const K: usize, const O: usize>(a: &[[T; K]], b: &[[T; O]], init: impl Fn(usize) -> [T; O], post: impl Epilogue<T, O>, c: &mut [[T; O]]) {
-    if O > 32 {
-        gemm_row_blocks::<T, K, O, 2>(a, b, init, post, c)
+    if O > 16 && O % 32 == 0 {
+        gemm_row_blocks::<T, K, O, 2, 32>(a, b, init, post, c)
+    } else if O > 16 && O % 16 == 0 {
+        gemm_row_blocks::<T, K, O, 2, 16>(a, b, init, post, c)
     } else {
-        gemm_row_blocks::<T, K, O, ROWS>(a, b, init, post, c)
+        gemm_row_blocks::<T, K, O, ROWS, O>(a, b, init, post, c)
     }
 }
 
-/// [`gemm_rows_then`] with `R` (1 to 4) rows per block.
+/// [`gemm_rows_then`] with `R` (1 to 4) rows per block and tiles of `C` outputs (`C` divides `O`).
 #[inline(always)]
-fn gemm_row_blocks<T: Real, const K: usize, const O: usize, const R: usize>(a: &[[T; K]], b: &[[T; O]], init: impl Fn(usize) -> [T; O], post: impl Epilogue<T, O>, c: &mut [[T; O]]) {
+fn gemm_row_blocks<T: Real, const K: usize, const O: usize, const R: usize, const C: usize>(a: &[[T; K]], b: &[[T; O]], init: impl Fn(usize) -> [T; O], post: impl Epilogue<T, O>, c: &mut [[T; O]]) {
     debug_assert_eq!(b.len(), K);
     debug_assert_eq!(a.len(), c.len());
-    const { assert!(R >= 1 && R <= 4) };
+    // (a runtime check: the branches of `gemm_rows_then` not taken for an `O` instantiate it too)
+    debug_assert!(R >= 1 && R <= 4 && C >= 1 && O % C == 0);
     let n = a.len();
     let full = n / R * R;
     let mut r = 0;
     while r < full {
-        // (`std::array::from_fn` here was left as a call)
-        let mut acc = [[T::zero(); O]; R];
-        for (j, accj) in acc.iter_mut().enumerate() {
-            *accj = init(r + j);
+        let mut rows = [[T::zero(); O]; R];
+        for (j, row) in rows.iter_mut().enumerate() {
+            *row = init(r + j);
         }
-        for k in 0..K {
-            let bk = &b[k];
+        for o0 in (0..O).step_by(C) {
+            // (`std::array::from_fn` here was left as a call)
+            let mut acc = [[T::zero(); C]; R];
             for (j, accj) in acc.iter_mut().enumerate() {
-                let s = a[r + j][k];
-                for o in 0..O {
-                    accj[o] = s.mul_add(bk[o], accj[o]);
+                accj.copy_from_slice(&rows[j][o0..o0 + C]);
+            }
+            for k in 0..K {
+                let bk: &[T; C] = b[k][o0..o0 + C].try_into().unwrap();
+                for (j, accj) in acc.iter_mut().enumerate() {
+                    let s = a[r + j][k];
+                    for o in 0..C {
+                        accj[o] = s.mul_add(bk[o], accj[o]);
+                    }
                 }
+            }
+            for (j, accj) in acc.iter().enumerate() {
+                rows[j][o0..o0 + C].copy_from_slice(accj);
             }
         }
         // the epilogue row by row, written out: as a loop over the rows, LLVM vectorises it
         // across rows with gathers and scatters (measured 3.5x slower for the whole kernel)
-        post.apply(r, &mut acc[0]);
+        post.apply(r, &mut rows[0]);
         if R > 1 {
-            post.apply(r + 1, &mut acc[1]);
+            post.apply(r + 1, &mut rows[1]);
         }
         if R > 2 {
-            post.apply(r + 2, &mut acc[2]);
+            post.apply(r + 2, &mut rows[2]);
         }
         if R > 3 {
-            post.apply(r + 3, &mut acc[3]);
+            post.apply(r + 3, &mut rows[3]);
         }
-        c[r..r + R].copy_from_slice(&acc);
+        c[r..r + R].copy_from_slice(&rows);
         r += R;
     }
     for r in full..n {

@@ -1,0 +1,31 @@
+#!/usr/bin/env bash
+# Side-by-side training speed of two cnerf binaries, alternating A B A B ... in one run (this
+# machine's speed drifts minute to minute, so only ratios within one round mean anything).
+#
+#   bench/speed_ab.sh BIN_A BIN_B [ROUNDS=3] [SECONDS=20] [DATA=../shared/data/spheres]
+#
+# Each run trains DATA for SECONDS with 80 % of the budget at 128^3 (16/32/64 briefly first) and
+# prints, from its summary.json, the 128^3 stage's samples/s and ms per step by phase.
+set -euo pipefail
+a=$1; b=$2; rounds=${3:-3}; secs=${4:-20}; data=${5:-../shared/data/spheres}
+tmp=$(mktemp -d); trap 'rm -rf "$tmp"' EXIT
+cat > "$tmp/c.ron" <<'RON'
+(stages: [(resolution: 16, until: Share(0.03)), (resolution: 32, until: Share(0.05)), (resolution: 64, until: Share(0.12)), (resolution: 128, until: Share(0.80))],
+ eval_every_seconds: 1e9, eval_at_seconds: [], checkpoint_every_seconds: 0.0)
+RON
+printf '%-6s %-5s %12s %9s %9s %9s %9s %9s\n' round bin "M samples/s" "rays ms" "scatter" "adam" "occ" "total"
+for r in $(seq 1 "$rounds"); do
+  for which in A B; do
+    bin=$a; [ "$which" = B ] && bin=$b
+    rm -rf "$tmp/run"
+    "$bin" train "$data" --out "$tmp/run" --config "$tmp/c.ron" --seconds "$secs" >/dev/null 2>&1
+    python3 - "$tmp/run/summary.json" "$r" "$which" <<'PY'
+import json, sys
+s = json.load(open(sys.argv[1]))
+g = s["stages"][-1]; n = max(g["steps"], 1); p = g["step_phases"]
+ms = lambda x: 1e3 * x / n
+tot = ms(p["rays"] + p["scatter"] + p["adam"] + g["occupancy_seconds"])
+print(f'{sys.argv[2]:<6} {sys.argv[3]:<5} {g["samples_per_second"]/1e6:12.3f} {ms(p["rays"]):9.2f} {ms(p["scatter"]):9.2f} {ms(p["adam"]):9.2f} {ms(g["occupancy_seconds"]):9.2f} {tot:9.2f}')
+PY
+  done
+done
