@@ -47,8 +47,14 @@ const PREFETCH_AHEAD: usize = 8;
 
 /// Sparse update over rows of `W` values: listed row `rows[i]` updates `params[r*W..(r+1)*W]`
 /// (and its moments) from the gradient `grads[i]`. `step` must already count this update.
+///
+/// Returns whether an updated value is non-finite or beyond [`crate::math::VALUE_ABS_MAX`] (the
+/// divergence guard, checked while the values are in registers: a second pass over the rows
+/// cost a quarter of the update).
 #[allow(clippy::too_many_arguments)]
-pub fn update_rows_compact<const W: usize>(hp: &AdamParams, lr: f32, step: u64, rows: &[u32], grads: &[[f32; W]], params: &mut [f32], m: &mut [f32], v: &mut [f32]) {
+#[must_use]
+pub fn update_rows_compact<const W: usize>(hp: &AdamParams, lr: f32, step: u64, rows: &[u32], grads: &[[f32; W]], params: &mut [f32], m: &mut [f32], v: &mut [f32]) -> bool {
+    let mut out_of_range = false;
     let t = step.max(1) as i32;
     let (a, c2) = (lr / (1.0 - hp.beta1.powi(t)), 1.0 / (1.0 - hp.beta2.powi(t)));
     let (pr, mr, vr) = (params.as_chunks_mut::<W>().0, m.as_chunks_mut::<W>().0, v.as_chunks_mut::<W>().0);
@@ -64,12 +70,17 @@ pub fn update_rows_compact<const W: usize>(hp: &AdamParams, lr: f32, step: u64, 
         }
         let r = r as usize;
         let (p, m, v) = (&mut pr[r], &mut mr[r], &mut vr[r]);
+        let mut bad = false;
         for i in 0..W {
             m[i] = hp.beta1 * m[i] + (1.0 - hp.beta1) * g[i];
             v[i] = hp.beta2 * v[i] + (1.0 - hp.beta2) * g[i] * g[i];
             p[i] -= a * m[i] / ((v[i] * c2).sqrt() + hp.eps);
+            // (NaN fails the comparison)
+            bad |= !(p[i].abs() <= crate::math::VALUE_ABS_MAX);
         }
+        out_of_range |= bad;
     }
+    out_of_range
 }
 
 #[cfg(test)]
@@ -90,12 +101,18 @@ mod tests {
         let hp = AdamParams::default();
         let mut p = vec![0.0; 6];
         let (mut m, mut v) = (vec![0.0; 6], vec![0.0; 6]);
-        update_rows_compact::<2>(&hp, 0.5, 1, &[2, 1], &[[-1.0, -1.0], [1.0, 1.0]], &mut p, &mut m, &mut v);
+        assert!(!update_rows_compact::<2>(&hp, 0.5, 1, &[2, 1], &[[-1.0, -1.0], [1.0, 1.0]], &mut p, &mut m, &mut v));
         assert!(p[0] == 0.0 && (p[2] + 0.5).abs() < 1e-5 && (p[4] - 0.5).abs() < 1e-5);
         // the same as the dense update on those rows
         let mut s = AdamState::new(2);
         let mut q = vec![0.0; 2];
         s.update_dense(&hp, 0.5, &mut q, &[-1.0, -1.0]);
         assert_eq!(&p[4..6], &q[..]);
+        // a value pushed past the range, and a NaN gradient, are reported
+        let mut big = vec![crate::math::VALUE_ABS_MAX; 2];
+        let (mut m, mut v) = (vec![0.0; 2], vec![0.0; 2]);
+        assert!(update_rows_compact::<2>(&hp, 0.5, 2, &[0], &[[-1.0, 0.0]], &mut big, &mut m, &mut v));
+        let mut p = vec![0.0; 2];
+        assert!(update_rows_compact::<2>(&hp, 0.5, 3, &[0], &[[f32::NAN, 0.0]], &mut p, &mut m, &mut v));
     }
 }

@@ -490,13 +490,12 @@ pub fn train_step(
     let tv = cfg.tv_weight;
     let out_of_range = std::sync::atomic::AtomicBool::new(false);
     let adam_part = |data: &mut [f32], m: &mut [f32], v: &mut [f32], slot: &mut [u32], rows: &[u32], cgrad: &[[f32; FEATURES]]| {
-        update_rows_compact::<FEATURES>(&hp, lr_volume, adam_step, rows, cgrad, data, m, v);
+        // divergence guard: the values just updated must stay finite and in range
+        if update_rows_compact::<FEATURES>(&hp, lr_volume, adam_step, rows, cgrad, data, m, v) {
+            out_of_range.store(true, std::sync::atomic::Ordering::Relaxed);
+        }
         for &r in rows.iter() {
             slot[r as usize] = UNTOUCHED;
-        }
-        // divergence guard: the values just updated must stay finite and in range
-        if rows.iter().any(|&r| crate::math::first_out_of_range(&data[r as usize * f..(r as usize + 1) * f]).is_some()) {
-            out_of_range.store(true, std::sync::atomic::Ordering::Relaxed);
         }
     };
     if tv > 0.0 {
