@@ -5,10 +5,12 @@
 #   bench/speed_ab.sh BIN_A BIN_B [ROUNDS=3] [SECONDS=20] [DATA=../shared/data/spheres]
 #
 # Each run trains DATA for SECONDS with 80 % of the budget at 128^3 (16/32/64 briefly first) and
-# prints, from its summary.json, the 128^3 stage's samples/s and ms per step by phase.
+# prints, from its summary.json, the 128^3 stage's samples/s and ms per step by phase. Then both
+# binaries render the last run's test views, alternating, ROUNDS times each: mean ms per frame.
 set -euo pipefail
 a=$1; b=$2; rounds=${3:-3}; secs=${4:-20}; data=${5:-../shared/data/spheres}
 tmp=$(mktemp -d); trap 'rm -rf "$tmp"' EXIT
+a=$(realpath "$a"); b=$(realpath "$b")
 cat > "$tmp/c.ron" <<'RON'
 (stages: [(resolution: 16, until: Share(0.03)), (resolution: 32, until: Share(0.05)), (resolution: 64, until: Share(0.12)), (resolution: 128, until: Share(0.80))],
  eval_every_seconds: 1e9, eval_at_seconds: [], checkpoint_every_seconds: 0.0)
@@ -27,5 +29,14 @@ ms = lambda x: 1e3 * x / n
 tot = ms(p["rays"] + p["scatter"] + p["adam"] + g["occupancy_seconds"])
 print(f'{sys.argv[2]:<6} {sys.argv[3]:<5} {g["samples_per_second"]/1e6:12.3f} {ms(p["rays"]):9.2f} {ms(p["scatter"]):9.2f} {ms(p["adam"]):9.2f} {ms(g["occupancy_seconds"]):9.2f} {tot:9.2f}')
 PY
+  done
+done
+echo "render: mean ms per frame over the test views of the last run (spheres: 25 views, 200x200, 128^3)"
+for r in $(seq 1 "$rounds"); do
+  for which in A B; do
+    bin=$a; [ "$which" = B ] && bin=$b
+    rm -rf "$tmp/r"
+    ms=$("$bin" render "$tmp/run" --out "$tmp/r" 2>&1 | sed -n 's/^mean \([0-9.]*\) ms.*/\1/p')
+    printf '%-6s %-5s %8s ms/frame\n' "$r" "$which" "$ms"
   done
 done

@@ -20,6 +20,7 @@ pub mod io;
 pub mod math;
 pub mod mesh;
 pub mod metrics;
+pub mod prefetch;
 pub mod render;
 pub mod renderer;
 pub mod scene;

@@ -2,7 +2,7 @@
 
 use crate::backend::{Backend, BackendChoice};
 use crate::dataset::{load, LoadOptions};
-use crate::metrics::speed::{fma_peak, gemm_vs_hand, mlp_throughput, speed_probe};
+use crate::metrics::speed::{backward_kernels, fma_peak, gemm_vs_hand, mlp_throughput, speed_probe};
 use crate::render::load::render_occupancy;
 use crate::render::RenderOptions;
 use crate::renderer::mlp::Weights;
@@ -76,8 +76,8 @@ pub fn run(a: &BenchArgs) -> anyhow::Result<()> {
     }
     println!("threads: {}", rayon::current_num_threads());
     println!("speed probe (start): {:.1} GFLOP/s single thread", speed_probe());
-    let peak = fma_peak();
-    println!("FMA peak (measured, all threads): {peak:.1} GFLOP/s");
+    let (peak, isa) = fma_peak();
+    println!("FMA peak (measured, all threads, {}): {peak:.1} GFLOP/s", isa.name());
     let (sps, gf) = mlp_throughput(GradMode::Accumulate, 2.0);
     println!("MLP forward+backward: {:.2} M samples/s, {gf:.1} GFLOP/s ({:.0}% of peak)", sps / 1e6, 100.0 * gf / peak);
     let (sps_f, gf_f) = mlp_throughput(GradMode::Skip, 2.0);
@@ -86,6 +86,9 @@ pub fn run(a: &BenchArgs) -> anyhow::Result<()> {
         for (shape, hand, crate_gemm) in gemm_vs_hand(n, 5) {
             println!("layer {shape:>12} single thread: hand kernels {hand:6.1} GFLOP/s, gemm crate {crate_gemm:6.1} GFLOP/s ({:.2}x)", hand / crate_gemm);
         }
+    }
+    for (name, gf) in backward_kernels(1024, 3) {
+        println!("backward {name:<34} single thread, 1024 rows: {gf:6.1} GFLOP/s");
     }
     let (data, _built_in) = bench_data(a.data.as_deref())?;
     println!("data: {}", data.display());

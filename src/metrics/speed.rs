@@ -37,28 +37,124 @@ fn probe_product(a: &[[f32; 64]], b: &[[f32; 64]], c: &mut [[f32; 64]]) {
     }
 }
 
-/// Measured FMA peak over all threads, GFLOP/s (independent 16-wide FMA chains in registers).
-pub fn fma_peak() -> f64 {
-    let threads = rayon::current_num_threads();
-    let iters = 20_000_000u64 / 16;
-    let t = Instant::now();
-    let sum: f32 = (0..threads)
-        .into_par_iter()
-        .map(|i| {
-            let mut acc = [[i as f32 * 1e-3; 16]; 12];
-            let (x, y) = (std::hint::black_box(0.999_999f32), std::hint::black_box(1e-7f32));
-            for _ in 0..iters {
-                for a in acc.iter_mut() {
+/// The widest FMA vector unit this CPU offers (detected at run time).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum VectorIsa {
+    /// x86-64 AVX-512F: 16 f32 lanes, 32 registers.
+    Avx512,
+    /// x86-64 AVX2 + FMA: 8 f32 lanes, 16 registers.
+    Avx2Fma,
+    /// AArch64 NEON: 4 f32 lanes.
+    Neon,
+    /// None of the above: the compiler's baseline.
+    Baseline,
+}
+
+impl VectorIsa {
+    pub fn detect() -> Self {
+        #[cfg(target_arch = "x86_64")]
+        {
+            if std::arch::is_x86_feature_detected!("avx512f") {
+                return Self::Avx512;
+            }
+            if std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma") {
+                return Self::Avx2Fma;
+            }
+        }
+        #[cfg(target_arch = "aarch64")]
+        {
+            return Self::Neon;
+        }
+        #[allow(unreachable_code)]
+        Self::Baseline
+    }
+
+    /// f32 lanes per vector.
+    pub fn lanes(self) -> usize {
+        match self {
+            Self::Avx512 => 16,
+            Self::Avx2Fma => 8,
+            Self::Neon => 4,
+            Self::Baseline => 4,
+        }
+    }
+
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::Avx512 => "AVX-512F (16 lanes)",
+            Self::Avx2Fma => "AVX2+FMA (8 lanes)",
+            Self::Neon => "NEON (4 lanes)",
+            Self::Baseline => "baseline SIMD",
+        }
+    }
+}
+
+/// `iters` rounds of FMAs on independent accumulators in registers: 12 AVX2 vectors (of 16
+/// registers; two FMA units with 4-cycle latency need 8 in flight), 24 AVX-512 vectors (of 32), or
+/// portable arrays elsewhere. Returns the FLOPs done and a sum to keep them live.
+fn fma_chains(isa: VectorIsa, iters: u64, seed: f32) -> (u64, f32) {
+    #[cfg(target_arch = "x86_64")]
+    {
+        use std::arch::x86_64::*;
+        if isa == VectorIsa::Avx2Fma {
+            #[target_feature(enable = "avx2,fma")]
+            fn run(iters: u64, seed: f32) -> f32 {
+                let x = _mm256_set1_ps(std::hint::black_box(0.999_999));
+                let y = _mm256_set1_ps(std::hint::black_box(1e-7));
+                let mut a = [_mm256_set1_ps(seed); 12];
+                for _ in 0..iters {
                     for v in a.iter_mut() {
-                        *v = v.mul_add(x, y);
+                        *v = _mm256_fmadd_ps(*v, x, y);
                     }
                 }
+                let mut out = [0.0f32; 8];
+                let s = a.iter().fold(_mm256_setzero_ps(), |s, v| _mm256_add_ps(s, *v));
+                // SAFETY: `out` holds 8 f32, the width of the store.
+                unsafe { _mm256_storeu_ps(out.as_mut_ptr(), s) };
+                out.iter().sum()
             }
-            acc.iter().flatten().sum::<f32>()
-        })
-        .sum();
+            // SAFETY: AVX2 and FMA were detected on this CPU.
+            return (iters * 12 * 8 * 2, unsafe { run(iters, seed) });
+        }
+        if isa == VectorIsa::Avx512 {
+            #[target_feature(enable = "avx512f")]
+            fn run(iters: u64, seed: f32) -> f32 {
+                let x = _mm512_set1_ps(std::hint::black_box(0.999_999));
+                let y = _mm512_set1_ps(std::hint::black_box(1e-7));
+                let mut a = [_mm512_set1_ps(seed); 24];
+                for _ in 0..iters {
+                    for v in a.iter_mut() {
+                        *v = _mm512_fmadd_ps(*v, x, y);
+                    }
+                }
+                let s = a.iter().fold(_mm512_setzero_ps(), |s, v| _mm512_add_ps(s, *v));
+                _mm512_reduce_add_ps(s)
+            }
+            // SAFETY: AVX-512F was detected on this CPU.
+            return (iters * 24 * 16 * 2, unsafe { run(iters, seed) });
+        }
+    }
+    let _ = isa;
+    let (x, y) = (std::hint::black_box(0.999_999f32), std::hint::black_box(1e-7f32));
+    let mut a = [[seed; 4]; 8];
+    for _ in 0..iters {
+        for v in a.iter_mut().flatten() {
+            *v = v.mul_add(x, y);
+        }
+    }
+    (iters * 8 * 4 * 2, a.iter().flatten().sum())
+}
+
+/// Measured FMA peak over all threads, GFLOP/s, on the widest vector unit detected
+/// ([`VectorIsa::detect`]; independent chains in registers, [`fma_chains`]).
+pub fn fma_peak() -> (f64, VectorIsa) {
+    let isa = VectorIsa::detect();
+    let threads = rayon::current_num_threads();
+    let iters = 4_000_000u64 * 8 / isa.lanes() as u64;
+    let t = Instant::now();
+    let (flops, sum) = (0..threads).into_par_iter().map(|i| fma_chains(isa, iters, i as f32 * 1e-3)).reduce(|| (0, 0.0), |a, b| (a.0 + b.0, a.1 + b.1));
     std::hint::black_box(sum);
-    (threads as u64 * iters * 12 * 16 * 2) as f64 / t.elapsed().as_secs_f64() / 1e9
+    (flops as f64 / t.elapsed().as_secs_f64() / 1e9, isa)
 }
 
 /// A batch of `n` samples with fixed pseudo-random features, `per_ray` consecutive samples per
@@ -187,6 +283,47 @@ pub fn gemm_vs_hand(n: usize, rounds: usize) -> Vec<(String, f64, f64)> {
     shape!(HIDDEN, GEO);
     shape!(GEO, COLOR_HIDDEN);
     shape!(COLOR_HIDDEN, 3);
+    out
+}
+
+/// The MLP's backward kernels on their shapes (`n` rows, single thread, as `MlpBatch::backward`
+/// calls them): per kernel `(label, GFLOP/s)`, median of `rounds`.
+pub fn backward_kernels(n: usize, rounds: usize) -> Vec<(&'static str, f64)> {
+    use crate::renderer::kernels::{gemm_at_b_acc, gemm_at_b_acc_transposed, gemm_rows_then, ReluMask};
+    use crate::renderer::{COLOR_HIDDEN as C, FEATURES as F, GEO as G, HIDDEN as H};
+    fn mat<const K: usize>(n: usize) -> Vec<[f32; K]> {
+        (0..n).map(|i| std::array::from_fn(|k| ((i * 7 + k * 3) % 11) as f32 * 0.1 - 0.5)).collect()
+    }
+    let reps = (2_000_000 / n).max(1);
+    let rate = |f: &mut dyn FnMut(), flops: usize| {
+        let mut v: Vec<f64> = (0..rounds.max(1))
+            .map(|_| {
+                let t = Instant::now();
+                for _ in 0..reps {
+                    f();
+                }
+                (flops * reps) as f64 / t.elapsed().as_secs_f64() / 1e9
+            })
+            .collect();
+        v.sort_by(f64::total_cmp);
+        v[v.len() / 2]
+    };
+    let f = |k: usize, o: usize| 2 * n * k * o;
+    let (h3, dz4, g, dh3, h1, dg, feat, dh1) = (mat::<C>(n), mat::<3>(n), mat::<G>(n), mat::<C>(n), mat::<H>(n), mat::<G>(n), mat::<F>(n), mat::<H>(n));
+    let (w4t, w3gt, w2t, w1t) = (mat::<C>(3), mat::<G>(C), mat::<H>(G), mat::<F>(H));
+    let (mut oc, mut og, mut oh, mut of) = (vec![[0.0f32; C]; n], vec![[0.0f32; G]; n], vec![[0.0f32; H]; n], vec![[0.0f32; F]; n]);
+    let (mut d4, mut d3, mut d2, mut d1) = (vec![[0.0f32; 3]; C], vec![[0.0f32; C]; G], vec![[0.0f32; G]; H], vec![[0.0f32; H]; F]);
+    let out = vec![
+        ("dh3 = dz4 W4 (3->64, relu mask)", rate(&mut || gemm_rows_then(std::hint::black_box(&dz4), &w4t, |_| [0.0; C], ReluMask(&h3), &mut oc), f(3, C))),
+        ("dg = dh3 W3g (64->16)", rate(&mut || crate::renderer::kernels::gemm_rows(std::hint::black_box(&dh3), &w3gt, |_| [0.0; G], &mut og), f(C, G))),
+        ("dh1 = dg W2 (16->32, relu mask)", rate(&mut || gemm_rows_then(std::hint::black_box(&dg), &w2t, |_| [0.0; H], ReluMask(&h1), &mut oh), f(G, H))),
+        ("dfeat = dh1 W1 (32->16)", rate(&mut || crate::renderer::kernels::gemm_rows(std::hint::black_box(&dh1), &w1t, |_| [0.0; F], &mut of), f(H, F))),
+        ("dW4 += h3^T dz4 (64x3)", rate(&mut || gemm_at_b_acc_transposed(std::hint::black_box(&h3), &dz4, &mut d4), f(C, 3))),
+        ("dW3g += g^T dh3 (16x64)", rate(&mut || gemm_at_b_acc_transposed(std::hint::black_box(&g), &dh3, &mut d3), f(G, C))),
+        ("dW2 += h1^T dg (32x16)", rate(&mut || gemm_at_b_acc(std::hint::black_box(&h1), &dg, &mut d2), f(H, G))),
+        ("dW1 += feat^T dh1 (16x32)", rate(&mut || gemm_at_b_acc_transposed(std::hint::black_box(&feat), &dh1, &mut d1), f(F, H))),
+    ];
+    std::hint::black_box((&oc, &og, &oh, &of, &d4, &d3, &d2, &d1));
     out
 }
 

@@ -300,7 +300,7 @@ impl<'a> Marcher<'a> {
             let t = t_base + u;
             let p = base + ray.dir * u;
             let c = occ.cell_coords_scaled(p, fine_scale, fine);
-            let skip_to = match occ.free[(c[2] * fine + c[1]) * fine + c[0]] {
+            let skip_to = match occ.free_at(c) {
                 0 => None,
                 // every cell within Chebyshev distance `free - 1` is empty: leave that cube
                 d => {
@@ -320,6 +320,21 @@ impl<'a> Marcher<'a> {
                     out.push(SamplePoint { p_grid: g.to_array(), t, delta: dt, shell: false });
                     emitted += 1;
                     k += 1;
+                    // the further samples of this occupied cell need no lookup: every one short of
+                    // the cell's exit (less a margin far above the rounding of `p`) lies in it
+                    let lo = Vec3::new(c[0] as f32, c[1] as f32, c[2] as f32);
+                    let inside = exit(b.min + lo * cell_size, cell_size) - 1e-3 * dt;
+                    let last = self.max_samples.min(stop_at);
+                    while emitted < last {
+                        let u = u0 + (k as f32 + jitter) * dt;
+                        if !(u < inside && u < u_end) {
+                            break;
+                        }
+                        let g = (base + ray.dir * u - b.min) * self.grid_per_world;
+                        out.push(SamplePoint { p_grid: g.to_array(), t: t_base + u, delta: dt, shell: false });
+                        emitted += 1;
+                        k += 1;
+                    }
                 }
             }
         }

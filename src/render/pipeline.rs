@@ -21,6 +21,7 @@ pub const SEGMENT_FIRST: usize = 8;
 /// The longest segment.
 pub const SEGMENT_MAX: usize = 32;
 
+
 /// Buffers and results for one chunk of rays.
 #[derive(Clone, Debug, Default)]
 pub struct ChunkWork<T, L = Corners<T>> {
@@ -106,6 +107,9 @@ impl<T: Real, L: Copy> ChunkWork<T, L> {
                 }
                 self.marched += b - a;
                 self.corners.extend(self.points[a..b].iter().map(|p| grid.lookup([T::c(p.p_grid[0] as f64), T::c(p.p_grid[1] as f64), T::c(p.p_grid[2] as f64)])));
+                for c in &self.corners[a..b] {
+                    grid.prefetch(c);
+                }
                 m.feat.extend(self.corners[a..b].iter().map(|c| grid.gather::<FEATURES>(c)));
                 m.ray_of.extend(std::iter::repeat_n(r as u32, b - a));
                 m.density_forward_from(w, a);

@@ -139,8 +139,9 @@ fn gemm_row_blocks<T: Real, const K: usize, const O: usize, const R: usize, cons
 
 /// Lanes of the dot-product kernel's partial sums (one AVX2 register of f32).
 const LANES: usize = 8;
-/// Rows the dot-product kernel keeps in flight.
-const DOT_ROWS: usize = 8;
+/// Rows the dot-product kernel keeps in flight: 3 rows x 3 outputs hold 9 accumulators of
+/// [`LANES`] (8 rows held 24 and spilled: 64 -> 3 ran at 25 GFLOP/s, 3 rows at 37).
+const DOT_ROWS: usize = 3;
 
 /// `c[n][o] = init(n)[o] + <a[n], bt[o]>` for every row `n`, with `bt` the weight matrix in
 /// *output-major* layout (O rows of K): the form for narrow outputs (O = 3), where [`gemm_rows`]
@@ -304,3 +305,4 @@ mod tests {
         }
     }
 }
+

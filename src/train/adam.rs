@@ -63,9 +63,9 @@ pub fn update_rows_compact<const W: usize>(hp: &AdamParams, lr: f32, step: u64, 
         if let Some(&ahead) = rows.get(i + PREFETCH_AHEAD) {
             let a = ahead as usize;
             if a < pr.len() {
-                super::prefetch::prefetch(pr[a].as_ptr());
-                super::prefetch::prefetch(mr[a].as_ptr());
-                super::prefetch::prefetch(vr[a].as_ptr());
+                crate::prefetch::prefetch(pr[a].as_ptr());
+                crate::prefetch::prefetch(mr[a].as_ptr());
+                crate::prefetch::prefetch(vr[a].as_ptr());
             }
         }
         let r = r as usize;

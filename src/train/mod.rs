@@ -10,7 +10,6 @@ pub mod evaluation;
 pub mod hash_step;
 pub mod nerf_step;
 pub mod outputs;
-mod prefetch;
 pub mod progress;
 pub mod scene;
 pub mod schedule;

@@ -356,7 +356,7 @@ pub(super) fn ray_phase<E: FeatureField<f32>>(
             draws.clear();
             for _ in 0..m {
                 let d = draw_pixel(&mut rng, frames, random_bg, fixed_bg, cfg.pixel_sampling);
-                super::prefetch::prefetch(d.pixel(frames));
+                crate::prefetch::prefetch(d.pixel(frames));
                 draws.push(d);
             }
             for d in &draws {

@@ -16,6 +16,11 @@ pub trait FeatureField<T: Real>: Sync {
     /// Whether the lookup reads only the empty feature (absent bricks): no gradient, no density
     /// worth evaluating.
     fn all_empty(&self, l: &Self::Lookup) -> bool;
+    /// Hint that `l`'s values will be read soon (a software prefetch; no effect on results).
+    #[inline(always)]
+    fn prefetch(&self, l: &Self::Lookup) {
+        let _ = l;
+    }
 }
 
 impl<T: Real> FeatureField<T> for GridView<'_, T> {
@@ -34,5 +39,14 @@ impl<T: Real> FeatureField<T> for GridView<'_, T> {
     #[inline(always)]
     fn all_empty(&self, l: &Corners<T>) -> bool {
         GridView::all_empty(self, l)
+    }
+
+    /// The 8 corner rows (the pairs `x`, `x + 1` are adjacent in memory).
+    #[inline(always)]
+    fn prefetch(&self, l: &Corners<T>) {
+        let f = self.channels;
+        for k in 0..8 {
+            crate::prefetch::prefetch(self.data.as_ptr().wrapping_add(l.rows[k] as usize * f));
+        }
     }
 }
