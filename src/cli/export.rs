@@ -60,6 +60,17 @@ pub struct SurfaceArgs {
     /// (floaters); 0 keeps every piece.
     #[arg(long, default_value_t = crate::mesh::extract::DEFAULT_MIN_COMPONENT)]
     pub min_component: f32,
+    /// Keep only the surfaces the training cameras saw (a run's dataset, or --cameras): a triangle
+    /// stays when one of its vertices is at most --seen-tolerance voxels behind the rendered depth
+    /// of some camera. Drops walls inside objects, which no photo constrains.
+    #[arg(long)]
+    pub seen: bool,
+    /// Dataset whose train cameras --seen uses (default: the run's).
+    #[arg(long, requires = "seen")]
+    pub cameras: Option<PathBuf>,
+    /// --seen: how far behind the rendered depth a vertex still counts as seen (voxels).
+    #[arg(long, default_value_t = crate::mesh::DEFAULT_SEEN_TOLERANCE, requires = "seen")]
+    pub seen_tolerance: f32,
     /// Measure the mesh against an exact surface: a `cnerf synth` scene (.ron) or a dataset's
     /// scene_info.json listing "spheres" (centre, radius); prints the Chamfer distance in voxels.
     #[arg(long)]
@@ -130,7 +141,22 @@ pub fn run(a: &ExportArgs) -> anyhow::Result<()> {
         bail!("{}: an instance file holds several placed volumes; bake it into one volume first (`cnerf convert`)", scene.volume_file.display());
     }
     let view = scene.volume.view();
-    let opts = MeshOptions { level, refine: s.refine, region, keep_cavities: s.keep_cavities, min_component: s.min_component };
+    let seen_by = match s.seen {
+        false => None,
+        true => {
+            anyhow::ensure!(s.seen_tolerance >= 0.0 && s.seen_tolerance.is_finite(), "--seen-tolerance must be a finite number of voxels >= 0, got {}", s.seen_tolerance);
+            let ds = match (&s.cameras, &scene.dataset) {
+                (Some(d), _) => d.clone(),
+                (None, Some(d)) => d.clone(),
+                (None, None) => bail!("--seen: scene `{}` has no dataset on record (a volume file, or a run whose dataset moved): pass --cameras DATASET", scene.name),
+            };
+            let opts = crate::dataset::LoadOptions { splits: vec![crate::dataset::Split::Train], ..Default::default() };
+            let cameras: Vec<_> = crate::dataset::load(&ds, &opts).with_context(|| format!("--seen: loading the cameras of {}", ds.display()))?.split(crate::dataset::Split::Train).iter().map(|f| f.camera).collect();
+            anyhow::ensure!(!cameras.is_empty(), "--seen: {} has no train views", ds.display());
+            Some(crate::mesh::SeenBy { cameras, tolerance_voxels: s.seen_tolerance })
+        }
+    };
+    let opts = MeshOptions { level, refine: s.refine, region, keep_cavities: s.keep_cavities, min_component: s.min_component, seen_by };
     let (mesh, rep) = extract_mesh(&view, &set.weights, &opts).map_err(anyhow::Error::msg)?;
     let voxel = view.voxel_size();
     println!(
@@ -146,6 +172,9 @@ pub fn run(a: &ExportArgs) -> anyhow::Result<()> {
     );
     if rep.dropped_components > 0 {
         println!("dropped {} small pieces (under {} of the triangles: floaters; --min-component 0 keeps them)", rep.dropped_components, s.min_component);
+    }
+    if s.seen {
+        println!("dropped {} triangles no training camera saw (--seen, tolerance {} voxels)", rep.unseen_triangles, s.seen_tolerance);
     }
     if rep.dark_vertices > 0 {
         println!("note: {} vertices saw opacity below {} along their inverse normal (colour over black)", rep.dark_vertices, crate::mesh::extract::COLOUR_OPACITY_MIN);

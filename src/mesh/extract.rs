@@ -83,11 +83,27 @@ pub struct MeshOptions {
     pub keep_cavities: bool,
     /// Drop connected pieces with fewer than this fraction of the triangles (floaters); 0 keeps all.
     pub min_component: f32,
+    /// Keep only what these cameras see ([`super::visibility`]); `None` keeps every surface.
+    pub seen_by: Option<SeenBy>,
 }
+
+/// The cameras a mesh is culled to ([`MeshOptions::seen_by`]), usually the training cameras.
+#[derive(Clone, Debug)]
+pub struct SeenBy {
+    pub cameras: Vec<crate::camera::Camera>,
+    /// How far behind the rendered depth a vertex still counts as seen, in voxels of the volume.
+    pub tolerance_voxels: f32,
+}
+
+/// Default [`SeenBy::tolerance_voxels`].
+pub const DEFAULT_SEEN_TOLERANCE: f32 = 1.0;
+
+/// Depth maps are rendered at most this wide (cameras downscaled by an integer factor).
+const SEEN_WIDTH_MAX: usize = 400;
 
 impl Default for MeshOptions {
     fn default() -> Self {
-        Self { level: Level::Opacity(DEFAULT_OPACITY), refine: 1, region: None, keep_cavities: false, min_component: DEFAULT_MIN_COMPONENT }
+        Self { level: Level::Opacity(DEFAULT_OPACITY), refine: 1, region: None, keep_cavities: false, min_component: DEFAULT_MIN_COMPONENT, seen_by: None }
     }
 }
 
@@ -157,6 +173,8 @@ pub struct MeshReport {
     pub filled: usize,
     /// Pieces dropped as floaters ([`MeshOptions::min_component`]).
     pub dropped_components: usize,
+    /// Triangles dropped as unseen ([`MeshOptions::seen_by`]).
+    pub unseen_triangles: usize,
 }
 
 /// The renderer's density on the field grid of `opts` (with its zero layer) over `box_` of `volume`.
@@ -212,12 +230,29 @@ pub fn extract_mesh(volume: &GridView<'_, f32>, weights: &Weights<f32>, opts: &M
     let filled = if opts.keep_cavities { 0 } else { fill_cavities(&mut field, level) };
     let mut surface = marching_cubes(&field, level);
     let dropped_components = super::marching::drop_small_components(&mut surface, opts.min_component);
+    let unseen_triangles = match &opts.seen_by {
+        None => 0,
+        Some(by) => {
+            let occupancy = render_occupancy(volume, weights);
+            let views: Vec<super::visibility::DepthView> = by
+                .cameras
+                .iter()
+                .map(|c| {
+                    let camera = crate::camera::Camera { intrinsics: c.intrinsics.downscaled(c.intrinsics.width.div_ceil(SEEN_WIDTH_MAX).max(1)), ..*c };
+                    let z = crate::render::image::render_image(&camera, weights, volume, &occupancy, &RenderOptions::default()).z;
+                    super::visibility::DepthView { camera, z }
+                })
+                .collect();
+            let seen = super::visibility::seen_vertices(&surface.positions, &views, by.tolerance_voxels * volume.voxel_size());
+            super::visibility::keep_seen(&mut surface, &seen)
+        }
+    };
     // the caps the zero layer closes lie between the box's last samples and the layer: onto the box
     let b = volume.space.inner_box(volume.scene_box);
     surface.positions.iter_mut().for_each(|p| *p = p.clamp(b.min, b.max));
     let normals = vertex_normals(&surface);
     let (colours, dark_vertices) = vertex_colours(volume, weights, &surface.positions, &normals);
-    let report = MeshReport { field_points: field.n.map(|v| v - 2), level_density: level, spacing: field.spacing.min_element(), dark_vertices, filled, dropped_components };
+    let report = MeshReport { field_points: field.n.map(|v| v - 2), level_density: level, spacing: field.spacing.min_element(), dark_vertices, filled, dropped_components, unseen_triangles };
     Ok((Mesh { surface, normals, colours }, report))
 }
 

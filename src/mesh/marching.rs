@@ -45,6 +45,30 @@ pub struct Surface {
     pub triangles: Vec<[u32; 3]>,
 }
 
+impl Surface {
+    /// Keep the triangles `keep` accepts (called once per triangle, in order) and the vertices
+    /// they use, reindexed in order of first use.
+    pub fn keep_triangles(&mut self, mut keep: impl FnMut(&[u32; 3]) -> bool) {
+        let mut new_index = vec![u32::MAX; self.positions.len()];
+        let mut positions = Vec::new();
+        let mut triangles = Vec::new();
+        for t in &self.triangles {
+            if !keep(t) {
+                continue;
+            }
+            triangles.push(t.map(|v| {
+                if new_index[v as usize] == u32::MAX {
+                    new_index[v as usize] = positions.len() as u32;
+                    positions.push(self.positions[v as usize]);
+                }
+                new_index[v as usize]
+            }));
+        }
+        self.positions = positions;
+        self.triangles = triangles;
+    }
+}
+
 /// The level set `value = level` of `grid`, the inside being `value >= level`. A vertex on a cut
 /// edge from `a` to `b` sits at `a + (b - a) (level - v_a) / (v_b - v_a)`. Cells touching a
 /// non-finite value are skipped.
@@ -249,23 +273,12 @@ pub fn drop_small_components(s: &mut Surface, min_fraction: f32) -> usize {
     if dropped == 0 {
         return 0;
     }
-    let mut new_index = vec![u32::MAX; n];
-    let mut positions = Vec::new();
-    let mut triangles = Vec::new();
-    for (t, &r) in s.triangles.iter().zip(&roots) {
-        if count[r as usize] < min {
-            continue;
-        }
-        triangles.push(t.map(|v| {
-            if new_index[v as usize] == u32::MAX {
-                new_index[v as usize] = positions.len() as u32;
-                positions.push(s.positions[v as usize]);
-            }
-            new_index[v as usize]
-        }));
-    }
-    s.positions = positions;
-    s.triangles = triangles;
+    let keep: Vec<bool> = roots.iter().map(|&r| count[r as usize] >= min).collect();
+    let mut i = 0;
+    s.keep_triangles(|_| {
+        i += 1;
+        keep[i - 1]
+    });
     dropped
 }
 

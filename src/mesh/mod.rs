@@ -6,8 +6,9 @@ pub mod chamfer;
 pub mod extract;
 pub mod marching;
 pub mod tables;
+pub mod visibility;
 pub mod write;
 
-pub use extract::{extract_mesh, Level, Mesh, MeshOptions, MeshReport, DEFAULT_OPACITY};
+pub use extract::{extract_mesh, Level, Mesh, MeshOptions, MeshReport, SeenBy, DEFAULT_OPACITY, DEFAULT_SEEN_TOLERANCE};
 pub use marching::{marching_cubes, ScalarGrid, Surface};
 pub use write::{write_mesh, write_points, MeshFormat};
