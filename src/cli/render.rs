@@ -66,9 +66,10 @@ pub struct RenderArgs {
     /// Orbit up axis.
     #[arg(long, value_enum, default_value_t = UpAxis::Z)]
     pub up: UpAxis,
-    /// Orbit elevation in degrees.
-    #[arg(long, default_value_t = 20.0, allow_negative_numbers = true)]
-    pub elevation: f32,
+    /// Orbit elevation in degrees (default: the training cameras' median when the orbit follows
+    /// them, else 20).
+    #[arg(long, allow_negative_numbers = true)]
+    pub elevation: Option<f32>,
     /// Downscale dataset views by this integer factor.
     #[arg(long, default_value_t = 1)]
     pub downscale: usize,
@@ -167,7 +168,9 @@ pub fn run(a: &RenderArgs) -> anyhow::Result<()> {
         }
     }
     anyhow::ensure!(a.downscale >= 1, "--downscale must be at least 1");
-    anyhow::ensure!(a.elevation.is_finite() && a.elevation.abs() < 90.0, "--elevation must be strictly between -90 and 90 degrees");
+    if let Some(e) = a.elevation {
+        anyhow::ensure!(e.is_finite() && e.abs() < 90.0, "--elevation must be strictly between -90 and 90 degrees");
+    }
     // resolve the views before loading anything heavy
     let views = if let Some(p) = &a.camera_path {
         let size = match (a.width, a.height) {
@@ -182,7 +185,7 @@ pub fn run(a: &RenderArgs) -> anyhow::Result<()> {
         Views::Path(path.cameras)
     } else if let Some(n) = a.orbit {
         let d = Orbit::default();
-        Views::Orbit(Orbit { views: n, width: a.width.unwrap_or(d.width), height: a.height.unwrap_or(d.height), elevation_deg: a.elevation, up: a.up, ..d })
+        Views::Orbit(Orbit { views: n, width: a.width.unwrap_or(d.width), height: a.height.unwrap_or(d.height), elevation_deg: a.elevation.unwrap_or(d.elevation_deg), up: a.up, ..d })
     } else {
         Views::Split { split: a.split.unwrap_or(Split::Test), data: a.data.clone() }
     };
@@ -218,11 +221,17 @@ pub fn run(a: &RenderArgs) -> anyhow::Result<()> {
                 };
                 if let Some(r) = &range {
                     println!(
-                        "{}: orbit follows the {} training cameras: distance {:.2}, elevation {:.1} deg, azimuth {:.0}..{:.0} deg (--orbit-range box circles the box)",
-                        scene.name, r.cameras, r.distance[1], r.elevation_deg[1], r.azimuth_deg[0], r.azimuth_deg[1]
+                        "{}: orbit follows the {} training cameras: distance {:.2}, elevation {:.1} deg{}, azimuth {:.0}..{:.0} deg (--orbit-range box circles the box)",
+                        scene.name,
+                        r.cameras,
+                        r.distance[1],
+                        a.elevation.unwrap_or(r.elevation_deg[1]),
+                        if a.elevation.is_some() { " (--elevation)" } else { " (their median)" },
+                        r.azimuth_deg[0],
+                        r.azimuth_deg[1]
                     );
                 }
-                orbit_cameras(o, scene.world_box(), range.as_ref()).into_iter().enumerate().map(|(i, c)| (format!("orbit_{i:03}"), c)).collect()
+                orbit_cameras(o, scene.world_box(), range.as_ref(), a.elevation).into_iter().enumerate().map(|(i, c)| (format!("orbit_{i:03}"), c)).collect()
             }
             Views::Path(cams) => cams.iter().enumerate().map(|(i, c)| (format!("frame_{i:05}"), *c)).collect(),
         };

@@ -388,7 +388,7 @@ pub fn plan(script: EditScript, base: &Path, script_path: &Path) -> Result<Plan,
                 if *views == 0 || *width == 0 || *height == 0 || *width > 8192 || *height > 8192 {
                     problems.push(format!("{at}.views: Orbit needs views, width and height in 1..=8192"));
                 }
-                if !(elevation.is_finite() && elevation.abs() < 90.0) {
+                if elevation.is_some_and(|e| !(e.is_finite() && e.abs() < 90.0)) {
                     problems.push(format!("{at}.views: elevation must be strictly between -90 and 90 degrees"));
                 }
             }

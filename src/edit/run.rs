@@ -237,11 +237,11 @@ pub fn training_cameras(plan: &Plan, r: &RenderRequest) -> Option<Vec<Camera>> {
 fn cameras(plan: &Plan, r: &RenderRequest, world: Aabb) -> Result<Vec<(String, Camera)>, EditError> {
     Ok(match &r.views {
         Views::Orbit { views, width, height, elevation } => {
-            let o = Orbit { views: *views, width: *width, height: *height, elevation_deg: *elevation, ..Orbit::default() };
+            let o = Orbit { views: *views, width: *width, height: *height, elevation_deg: elevation.unwrap_or(crate::edit::script::DEFAULT_ORBIT_ELEVATION), ..Orbit::default() };
             let range = training_cameras(plan, r).and_then(|cams| crate::render::camera_range::CameraRange::of(&cams, world.centre(), o.up));
-            // (with training cameras their median elevation replaces `elevation`)
+            // (with training cameras, their median elevation unless the script gives one)
             let cams = match &range {
-                Some(range) => range.orbit_cameras(&o),
+                Some(range) => range.orbit_cameras(&o, *elevation),
                 None => o.cameras(world),
             };
             cams.into_iter().enumerate().map(|(i, c)| (format!("orbit_{i:03}"), c)).collect()

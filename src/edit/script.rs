@@ -176,9 +176,8 @@ fn default_views() -> usize {
 fn default_size() -> usize {
     200
 }
-fn default_elevation() -> f32 {
-    20.0
-}
+/// A box orbit's elevation when a script gives none (degrees).
+pub const DEFAULT_ORBIT_ELEVATION: f32 = 20.0;
 fn one() -> usize {
     1
 }
@@ -188,8 +187,9 @@ fn one() -> usize {
 pub enum Views {
     /// `views` cameras on an orbit (up +Z) around the union of the rendered boxes. When a rendered
     /// volume comes from a run directory (`RUN/volumes/<scene>.safetensors`), the orbit follows its
-    /// training cameras instead (their median distance and elevation, over their azimuth arc), so
-    /// it shows what the photographs saw; `elevation` applies to the box orbit only.
+    /// training cameras instead (their median distance, over their azimuth arc), so it shows what
+    /// the photographs saw. `elevation` (degrees), when given, applies to either orbit; left out,
+    /// it is the training cameras' median elevation, or [`DEFAULT_ORBIT_ELEVATION`] round the box.
     Orbit {
         #[serde(default = "default_views")]
         views: usize,
@@ -197,8 +197,8 @@ pub enum Views {
         width: usize,
         #[serde(default = "default_size")]
         height: usize,
-        #[serde(default = "default_elevation")]
-        elevation: f32,
+        #[serde(default)]
+        elevation: Option<f32>,
     },
     /// The cameras of a dataset split (e.g. a ground-truth composite's test views).
     Dataset {

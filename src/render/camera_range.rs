@@ -89,15 +89,15 @@ impl CameraRange {
         })
     }
 
-    /// `orbit.views` cameras at the median distance and elevation, over the azimuth arc (both
-    /// ends included; evenly round a full circle), looking at the centre, with `orbit`'s image
-    /// size and field of view.
-    pub fn orbit_cameras(&self, orbit: &Orbit) -> Vec<Camera> {
+    /// `orbit.views` cameras at the median distance and elevation (or `elevation_deg` when
+    /// given), over the azimuth arc (both ends included; evenly round a full circle), looking at
+    /// the centre, with `orbit`'s image size and field of view.
+    pub fn orbit_cameras(&self, orbit: &Orbit, elevation_deg: Option<f32>) -> Vec<Camera> {
         let k = crate::camera::Intrinsics::from_fov_x(orbit.width, orbit.height, orbit.fov_x);
         let c = Vec3::from(self.centre);
         let (a, b) = horizontal_axes(orbit.up);
         let up = orbit.up.vector();
-        let el = self.elevation_deg[1].to_radians();
+        let el = elevation_deg.unwrap_or(self.elevation_deg[1]).to_radians();
         let n = orbit.views.max(1);
         (0..n)
             .map(|i| {
@@ -111,11 +111,12 @@ impl CameraRange {
     }
 }
 
-/// The orbit of `render --orbit`: following `range` when the training cameras are known, else
-/// round `scene_box` ([`Orbit::cameras`]).
-pub fn orbit_cameras(orbit: &Orbit, scene_box: Aabb, range: Option<&CameraRange>) -> Vec<Camera> {
+/// The orbit of `render --orbit`: following `range` when the training cameras are known (at
+/// `elevation_deg` when given, else their median elevation), else round `scene_box`
+/// ([`Orbit::cameras`], at `orbit.elevation_deg`).
+pub fn orbit_cameras(orbit: &Orbit, scene_box: Aabb, range: Option<&CameraRange>, elevation_deg: Option<f32>) -> Vec<Camera> {
     match range {
-        Some(r) => r.orbit_cameras(orbit),
+        Some(r) => r.orbit_cameras(orbit, elevation_deg),
         None => orbit.cameras(scene_box),
     }
 }
@@ -143,7 +144,7 @@ mod tests {
             assert!((r.elevation_deg[0] - 10.0).abs() < 1e-3 && (r.elevation_deg[2] - 40.0).abs() < 1e-3);
             assert!((r.distance[0] - 3.0).abs() < 1e-4 && (r.distance[2] - 4.1).abs() < 1e-4);
             let o = Orbit { views: 5, ..Orbit::default() };
-            let orbit = r.orbit_cameras(&o);
+            let orbit = r.orbit_cameras(&o, None);
             for (i, c) in orbit.iter().enumerate() {
                 let d = c.centre().normalize();
                 let az = d.y.atan2(d.x).to_degrees().rem_euclid(360.0);
@@ -152,6 +153,14 @@ mod tests {
                 assert!((c.centre().length() - r.distance[1]).abs() < 1e-4);
                 let (u, v, _) = c.project(Vec3::ZERO);
                 assert!((u - 100.0).abs() < 1e-3 && (v - 100.0).abs() < 1e-3);
+                let el = d.z.asin().to_degrees();
+                assert!((el - r.elevation_deg[1]).abs() < 1e-2, "view {i}: elevation {el}, the median {}", r.elevation_deg[1]);
+            }
+            // an elevation the user gives replaces the median, on the same arc and distance
+            for c in r.orbit_cameras(&o, Some(55.0)) {
+                let d = c.centre().normalize();
+                assert!((d.z.asin().to_degrees() - 55.0).abs() < 1e-2);
+                assert!((c.centre().length() - r.distance[1]).abs() < 1e-4);
             }
         }
         // all round: the full circle
