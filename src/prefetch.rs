@@ -1,5 +1,5 @@
-//! Software prefetch for the scattered row accesses of the sparse update (a hint only: no effect
-//! on results, a no-op off x86-64).
+//! Software prefetch for scattered reads: the sparse update's rows, the training pixels, a
+//! segment's corner rows before the gather (a hint only: no effect on results, a no-op off x86-64).
 
 /// Ask the CPU to bring the cache line holding `p` into L1 (reading `p` is not required to be valid
 /// memory: prefetches never fault).

@@ -21,7 +21,6 @@ pub const SEGMENT_FIRST: usize = 8;
 /// The longest segment.
 pub const SEGMENT_MAX: usize = 32;
 
-
 /// Buffers and results for one chunk of rays.
 #[derive(Clone, Debug, Default)]
 pub struct ChunkWork<T, L = Corners<T>> {
