@@ -39,6 +39,7 @@ fn export_writes_meshes_and_seen_culling_lowers_the_chamfer_distance() {
     let seen_file = t.path().join("toy_seen.obj");
     let text = run(&["export", "mesh", o, "--out", seen_file.to_str().unwrap(), "--truth", truth, "--seen", "--seen-tolerance", "0.5"]);
     assert!(text.contains("triangles no training camera saw"), "{text}");
+    assert!(text.contains("chamfer against the part of the truth the cameras saw"), "{text}");
     let seen = chamfer(&text);
     assert!(seen.0 <= all.0 + 1e-3, "--seen must not raise the Chamfer mean: {seen:?} vs {all:?}");
     assert!(seen.2 <= all.2 + 0.05, "--seen dropped surface the cameras saw (truth->mesh): {seen:?} vs {all:?}");

@@ -153,10 +153,12 @@ pub fn run(a: &ExportArgs) -> anyhow::Result<()> {
             let opts = crate::dataset::LoadOptions { splits: vec![crate::dataset::Split::Train], ..Default::default() };
             let cameras: Vec<_> = crate::dataset::load(&ds, &opts).with_context(|| format!("--seen: loading the cameras of {}", ds.display()))?.split(crate::dataset::Split::Train).iter().map(|f| f.camera).collect();
             anyhow::ensure!(!cameras.is_empty(), "--seen: {} has no train views", ds.display());
-            Some(crate::mesh::SeenBy { cameras, tolerance_voxels: s.seen_tolerance })
+            let views = crate::mesh::visibility::render_depth_views(&cameras, &scene.volume.view(), &set.weights);
+            Some(crate::mesh::SeenBy { views, tolerance_voxels: s.seen_tolerance })
         }
     };
     let opts = MeshOptions { level, refine: s.refine, region, keep_cavities: s.keep_cavities, min_component: s.min_component, seen_by };
+    let seen_by = &opts.seen_by;
     let (mesh, rep) = extract_mesh(&view, &set.weights, &opts).map_err(anyhow::Error::msg)?;
     let voxel = view.voxel_size();
     println!(
@@ -199,6 +201,20 @@ pub fn run(a: &ExportArgs) -> anyhow::Result<()> {
             c.vertices,
             c.truth_points
         );
+        // the same, against only the part of the truth the cameras saw (a scene whose cameras
+        // never see some of its surfaces, such as the outsides of a room's walls)
+        if let Some(by) = seen_by {
+            let tol = by.tolerance_voxels * voxel;
+            let c = crate::mesh::chamfer::chamfer_where(&mesh.surface, t, within, 0.5 * voxel, |p| by.views.iter().any(|v| v.sees(p, tol)));
+            println!(
+                "chamfer against the part of the truth the cameras saw: mean {:.3} voxel (mesh->truth {:.3}, truth->mesh {:.3}), hausdorff {:.2} voxel; {} truth points",
+                c.mean / voxel,
+                c.mesh_to_truth_mean / voxel,
+                c.truth_to_mesh_mean / voxel,
+                c.hausdorff / voxel,
+                c.truth_points
+            );
+        }
     }
     Ok(())
 }

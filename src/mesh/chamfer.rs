@@ -162,8 +162,14 @@ pub struct Chamfer {
 
 /// Chamfer distance between `s` and `truth` inside `within` (truth samples every `spacing`).
 pub fn chamfer(s: &Surface, truth: &Truth, within: Aabb, spacing: f32) -> Chamfer {
+    chamfer_where(s, truth, within, spacing, |_| true)
+}
+
+/// [`chamfer`] against the part of the truth's surface that `keep` accepts (e.g. what cameras
+/// saw); the mesh side is unchanged.
+pub fn chamfer_where(s: &Surface, truth: &Truth, within: Aabb, spacing: f32, keep: impl Fn(Vec3) -> bool + Sync) -> Chamfer {
     let m2t: Vec<f32> = s.positions.par_iter().map(|p| truth.distance(*p).abs()).collect();
-    let samples = truth.surface_samples(within, spacing);
+    let samples: Vec<Vec3> = truth.surface_samples(within, spacing).into_par_iter().filter(|&p| keep(p)).collect();
     let t2m = point_to_mesh(&samples, s, 2.0 * spacing);
     let mean = |v: &[f32]| if v.is_empty() { f32::NAN } else { (v.iter().map(|&x| x as f64).sum::<f64>() / v.len() as f64) as f32 };
     let max = |v: &[f32]| v.iter().copied().fold(0.0, f32::max);

@@ -87,10 +87,11 @@ pub struct MeshOptions {
     pub seen_by: Option<SeenBy>,
 }
 
-/// The cameras a mesh is culled to ([`MeshOptions::seen_by`]), usually the training cameras.
+/// The cameras a mesh is culled to ([`MeshOptions::seen_by`]), usually the training cameras,
+/// with their rendered depth ([`super::visibility::render_depth_views`]).
 #[derive(Clone, Debug)]
 pub struct SeenBy {
-    pub cameras: Vec<crate::camera::Camera>,
+    pub views: Vec<super::visibility::DepthView>,
     /// How far behind the rendered depth a vertex still counts as seen, in voxels of the volume.
     pub tolerance_voxels: f32,
 }
@@ -98,8 +99,6 @@ pub struct SeenBy {
 /// Default [`SeenBy::tolerance_voxels`].
 pub const DEFAULT_SEEN_TOLERANCE: f32 = 1.0;
 
-/// Depth maps are rendered at most this wide (cameras downscaled by an integer factor).
-const SEEN_WIDTH_MAX: usize = 400;
 
 impl Default for MeshOptions {
     fn default() -> Self {
@@ -233,17 +232,7 @@ pub fn extract_mesh(volume: &GridView<'_, f32>, weights: &Weights<f32>, opts: &M
     let unseen_triangles = match &opts.seen_by {
         None => 0,
         Some(by) => {
-            let occupancy = render_occupancy(volume, weights);
-            let views: Vec<super::visibility::DepthView> = by
-                .cameras
-                .iter()
-                .map(|c| {
-                    let camera = crate::camera::Camera { intrinsics: c.intrinsics.downscaled(c.intrinsics.width.div_ceil(SEEN_WIDTH_MAX).max(1)), ..*c };
-                    let z = crate::render::image::render_image(&camera, weights, volume, &occupancy, &RenderOptions::default()).z;
-                    super::visibility::DepthView { camera, z }
-                })
-                .collect();
-            let seen = super::visibility::seen_vertices(&surface.positions, &views, by.tolerance_voxels * volume.voxel_size());
+            let seen = super::visibility::seen_vertices(&surface.positions, &by.views, by.tolerance_voxels * volume.voxel_size());
             super::visibility::keep_seen(&mut surface, &seen)
         }
     };

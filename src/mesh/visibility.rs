@@ -32,6 +32,22 @@ impl DepthView {
     }
 }
 
+/// Depth maps are rendered at most this wide (cameras downscaled by an integer factor).
+const DEPTH_WIDTH_MAX: usize = 400;
+
+/// Each camera's rendered depth of `volume` (downscaled to at most [`DEPTH_WIDTH_MAX`] pixels wide).
+pub fn render_depth_views(cameras: &[Camera], volume: &crate::volume::GridView<'_, f32>, weights: &crate::renderer::mlp::Weights<f32>) -> Vec<DepthView> {
+    let occupancy = crate::render::load::render_occupancy(volume, weights);
+    cameras
+        .iter()
+        .map(|c| {
+            let camera = Camera { intrinsics: c.intrinsics.downscaled(c.intrinsics.width.div_ceil(DEPTH_WIDTH_MAX).max(1)), ..*c };
+            let z = crate::render::image::render_image(&camera, weights, volume, &occupancy, &crate::render::RenderOptions::default()).z;
+            DepthView { camera, z }
+        })
+        .collect()
+}
+
 /// Per vertex: whether any of `views` sees it ([`DepthView::sees`]).
 pub fn seen_vertices(positions: &[Vec3], views: &[DepthView], tolerance: f32) -> Vec<bool> {
     use rayon::prelude::*;
