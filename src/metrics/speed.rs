@@ -330,6 +330,24 @@ pub fn backward_kernels(n: usize, rounds: usize) -> Vec<(&'static str, f64)> {
 #[cfg(test)]
 mod tests {
     #[test]
+    fn the_fma_probe_runs_on_the_detected_unit_and_counts_its_flops() {
+        let isa = super::VectorIsa::detect();
+        assert!([4, 8, 16].contains(&isa.lanes()));
+        let (flops, sum) = super::fma_chains(isa, 1000, 0.5);
+        // chains x lanes x 2 FLOPs per FMA x iterations
+        let chains: usize = match isa {
+            super::VectorIsa::Avx2Fma => 12,
+            super::VectorIsa::Avx512 => 24,
+            _ => 8,
+        };
+        assert_eq!(flops, 1000 * chains as u64 * isa.lanes() as u64 * 2);
+        // x -> 0.999999 x + 1e-7 from 0.5, 1000 times, summed over every lane of every chain
+        let one = (0..1000).fold(0.5f64, |x, _| 0.999_999 * x + 1e-7);
+        let want = one * (chains * isa.lanes()) as f64;
+        assert!(((sum as f64) - want).abs() < 1e-3 * want, "{sum} vs {want}");
+    }
+
+    #[test]
     fn gemm_crate_and_hand_kernels_agree() {
         // the comparison itself asserts equal results on every shape
         let r = super::gemm_vs_hand(37, 1);

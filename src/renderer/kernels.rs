@@ -264,6 +264,34 @@ mod tests {
             .collect()
     }
 
+    /// `c = a b + init` against the plain triple loop, for an output width `O` and `n` rows.
+    fn check_gemm_width<const K: usize, const O: usize>(n: usize) {
+        let a: Vec<[f64; K]> = (0..n).map(|i| std::array::from_fn(|k| ((i * K + k) as f64 * 0.37).sin())).collect();
+        let b: Vec<[f64; O]> = (0..K).map(|k| std::array::from_fn(|o| ((k * O + o) as f64 * 0.91).cos())).collect();
+        let mut c = vec![[0.0; O]; n];
+        gemm_rows_then(&a, &b, |i| [i as f64; O], Relu, &mut c);
+        for i in 0..n {
+            for o in 0..O {
+                let s: f64 = i as f64 + (0..K).map(|k| a[i][k] * b[k][o]).sum::<f64>();
+                assert!((c[i][o] - s.max(0.0)).abs() < 1e-12, "K={K} O={O} n={n} row {i} col {o}");
+            }
+        }
+    }
+
+    #[test]
+    fn every_row_block_and_output_tile_matches_naive() {
+        // 4-row blocks (O <= 16), 2 rows x 32-output tiles (O = 32, 64, 96), 2 rows x 16-output
+        // tiles (O = 48), each with a partial block of rows at the end
+        for n in [1, 2, 3, 5, 9] {
+            check_gemm_width::<3, 16>(n);
+            check_gemm_width::<16, 32>(n);
+            check_gemm_width::<16, 64>(n);
+            check_gemm_width::<5, 96>(n);
+            check_gemm_width::<7, 48>(n);
+            check_gemm_width::<3, 64>(n);
+        }
+    }
+
     #[test]
     fn kernels_match_naive() {
         let a: Vec<[f64; 5]> = (0..11).map(|n| std::array::from_fn(|k| ((n * 5 + k) as f64 * 0.37).sin())).collect();
