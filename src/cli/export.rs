@@ -150,8 +150,7 @@ pub fn run(a: &ExportArgs) -> anyhow::Result<()> {
                 (None, Some(d)) => d.clone(),
                 (None, None) => bail!("--seen: scene `{}` has no dataset on record (a volume file, or a run whose dataset moved): pass --cameras DATASET", scene.name),
             };
-            let opts = crate::dataset::LoadOptions { splits: vec![crate::dataset::Split::Train], ..Default::default() };
-            let cameras: Vec<_> = crate::dataset::load(&ds, &opts).with_context(|| format!("--seen: loading the cameras of {}", ds.display()))?.split(crate::dataset::Split::Train).iter().map(|f| f.camera).collect();
+            let cameras = crate::dataset::train_cameras(&ds).with_context(|| format!("--seen: loading the cameras of {}", ds.display()))?;
             anyhow::ensure!(!cameras.is_empty(), "--seen: {} has no train views", ds.display());
             let views = crate::mesh::visibility::render_depth_views(&cameras, &scene.volume.view(), &set.weights);
             Some(crate::mesh::SeenBy { views, tolerance_voxels: s.seen_tolerance })

@@ -132,6 +132,12 @@ impl Default for LoadOptions {
     }
 }
 
+/// The cameras of a dataset's training split (only that split's images are read).
+pub fn train_cameras(path: &Path) -> Result<Vec<crate::camera::Camera>, DatasetError> {
+    let opts = LoadOptions { splits: vec![Split::Train], ..Default::default() };
+    Ok(load(path, &opts)?.train.iter().map(|f| f.camera).collect())
+}
+
 /// Load a dataset from a directory (or a `transforms*.json` inside one), detecting the dialect.
 pub fn load(path: &Path, opts: &LoadOptions) -> Result<Dataset, DatasetError> {
     let (dir, single) = if path.is_dir() {

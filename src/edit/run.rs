@@ -225,8 +225,7 @@ pub fn training_cameras(plan: &Plan, r: &RenderRequest) -> Option<Vec<Camera>> {
         let stem = path.file_stem()?.to_string_lossy().into_owned();
         let scene = summary["scenes"].as_array()?.iter().find(|s| s["name"].as_str() == Some(stem.as_str()))?;
         let ds = PathBuf::from(scene["dataset"].as_str()?);
-        let opts = LoadOptions { splits: vec![Split::Train], ..Default::default() };
-        let cams: Vec<Camera> = load(&ds, &opts).ok()?.split(Split::Train).iter().map(|f| f.camera).collect();
+        let cams = crate::dataset::train_cameras(&ds).ok()?;
         (!cams.is_empty()).then_some(cams)
     })
 }

@@ -284,6 +284,9 @@ impl<'a> Marcher<'a> {
         let mut k = state.k;
         let mut emitted = state.emitted;
         let stop_at = emitted.saturating_add(max);
+        // samples short of `inside` lie in the occupied cell the last lookup found (its exit less a
+        // margin far above the rounding of `p`): they need no lookup of their own
+        let mut inside = f32::NEG_INFINITY;
         loop {
             if emitted >= self.max_samples {
                 state.done = true;
@@ -297,46 +300,30 @@ impl<'a> Marcher<'a> {
                 state.done = true;
                 break;
             }
-            let t = t_base + u;
             let p = base + ray.dir * u;
-            let c = occ.cell_coords_scaled(p, fine_scale, fine);
-            let skip_to = match occ.free_at(c) {
-                0 => None,
-                // every cell within Chebyshev distance `free - 1` is empty: leave that cube
-                d => {
-                    let h = (d - 1) as f32;
-                    let lo = Vec3::new(c[0] as f32 - h, c[1] as f32 - h, c[2] as f32 - h);
-                    Some(exit(b.min + lo * cell_size, cell_size * (2.0 * h + 1.0)))
-                }
-            };
-            match skip_to {
-                Some(te) => {
-                    // first sample index past the empty cell's exit (at least one step forward)
-                    let next = ((te - u0) / dt - jitter).ceil();
-                    k = if next.is_finite() && next > k as f32 { next as usize } else { k + 1 };
-                }
-                None => {
-                    let g = (p - b.min) * self.grid_per_world;
-                    out.push(SamplePoint { p_grid: g.to_array(), t, delta: dt, shell: false });
-                    emitted += 1;
-                    k += 1;
-                    // the further samples of this occupied cell need no lookup: every one short of
-                    // the cell's exit (less a margin far above the rounding of `p`) lies in it
-                    let lo = Vec3::new(c[0] as f32, c[1] as f32, c[2] as f32);
-                    let inside = exit(b.min + lo * cell_size, cell_size) - 1e-3 * dt;
-                    let last = self.max_samples.min(stop_at);
-                    while emitted < last {
-                        let u = u0 + (k as f32 + jitter) * dt;
-                        if !(u < inside && u < u_end) {
-                            break;
-                        }
-                        let g = (base + ray.dir * u - b.min) * self.grid_per_world;
-                        out.push(SamplePoint { p_grid: g.to_array(), t: t_base + u, delta: dt, shell: false });
-                        emitted += 1;
-                        k += 1;
+            if !(u < inside) {
+                let c = occ.cell_coords_scaled(p, fine_scale, fine);
+                match occ.free_at(c) {
+                    // every cell within Chebyshev distance `free - 1` is empty: leave that cube
+                    d @ 1.. => {
+                        let h = (d - 1) as f32;
+                        let lo = Vec3::new(c[0] as f32 - h, c[1] as f32 - h, c[2] as f32 - h);
+                        let te = exit(b.min + lo * cell_size, cell_size * (2.0 * h + 1.0));
+                        // first sample index past the empty cell's exit (at least one step forward)
+                        let next = ((te - u0) / dt - jitter).ceil();
+                        k = if next.is_finite() && next > k as f32 { next as usize } else { k + 1 };
+                        continue;
+                    }
+                    0 => {
+                        let lo = Vec3::new(c[0] as f32, c[1] as f32, c[2] as f32);
+                        inside = exit(b.min + lo * cell_size, cell_size) - 1e-3 * dt;
                     }
                 }
             }
+            let g = (p - b.min) * self.grid_per_world;
+            out.push(SamplePoint { p_grid: g.to_array(), t: t_base + u, delta: dt, shell: false });
+            emitted += 1;
+            k += 1;
         }
         state.k = k;
         state.emitted = emitted;

@@ -7,7 +7,6 @@ use super::adam::{AdamParams, AdamState};
 use super::config::TrainConfig;
 use super::scene::SceneState;
 use super::step::{finish_step, ray_phase, StepPhases, StepStats, TaskWork, TASKS};
-use crate::render::march::Marcher;
 use crate::renderer::mlp::Weights;
 use crate::renderer::GradMode;
 use crate::volume::nerf::{NerfField, NerfLookup};
@@ -47,7 +46,7 @@ impl Default for NerfWork {
 #[allow(clippy::too_many_arguments)]
 pub fn train_step_nerf(scene: &mut SceneState, weights: &Weights<f32>, cfg: &TrainConfig, lr: f32, seed: u64, nw: &mut NerfWork, renderer_grad: &mut [f32], frozen: bool) -> StepStats {
     let res = scene.volume.res;
-    let marcher = Marcher::new(scene.volume.scene_box, res, cfg.step_per_voxel, &scene.occupancy, 4096).in_space(scene.volume.space);
+    let marcher = scene.marcher(cfg);
     let mode = if frozen { GradMode::Skip } else { GradMode::Accumulate };
     let mut phases = StepPhases::default();
     let t0 = std::time::Instant::now();

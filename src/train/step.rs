@@ -460,7 +460,7 @@ pub fn train_step(
 ) -> StepStats {
     assert_eq!(works.len(), TASKS);
     let res = scene.volume.res;
-    let marcher = Marcher::new(scene.volume.scene_box, res, cfg.step_per_voxel, &scene.occupancy, 4096).in_space(scene.volume.space);
+    let marcher = scene.marcher(cfg);
     let mode = if frozen { GradMode::Skip } else { GradMode::Accumulate };
     let nparams = renderer_grad.len();
     // row ranges: whole brick slots, the empty slot 0 in none

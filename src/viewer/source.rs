@@ -11,7 +11,6 @@ use super::frame::{Part, ViewScene};
 use super::overlay::{plan_wires, Wire};
 use crate::backend::Backend;
 use crate::camera::Camera;
-use crate::dataset::{load, LoadOptions, Split};
 use crate::edit::apply::EditContext;
 use crate::edit::instances::EditedVolumes;
 use crate::edit::locate::locate;
@@ -57,9 +56,7 @@ pub struct ViewState {
 
 /// The cameras of a dataset's training split (images loaded at the smallest size that keeps them).
 pub fn training_cameras(dataset: &Path) -> Result<Vec<Camera>, String> {
-    let opts = LoadOptions { splits: vec![Split::Train], ..Default::default() };
-    let ds = load(dataset, &opts).map_err(|e| format!("{}: {e}", dataset.display()))?;
-    Ok(ds.split(Split::Train).iter().map(|f| f.camera).collect())
+    crate::dataset::train_cameras(dataset).map_err(|e| format!("{}: {e}", dataset.display()))
 }
 
 /// A run directory or volume files (with a renderer): the scene named `scene`, or the first.

@@ -27,22 +27,6 @@ pub struct Occupancy {
     /// [`FREE_MAX`]; 0 for an occupied cell. Cells outside the grid count as empty. Every cell `j`
     /// with `max_a |j_a - i_a| < free[i]` is empty: the CPU march skips that whole cube at once.
     pub free: Vec<u8>,
-    /// [`Occupancy::free`] in blocks of 4^3 cells, one 64-byte cache line per block (read by
-    /// [`Occupancy::free_at`]): a ray's consecutive cells mostly share a line, where rows of the
-    /// linear layout sit `cells^2` bytes apart along z.
-    free_blocked: Vec<u8>,
-}
-
-/// Side of a block of [`Occupancy::free_at`]'s layout (cells).
-const FREE_BLOCK: usize = 4;
-
-/// Index of cell `(x, y, z)` of an `n^3` grid in 4^3 blocks (x fastest inside a block and between
-/// blocks).
-#[inline(always)]
-fn blocked_index(n: usize, x: usize, y: usize, z: usize) -> usize {
-    let nb = n.div_ceil(FREE_BLOCK);
-    let block = ((z / FREE_BLOCK) * nb + y / FREE_BLOCK) * nb + x / FREE_BLOCK;
-    block * FREE_BLOCK.pow(3) + ((z % FREE_BLOCK) * FREE_BLOCK + y % FREE_BLOCK) * FREE_BLOCK + x % FREE_BLOCK
 }
 
 /// Cap of [`Occupancy::free`] (cells).
@@ -52,8 +36,7 @@ impl Occupancy {
     /// All cells occupied (nothing known yet).
     pub fn full(cells: usize, scene_box: Aabb) -> Self {
         let n = cells * cells * cells;
-        let nb = cells.div_ceil(FREE_BLOCK);
-        Self { cells, scene_box, density: vec![f32::INFINITY; n], occupied: vec![true; n], free: vec![0; n], free_blocked: vec![0; nb * nb * nb * FREE_BLOCK.pow(3)] }
+        Self { cells, scene_box, density: vec![f32::INFINITY; n], occupied: vec![true; n], free: vec![0; n] }
     }
 
     /// [`cell_scale`] of this grid's box.
@@ -117,25 +100,12 @@ impl Occupancy {
             self.occupied[i] = *m > threshold;
         }
         chebyshev_free(&self.occupied, self.cells, &mut self.free);
-        self.block_free();
-    }
-
-    /// Copy [`Occupancy::free`] into the blocked layout.
-    fn block_free(&mut self) {
-        let n = self.cells;
-        for z in 0..n {
-            for y in 0..n {
-                for x in 0..n {
-                    self.free_blocked[blocked_index(n, x, y, z)] = self.free[(z * n + y) * n + x];
-                }
-            }
-        }
     }
 
     /// [`Occupancy::free`] of cell `c` (each coordinate `< cells`).
     #[inline(always)]
     pub fn free_at(&self, c: [usize; 3]) -> u8 {
-        self.free_blocked[blocked_index(self.cells, c[0], c[1], c[2])]
+        self.free[(c[2] * self.cells + c[1]) * self.cells + c[0]]
     }
 
     /// Number of cells `phase, phase + stride, ...`.
@@ -291,18 +261,7 @@ mod tests {
             let mut free = vec![];
             chebyshev_free(&occ, n, &mut free);
             assert_eq!(free, free_brute(&occ, n), "n = {n}, every {every}");
-            // the blocked copy the march reads holds the same values
-            let mut o = Occupancy::full(n, Aabb::cube(1.0));
-            o.occupied = occ.clone();
-            chebyshev_free(&o.occupied, n, &mut o.free);
-            o.block_free();
-            for z in 0..n {
-                for y in 0..n {
-                    for x in 0..n {
-                        assert_eq!(o.free_at([x, y, z]), free[(z * n + y) * n + x]);
-                    }
-                }
-            }
+
         }
     }
 
