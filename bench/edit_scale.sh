@@ -8,14 +8,16 @@
 #   baked     the .safetensors output (the toy resampled into the table's grid),
 #   instance  the .ron output (the toy kept in its own grid, composited by depth),
 #   together  `cnerf render table toy --together --place ...` scored from its EXRs,
-# at 1 and 4 rays per pixel, next to the toy's own object-pixel PSNR. Output in out/scale/.
+# at 1 and 4 rays per pixel, next to the toy's own object-pixel PSNR. The rotation is also scored
+# against insert_rot37_carried.ron (the turned toy keeps the shading of its trained pose, as baked
+# lighting does), which separates the relighting from what the edit itself loses. Output in out/scale/.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 SECONDS_TRAIN=${SECONDS_TRAIN:-300}
 CNERF=${CNERF:-target/release/cnerf}
 O=${OUT:-out/scale}
 mkdir -p "$O/data" "$O/edits" "$O/eval"
-for s in toy table insert_s030 insert_s045 insert_s060 insert_s100 insert_s150 insert_rot37 duplicate; do
+for s in toy table insert_s030 insert_s045 insert_s060 insert_s100 insert_s150 insert_rot37 insert_rot37_carried duplicate; do
   [ -f "$O/data/$s/transforms_test.json" ] || "$CNERF" synth scenes/edit_gt/$s.ron --out "$O/data/$s" > /dev/null
 done
 [ -f "$O/run/renderer.safetensors" ] || "$CNERF" train "$O/data/toy" "$O/data/table" --out "$O/run" --seconds "$SECONDS_TRAIN" > "$O/train.log" 2>&1
@@ -76,4 +78,10 @@ for spp in 1 4; do
   printf '%-14s %-9s %4s %s\n' duplicate instance "$spp" "$(score "duplicate-instance-$spp" duplicate "$O/edited/duplicate.ron" --renderer "$R" --spp $spp)"
   "$CNERF" render "$TABLE" "$TOY" "$TOY" --renderer "$R" --together --place "(scale: 1.0)" --place "(translate: (-0.3, -0.35, -0.16), scale: 0.6, pivot: (0.0, 0.0, 0.0))" --place "(translate: (0.0, -0.05, -0.16), scale: 0.6, pivot: (0.0, 0.0, 0.0))" --data "$O/data/duplicate" --spp $spp --out "$O/together/duplicate-$spp" > /dev/null
   printf '%-14s %-9s %4s %s\n' duplicate together "$spp" "$(score "duplicate-together-$spp" duplicate --images "$O/together/duplicate-$spp/together")"
+done
+# the rotation against the carried-shading truth (the same renders)
+for spp in 1 4; do
+  printf '%-14s %-9s %4s %s\n' rot37_carried baked "$spp" "$(score "rot37_carried-baked-$spp" insert_rot37_carried "$O/edited/insert_rot37.safetensors" --renderer "$R" --spp $spp)"
+  printf '%-14s %-9s %4s %s\n' rot37_carried instance "$spp" "$(score "rot37_carried-instance-$spp" insert_rot37_carried "$O/edited/insert_rot37.ron" --renderer "$R" --spp $spp)"
+  printf '%-14s %-9s %4s %s\n' rot37_carried together "$spp" "$(score "rot37_carried-together-$spp" insert_rot37_carried --images "$O/together/insert_rot37-$spp/together")"
 done
