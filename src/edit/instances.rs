@@ -6,15 +6,18 @@
 //!
 //! An instance is **baked** (pasted into the destination grid, exactly as the operation does
 //! without instances) when:
-//! - a later operation reads or changes its destination: `Insert` from it, `Copy`, `Move`, `Remove`
-//!   or `Crop` of it, or a `Replace` insert into it;
+//! - a later operation reads or changes its destination: `Insert` from it, `Copy` (unless the copy
+//!   carries them, [`EditedVolumes::copy_can_carry`]: then each copy keeps every instance as an
+//!   instance of its own source, placed by the copy after the instance and clipped to the copied
+//!   region with [`Region::Placed`]), `Move`, `Remove` or `Crop` of it, or a `Replace` insert into it;
 //! - the destination is written to a volume file (`.safetensors`); an instance file (`.ron`)
 //!   keeps the instances ([`crate::volume::instance_file`]).
 //!
 //! `Replace` clears, at the time of the operation, the destination vertices the paste would
 //! write, so baking later gives the same volume as pasting at once. Baking every destination
 //! after the last operation gives exactly the volumes of applying the operations without
-//! instances (tested).
+//! instances (tested), except that a carried copy resamples an object once instead of twice
+//! (equal where resampling is exact, tested).
 
 use super::apply::{clear, clear_placed, paste, Blend, EditContext};
 use super::region::Region;
@@ -95,6 +98,17 @@ impl EditedVolumes {
         };
         self.instances.entry(into.to_string()).or_default().push(Instance { source, region: region.clone(), placement, blend });
         cleared
+    }
+
+    /// Whether a `Copy` of `region` of `name` with `blend` may carry the instances over `name` as
+    /// instances (clipped to the region) instead of baking them first, with the same result once
+    /// baked (up to resampling once instead of twice): every instance and the copy blend `Over`
+    /// (or every one `Max`), since those compose in either order; and the region does not read
+    /// the density (which the instances' own grids would not see). A deformed placement in the
+    /// copy still bakes the volume first.
+    pub fn copy_can_carry(&self, name: &str, region: &Region, blend: Blend) -> bool {
+        let list = self.instances_of(name);
+        !list.is_empty() && matches!(blend, Blend::Over | Blend::Max) && !region.needs_density() && list.iter().all(|i| i.blend == blend)
     }
 
     pub fn instances_of(&self, name: &str) -> &[Instance] {
@@ -180,9 +194,13 @@ mod tests {
             for (kind, blend, t, s, deg, radius) in ops {
                 let region = Region::Sphere { center: [0.1, -0.1, 0.0], radius };
                 let transform = Transform { translate: [t, -t, 0.5 * t], rotate: Some(Rotation { axis: [0.3, 1.0, 0.2], degrees: deg }), scale: s, pivot: Some([0.0; 3]), deform: None };
+                // a Copy that carries instances resamples them once instead of twice, so it is
+                // not equal to pasting at once (`carried_copy_then_bake_equals_pasting_at_once`
+                // checks it where resampling is exact): here such a copy replaces
+                let copy_blend = if state.copy_can_carry("b", &region, blend) { Blend::Replace } else { blend };
                 let op = match kind {
                     0 => Operation::Insert { from: "a".into(), region, into: "b".into(), transform, blend },
-                    1 => Operation::Copy { volume: "b".into(), region, to: vec![transform.clone(), Transform { translate: [-t, t, 0.0], ..transform }], blend },
+                    1 => Operation::Copy { volume: "b".into(), region, to: vec![transform.clone(), Transform { translate: [-t, t, 0.0], ..transform }], blend: copy_blend },
                     2 => Operation::Move { volume: "b".into(), region, transform, blend },
                     _ => Operation::Remove { volume: "b".into(), region },
                 };
@@ -195,6 +213,73 @@ mod tests {
             prop_assert!(baked.data == direct["b"].data, "baked() differs from pasting at once");
             prop_assert!(state.volumes["a"].data == direct["a"].data);
         }
+    }
+
+    proptest! {
+        #![proptest_config(ProptestConfig { cases: 24, ..ProptestConfig::default() })]
+        /// A `Copy` over instances carries them as instances of their own sources, clipped to the
+        /// copied region; where resampling is exact (both volumes on one grid, whole-voxel
+        /// translations) baking that gives exactly the volumes of pasting at once.
+        #[test]
+        fn carried_copy_then_bake_equals_pasting_at_once(
+            inserts in proptest::collection::vec((-3i32..4, -3i32..4, -2i32..3), 1..3),
+            copies in proptest::collection::vec((-4i32..5, -4i32..5, -2i32..3), 1..3),
+            max in proptest::bool::ANY,
+            radius in 0.2f32..0.9,
+            seed in 0u64..50,
+        ) {
+            use crate::edit::run::{apply_op_direct, apply_op_instanced};
+            use crate::edit::{Operation, Transform};
+            let (_r, w, empty) = ctx_parts();
+            let ctx = EditContext { weights: &w, empty, occupied_density: 1.0 };
+            let blend = if max { Blend::Max } else { Blend::Over };
+            let voxel = 2.0 / 10.0; // an 11^3 grid over [-1, 1]^3
+            let shift = |(x, y, z): (i32, i32, i32)| Transform { translate: [x as f32 * voxel, y as f32 * voxel, z as f32 * voxel], pivot: Some([0.0; 3]), ..Transform::default() };
+            let vols: BTreeMap<String, DenseVolume> = [("a".to_string(), ramp(11, seed)), ("b".to_string(), ramp(11, seed + 1))].into_iter().collect();
+            let mut direct = vols.clone();
+            let mut state = EditedVolumes::new(vols);
+            let mut ops: Vec<Operation> = inserts.iter().map(|&s| Operation::Insert { from: "a".into(), region: Region::Sphere { center: [0.1, -0.2, 0.0], radius }, into: "b".into(), transform: shift(s), blend }).collect();
+            ops.push(Operation::Copy { volume: "b".into(), region: Region::Box { min: [-0.7, -0.5, -0.6], max: [0.3, 0.6, 0.5] }, to: copies.iter().map(|&s| shift(s)).collect(), blend });
+            for op in &ops {
+                apply_op_direct(op, &mut direct, &ctx).unwrap();
+                apply_op_instanced(op, &mut state, &ctx).unwrap();
+            }
+            let n = state.instances_of("b").len();
+            prop_assert_eq!(n, inserts.len() + copies.len() * (1 + inserts.len()), "the copy keeps its base part and each instance as instances");
+            state.bake_all(&ctx);
+            prop_assert!(state.volumes["b"].data == direct["b"].data, "baked carried copy differs from pasting at once");
+        }
+    }
+
+    /// A copy over a scaled-down instance reads the instance's own grid: the copied placement is
+    /// the copy's transform after the instance's, and the clip keeps only what lay in the region.
+    #[test]
+    fn carried_copy_keeps_the_source_grid_and_clips_to_the_region() {
+        use crate::edit::run::apply_op_instanced;
+        use crate::edit::{Operation, Transform};
+        let (_r, w, empty) = ctx_parts();
+        let ctx = EditContext { weights: &w, empty, occupied_density: 1.0 };
+        let vols: BTreeMap<String, DenseVolume> = [("a".to_string(), ramp(9, 3)), ("b".to_string(), ramp(11, 4))].into_iter().collect();
+        let mut state = EditedVolumes::new(vols);
+        let insert = Operation::Insert { from: "a".into(), region: Region::All, into: "b".into(), transform: Transform { translate: [-0.5, 0.0, 0.0], scale: 0.4, ..Transform::default() }, blend: Blend::Over };
+        apply_op_instanced(&insert, &mut state, &ctx).unwrap();
+        // the region holds the left half of the placed instance only
+        let region = Region::Box { min: [-1.0, -1.0, -1.0], max: [-0.5, 1.0, 1.0] };
+        let copy = Operation::Copy { volume: "b".into(), region, to: vec![Transform { translate: [1.0, 0.0, 0.0], ..Transform::default() }], blend: Blend::Over };
+        apply_op_instanced(&copy, &mut state, &ctx).unwrap();
+        let list = state.instances_of("b");
+        assert_eq!(list.len(), 3);
+        let (orig, carried) = (&list[0], &list[2]);
+        assert!(Arc::ptr_eq(&orig.source, &carried.source), "the carried copy shares the instance's source grid");
+        assert!((carried.placement.scale - 0.4).abs() < 1e-6);
+        let p = Vec3::new(0.3, 0.1, -0.2);
+        assert!((carried.placement.apply(p) - (orig.placement.apply(p) + Vec3::X)).length() < 1e-5);
+        // a source point placed left of x = -0.5 is kept, one placed right of it is clipped
+        let left = orig.placement.apply_inverse(Vec3::new(-0.6, 0.0, 0.0));
+        let right = orig.placement.apply_inverse(Vec3::new(-0.4, 0.0, 0.0));
+        assert!(carried.region.contains(left, 0.0) && !carried.region.contains(right, 0.0));
+        let b = carried.region.bounds(crate::edit::plan::edit_box(&orig.source)).expect("not empty");
+        assert!(b.max.x.abs() < 1e-4, "the clip bounds the region at the source's x = 0 (placed at -0.5): {b:?}");
     }
 
     /// A `Replace` kept as an instance leaves the empty feature under itself, exactly where the

@@ -4,7 +4,7 @@
 //! feature at that point, so a region can follow the objects themselves
 //! (`Intersection([Box(..), Density(above: 5.0)])`).
 
-use super::transform::Rotation;
+use super::transform::{Rotation, Similarity};
 use crate::dataset::Aabb;
 use glam::Vec3;
 use serde::{Deserialize, Serialize};
@@ -25,6 +25,11 @@ pub enum Region {
     Intersection(Vec<Region>),
     /// Points in the first region and not in the second.
     Difference(Box<Region>, Box<Region>),
+    /// Points `p` whose image `placement(p)` lies in `region` (internal, not in the edit
+    /// language: a copy of an instance keeps it clipped to the copied region, in the instance's
+    /// own source coordinates). `region` must not read the density.
+    #[serde(skip)]
+    Placed { region: Box<Region>, placement: Similarity },
 }
 
 fn aabb_union(a: Option<Aabb>, b: Option<Aabb>) -> Option<Aabb> {
@@ -57,6 +62,7 @@ impl Region {
             Region::Union(rs) => rs.iter().any(|r| r.contains(p, density)),
             Region::Intersection(rs) => rs.iter().all(|r| r.contains(p, density)),
             Region::Difference(a, b) => a.contains(p, density) && !b.contains(p, density),
+            Region::Placed { region, placement } => region.contains(placement.apply(p), density),
         }
     }
 
@@ -66,6 +72,7 @@ impl Region {
             Region::Density { .. } => true,
             Region::Union(rs) | Region::Intersection(rs) => rs.iter().any(Region::needs_density),
             Region::Difference(a, b) => a.needs_density() || b.needs_density(),
+            Region::Placed { region, .. } => region.needs_density(),
             _ => false,
         }
     }
@@ -85,6 +92,8 @@ impl Region {
             Region::Union(rs) => rs.iter().fold(None, |acc, r| aabb_union(acc, r.bounds(volume_box))),
             Region::Intersection(rs) => rs.iter().try_fold(volume_box, |acc, r| aabb_intersection(Some(acc), r.bounds(volume_box))),
             Region::Difference(a, _) => a.bounds(volume_box),
+            // the region's bounds within the image of the box, mapped back
+            Region::Placed { region, placement } => region.bounds(placement.apply_box(volume_box)).map(|b| placement.inverse().apply_box(b)),
         };
         aabb_intersection(b, Some(volume_box))
     }
@@ -129,6 +138,7 @@ impl Region {
                 a.problems(&format!("{at}.0"), out);
                 b.problems(&format!("{at}.1"), out);
             }
+            Region::Placed { region, .. } => region.problems(at, out),
         }
     }
 
@@ -138,6 +148,7 @@ impl Region {
             Region::Density { above } => Some(*above),
             Region::Union(rs) | Region::Intersection(rs) => rs.iter().filter_map(Region::min_density_threshold).reduce(f32::min),
             Region::Difference(a, b) => [a.min_density_threshold(), b.min_density_threshold()].into_iter().flatten().reduce(f32::min),
+            Region::Placed { region, .. } => region.min_density_threshold(),
             _ => None,
         }
     }

@@ -5,7 +5,7 @@
 use super::apply::{clear, paste, paste_deformed, Blend, DeformedPlacement, EditContext, PasteFailure};
 use super::transform::Transform;
 use crate::deform::{Map, NewtonStats};
-use super::instances::EditedVolumes;
+use super::instances::{EditedVolumes, Instance};
 use std::sync::Arc;
 use super::plan::{default_pivot, EditError, Plan};
 use super::script::{Operation, RenderRequest, SplitName, Views};
@@ -90,7 +90,12 @@ pub fn apply_op_instanced(op: &Operation, state: &mut EditedVolumes, ctx: &EditC
             OpReport::new(op, state.place(into, src, region, sim, *blend, ctx), 1, newton)
         }
         Operation::Copy { volume, region, to, blend } => {
-            state.bake(volume, ctx);
+            // instances over the volume that the copy carries as instances of their own source
+            // (clipped to the copied region), so they are resampled once, not twice
+            let carried: Vec<Instance> = if to.iter().all(|t| t.deform.is_none()) && state.copy_can_carry(volume, region, *blend) { state.instances_of(volume).to_vec() } else { Vec::new() };
+            if carried.is_empty() {
+                state.bake(volume, ctx);
+            }
             let snapshot = Arc::new(state.volumes[volume].clone());
             let pivot = default_pivot(region, snapshot.scene_box);
             let (mut vertices, mut kept) = (0, 0);
@@ -99,8 +104,14 @@ pub fn apply_op_instanced(op: &Operation, state: &mut EditedVolumes, ctx: &EditC
                     state.bake(volume, ctx);
                     vertices += paste_deformed_into(state.volumes.get_mut(volume).expect("planned"), &snapshot, region, &p, *blend, ctx, &mut newton)?;
                 } else {
-                    vertices += state.place(volume, snapshot.clone(), region, t.similarity(pivot), *blend, ctx);
+                    let sim = t.similarity(pivot);
+                    vertices += state.place(volume, snapshot.clone(), region, sim, *blend, ctx);
                     kept += 1;
+                    for i in &carried {
+                        let clip = super::Region::Placed { region: Box::new(region.clone()), placement: i.placement };
+                        vertices += state.place(volume, i.source.clone(), &super::Region::Intersection(vec![i.region.clone(), clip]), sim.compose(&i.placement), i.blend, ctx);
+                        kept += 1;
+                    }
                 }
             }
             OpReport::new(op, vertices, kept, newton)

@@ -9,6 +9,7 @@ pub mod blend;
 pub mod colour;
 pub mod composite;
 pub mod contract;
+pub mod distortion;
 pub mod hash;
 pub mod ray_box;
 pub mod sh;

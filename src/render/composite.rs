@@ -73,17 +73,23 @@ pub fn composite_backward<T: Real>(
     }
 }
 
-/// Adds `lambda * d(sum_i w_i g_i) / d sigma_j` into `dsigma`: the gradient of a penalty on the
-/// weight of the samples with `g_i = 1`. With `w_i = T_i (1 - e^(-sigma_i delta_i))`,
+/// Adds `d(sum_i w_i g_i) / d sigma_j` into `dsigma` for per-sample values `g_i` (a loss's
+/// `dL/dw_i`). With `w_i = T_i (1 - e^(-sigma_i delta_i))`,
 /// `d/d sigma_j = delta_j (T_(j+1) g_j - sum_(i>j) w_i g_i)` (a suffix sum).
-pub fn weight_penalty_backward<T: Real>(sigma: &[T], delta: &[T], trans: &[T], weight: &[T], g: impl Fn(usize) -> bool, lambda: T, dsigma: &mut [T]) {
+pub fn weight_gradient_backward<T: Real>(sigma: &[T], delta: &[T], trans: &[T], weight: &[T], g: impl Fn(usize) -> T, dsigma: &mut [T]) {
     let mut suffix = T::zero();
     for i in (0..sigma.len()).rev() {
-        let gi = if g(i) { T::one() } else { T::zero() };
+        let gi = g(i);
         let t_next = trans[i] * (-optical_depth(sigma[i], delta[i])).exp();
-        dsigma[i] = dsigma[i] + lambda * delta[i] * (t_next * gi - suffix);
+        dsigma[i] = dsigma[i] + delta[i] * (t_next * gi - suffix);
         suffix = suffix + weight[i] * gi;
     }
+}
+
+/// Adds `lambda * d(sum_i w_i [in_i]) / d sigma_j` into `dsigma`: the gradient of a penalty on the
+/// weight of the samples with `in_i` true ([`weight_gradient_backward`] with `g_i = lambda [in_i]`).
+pub fn weight_penalty_backward<T: Real>(sigma: &[T], delta: &[T], trans: &[T], weight: &[T], in_penalty: impl Fn(usize) -> bool, lambda: T, dsigma: &mut [T]) {
+    weight_gradient_backward(sigma, delta, trans, weight, |i| if in_penalty(i) { lambda } else { T::zero() }, dsigma);
 }
 
 #[cfg(test)]
@@ -123,6 +129,39 @@ mod tests {
             b[j] -= 1e-6;
             let fd = 2.0 * (penalty(&a) - penalty(&b)) / 2e-6;
             assert!((fd - ds[j]).abs() < 1e-6, "sigma[{j}]: fd {fd} vs {}", ds[j]);
+        }
+    }
+
+    /// The distortion loss of the weights, chained to the densities by `weight_gradient_backward`,
+    /// against central differences of the whole map `sigma -> w -> L` in f64.
+    #[test]
+    fn distortion_gradient_through_the_weights_matches_fd() {
+        use crate::math::distortion::{distortion_grad, distortion_reference};
+        let sigma = [0.5f64, 2.0, 0.1, 3.0, 0.7, 9.0];
+        let delta = [0.1f64, 0.3, 0.2, 0.05, 0.4, 0.2];
+        let s = [0.0f64, 0.1, 0.35, 0.4, 0.9, 1.6];
+        let ds = [0.05f64, 0.05, 0.05, 0.02, 0.05, 0.0];
+        let weights_of = |sg: &[f64]| -> (Vec<f64>, Vec<f64>) {
+            let (mut t, mut trans, mut w) = (1.0, vec![], vec![]);
+            for i in 0..sg.len() {
+                let a = 1.0 - (-sg[i] * delta[i]).exp();
+                trans.push(t);
+                w.push(t * a);
+                t *= 1.0 - a;
+            }
+            (trans, w)
+        };
+        let (trans, weight) = weights_of(&sigma);
+        let mut g = [0.0; 6];
+        distortion_grad(&weight, &s, &ds, &mut g);
+        let mut dsig = [0.0; 6];
+        weight_gradient_backward(&sigma, &delta, &trans, &weight, |i| 0.5 * g[i], &mut dsig);
+        for j in 0..6 {
+            let (mut a, mut b) = (sigma, sigma);
+            a[j] += 1e-6;
+            b[j] -= 1e-6;
+            let fd = 0.5 * (distortion_reference(&weights_of(&a).1, &s, &ds) - distortion_reference(&weights_of(&b).1, &s, &ds)) / 2e-6;
+            assert!((fd - dsig[j]).abs() < 1e-7, "sigma[{j}]: fd {fd} vs {}", dsig[j]);
         }
     }
 

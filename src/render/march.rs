@@ -25,6 +25,8 @@ pub struct SamplePoint {
     pub delta: f32,
     /// A contracted volume's shell sample (beyond the inner box, not the sky sample).
     pub shell: bool,
+    /// A contracted volume's sky sample (the point at infinity in the ray's direction).
+    pub sky: bool,
 }
 
 /// Progress of one ray's march. Samples sit at `u = u0 + (k + jitter) dt` in a local coordinate
@@ -217,7 +219,7 @@ impl<'a> Marcher<'a> {
                         let p = c.centre() + c.half() * (v / m) * self.far_radius(c);
                         if self.occupancy.is_occupied(p) {
                             let g = (p - self.scene_box.min) * self.grid_per_world;
-                            out.push(SamplePoint { p_grid: g.to_array(), t: st.far_exit.max(st.shell_t), delta: SKY_STRETCH * self.dt, shell: false });
+                            out.push(SamplePoint { p_grid: g.to_array(), t: st.far_exit.max(st.shell_t), delta: SKY_STRETCH * self.dt, shell: false, sky: true });
                             st.emitted += 1;
                         }
                     }
@@ -250,7 +252,7 @@ impl<'a> Marcher<'a> {
             let r = c.radius(pw);
             if self.occupancy.is_occupied(p) && r <= self.within {
                 let g = (p - self.scene_box.min) * self.grid_per_world;
-                out.push(SamplePoint { p_grid: g.to_array(), t: ts, delta: d, shell: r > 1.0 });
+                out.push(SamplePoint { p_grid: g.to_array(), t: ts, delta: d, shell: r > 1.0, sky: false });
                 st.emitted += 1;
             }
         }
@@ -321,7 +323,7 @@ impl<'a> Marcher<'a> {
                 }
             }
             let g = (p - b.min) * self.grid_per_world;
-            out.push(SamplePoint { p_grid: g.to_array(), t: t_base + u, delta: dt, shell: false });
+            out.push(SamplePoint { p_grid: g.to_array(), t: t_base + u, delta: dt, shell: false, sky: false });
             emitted += 1;
             k += 1;
         }

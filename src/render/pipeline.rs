@@ -21,6 +21,17 @@ pub const SEGMENT_FIRST: usize = 8;
 /// The longest segment.
 pub const SEGMENT_MAX: usize = 32;
 
+/// The distortion loss's weight and its units along a ray: `s` is the path length through the
+/// grid (the chord between successive samples' `p_grid`, contracted coordinates in a shell) times
+/// `s_per_grid` (`1 / (R - 1)`, so the loss means the same at every resolution); each sample but
+/// the sky sample spans `ds` (the step, in the same units); the sky sample spans none.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct DistortionLoss<T> {
+    pub weight: T,
+    pub s_per_grid: T,
+    pub ds: T,
+}
+
 /// Buffers and results for one chunk of rays.
 #[derive(Clone, Debug, Default)]
 pub struct ChunkWork<T, L = Corners<T>> {
@@ -42,6 +53,10 @@ pub struct ChunkWork<T, L = Corners<T>> {
     /// applied by [`ChunkWork::backward`] (0: none). It moves what the photos leave ambiguous (a
     /// uniform sky) out of the shell onto the sky sample.
     pub shell_penalty: T,
+    /// mip-NeRF 360's distortion loss on each ray's weights ([`crate::math::distortion`]), applied
+    /// by [`ChunkWork::backward`] (`None`: off).
+    pub distortion: Option<DistortionLoss<T>>,
+    dist: Vec<T>,
     trans: Vec<T>,
     weight: Vec<T>,
     delta: Vec<T>,
@@ -179,9 +194,38 @@ impl<T: Real, L: Copy> ChunkWork<T, L> {
                 let pts = &self.points[a..b];
                 super::composite::weight_penalty_backward(&m.sigma[a..b], &self.delta[a..b], &self.trans[a..b], &self.weight[a..b], |i| pts[i].shell, self.shell_penalty, &mut self.dsigma[a..b]);
             }
+            if let Some(d) = self.distortion {
+                distortion_backward(&d, &self.points[a..b], &m.sigma[a..b], &self.delta[a..b], &self.trans[a..b], &self.weight[a..b], &mut self.dist, &mut self.dsigma[a..b]);
+            }
         }
         m.backward(w, &self.dsigma, &self.drgb, grad, mode);
     }
+}
+
+/// Adds the distortion loss's `d L / d sigma` of one ray's live samples into `dsigma`; `scratch`
+/// holds `s`, `ds` and `dL/dw` (3 n values).
+#[allow(clippy::too_many_arguments)]
+fn distortion_backward<T: Real>(d: &DistortionLoss<T>, pts: &[SamplePoint], sigma: &[T], delta: &[T], trans: &[T], weight: &[T], scratch: &mut Vec<T>, dsigma: &mut [T]) {
+    let n = pts.len();
+    if n < 2 {
+        return;
+    }
+    scratch.clear();
+    scratch.resize(3 * n, T::zero());
+    let (s, rest) = scratch.split_at_mut(n);
+    let (ds, g) = rest.split_at_mut(n);
+    let mut at = T::zero();
+    for i in 0..n {
+        if i > 0 {
+            let (p, q) = (pts[i - 1].p_grid, pts[i].p_grid);
+            let chord = ((q[0] - p[0]).powi(2) + (q[1] - p[1]).powi(2) + (q[2] - p[2]).powi(2)).sqrt();
+            at = at + T::c(chord as f64) * d.s_per_grid;
+        }
+        s[i] = at;
+        ds[i] = if pts[i].sky { T::zero() } else { d.ds };
+    }
+    crate::math::distortion::distortion_grad(weight, s, ds, g);
+    super::composite::weight_gradient_backward(sigma, delta, trans, weight, |i| d.weight * g[i], dsigma);
 }
 
 #[cfg(test)]

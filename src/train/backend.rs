@@ -163,6 +163,9 @@ impl WgpuSteps {
         if cfg.tv_weight > 0.0 {
             bail!("tv_weight > 0 is not supported on the wgpu backend yet (use --backend cpu)");
         }
+        if cfg.distortion > 0.0 {
+            bail!("distortion > 0 is not supported on the wgpu backend yet (use --backend cpu)");
+        }
         if cfg.colour_correction.is_some() {
             bail!("per-image colour correction trains on the CPU only for now (use --backend cpu)");
         }

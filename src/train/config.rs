@@ -200,6 +200,10 @@ pub struct TrainConfig {
     /// ray, beside the photometric loss): what the photos leave ambiguous, such as a uniform sky,
     /// goes onto the sky sample instead of hanging in the shell as floaters. 0: off.
     pub shell_opacity: f32,
+    /// Weight of mip-NeRF 360's distortion loss on each ray's weights (`sum_ij w_i w_j |s_i - s_j|
+    /// + 1/3 sum_i w_i^2 ds_i`, `s` the path length through the grid over `R - 1`): it gathers
+    /// what a ray holds into one place and so clears haze and floaters. 0: off.
+    pub distortion: f32,
     /// Per-image colour correction (`None`: off, the default).
     pub colour_correction: Option<ColourCorrection>,
     /// Random backgrounds for datasets with alpha (so empty space is learnt as empty).
@@ -257,6 +261,7 @@ impl Default for TrainConfig {
             space: SpaceChoice::Auto,
             colour_correction: None,
             shell_opacity: 0.003,
+            distortion: 0.0,
             random_background: true,
             blend: crate::math::blend::AlphaBlend::Srgb,
             pixel_sampling: PixelSampling::Centre,
@@ -316,6 +321,9 @@ impl TrainConfig {
         }
         if !(self.hash_init_scale.is_finite() && self.hash_init_scale >= 0.0 && self.hash_init_scale <= 1.0) {
             return Err("hash_init_scale: expected a number in [0, 1]".into());
+        }
+        if !(self.distortion.is_finite() && self.distortion >= 0.0) {
+            return Err(format!("distortion: expected a number >= 0, got {}", self.distortion));
         }
         if self.stages.is_empty() {
             return Err("stages: at least one stage is needed".into());

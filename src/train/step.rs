@@ -15,7 +15,7 @@ use crate::math::blend::{blend_premultiplied, blend_premultiplied_backward, blen
 use crate::math::colour::{correct_display, correct_display_backward, COLOUR_IDENTITY, COLOUR_PARAMS};
 use crate::math::composite::Composited;
 use crate::render::march::Marcher;
-use crate::render::pipeline::ChunkWork;
+use crate::render::pipeline::{ChunkWork, DistortionLoss};
 use crate::renderer::mlp::Weights;
 use crate::renderer::{GradMode, FEATURES};
 use crate::volume::{in_empty_slot, Corners, FeatureField, BRICK3};
@@ -381,6 +381,10 @@ pub(super) fn ray_phase<E: FeatureField<f32>>(
                 d_tn.push(rl.d_tn * s);
             }
             c.shell_penalty = cfg.shell_opacity * s;
+            c.distortion = (cfg.distortion > 0.0).then(|| {
+                let grid_span = (marcher.grid_per_world * marcher.scene_box.size()).max_element();
+                DistortionLoss { weight: cfg.distortion * s, s_per_grid: 1.0 / grid_span, ds: cfg.step_per_voxel / grid_span }
+            });
             c.backward(weights, &d_rgb, &d_tn, &mut w.grad, mode);
             for (cn, d) in c.corners.iter().zip(&c.mlp.dfeat) {
                 let Some((lo, hi)) = span(cn) else { continue };
