@@ -1,6 +1,7 @@
 //! The hash-grid encoding end to end: `train --encoding hash` on the toy clears a quality floor,
 //! writes a hash-grid file that `eval` reads, resumes from its checkpoint, bakes into a feature
-//! volume (`convert --to volume`) that renders within a bound of the hash scene, and is refused
+//! volume (`convert --to volume`) that renders within a bound of the hash scene (and, baked coarse,
+//! is improved by `--refine`), and is refused
 //! on wgpu and by edits with errors that say what to do.
 
 mod common;
@@ -65,6 +66,23 @@ fn hash_grid_trains_evaluates_resumes_and_bakes() {
     assert_eq!(v.res, 96);
     let baked_psnr = eval_psnr(&run(&["eval", baked.to_str().unwrap(), "--renderer", renderer.to_str().unwrap(), "--data", data.to_str().unwrap(), "--out", t.path().join("ev").to_str().unwrap()]));
     assert!(baked_psnr > after - 2.0, "baked {baked_psnr:.2} dB vs hash {after:.2} dB");
+    // a coarse bake loses detail; refining it against the hash scene's renders (the run's dataset,
+    // found through its summary.json) gets some of it back
+    let coarse = t.path().join("coarse.safetensors");
+    run(&["convert", vol.to_str().unwrap(), "--renderer", renderer.to_str().unwrap(), "--to", "volume", "--resolution", "24", "--out", coarse.to_str().unwrap()]);
+    let refined = t.path().join("refined.safetensors");
+    let text = run(&["convert", vol.to_str().unwrap(), "--renderer", renderer.to_str().unwrap(), "--to", "volume", "--resolution", "24", "--refine", "4", "--out", refined.to_str().unwrap()]);
+    assert!(text.contains("refined for") && text.contains("40 training views"), "{text}");
+    assert!(t.path().join("refined.safetensors.refine/log.csv").is_file(), "the fit's log is kept beside the output");
+    let score = |f: &Path| eval_psnr(&run(&["eval", f.to_str().unwrap(), "--renderer", renderer.to_str().unwrap(), "--data", data.to_str().unwrap(), "--out", t.path().join("ev").to_str().unwrap()]));
+    let (c, r) = (score(&coarse), score(&refined));
+    assert!(r > c + 0.1, "refining the 24^3 bake: {c:.2} -> {r:.2} dB");
+    // without a run directory to find the cameras in, --refine asks for them
+    let loose = t.path().join("loose.safetensors");
+    std::fs::copy(&vol, &loose).unwrap();
+    let e = cnerf().args(["convert", loose.to_str().unwrap(), "--renderer", renderer.to_str().unwrap(), "--to", "volume", "--refine", "1", "--out", t.path().join("x.safetensors").to_str().unwrap()]).assert().failure();
+    let err = String::from_utf8_lossy(&e.get_output().stderr).to_string();
+    assert!(err.contains("--cameras"), "{err}");
     // an edit reading the hash file is told to bake it first
     let script = t.path().join("e.ron");
     std::fs::write(&script, format!("Edit(renderer: {renderer:?}, inputs: {{ \"t\": File({vol:?}) }}, operations: [], outputs: [(volume: \"t\", file: {:?})])", t.path().join("o.safetensors"))).unwrap();

@@ -42,7 +42,7 @@ fn loss_curve_matches_cpu() {
     let ds = cnerf::dataset::load(&data, &Default::default()).unwrap();
     let cfg: TrainConfig = ron::from_str(TINY).unwrap();
     let run = |backend: &Backend, out: &str| {
-        let job = TrainJob { scenes: vec![("toy".into(), ds.clone())], config: cfg.clone(), budget: Budget::Steps(300), renderer: RendererSource::New, out: dir.path().join(out), resume: false, progress: false };
+        let job = TrainJob { scenes: vec![("toy".into(), ds.clone())], config: cfg.clone(), budget: Budget::Steps(300), renderer: RendererSource::New, out: dir.path().join(out), resume: false, progress: false, init_volumes: vec![] };
         train_on(job, backend).expect("train")
     };
     let cpu = run(&Backend::Cpu, "cpu");

@@ -126,7 +126,7 @@ fn bench_training(a: &BenchArgs, backend: &Backend, ds: &crate::dataset::Dataset
     cfg.eval_at_seconds.clear();
     cfg.eval_every_seconds = 1e9;
     cfg.checkpoint_every_seconds = 0.0;
-    let s = train_on(TrainJob { scenes: vec![("bench".into(), ds.clone())], config: cfg.clone(), budget: Budget::Seconds(a.seconds), renderer: RendererSource::New, out: out.path().to_path_buf(), resume: false, progress: false }, backend)?;
+    let s = train_on(TrainJob { scenes: vec![("bench".into(), ds.clone())], config: cfg.clone(), budget: Budget::Seconds(a.seconds), renderer: RendererSource::New, out: out.path().to_path_buf(), resume: false, progress: false, init_volumes: vec![] }, backend)?;
     println!(
         "training: {:.2} M samples/s (forward + backward, live samples), {:.2} M marched samples/s, {:.1} steps/s, {:.0} rays/s over {:.1} s",
         s.samples_per_second / 1e6,

@@ -38,6 +38,15 @@ pub struct ConvertArgs {
     /// Vertices per axis of the volume a hash grid is baked into.
     #[arg(long, default_value_t = 128)]
     pub resolution: usize,
+    /// After baking a hash grid, fit the volume for this many seconds (CPU) against the frozen
+    /// renderer to the hash scene's own renders from the training cameras; the fit's log and PSNR
+    /// curve go to `<out>.refine/`.
+    #[arg(long)]
+    pub refine: Option<f64>,
+    /// The dataset whose training cameras the refining renders from, and whose held-out views score
+    /// it (default: the one a run's summary.json names for `RUN/volumes/<scene>.safetensors`).
+    #[arg(long)]
+    pub cameras: Option<PathBuf>,
 }
 
 #[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
@@ -70,6 +79,9 @@ fn run_bake(a: &ConvertArgs, r: &crate::renderer::Renderer, w: &Weights<f32>) ->
     let t0 = std::time::Instant::now();
     let v = bake_hash(&g, a.resolution, r, w);
     crate::io::create_dir_all_for(&a.out)?;
+    if let Some(seconds) = a.refine {
+        return refine(a, seconds, v, t0);
+    }
     let to = crate::render::prune::save_volume_auto(&a.out, &v, &meta, r, w)?;
     println!(
         "{} (hash grid, {} levels, {:.1} MB) -> {} ({:?}, {:.1} MB): baked at {}^3 in {:.1} s, {:.1}% of the bricks",
@@ -82,6 +94,51 @@ fn run_bake(a: &ConvertArgs, r: &crate::renderer::Renderer, w: &Weights<f32>) ->
         a.resolution,
         t0.elapsed().as_secs_f64(),
         v.kept_fraction() * 100.0
+    );
+    Ok(())
+}
+
+/// `--refine`: fit the baked volume to the hash scene's renders, then write the fitted volume to
+/// `--out` (through a temporary file) and keep the fit's run directory beside it.
+fn refine(a: &ConvertArgs, seconds: f64, baked: crate::volume::SparseVolume, t0: std::time::Instant) -> anyhow::Result<()> {
+    use std::io::IsTerminal;
+    let bake_seconds = t0.elapsed().as_secs_f64();
+    anyhow::ensure!(seconds > 0.0 && seconds.is_finite(), "--refine {seconds}: expected a positive number of seconds");
+    let cameras = match &a.cameras {
+        Some(c) => c.clone(),
+        None => crate::render::load::dataset_of_run_volume(&a.volume).ok_or_else(|| {
+            anyhow::anyhow!("--refine: {} is not a run's volume with its dataset present: name the training cameras with --cameras DATASET", a.volume.display())
+        })?,
+    };
+    let dataset = crate::dataset::load(&cameras, &crate::dataset::LoadOptions::default()).with_context(|| format!("--cameras {}", cameras.display()))?;
+    let views = dataset.train.len();
+    let set = crate::render::load::load_volumes(std::slice::from_ref(&a.volume), &a.renderer)?;
+    let run_dir = PathBuf::from(format!("{}.refine", a.out.display()));
+    let scene = &set.scenes[0];
+    let s = crate::train::refine::refine_baked(crate::train::refine::RefineJob {
+        source: scene,
+        renderer: set.renderer.clone(),
+        renderer_file: set.renderer_file.canonicalize().unwrap_or(set.renderer_file.clone()),
+        baked,
+        dataset,
+        seconds,
+        out: run_dir.clone(),
+        progress: std::io::stderr().is_terminal(),
+    })?;
+    let fitted = run_dir.join("volumes").join(format!("{}.safetensors", scene.name));
+    let bytes = std::fs::read(&fitted).with_context(|| format!("reading the refined volume {}", fitted.display()))?;
+    crate::io::atomic_write(&a.out, &bytes).with_context(|| format!("writing {}", a.out.display()))?;
+    println!(
+        "{} (hash grid) -> {}: baked at {}^3 in {:.1} s, refined for {:.1} s ({} steps) against the hash scene's renders of {} training views: test PSNR {:.2} dB; the fit's log in {}",
+        a.volume.display(),
+        a.out.display(),
+        a.resolution,
+        bake_seconds,
+        s.train_seconds,
+        s.steps,
+        views,
+        s.scenes.first().map(|x| x.final_test_psnr).unwrap_or(f64::NAN),
+        run_dir.display()
     );
     Ok(())
 }

@@ -213,7 +213,7 @@ pub fn run_train(a: &TrainArgs) -> anyhow::Result<()> {
     config.blend = a.data.blend.unwrap_or(config.blend);
     let backend = backend(a.budget.backend)?;
     let scenes = load_scenes(&a.datasets, &a.data)?;
-    let s = train_on(TrainJob { scenes, config, budget, renderer: RendererSource::New, out: a.out.clone(), resume: a.budget.resume, progress: std::io::stderr().is_terminal() }, &backend)?;
+    let s = train_on(TrainJob { scenes, config, budget, renderer: RendererSource::New, out: a.out.clone(), resume: a.budget.resume, progress: std::io::stderr().is_terminal(), init_volumes: vec![] }, &backend)?;
     report(&s, &a.out);
     Ok(())
 }
@@ -225,7 +225,7 @@ pub fn run_fit(a: &FitArgs) -> anyhow::Result<()> {
     let renderer = load_renderer(&a.renderer).with_context(|| "loading the frozen renderer")?;
     config.view_dependent = renderer.spec.view_dependent;
     let scenes = load_scenes(std::slice::from_ref(&a.dataset), &a.data)?;
-    let s = train_on(TrainJob { scenes, config, budget, renderer: RendererSource::Frozen(renderer, a.renderer.canonicalize().unwrap_or(a.renderer.clone())), out: a.out.clone(), resume: a.budget.resume, progress: std::io::stderr().is_terminal() }, &backend)?;
+    let s = train_on(TrainJob { scenes, config, budget, renderer: RendererSource::Frozen(renderer, a.renderer.canonicalize().unwrap_or(a.renderer.clone())), out: a.out.clone(), resume: a.budget.resume, progress: std::io::stderr().is_terminal(), init_volumes: vec![] }, &backend)?;
     report(&s, &a.out);
     Ok(())
 }

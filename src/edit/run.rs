@@ -231,11 +231,7 @@ fn output_error(path: &Path, what: impl std::fmt::Display) -> EditError {
 pub fn training_cameras(plan: &Plan, r: &RenderRequest) -> Option<Vec<Camera>> {
     r.volumes.iter().find_map(|name| {
         let Some(crate::edit::script::Input::File(path)) = plan.script.inputs.get(name) else { return None };
-        let dir = path.parent().filter(|d| d.file_name().is_some_and(|n| n == "volumes"))?.parent()?;
-        let summary: serde_json::Value = serde_json::from_slice(&std::fs::read(dir.join("summary.json")).ok()?).ok()?;
-        let stem = path.file_stem()?.to_string_lossy().into_owned();
-        let scene = summary["scenes"].as_array()?.iter().find(|s| s["name"].as_str() == Some(stem.as_str()))?;
-        let ds = PathBuf::from(scene["dataset"].as_str()?);
+        let ds = crate::render::load::dataset_of_run_volume(path)?;
         let cams = crate::dataset::train_cameras(&ds).ok()?;
         (!cams.is_empty()).then_some(cams)
     })

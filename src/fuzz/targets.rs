@@ -245,6 +245,7 @@ fn train_config_ron(dir: &Path, input: &[u8]) -> Result<(), String> {
         out: dir.join("run"),
         resume: false,
         progress: false,
+        init_volumes: vec![],
     };
     crate::train::train(job).map_err(|e| format!("{e:#}"))?;
     Ok(())

@@ -161,6 +161,16 @@ pub fn render_occupancy_of<E: crate::volume::FeatureField<f32>>(volume: &GridVie
     occ
 }
 
+/// The dataset a volume file of a run directory (`RUN/volumes/<scene>.safetensors`) was trained
+/// on, as `RUN/summary.json` names it, when that dataset is present.
+pub fn dataset_of_run_volume(path: &Path) -> Option<PathBuf> {
+    let dir = path.parent().filter(|d| d.file_name().is_some_and(|n| n == "volumes"))?.parent()?;
+    let stem = path.file_stem()?.to_string_lossy().into_owned();
+    let summary = read_summary(dir).ok()?;
+    let ds = PathBuf::from(&summary.scenes.into_iter().find(|s| s.name == stem)?.dataset);
+    ds.exists().then_some(ds)
+}
+
 fn read_summary(dir: &Path) -> Result<RunSummary, LoadError> {
     let p = dir.join("summary.json");
     let s = p.display().to_string();

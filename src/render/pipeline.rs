@@ -23,8 +23,8 @@ pub const SEGMENT_MAX: usize = 32;
 
 /// The distortion loss's weight and its units along a ray: `s` is the path length through the
 /// grid (the chord between successive samples' `p_grid`, contracted coordinates in a shell) times
-/// `s_per_grid` (`1 / (R - 1)`, so the loss means the same at every resolution); each sample but
-/// the sky sample spans `ds` (the step, in the same units); the sky sample spans none.
+/// `s_per_grid` (`1 / (R - 1)`, so the loss means the same at every resolution); each sample
+/// spans `ds` (the step, in the same units). A contracted ray's sky sample is left out.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct DistortionLoss<T> {
     pub weight: T,
@@ -206,7 +206,10 @@ impl<T: Real, L: Copy> ChunkWork<T, L> {
 /// holds `s`, `ds` and `dL/dw` (3 n values).
 #[allow(clippy::too_many_arguments)]
 fn distortion_backward<T: Real>(d: &DistortionLoss<T>, pts: &[SamplePoint], sigma: &[T], delta: &[T], trans: &[T], weight: &[T], scratch: &mut Vec<T>, dsigma: &mut [T]) {
-    let n = pts.len();
+    // the sky sample stands at infinity: it takes part neither in the sums nor in the gradient, so
+    // the loss gathers (and, being quadratic in the weights, thins) what a ray holds at finite
+    // distances without pulling a uniform sky onto a near shell or a near haze onto the sky
+    let n = pts.len() - usize::from(pts.last().is_some_and(|p| p.sky));
     if n < 2 {
         return;
     }
@@ -222,10 +225,10 @@ fn distortion_backward<T: Real>(d: &DistortionLoss<T>, pts: &[SamplePoint], sigm
             at = at + T::c(chord as f64) * d.s_per_grid;
         }
         s[i] = at;
-        ds[i] = if pts[i].sky { T::zero() } else { d.ds };
+        ds[i] = d.ds;
     }
-    crate::math::distortion::distortion_grad(weight, s, ds, g);
-    super::composite::weight_gradient_backward(sigma, delta, trans, weight, |i| d.weight * g[i], dsigma);
+    crate::math::distortion::distortion_grad(&weight[..n], s, ds, g);
+    super::composite::weight_gradient_backward(sigma, delta, trans, weight, |i| if i < n { d.weight * g[i] } else { T::zero() }, dsigma);
 }
 
 #[cfg(test)]

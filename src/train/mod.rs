@@ -11,6 +11,7 @@ pub mod hash_step;
 pub mod nerf_step;
 pub mod outputs;
 pub mod progress;
+pub mod refine;
 pub mod scene;
 pub mod schedule;
 pub mod step;

@@ -49,6 +49,10 @@ pub struct TrainJob {
     pub out: PathBuf,
     pub resume: bool,
     pub progress: bool,
+    /// Volumes to start from instead of random ones, one per scene (empty: random): a fit that
+    /// refines a volume made otherwise (a baked hash grid). Each must have the first stage's
+    /// resolution and the space the scene's dataset resolves to.
+    pub init_volumes: Vec<SparseVolume>,
 }
 
 /// [`train_on`] the CPU backend.
@@ -72,10 +76,23 @@ fn start(job: &mut TrainJob, ck_dir: &Path) -> anyhow::Result<(Model, Checkpoint
         RendererSource::Frozen(r, _) => r.clone(),
     };
     let res0 = cfg.stages[0].resolution;
+    let init = std::mem::take(&mut job.init_volumes);
+    if !init.is_empty() {
+        if init.len() != job.scenes.len() || cfg.encoding != crate::train::config::EncodingChoice::Volume {
+            bail!("init_volumes: expected one feature volume per scene ({} scenes, {} volumes)", job.scenes.len(), init.len());
+        }
+        if let Some(v) = init.iter().find(|v| v.res != res0) {
+            bail!("init_volumes: a {}^3 volume cannot start a run whose first stage is {res0}^3", v.res);
+        }
+    }
+    let mut init = init.into_iter();
     let mut scenes: Vec<SceneState> = std::mem::take(&mut job.scenes)
         .into_iter()
         .enumerate()
         .map(|(i, (name, ds))| {
+            if let Some(v) = init.next() {
+                return SceneState::new(name, ds, v, cfg);
+            }
             let space = cfg.space.resolve(ds.has_alpha);
             if let Some(spec) = cfg.encoding.nerf_spec() {
                 let field = crate::volume::nerf::NerfField::random(spec, crate::renderer::FEATURES, space.grid_box(ds.scene_box), space, cfg.init_scale, cfg.seed.wrapping_add(1 + i as u64));
