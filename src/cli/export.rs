@@ -61,14 +61,19 @@ pub struct SurfaceArgs {
     #[arg(long, default_value_t = crate::mesh::extract::DEFAULT_MIN_COMPONENT)]
     pub min_component: f32,
     /// Keep only the surfaces the training cameras saw (a run's dataset, or --cameras): a triangle
-    /// stays when one of its vertices is at most --seen-tolerance voxels behind the rendered depth
-    /// of some camera. Drops walls inside objects, which no photo constrains.
+    /// stays when one of its vertices is at most --seen-tolerance voxels behind the depth
+    /// (--seen-depth) of some camera's pixel. Drops walls inside objects, which no photo constrains.
     #[arg(long)]
     pub seen: bool,
+    /// --seen: the depth a vertex is tested against: first-crossing (where the pixel's ray first
+    /// reaches the mesh's level: the surface the mesh shows that camera) or rendered (the expected
+    /// depth of the render, which a soft density drags inside objects).
+    #[arg(long, value_enum, default_value_t = crate::mesh::SeenDepth::FirstCrossing, requires = "seen")]
+    pub seen_depth: crate::mesh::SeenDepth,
     /// Dataset whose train cameras --seen uses (default: the run's).
     #[arg(long, requires = "seen")]
     pub cameras: Option<PathBuf>,
-    /// --seen: how far behind the rendered depth a vertex still counts as seen (voxels).
+    /// --seen: how far behind the depth a vertex still counts as seen (voxels).
     #[arg(long, default_value_t = crate::mesh::DEFAULT_SEEN_TOLERANCE, requires = "seen")]
     pub seen_tolerance: f32,
     /// Measure the mesh against an exact surface: a `cnerf synth` scene (.ron) or a dataset's
@@ -152,8 +157,7 @@ pub fn run(a: &ExportArgs) -> anyhow::Result<()> {
             };
             let cameras = crate::dataset::train_cameras(&ds).with_context(|| format!("--seen: loading the cameras of {}", ds.display()))?;
             anyhow::ensure!(!cameras.is_empty(), "--seen: {} has no train views", ds.display());
-            let views = crate::mesh::visibility::render_depth_views(&cameras, &scene.volume.view(), &set.weights);
-            Some(crate::mesh::SeenBy { views, tolerance_voxels: s.seen_tolerance })
+            Some(crate::mesh::SeenBy { cameras, depth: s.seen_depth, tolerance_voxels: s.seen_tolerance })
         }
     };
     let opts = MeshOptions { level, refine: s.refine, region, keep_cavities: s.keep_cavities, min_component: s.min_component, seen_by };
@@ -204,7 +208,7 @@ pub fn run(a: &ExportArgs) -> anyhow::Result<()> {
         // never see some of its surfaces, such as the outsides of a room's walls)
         if let Some(by) = seen_by {
             let tol = by.tolerance_voxels * voxel;
-            let c = crate::mesh::chamfer::chamfer_where(&mesh.surface, t, within, 0.5 * voxel, |p| by.views.iter().any(|v| v.sees(p, tol)));
+            let c = crate::mesh::chamfer::chamfer_where(&mesh.surface, t, within, 0.5 * voxel, |p| rep.seen_views.iter().any(|v| v.sees(p, tol)));
             println!(
                 "chamfer against the part of the truth the cameras saw: mean {:.3} voxel (mesh->truth {:.3}, truth->mesh {:.3}), hausdorff {:.2} voxel; {} truth points",
                 c.mean / voxel,

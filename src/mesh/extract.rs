@@ -87,13 +87,26 @@ pub struct MeshOptions {
     pub seen_by: Option<SeenBy>,
 }
 
-/// The cameras a mesh is culled to ([`MeshOptions::seen_by`]), usually the training cameras,
-/// with their rendered depth ([`super::visibility::render_depth_views`]).
+/// The cameras a mesh is culled to ([`MeshOptions::seen_by`]), usually the training cameras.
 #[derive(Clone, Debug)]
 pub struct SeenBy {
-    pub views: Vec<super::visibility::DepthView>,
-    /// How far behind the rendered depth a vertex still counts as seen, in voxels of the volume.
+    pub cameras: Vec<crate::camera::Camera>,
+    /// Which depth a vertex is tested against.
+    pub depth: SeenDepth,
+    /// How far behind that depth a vertex still counts as seen, in voxels of the volume.
     pub tolerance_voxels: f32,
+}
+
+/// The depth per camera pixel that [`SeenBy`] tests vertices against.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, clap::ValueEnum)]
+pub enum SeenDepth {
+    /// Where the pixel's ray first reaches the mesh's level in the (cavity-filled) density field:
+    /// the surface the mesh shows that camera ([`super::visibility::first_crossing_views`]).
+    #[default]
+    FirstCrossing,
+    /// The rendered (expected) depth, which a soft density drags inside the object
+    /// ([`super::visibility::render_depth_views`]).
+    Rendered,
 }
 
 /// Default [`SeenBy::tolerance_voxels`].
@@ -174,6 +187,8 @@ pub struct MeshReport {
     pub dropped_components: usize,
     /// Triangles dropped as unseen ([`MeshOptions::seen_by`]).
     pub unseen_triangles: usize,
+    /// The depth views the culling tested against (empty without [`MeshOptions::seen_by`]).
+    pub seen_views: Vec<super::visibility::DepthView>,
 }
 
 /// The renderer's density on the field grid of `opts` (with its zero layer) over `box_` of `volume`.
@@ -229,11 +244,15 @@ pub fn extract_mesh(volume: &GridView<'_, f32>, weights: &Weights<f32>, opts: &M
     let filled = if opts.keep_cavities { 0 } else { fill_cavities(&mut field, level) };
     let mut surface = marching_cubes(&field, level);
     let dropped_components = super::marching::drop_small_components(&mut surface, opts.min_component);
-    let unseen_triangles = match &opts.seen_by {
-        None => 0,
+    let (unseen_triangles, seen_views) = match &opts.seen_by {
+        None => (0, vec![]),
         Some(by) => {
-            let seen = super::visibility::seen_vertices(&surface.positions, &by.views, by.tolerance_voxels * volume.voxel_size());
-            super::visibility::keep_seen(&mut surface, &seen)
+            let views = match by.depth {
+                SeenDepth::FirstCrossing => super::visibility::first_crossing_views(&by.cameras, &field, level),
+                SeenDepth::Rendered => super::visibility::render_depth_views(&by.cameras, volume, weights),
+            };
+            let seen = super::visibility::seen_vertices(&surface.positions, &views, by.tolerance_voxels * volume.voxel_size());
+            (super::visibility::keep_seen(&mut surface, &seen), views)
         }
     };
     // the caps the zero layer closes lie between the box's last samples and the layer: onto the box
@@ -241,7 +260,7 @@ pub fn extract_mesh(volume: &GridView<'_, f32>, weights: &Weights<f32>, opts: &M
     surface.positions.iter_mut().for_each(|p| *p = p.clamp(b.min, b.max));
     let normals = vertex_normals(&surface);
     let (colours, dark_vertices) = vertex_colours(volume, weights, &surface.positions, &normals);
-    let report = MeshReport { field_points: field.n.map(|v| v - 2), level_density: level, spacing: field.spacing.min_element(), dark_vertices, filled, dropped_components, unseen_triangles };
+    let report = MeshReport { field_points: field.n.map(|v| v - 2), level_density: level, spacing: field.spacing.min_element(), dark_vertices, filled, dropped_components, unseen_triangles, seen_views };
     Ok((Mesh { surface, normals, colours }, report))
 }
 
