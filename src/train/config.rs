@@ -180,6 +180,8 @@ pub struct TrainConfig {
     pub optimizer_at_stage: OptimizerAtStage,
     pub rays_per_batch: usize,
     pub lr_volume: f32,
+    /// The shared renderer's learning rate (1e-2 since session 11: against 3e-3, +0.3 to +0.5 dB on
+    /// spheres at 60 and 120 s and +0.4 dB on cornell at 60 s, side by side).
     pub lr_renderer: f32,
     /// Learning rates decay exponentially to this factor at the end of the budget.
     pub lr_final_factor: f32,
@@ -250,7 +252,7 @@ impl Default for TrainConfig {
             optimizer_at_stage: OptimizerAtStage::Reset,
             rays_per_batch: 2048,
             lr_volume: 0.05,
-            lr_renderer: 3e-3,
+            lr_renderer: 1e-2,
             lr_final_factor: 0.02,
             loss: Loss::Mse,
             tv_weight: 0.0,
