@@ -205,10 +205,16 @@ pub fn run(a: &ExportArgs) -> anyhow::Result<()> {
             c.truth_points
         );
         // the same, against only the part of the truth the cameras saw (a scene whose cameras
-        // never see some of its surfaces, such as the outsides of a room's walls)
+        // never see some of its surfaces, such as the outsides of a room's walls), judged by the
+        // rendered depth: the first crossing of the mesh's level would let the mesh decide which
+        // truth counts (a floater in front would hide the truth behind it from the score)
         if let Some(by) = seen_by {
             let tol = by.tolerance_voxels * voxel;
-            let c = crate::mesh::chamfer::chamfer_where(&mesh.surface, t, within, 0.5 * voxel, |p| rep.seen_views.iter().any(|v| v.sees(p, tol)));
+            let rendered = match by.depth {
+                crate::mesh::SeenDepth::Rendered => rep.seen_views.clone(),
+                crate::mesh::SeenDepth::FirstCrossing => crate::mesh::visibility::render_depth_views(&by.cameras, &view, &set.weights),
+            };
+            let c = crate::mesh::chamfer::chamfer_where(&mesh.surface, t, within, 0.5 * voxel, |p| rendered.iter().any(|v| v.sees(p, tol)));
             println!(
                 "chamfer against the part of the truth the cameras saw: mean {:.3} voxel (mesh->truth {:.3}, truth->mesh {:.3}), hausdorff {:.2} voxel; {} truth points",
                 c.mean / voxel,
