@@ -210,9 +210,9 @@ pub fn run(a: &ExportArgs) -> anyhow::Result<()> {
         // truth counts (a floater in front would hide the truth behind it from the score)
         if let Some(by) = seen_by {
             let tol = by.tolerance_voxels * voxel;
-            let rendered = match by.depth {
-                crate::mesh::SeenDepth::Rendered => rep.seen_views.clone(),
-                crate::mesh::SeenDepth::FirstCrossing => crate::mesh::visibility::render_depth_views(&by.cameras, &view, &set.weights),
+            let rendered: std::borrow::Cow<[crate::mesh::visibility::DepthView]> = match by.depth {
+                crate::mesh::SeenDepth::Rendered => (&rep.seen_views[..]).into(),
+                crate::mesh::SeenDepth::FirstCrossing => crate::mesh::visibility::render_depth_views(&by.cameras, &view, &set.weights).into(),
             };
             let c = crate::mesh::chamfer::chamfer_where(&mesh.surface, t, within, 0.5 * voxel, |p| rendered.iter().any(|v| v.sees(p, tol)));
             println!(

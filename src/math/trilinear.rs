@@ -12,12 +12,17 @@ use super::Real;
 /// Base vertex and fractional offset of a grid-unit point, clamped into the grid.
 #[inline(always)]
 pub fn trilinear_cell<T: Real>(g: [T; 3], res: usize) -> ([usize; 3], [T; 3]) {
-    let hi = T::c((res - 1) as f64);
+    trilinear_cell_axes(g, [res; 3])
+}
+
+/// [`trilinear_cell`] on a grid of `res[a]` vertices along axis `a`.
+#[inline(always)]
+pub fn trilinear_cell_axes<T: Real>(g: [T; 3], res: [usize; 3]) -> ([usize; 3], [T; 3]) {
     let mut base = [0usize; 3];
     let mut frac = [T::zero(); 3];
     for a in 0..3 {
-        let x = g[a].max(T::zero()).min(hi);
-        let b = x.floor().to_usize().unwrap_or(0).min(res.saturating_sub(2));
+        let x = g[a].max(T::zero()).min(T::c((res[a] - 1) as f64));
+        let b = x.floor().to_usize().unwrap_or(0).min(res[a].saturating_sub(2));
         base[a] = b;
         frac[a] = x - T::c(b as f64);
     }

@@ -36,38 +36,32 @@ impl DepthView {
 /// Depth maps are rendered at most this wide (cameras downscaled by an integer factor).
 const DEPTH_WIDTH_MAX: usize = 400;
 
+/// `c` downscaled by an integer factor to at most [`DEPTH_WIDTH_MAX`] pixels wide.
+fn depth_camera(c: &Camera) -> Camera {
+    Camera { intrinsics: c.intrinsics.downscaled(c.intrinsics.width.div_ceil(DEPTH_WIDTH_MAX).max(1)), ..*c }
+}
+
 /// Each camera's rendered depth of `volume` (downscaled to at most [`DEPTH_WIDTH_MAX`] pixels wide).
 pub fn render_depth_views(cameras: &[Camera], volume: &crate::volume::GridView<'_, f32>, weights: &crate::renderer::mlp::Weights<f32>) -> Vec<DepthView> {
     let occupancy = crate::render::load::render_occupancy(volume, weights);
     cameras
         .iter()
         .map(|c| {
-            let camera = Camera { intrinsics: c.intrinsics.downscaled(c.intrinsics.width.div_ceil(DEPTH_WIDTH_MAX).max(1)), ..*c };
+            let camera = depth_camera(c);
             let z = crate::render::image::render_image(&camera, weights, volume, &occupancy, &crate::render::RenderOptions::default()).z;
             DepthView { camera, z }
         })
         .collect()
 }
 
-/// Trilinear value of `field` at world point `p` (clamped to the grid).
+/// Trilinear value of `field` at world point `p` (clamped to the grid; [`crate::math::trilinear`]).
 fn sample(field: &ScalarGrid, p: Vec3) -> f32 {
-    let u = ((p - field.origin) / field.spacing).to_array();
-    let mut i = [0usize; 3];
-    let mut f = [0.0f32; 3];
-    for a in 0..3 {
-        let hi = (field.n[a] - 1) as f32;
-        let x = u[a].clamp(0.0, hi);
-        let lo = x.floor().min(hi - 1.0).max(0.0);
-        i[a] = lo as usize;
-        f[a] = x - lo;
-    }
-    let at = |dx: usize, dy: usize, dz: usize| field.values[field.index(i[0] + dx, i[1] + dy, i[2] + dz)];
-    let lerp = |a: f32, b: f32, t: f32| a + (b - a) * t;
-    let x00 = lerp(at(0, 0, 0), at(1, 0, 0), f[0]);
-    let x10 = lerp(at(0, 1, 0), at(1, 1, 0), f[0]);
-    let x01 = lerp(at(0, 0, 1), at(1, 0, 1), f[0]);
-    let x11 = lerp(at(0, 1, 1), at(1, 1, 1), f[0]);
-    lerp(lerp(x00, x10, f[1]), lerp(x01, x11, f[1]), f[2])
+    use crate::math::trilinear::{corner_offset, trilinear_cell_axes, trilinear_weights};
+    let (base, f) = trilinear_cell_axes(((p - field.origin) / field.spacing).to_array(), field.n);
+    trilinear_weights(f).iter().enumerate().map(|(k, w)| {
+        let o = corner_offset(k);
+        w * field.values[field.index(base[0] + o[0], base[1] + o[1], base[2] + o[2])]
+    }).sum()
 }
 
 /// Camera z-depth where `ray` first reaches `level` in `field` (`+inf`: never): marched in steps of
@@ -103,7 +97,7 @@ pub fn first_crossing_views(cameras: &[Camera], field: &ScalarGrid, level: f32) 
     cameras
         .iter()
         .map(|c| {
-            let camera = Camera { intrinsics: c.intrinsics.downscaled(c.intrinsics.width.div_ceil(DEPTH_WIDTH_MAX).max(1)), ..*c };
+            let camera = depth_camera(c);
             let (w, h) = (camera.intrinsics.width, camera.intrinsics.height);
             let z = (0..w * h).into_par_iter().map(|k| first_crossing_z(field, level, &camera.pixel_ray(k % w, k / w))).collect();
             DepthView { camera, z }

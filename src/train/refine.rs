@@ -49,7 +49,7 @@ pub fn refine_config(baked: &SparseVolume, renderer: &Renderer) -> TrainConfig {
             VolumeSpace::Contracted { shell } => SpaceChoice::Contract { shell },
         },
         checkpoint_every_seconds: 0.0,
-        ..TrainConfig::default()
+        ..d
     }
 }
 

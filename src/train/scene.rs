@@ -132,13 +132,13 @@ impl SceneState {
         self.occupancy = Occupancy::full(occupancy_cells(res, cfg.occupancy_cells_max), self.volume.scene_box);
     }
 
-    /// Refresh the occupancy grid from the current density: one jittered sample per cell per pass.
     /// The march a training step takes through this scene's volume: `cfg.step_per_voxel` at the
     /// current resolution, through its occupancy, in its space.
     pub fn marcher(&self, cfg: &TrainConfig) -> crate::render::march::Marcher<'_> {
         crate::render::march::Marcher::new(self.volume.scene_box, self.volume.res, cfg.step_per_voxel, &self.occupancy, 4096).in_space(self.volume.space)
     }
 
+    /// Refresh the occupancy grid from the current density: one jittered sample per cell per pass.
     pub fn refresh_occupancy(&mut self, weights: &Weights<f32>, decay: f32, threshold: f32, passes: usize, seed: u64) {
         self.refresh(weights, decay, threshold, passes, 1, 0, seed);
     }

@@ -78,11 +78,17 @@ fn start(job: &mut TrainJob, ck_dir: &Path) -> anyhow::Result<(Model, Checkpoint
     let res0 = cfg.stages[0].resolution;
     let init = std::mem::take(&mut job.init_volumes);
     if !init.is_empty() {
-        if init.len() != job.scenes.len() || cfg.encoding != crate::train::config::EncodingChoice::Volume {
+        if cfg.encoding != crate::train::config::EncodingChoice::Volume {
+            bail!("init_volumes: a run of another encoding cannot start from feature volumes");
+        }
+        if init.len() != job.scenes.len() {
             bail!("init_volumes: expected one feature volume per scene ({} scenes, {} volumes)", job.scenes.len(), init.len());
         }
         if let Some(v) = init.iter().find(|v| v.res != res0) {
             bail!("init_volumes: a {}^3 volume cannot start a run whose first stage is {res0}^3", v.res);
+        }
+        if let Some(((name, ds), v)) = job.scenes.iter().zip(&init).find(|((_, ds), v)| v.space != cfg.space.resolve(ds.has_alpha)) {
+            bail!("init_volumes: the volume for {name} spans {:?}, the run gives {} {:?}", v.space, ds.root.display(), cfg.space.resolve(ds.has_alpha));
         }
     }
     let mut init = init.into_iter();
