@@ -2,16 +2,18 @@
 //!
 //! Samples sit at `t_k = t_enter + (k + jitter) dt` for `t_k < t_exit`, each standing for a segment of
 //! length `dt`; samples in unoccupied cells are skipped. `dt` is tied to the voxel size of the current
-//! resolution (`dt = step_per_voxel * voxel`). An empty cell is left together with the whole empty
-//! cube around it that its free distance ([`crate::volume::Occupancy::free`]) guarantees, in one
-//! step. The samples kept are exactly those of a plain march in occupied cells (the WGSL march
+//! resolution (`dt = step_per_voxel * voxel`). An empty block of cells is left together with the
+//! whole empty cube of blocks around it that its free distance in the coarse grid
+//! ([`crate::volume::Occupancy::coarse_free`], small enough to stay in the cache) guarantees, in
+//! one step; in an occupied block, an empty cell likewise with the empty cube of cells around it
+//! ([`crate::volume::Occupancy::free`]). The samples kept are exactly those of a plain march in occupied cells (the WGSL march
 //! reaches the same set with its two-level skip: empty coarse blocks, then empty cells).
 
 use crate::camera::Ray;
 use crate::dataset::Aabb;
 use crate::math::contract::Contraction;
 use crate::math::ray_box::ray_box_interval;
-use crate::volume::{Occupancy, VolumeSpace};
+use crate::volume::{Occupancy, VolumeSpace, COARSE_BLOCK};
 use glam::Vec3;
 
 /// One sample along a ray.
@@ -305,6 +307,18 @@ impl<'a> Marcher<'a> {
             let p = base + ray.dir * u;
             if !(u < inside) {
                 let c = occ.cell_coords_scaled(p, fine_scale, fine);
+                // an empty block: leave the empty cube of blocks around it (in the cache-resident
+                // coarse grid), as below for cells
+                let db = occ.coarse_free_at(c);
+                if db >= 1 {
+                    let h = (db - 1) as f32;
+                    let blk = c.map(|v| (v / COARSE_BLOCK) as f32);
+                    let lo = Vec3::new(blk[0] - h, blk[1] - h, blk[2] - h) * COARSE_BLOCK as f32;
+                    let te = exit(b.min + lo * cell_size, cell_size * (COARSE_BLOCK as f32 * (2.0 * h + 1.0)));
+                    let next = ((te - u0) / dt - jitter).ceil();
+                    k = if next.is_finite() && next > k as f32 { next as usize } else { k + 1 };
+                    continue;
+                }
                 match occ.free_at(c) {
                     // every cell within Chebyshev distance `free - 1` is empty: leave that cube
                     d @ 1.. => {

@@ -16,7 +16,7 @@ mod view;
 
 pub use file::{check_volume, is_hash_grid_file, load_hash_grid, load_volume, load_volume_any, load_volume_with_format, save_hash_grid, save_nerf_field, load_nerf_field, NERF_FORMAT, save_sparse_volume, save_volume, VolumeFileError, VolumeMeta, VolumeStorage, HASH_FORMAT};
 pub use grid::{gather, resample, scatter_add, vertex_index};
-pub use occupancy::{cell_scale as occupancy_cell_scale, Occupancy};
+pub use occupancy::{cell_scale as occupancy_cell_scale, Occupancy, COARSE_BLOCK};
 pub use similarity::Similarity;
 pub use sparse::{dilate_bricks, in_empty_slot, resample_rows, SparseVolume, BRICK, BRICK3, EMPTY_SLOT};
 pub use field::FeatureField;

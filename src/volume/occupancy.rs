@@ -27,16 +27,26 @@ pub struct Occupancy {
     /// [`FREE_MAX`]; 0 for an occupied cell. Cells outside the grid count as empty. Every cell `j`
     /// with `max_a |j_a - i_a| < free[i]` is empty: the CPU march skips that whole cube at once.
     pub free: Vec<u8>,
+    /// [`Occupancy::free`] of the coarse grid of blocks of [`COARSE_BLOCK`]³ cells
+    /// (`coarse_cells = ceil(cells / COARSE_BLOCK)` per axis; a block is occupied when one of its
+    /// cells is), in blocks. Small enough to stay in the first-level cache: the CPU march leaves
+    /// empty space block by block and reads `free` (larger than the caches at 128³) only in
+    /// occupied blocks.
+    pub coarse_free: Vec<u8>,
+    pub coarse_cells: usize,
 }
 
 /// Cap of [`Occupancy::free`] (cells).
 pub const FREE_MAX: u8 = 16;
+/// Cells per axis of a block of [`Occupancy::coarse_free`].
+pub const COARSE_BLOCK: usize = 4;
 
 impl Occupancy {
     /// All cells occupied (nothing known yet).
     pub fn full(cells: usize, scene_box: Aabb) -> Self {
         let n = cells * cells * cells;
-        Self { cells, scene_box, density: vec![f32::INFINITY; n], occupied: vec![true; n], free: vec![0; n] }
+        let c = cells.div_ceil(COARSE_BLOCK);
+        Self { cells, scene_box, density: vec![f32::INFINITY; n], occupied: vec![true; n], free: vec![0; n], coarse_free: vec![0; c * c * c], coarse_cells: c }
     }
 
     /// [`cell_scale`] of this grid's box.
@@ -100,6 +110,23 @@ impl Occupancy {
             self.occupied[i] = *m > threshold;
         }
         chebyshev_free(&self.occupied, self.cells, &mut self.free);
+        let (n, c) = (self.cells, self.coarse_cells);
+        let mut blocks = vec![false; c * c * c];
+        for (line, cells) in self.occupied.chunks_exact(n).enumerate() {
+            let (y, z) = (line % n, line / n);
+            let row = (z / COARSE_BLOCK * c + y / COARSE_BLOCK) * c;
+            for (x, _) in cells.iter().enumerate().filter(|(_, &o)| o) {
+                blocks[row + x / COARSE_BLOCK] = true;
+            }
+        }
+        chebyshev_free(&blocks, c, &mut self.coarse_free);
+    }
+
+    /// [`Occupancy::coarse_free`] of the block holding cell `c` (each coordinate `< cells`).
+    #[inline(always)]
+    pub fn coarse_free_at(&self, c: [usize; 3]) -> u8 {
+        let b = c.map(|v| v / COARSE_BLOCK);
+        self.coarse_free[(b[2] * self.coarse_cells + b[1]) * self.coarse_cells + b[0]]
     }
 
     /// [`Occupancy::free`] of cell `c` (each coordinate `< cells`).
@@ -262,6 +289,35 @@ mod tests {
             chebyshev_free(&occ, n, &mut free);
             assert_eq!(free, free_brute(&occ, n), "n = {n}, every {every}");
 
+        }
+    }
+
+    /// The coarse grid's free distance of a block is the capped Chebyshev distance (in blocks) to
+    /// the nearest block holding an occupied cell, on grids whose size is and is not a multiple of
+    /// the block.
+    #[test]
+    fn coarse_free_distances_are_those_of_the_blocks() {
+        for (n, every) in [(8usize, 97usize), (13, 401), (30, 2003), (33, 40_000)] {
+            let mut o = Occupancy::full(n, Aabb::cube(1.0));
+            let sigma: Vec<f32> = (0..n * n * n).map(|i| if (i * 7919 + 13) % every == 0 { 1.0 } else { 0.0 }).collect();
+            o.update(&sigma, 0.0, 0.5);
+            let c = n.div_ceil(COARSE_BLOCK);
+            assert_eq!(o.coarse_cells, c);
+            let mut blocks = vec![false; c * c * c];
+            for (i, &occ) in o.occupied.iter().enumerate() {
+                let (x, y, z) = (i % n / COARSE_BLOCK, i / n % n / COARSE_BLOCK, i / (n * n) / COARSE_BLOCK);
+                blocks[(z * c + y) * c + x] |= occ;
+            }
+            assert_eq!(o.coarse_free, free_brute(&blocks, c), "n = {n}");
+            assert!(c < 8 || o.coarse_free.iter().any(|&d| d > 1), "n = {n}: some block should be well away from every occupied cell");
+            // a cell's block is free only where the cell is
+            for z in 0..n {
+                for y in 0..n {
+                    for x in 0..n {
+                        assert!(o.coarse_free_at([x, y, z]) == 0 || o.free_at([x, y, z]) > 0);
+                    }
+                }
+            }
         }
     }
 
