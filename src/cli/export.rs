@@ -4,7 +4,7 @@
 use crate::dataset::Aabb;
 use crate::edit::Region;
 use crate::mesh::chamfer::{chamfer, Truth};
-use crate::mesh::{extract_mesh, write_mesh, write_points, Level, MeshFormat, MeshOptions, DEFAULT_OPACITY};
+use crate::mesh::{extract_mesh, write_mesh, write_points, Level, MeshFormat, MeshOptions, DEFAULT_OPACITY, DEFAULT_SEEN_OPACITY};
 use crate::render::load::load_render_set;
 use anyhow::{bail, Context};
 use clap::{Args, Subcommand};
@@ -40,9 +40,11 @@ pub struct SurfaceArgs {
     /// Which scene of a run with several (default: the first).
     #[arg(long)]
     pub scene: Option<String>,
-    /// Surface level as the opacity one voxel of the volume would have (alpha = 1 - exp(-sigma voxel)).
-    #[arg(long, default_value_t = DEFAULT_OPACITY, conflicts_with = "density")]
-    pub opacity: f32,
+    /// Surface level as the opacity one voxel of the volume would have (alpha = 1 - exp(-sigma voxel));
+    /// default 0.05, and 0.1 with --seen (deeper in the density's fringe, closer to the surface;
+    /// the culling drops the inner walls a deeper level exposes).
+    #[arg(long, conflicts_with = "density")]
+    pub opacity: Option<f32>,
     /// Surface level as a density per world unit instead.
     #[arg(long)]
     pub density: Option<f32>,
@@ -114,7 +116,7 @@ pub fn run(a: &ExportArgs) -> anyhow::Result<()> {
     }
     let level = match s.density {
         Some(d) => Level::Density(d),
-        None => Level::Opacity(s.opacity),
+        None => Level::Opacity(s.opacity.unwrap_or(if s.seen { DEFAULT_SEEN_OPACITY } else { DEFAULT_OPACITY })),
     };
     if let Some(p) = level.problem() {
         bail!("--{}: {p}", if s.density.is_some() { "density" } else { "opacity" });

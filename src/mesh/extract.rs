@@ -8,7 +8,8 @@
 //!   vertices of such a cap are moved onto the box.
 //! - **Level.** [`Level::Density`] in density per world unit, or [`Level::Opacity`]: the opacity
 //!   one voxel of the volume would have, `alpha = 1 - exp(-sigma · voxel)`, i.e.
-//!   `sigma = -ln(1 - alpha) / voxel`. The default is [`DEFAULT_OPACITY`] per voxel.
+//!   `sigma = -ln(1 - alpha) / voxel`. The default is [`DEFAULT_OPACITY`] per voxel, and
+//!   [`DEFAULT_SEEN_OPACITY`] when the mesh is culled to what the cameras saw.
 //! - **Cavities.** Nothing constrains the density inside an opaque object (no photograph sees
 //!   it), so trained volumes hold low-density pockets inside their objects, and marching cubes
 //!   would mesh their walls too. By default every sample below the level that the outside (the
@@ -37,6 +38,13 @@ use rayon::prelude::*;
 /// Default level: a voxel of the volume would stop 5% of the light (`alpha = 0.05` per voxel; on
 /// the trained spheres it gives the smallest Chamfer distance of 0.02, 0.05, 0.1, 0.2, 0.5, 0.9).
 pub const DEFAULT_OPACITY: f32 = 0.05;
+/// Default level when the mesh is culled to what the cameras saw ([`MeshOptions::seen_by`]): 0.1
+/// per voxel. A trained density's fringe reaches a voxel or so outside the surface; a level
+/// deeper in it meshes closer to the surface, and the culling drops the walls inside objects that
+/// a deeper level exposes without it. Measured with `--seen` (Chamfer, voxels, 0.05 -> 0.1):
+/// spheres 0.34 -> 0.27, toy 0.70 -> 0.51, tabletop 0.76 -> 0.56, room 2.68 -> 2.03; without
+/// `--seen` 0.1 raises the spheres' to 1.77 (inner walls), so 0.05 stays the plain default.
+pub const DEFAULT_SEEN_OPACITY: f32 = 0.1;
 /// Below this opacity a vertex's colour ray counts as having seen nothing.
 pub const COLOUR_OPACITY_MIN: f32 = 0.05;
 /// Largest grid (points per axis) the field may be sampled on.

@@ -9,6 +9,6 @@ pub mod tables;
 pub mod visibility;
 pub mod write;
 
-pub use extract::{extract_mesh, Level, Mesh, MeshOptions, MeshReport, SeenBy, SeenDepth, DEFAULT_OPACITY, DEFAULT_SEEN_TOLERANCE};
+pub use extract::{extract_mesh, Level, Mesh, MeshOptions, MeshReport, SeenBy, SeenDepth, DEFAULT_OPACITY, DEFAULT_SEEN_OPACITY, DEFAULT_SEEN_TOLERANCE};
 pub use marching::{marching_cubes, ScalarGrid, Surface};
 pub use write::{write_mesh, write_points, MeshFormat};
