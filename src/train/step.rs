@@ -380,7 +380,8 @@ pub(super) fn ray_phase<E: FeatureField<f32>>(
                 d_rgb.push(rl.d_rgb.map(|v| v * s));
                 d_tn.push(rl.d_tn * s);
             }
-            c.shell_penalty = cfg.shell_opacity * s;
+            // (a bounded volume has no shell samples: the penalty's pass would add nothing)
+            c.shell_penalty = if marcher.contraction.is_some() { cfg.shell_opacity * s } else { 0.0 };
             c.distortion = (cfg.distortion > 0.0).then(|| {
                 let grid_span = (marcher.grid_per_world * marcher.scene_box.size()).max_element();
                 DistortionLoss { weight: cfg.distortion * s, s_per_grid: 1.0 / grid_span, ds: cfg.step_per_voxel / grid_span }
