@@ -6,8 +6,9 @@
 //! whole empty cube of blocks around it that its free distance in the coarse grid
 //! ([`crate::volume::Occupancy::coarse_free`], small enough to stay in the cache) guarantees, in
 //! one step; in an occupied block, an empty cell likewise with the empty cube of cells around it
-//! ([`crate::volume::Occupancy::free`]). The samples kept are exactly those of a plain march in occupied cells (the WGSL march
-//! reaches the same set with its two-level skip: empty coarse blocks, then empty cells).
+//! ([`crate::volume::Occupancy::free`]). The samples kept are exactly those of a plain march in
+//! occupied cells (the WGSL march reaches the same set with its two-level skip: empty coarse
+//! blocks, then empty cells).
 
 use crate::camera::Ray;
 use crate::dataset::Aabb;
@@ -285,6 +286,13 @@ impl<'a> Marcher<'a> {
             }
             te
         };
+        // The first sample index past the exit of the empty cube of `cells` cells a side whose
+        // lowest corner is cell `lo` (at least one step forward from sample `k`).
+        let leave = |lo: Vec3, cells: f32, k: usize| -> usize {
+            let te = exit(b.min + lo * cell_size, cell_size * cells);
+            let next = ((te - u0) / dt - jitter).ceil();
+            if next.is_finite() && next > k as f32 { next as usize } else { k + 1 }
+        };
         let mut k = state.k;
         let mut emitted = state.emitted;
         let stop_at = emitted.saturating_add(max);
@@ -314,20 +322,14 @@ impl<'a> Marcher<'a> {
                     let h = (db - 1) as f32;
                     let blk = c.map(|v| (v / COARSE_BLOCK) as f32);
                     let lo = Vec3::new(blk[0] - h, blk[1] - h, blk[2] - h) * COARSE_BLOCK as f32;
-                    let te = exit(b.min + lo * cell_size, cell_size * (COARSE_BLOCK as f32 * (2.0 * h + 1.0)));
-                    let next = ((te - u0) / dt - jitter).ceil();
-                    k = if next.is_finite() && next > k as f32 { next as usize } else { k + 1 };
+                    k = leave(lo, COARSE_BLOCK as f32 * (2.0 * h + 1.0), k);
                     continue;
                 }
                 match occ.free_at(c) {
                     // every cell within Chebyshev distance `free - 1` is empty: leave that cube
                     d @ 1.. => {
                         let h = (d - 1) as f32;
-                        let lo = Vec3::new(c[0] as f32 - h, c[1] as f32 - h, c[2] as f32 - h);
-                        let te = exit(b.min + lo * cell_size, cell_size * (2.0 * h + 1.0));
-                        // first sample index past the empty cell's exit (at least one step forward)
-                        let next = ((te - u0) / dt - jitter).ceil();
-                        k = if next.is_finite() && next > k as f32 { next as usize } else { k + 1 };
+                        k = leave(Vec3::new(c[0] as f32 - h, c[1] as f32 - h, c[2] as f32 - h), 2.0 * h + 1.0, k);
                         continue;
                     }
                     0 => {
