@@ -110,16 +110,22 @@ impl Occupancy {
             self.occupied[i] = *m > threshold;
         }
         chebyshev_free(&self.occupied, self.cells, &mut self.free);
-        let (n, c) = (self.cells, self.coarse_cells);
+        chebyshev_free(&self.blocks_occupied(COARSE_BLOCK), self.coarse_cells, &mut self.coarse_free);
+    }
+
+    /// Per block of `block`³ cells (`ceil(cells / block)` blocks per axis, x fastest): whether one
+    /// of its cells is occupied. The CPU march's coarse grid and the WGSL march's blocks.
+    pub fn blocks_occupied(&self, block: usize) -> Vec<bool> {
+        let (n, c) = (self.cells, self.cells.div_ceil(block));
         let mut blocks = vec![false; c * c * c];
         for (line, cells) in self.occupied.chunks_exact(n).enumerate() {
             let (y, z) = (line % n, line / n);
-            let row = (z / COARSE_BLOCK * c + y / COARSE_BLOCK) * c;
+            let row = (z / block * c + y / block) * c;
             for (x, _) in cells.iter().enumerate().filter(|(_, &o)| o) {
-                blocks[row + x / COARSE_BLOCK] = true;
+                blocks[row + x / block] = true;
             }
         }
-        chebyshev_free(&blocks, c, &mut self.coarse_free);
+        blocks
     }
 
     /// [`Occupancy::coarse_free`] of the block holding cell `c` (each coordinate `< cells`).

@@ -14,7 +14,8 @@ use crate::volume::{DenseVolume, Occupancy};
 pub use super::layout::OCC_COARSE;
 
 /// Occupancy on the device: one u32 per fine cell and per coarse block of [`OCC_COARSE`]^3 cells
-/// (occupied if any of its cells is; derived here, the CPU march uses free distances instead).
+/// (occupied if any of its cells is, [`Occupancy::blocks_occupied`]; the CPU march uses free
+/// distances over cells and its own blocks instead).
 pub struct GpuOccupancy {
     pub cells: usize,
     pub coarse_cells: usize,
@@ -26,11 +27,7 @@ impl GpuOccupancy {
     pub fn upload(ctx: &GpuContext, occ: &Occupancy) -> Self {
         let fine: Vec<u32> = occ.occupied.iter().map(|&o| o as u32).collect();
         let (c, cc) = (occ.cells, occ.cells.div_ceil(OCC_COARSE));
-        let mut coarse = vec![0u32; cc * cc * cc];
-        for (i, _) in occ.occupied.iter().enumerate().filter(|(_, &o)| o) {
-            let (x, y, z) = (i % c, (i / c) % c, i / (c * c));
-            coarse[((z / OCC_COARSE) * cc + y / OCC_COARSE) * cc + x / OCC_COARSE] = 1;
-        }
+        let coarse: Vec<u32> = occ.blocks_occupied(OCC_COARSE).iter().map(|&o| o as u32).collect();
         Self { cells: c, coarse_cells: cc, fine: ctx.buffer_init("occupancy", &fine), coarse: ctx.buffer_init("occupancy coarse", &coarse) }
     }
 }
