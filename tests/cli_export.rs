@@ -1,6 +1,7 @@
 //! `cnerf export mesh | points` from the CLI on a tiny trained run: the files are written in each
-//! format, the Chamfer distance against the scene's exact surface is printed, and `--seen` (cull
-//! what no training camera saw) lowers it without losing the seen surface.
+//! format, the Chamfer distance against the scene's exact surface is printed, moving the vertices
+//! to ray opacity 0.1 (the default) does not raise it over the level set's, and `--seen` (cull what
+//! no training camera saw) lowers it without losing the seen surface.
 
 mod common;
 
@@ -36,6 +37,17 @@ fn export_writes_meshes_and_seen_culling_lowers_the_chamfer_distance() {
     let plain = t.path().join("toy.ply");
     let text = run(&["export", "mesh", o, "--out", plain.to_str().unwrap(), "--truth", truth]);
     let all = chamfer(&text);
+    assert!(text.contains("moved") && text.contains("to ray opacity 0.1"), "{text}");
+    // the vertices moved to ray opacity 0.1 (the default) against the level set itself
+    let level_file = t.path().join("toy_level.ply");
+    let at_level = chamfer(&run(&["export", "mesh", o, "--out", level_file.to_str().unwrap(), "--truth", truth, "--at-level"]));
+    eprintln!("chamfer (mean, mesh->truth, truth->mesh) in voxels: ray opacity 0.1 {all:?}, level set {at_level:?}");
+    assert!(all.0 < at_level.0, "moving to ray opacity 0.1 raised the Chamfer mean: {all:?} vs {at_level:?} on the level set");
+    for bad in [["--ray-opacity", "1.5"], ["--ray-opacity", "0"]] {
+        let e = Command::new(common::cnerf_bin()).args(["export", "mesh", o, "--out", t.path().join("bad.ply").to_str().unwrap()]).args(bad).assert().failure();
+        assert!(String::from_utf8_lossy(&e.get_output().stderr).contains("--ray-opacity must be strictly between 0 and 1"));
+    }
+    assert!(!t.path().join("bad.ply").exists());
     let seen_file = t.path().join("toy_seen.obj");
     let text = run(&["export", "mesh", o, "--out", seen_file.to_str().unwrap(), "--truth", truth, "--seen", "--seen-tolerance", "0.5"]);
     assert!(text.contains("triangles no training camera saw"), "{text}");

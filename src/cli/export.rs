@@ -78,6 +78,14 @@ pub struct SurfaceArgs {
     /// --seen: how far behind the depth a vertex still counts as seen (voxels).
     #[arg(long, default_value_t = crate::mesh::DEFAULT_SEEN_TOLERANCE, requires = "seen")]
     pub seen_tolerance: f32,
+    /// Move each vertex along its normal (at most 2 voxels either way) to where a ray coming in
+    /// along the normal has gathered this opacity, in (0, 1): a surface placed by what the density
+    /// absorbs rather than by one density level, whatever the steepness of its fringe.
+    #[arg(long, default_value_t = crate::mesh::DEFAULT_RAY_OPACITY, conflicts_with = "at_level")]
+    pub ray_opacity: f32,
+    /// Keep the vertices on the level set, where marching cubes puts them (no --ray-opacity move).
+    #[arg(long)]
+    pub at_level: bool,
     /// Measure the mesh against an exact surface: a `cnerf synth` scene (.ron) or a dataset's
     /// scene_info.json listing "spheres" (centre, radius); prints the Chamfer distance in voxels.
     #[arg(long)]
@@ -121,6 +129,13 @@ pub fn run(a: &ExportArgs) -> anyhow::Result<()> {
     if let Some(p) = level.problem() {
         bail!("--{}: {p}", if s.density.is_some() { "density" } else { "opacity" });
     }
+    let surface_at = match s.at_level {
+        true => crate::mesh::SurfaceAt::Level,
+        false => {
+            anyhow::ensure!(s.ray_opacity > 0.0 && s.ray_opacity < 1.0, "--ray-opacity must be strictly between 0 and 1, got {}", s.ray_opacity);
+            crate::mesh::SurfaceAt::RayOpacity(s.ray_opacity)
+        }
+    };
     anyhow::ensure!((1..=8).contains(&s.refine), "--refine must be in 1..=8, got {}", s.refine);
     let region = match &s.region {
         None => None,
@@ -162,7 +177,7 @@ pub fn run(a: &ExportArgs) -> anyhow::Result<()> {
             Some(crate::mesh::SeenBy { cameras, depth: s.seen_depth, tolerance_voxels: s.seen_tolerance })
         }
     };
-    let opts = MeshOptions { level, refine: s.refine, region, keep_cavities: s.keep_cavities, min_component: s.min_component, seen_by };
+    let opts = MeshOptions { level, refine: s.refine, region, keep_cavities: s.keep_cavities, min_component: s.min_component, seen_by, surface_at };
     let seen_by = &opts.seen_by;
     let (mesh, rep) = extract_mesh(&view, &set.weights, &opts).map_err(anyhow::Error::msg)?;
     let voxel = view.voxel_size();
@@ -183,6 +198,9 @@ pub fn run(a: &ExportArgs) -> anyhow::Result<()> {
     if s.seen {
         println!("dropped {} triangles no training camera saw (--seen, tolerance {} voxels)", rep.unseen_triangles, s.seen_tolerance);
     }
+    if let crate::mesh::SurfaceAt::RayOpacity(a) = surface_at {
+        println!("moved {} vertices along their normals to ray opacity {a} (mean {:+.3} voxel), kept {} (too faint within reach, or caps on the box)", rep.snap.moved, rep.snap.mean_shift / view.voxel_size(), rep.snap.kept);
+    }
     if rep.dark_vertices > 0 {
         println!("note: {} vertices saw opacity below {} along their inverse normal (colour over black)", rep.dark_vertices, crate::mesh::extract::COLOUR_OPACITY_MIN);
     }
@@ -196,10 +214,12 @@ pub fn run(a: &ExportArgs) -> anyhow::Result<()> {
         let within: Aabb = view.space.inner_box(view.scene_box);
         let c = chamfer(&mesh.surface, t, within, 0.5 * voxel);
         println!(
-            "chamfer against {}: mean {:.3} voxel (mesh->truth {:.3}, truth->mesh {:.3}), hausdorff {:.2} voxel; voxel {:.5}; {} vertices, {} truth points",
+            "chamfer against {}: mean {:.3} voxel (mesh->truth {:.3}, median {:.3}, signed mean {:+.3}; truth->mesh {:.3}), hausdorff {:.2} voxel; voxel {:.5}; {} vertices, {} truth points",
             s.truth.as_ref().expect("truth").display(),
             c.mean / voxel,
             c.mesh_to_truth_mean / voxel,
+            c.mesh_to_truth_median / voxel,
+            c.mesh_to_truth_signed_mean / voxel,
             c.truth_to_mesh_mean / voxel,
             c.hausdorff / voxel,
             voxel,

@@ -152,6 +152,12 @@ pub fn point_to_mesh(points: &[Vec3], s: &Surface, cell: f32) -> Vec<f32> {
 #[derive(Clone, Debug, PartialEq)]
 pub struct Chamfer {
     pub mesh_to_truth_mean: f32,
+    /// Median of `|d(v)|` over the mesh vertices: the typical vertex, without the far outliers
+    /// (floaters, unseen walls) that dominate a mean.
+    pub mesh_to_truth_median: f32,
+    /// Mean of the signed `d(v)`: positive when the mesh lies outside the true surface on average
+    /// (a level in the density's outer fringe), negative inside.
+    pub mesh_to_truth_signed_mean: f32,
     pub truth_to_mesh_mean: f32,
     /// `(mesh_to_truth_mean + truth_to_mesh_mean) / 2`.
     pub mean: f32,
@@ -168,13 +174,19 @@ pub fn chamfer(s: &Surface, truth: &Truth, within: Aabb, spacing: f32) -> Chamfe
 /// [`chamfer`] against the part of the truth's surface that `keep` accepts (e.g. what cameras
 /// saw); the mesh side is unchanged.
 pub fn chamfer_where(s: &Surface, truth: &Truth, within: Aabb, spacing: f32, keep: impl Fn(Vec3) -> bool + Sync) -> Chamfer {
-    let m2t: Vec<f32> = s.positions.par_iter().map(|p| truth.distance(*p).abs()).collect();
+    let signed: Vec<f32> = s.positions.par_iter().map(|p| truth.distance(*p)).collect();
+    let m2t: Vec<f32> = signed.iter().map(|d| d.abs()).collect();
     let samples: Vec<Vec3> = truth.surface_samples(within, spacing).into_par_iter().filter(|&p| keep(p)).collect();
     let t2m = point_to_mesh(&samples, s, 2.0 * spacing);
     let mean = |v: &[f32]| if v.is_empty() { f32::NAN } else { (v.iter().map(|&x| x as f64).sum::<f64>() / v.len() as f64) as f32 };
     let max = |v: &[f32]| v.iter().copied().fold(0.0, f32::max);
     let (a, b) = (mean(&m2t), mean(&t2m));
-    Chamfer { mesh_to_truth_mean: a, truth_to_mesh_mean: b, mean: 0.5 * (a + b), hausdorff: max(&m2t).max(max(&t2m)), vertices: m2t.len(), truth_points: t2m.len() }
+    let median = {
+        let mut v = m2t.clone();
+        v.sort_unstable_by(f32::total_cmp);
+        v.get(v.len() / 2).copied().unwrap_or(f32::NAN)
+    };
+    Chamfer { mesh_to_truth_mean: a, mesh_to_truth_median: median, mesh_to_truth_signed_mean: mean(&signed), truth_to_mesh_mean: b, mean: 0.5 * (a + b), hausdorff: max(&m2t).max(max(&t2m)), vertices: m2t.len(), truth_points: t2m.len() }
 }
 
 #[cfg(test)]
@@ -211,5 +223,7 @@ mod tests {
         assert!(c.truth_points > 500 && c.vertices > 500);
         assert!((c.mesh_to_truth_mean - e).abs() < 0.003 && (c.truth_to_mesh_mean - e).abs() < 0.003, "{c:?}");
         assert!(c.hausdorff < e + 0.005);
+        // the mesh lies inside the larger truth: signed mean about -e, median about e
+        assert!((c.mesh_to_truth_signed_mean + e).abs() < 0.003 && (c.mesh_to_truth_median - e).abs() < 0.003, "{c:?}");
     }
 }

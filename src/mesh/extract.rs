@@ -93,7 +93,30 @@ pub struct MeshOptions {
     pub min_component: f32,
     /// Keep only what these cameras see ([`super::visibility`]); `None` keeps every surface.
     pub seen_by: Option<SeenBy>,
+    /// Where the vertices sit: on the level set, or moved along their normals.
+    pub surface_at: SurfaceAt,
 }
+
+/// Where a mesh's vertices are placed ([`MeshOptions::surface_at`]).
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub enum SurfaceAt {
+    /// On the density's level set, as marching cubes finds it.
+    #[default]
+    Level,
+    /// Moved along the normal to where a ray coming in along it has gathered this opacity, in
+    /// (0, 1) ([`super::snap`]), looking [`SNAP_REACH_VOXELS`] either side of the level.
+    RayOpacity(f32),
+}
+
+/// `cnerf export`'s [`SurfaceAt::RayOpacity`]: a vertex goes where a ray coming in along its
+/// normal has gathered opacity 0.1. Measured (Chamfer mean, voxels, level set -> 0.1; `--seen` at
+/// its level 0.1 / without it at 0.05): spheres 0.27 -> 0.42 / 0.34 -> 0.31, toy 0.51 -> 0.40 /
+/// 0.91 -> 0.61, tabletop 0.52 -> 0.34 / 0.77 -> 0.39, room 1.12 -> 1.02 / 2.30 -> 2.00 (README).
+/// 0.5, the median depth, put the objects' vertices 0.6 voxel inside them.
+pub const DEFAULT_RAY_OPACITY: f32 = 0.1;
+
+/// How far (voxels) [`SurfaceAt::RayOpacity`] looks either side of the level.
+pub const SNAP_REACH_VOXELS: f32 = 2.0;
 
 /// The cameras a mesh is culled to ([`MeshOptions::seen_by`]), usually the training cameras.
 #[derive(Clone, Debug)]
@@ -123,7 +146,7 @@ pub const DEFAULT_SEEN_TOLERANCE: f32 = 1.0;
 
 impl Default for MeshOptions {
     fn default() -> Self {
-        Self { level: Level::Opacity(DEFAULT_OPACITY), refine: 1, region: None, keep_cavities: false, min_component: DEFAULT_MIN_COMPONENT, seen_by: None }
+        Self { level: Level::Opacity(DEFAULT_OPACITY), refine: 1, region: None, keep_cavities: false, min_component: DEFAULT_MIN_COMPONENT, seen_by: None, surface_at: SurfaceAt::Level }
     }
 }
 
@@ -197,6 +220,8 @@ pub struct MeshReport {
     pub unseen_triangles: usize,
     /// The depth views the culling tested against (empty without [`MeshOptions::seen_by`]).
     pub seen_views: Vec<super::visibility::DepthView>,
+    /// What [`SurfaceAt::RayOpacity`] moved (default without it).
+    pub snap: super::snap::SnapReport,
 }
 
 /// The renderer's density on the field grid of `opts` (with its zero layer) over `box_` of `volume`.
@@ -247,6 +272,11 @@ pub fn extract_mesh(volume: &GridView<'_, f32>, weights: &Weights<f32>, opts: &M
     if opts.refine == 0 {
         return Err("refine must be at least 1".into());
     }
+    if let SurfaceAt::RayOpacity(a) = opts.surface_at {
+        if !(a > 0.0 && a < 1.0) {
+            return Err(format!("ray opacity must be strictly between 0 and 1, got {a}"));
+        }
+    }
     let mut field = density_field(volume, weights, opts)?;
     let level = opts.level.density(volume.voxel_size());
     let filled = if opts.keep_cavities { 0 } else { fill_cavities(&mut field, level) };
@@ -266,9 +296,20 @@ pub fn extract_mesh(volume: &GridView<'_, f32>, weights: &Weights<f32>, opts: &M
     // the caps the zero layer closes lie between the box's last samples and the layer: onto the box
     let b = volume.space.inner_box(volume.scene_box);
     surface.positions.iter_mut().for_each(|p| *p = p.clamp(b.min, b.max));
-    let normals = vertex_normals(&surface);
+    let mut normals = vertex_normals(&surface);
+    let snap = match opts.surface_at {
+        SurfaceAt::Level => Default::default(),
+        SurfaceAt::RayOpacity(a) => {
+            // the caps on the box are no surface of the scene: they stay on it
+            let margin = 1e-3 * field.spacing.min_element();
+            let inside = |p: Vec3| p.cmpgt(b.min + margin).all() && p.cmplt(b.max - margin).all();
+            let rep = super::snap::snap_to_ray_opacity(&field, level, &mut surface.positions, &normals, SNAP_REACH_VOXELS * volume.voxel_size(), a, inside);
+            normals = vertex_normals(&surface);
+            rep
+        }
+    };
     let (colours, dark_vertices) = vertex_colours(volume, weights, &surface.positions, &normals);
-    let report = MeshReport { field_points: field.n.map(|v| v - 2), level_density: level, spacing: field.spacing.min_element(), dark_vertices, filled, dropped_components, unseen_triangles, seen_views };
+    let report = MeshReport { field_points: field.n.map(|v| v - 2), level_density: level, spacing: field.spacing.min_element(), dark_vertices, filled, dropped_components, unseen_triangles, seen_views, snap };
     Ok((Mesh { surface, normals, colours }, report))
 }
 

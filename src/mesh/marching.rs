@@ -35,6 +35,20 @@ impl ScalarGrid {
     pub fn point(&self, x: usize, y: usize, z: usize) -> Vec3 {
         self.origin + Vec3::new(x as f32, y as f32, z as f32) * self.spacing
     }
+
+    /// Trilinear value at world point `p` (clamped to the grid; [`crate::math::trilinear`]).
+    pub fn sample(&self, p: Vec3) -> f32 {
+        use crate::math::trilinear::{corner_offset, trilinear_cell_axes, trilinear_weights};
+        let (base, f) = trilinear_cell_axes(((p - self.origin) / self.spacing).to_array(), self.n);
+        trilinear_weights(f)
+            .iter()
+            .enumerate()
+            .map(|(k, w)| {
+                let o = corner_offset(k);
+                w * self.values[self.index(base[0] + o[0], base[1] + o[1], base[2] + o[2])]
+            })
+            .sum()
+    }
 }
 
 /// An indexed triangle mesh: triangles wind counter-clockwise seen from outside (the side where

@@ -54,16 +54,6 @@ pub fn render_depth_views(cameras: &[Camera], volume: &crate::volume::GridView<'
         .collect()
 }
 
-/// Trilinear value of `field` at world point `p` (clamped to the grid; [`crate::math::trilinear`]).
-fn sample(field: &ScalarGrid, p: Vec3) -> f32 {
-    use crate::math::trilinear::{corner_offset, trilinear_cell_axes, trilinear_weights};
-    let (base, f) = trilinear_cell_axes(((p - field.origin) / field.spacing).to_array(), field.n);
-    trilinear_weights(f).iter().enumerate().map(|(k, w)| {
-        let o = corner_offset(k);
-        w * field.values[field.index(base[0] + o[0], base[1] + o[1], base[2] + o[2])]
-    }).sum()
-}
-
 /// Camera z-depth where `ray` first reaches `level` in `field` (`+inf`: never): marched in steps of
 /// a quarter of the field's spacing, the crossing placed by linear interpolation between the last
 /// sample below and the first at or above the level.
@@ -72,13 +62,13 @@ fn first_crossing_z(field: &ScalarGrid, level: f32, ray: &crate::camera::Ray) ->
     let hi = field.origin + field.spacing * Vec3::new((field.n[0] - 1) as f32, (field.n[1] - 1) as f32, (field.n[2] - 1) as f32);
     let Some((t0, t1)) = crate::math::ray_box::ray_box_interval(ray.origin.to_array(), ray.dir.to_array(), lo.to_array(), hi.to_array(), 0.0) else { return f32::INFINITY };
     let dt = 0.25 * field.spacing.min_element();
-    let (mut t, mut prev) = (t0, sample(field, ray.origin + ray.dir * t0));
+    let (mut t, mut prev) = (t0, field.sample(ray.origin + ray.dir * t0));
     if prev >= level {
         return t0 * ray.z_per_t;
     }
     while t < t1 {
         let tn = (t + dt).min(t1);
-        let v = sample(field, ray.origin + ray.dir * tn);
+        let v = field.sample(ray.origin + ray.dir * tn);
         if v >= level {
             let f = ((level - prev) / (v - prev)).clamp(0.0, 1.0);
             return (t + f * (tn - t)) * ray.z_per_t;
