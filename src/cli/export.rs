@@ -226,6 +226,10 @@ pub fn run(a: &ExportArgs) -> anyhow::Result<()> {
             c.vertices,
             c.truth_points
         );
+        let pieces = crate::mesh::chamfer::per_piece(&mesh.surface, t);
+        if pieces.len() > 1 {
+            println!("mesh->truth by nearest piece of the truth (voxels): {}", pieces.iter().map(|p| format!("{} {:.3} (signed {:+.3}, {} vertices)", p.name, p.mean / voxel, p.signed_mean / voxel, p.vertices)).collect::<Vec<_>>().join("; "));
+        }
         // the same, against only the part of the truth the cameras saw (a scene whose cameras
         // never see some of its surfaces, such as the outsides of a room's walls), judged by the
         // rendered depth: the first crossing of the mesh's level would let the mesh decide which

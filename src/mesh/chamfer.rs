@@ -31,6 +31,23 @@ impl Truth {
         }
     }
 
+    /// Index of the piece nearest `p` (object or sphere) and its signed distance there.
+    pub fn nearest_piece(&self, p: Vec3) -> (usize, f32) {
+        let d: Box<dyn Iterator<Item = f32>> = match self {
+            Truth::Objects(objs) => Box::new(objs.iter().map(move |o| shape_sdf(&o.shape, o.to_object(p)) * o.world_from_object.scale)),
+            Truth::Spheres(s) => Box::new(s.iter().map(move |(c, r)| (p - *c).length() - r)),
+        };
+        d.enumerate().fold((0, f32::INFINITY), |best, (i, v)| if v < best.1 { (i, v) } else { best })
+    }
+
+    /// Names of the pieces [`Truth::nearest_piece`] indexes.
+    pub fn piece_names(&self) -> Vec<String> {
+        match self {
+            Truth::Objects(objs) => objs.iter().map(|o| o.name.clone()).collect(),
+            Truth::Spheres(s) => (0..s.len()).map(|i| format!("sphere {i}")).collect(),
+        }
+    }
+
     fn gradient(&self, p: Vec3, h: f32) -> Vec3 {
         let d = |q: Vec3| self.distance(q);
         Vec3::new(d(p + Vec3::X * h) - d(p - Vec3::X * h), d(p + Vec3::Y * h) - d(p - Vec3::Y * h), d(p + Vec3::Z * h) - d(p - Vec3::Z * h)) / (2.0 * h)
@@ -166,6 +183,35 @@ pub struct Chamfer {
     pub truth_points: usize,
 }
 
+/// Mesh → truth per piece of the truth: each vertex counted with its nearest object (or sphere).
+#[derive(Clone, Debug, PartialEq)]
+pub struct PieceDistance {
+    pub name: String,
+    pub vertices: usize,
+    /// Mean `|d(v)|`, world units.
+    pub mean: f32,
+    /// Mean signed `d(v)` (positive: outside), world units.
+    pub signed_mean: f32,
+}
+
+/// [`PieceDistance`] for every piece of `truth` that some vertex of `s` is nearest to.
+pub fn per_piece(s: &Surface, truth: &Truth) -> Vec<PieceDistance> {
+    let names = truth.piece_names();
+    let near: Vec<(usize, f32)> = s.positions.par_iter().map(|p| truth.nearest_piece(*p)).collect();
+    let mut acc = vec![(0usize, 0.0f64, 0.0f64); names.len()];
+    for (i, d) in near {
+        acc[i].0 += 1;
+        acc[i].1 += d.abs() as f64;
+        acc[i].2 += d as f64;
+    }
+    names
+        .into_iter()
+        .zip(acc)
+        .filter(|(_, a)| a.0 > 0)
+        .map(|(name, (n, abs, signed))| PieceDistance { name, vertices: n, mean: (abs / n as f64) as f32, signed_mean: (signed / n as f64) as f32 })
+        .collect()
+}
+
 /// Chamfer distance between `s` and `truth` inside `within` (truth samples every `spacing`).
 pub fn chamfer(s: &Surface, truth: &Truth, within: Aabb, spacing: f32) -> Chamfer {
     chamfer_where(s, truth, within, spacing, |_| true)
@@ -223,6 +269,12 @@ mod tests {
         assert!(c.truth_points > 500 && c.vertices > 500);
         assert!((c.mesh_to_truth_mean - e).abs() < 0.003 && (c.truth_to_mesh_mean - e).abs() < 0.003, "{c:?}");
         assert!(c.hausdorff < e + 0.005);
+        // two spheres: each vertex is counted with the nearer one
+        let two = Truth::Spheres(vec![(Vec3::ZERO, 0.5 + e), (Vec3::new(3.0, 0.0, 0.0), 0.1)]);
+        let pieces = per_piece(&s, &two);
+        assert_eq!(pieces.len(), 1, "no vertex is near the far sphere: {pieces:?}");
+        assert_eq!((pieces[0].name.as_str(), pieces[0].vertices), ("sphere 0", c.vertices));
+        assert!((pieces[0].signed_mean + e).abs() < 0.003 && (pieces[0].mean - e).abs() < 0.003);
         // the mesh lies inside the larger truth: signed mean about -e, median about e
         assert!((c.mesh_to_truth_signed_mean + e).abs() < 0.003 && (c.mesh_to_truth_median - e).abs() < 0.003, "{c:?}");
     }
