@@ -17,6 +17,9 @@
 //!   double), so only surfaces visible from outside the box remain. `keep_cavities` turns it off.
 //! - **Region.** Optional: the density is zero outside an edit-language region (world space of
 //!   the volume), so only the region's part is meshed, closed along the region's boundary.
+//! - **Vertices.** With [`SurfaceAt::RayOpacity`] (`cnerf export`'s default, 0.1) each vertex then
+//!   moves along its normal to where a ray coming in along it has gathered that opacity
+//!   ([`super::snap`]); the caps on the box stay on it.
 //! - **Colours.** Each vertex looks along its inverse normal: a ray from `p + 2 voxel · n` in
 //!   direction `-n` is rendered through the volume (the same marcher and compositing as
 //!   `cnerf render`) and the vertex takes its straight colour, premultiplied colour / opacity,
