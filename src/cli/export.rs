@@ -129,13 +129,10 @@ pub fn run(a: &ExportArgs) -> anyhow::Result<()> {
     if let Some(p) = level.problem() {
         bail!("--{}: {p}", if s.density.is_some() { "density" } else { "opacity" });
     }
-    let surface_at = match s.at_level {
-        true => crate::mesh::SurfaceAt::Level,
-        false => {
-            anyhow::ensure!(s.ray_opacity > 0.0 && s.ray_opacity < 1.0, "--ray-opacity must be strictly between 0 and 1, got {}", s.ray_opacity);
-            crate::mesh::SurfaceAt::RayOpacity(s.ray_opacity)
-        }
-    };
+    let surface_at = if s.at_level { crate::mesh::SurfaceAt::Level } else { crate::mesh::SurfaceAt::RayOpacity(s.ray_opacity) };
+    if let Some(p) = surface_at.problem() {
+        bail!("--ray-opacity {p}");
+    }
     anyhow::ensure!((1..=8).contains(&s.refine), "--refine must be in 1..=8, got {}", s.refine);
     let region = match &s.region {
         None => None,

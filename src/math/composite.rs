@@ -23,6 +23,13 @@ pub fn alpha_from_tau<T: Real>(tau: T) -> T {
     -(-tau).exp_m1()
 }
 
+/// The optical depth that gives opacity `alpha` in [0, 1): `tau = -ln(1 - alpha)`, computed as
+/// `-ln_1p(-alpha)` (the inverse of [`alpha_from_tau`], exact for small alpha).
+#[inline(always)]
+pub fn tau_from_alpha<T: Real>(alpha: T) -> T {
+    -(-alpha).ln_1p()
+}
+
 /// Transmittance from the accumulated optical depth: `T = exp(-tau_sum)`.
 #[inline(always)]
 pub fn transmittance<T: Real>(tau_sum: T) -> T {
@@ -71,6 +78,15 @@ pub fn composite_reference<T: Real>(sigma: &[T], rgb: &[[T; 3]], delta: &[T], t:
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn tau_from_alpha_inverts_alpha_from_tau() {
+        assert!((tau_from_alpha(0.5f64) - std::f64::consts::LN_2).abs() < 1e-15);
+        assert_eq!(tau_from_alpha(0.0f64), 0.0);
+        for tau in [1e-9f64, 1e-3, 0.1, 1.0, 10.0] {
+            assert!((tau_from_alpha(alpha_from_tau(tau)) - tau).abs() < 1e-12 * tau.max(1.0) + 1e-20, "{tau}");
+        }
+    }
 
     #[test]
     fn worked_example() {

@@ -25,19 +25,20 @@ pub enum Truth {
 
 impl Truth {
     pub fn distance(&self, p: Vec3) -> f32 {
+        self.piece_distances(p).fold(f32::INFINITY, f32::min)
+    }
+
+    /// The signed distance of `p` to each piece (object or sphere), in order.
+    fn piece_distances(&self, p: Vec3) -> Box<dyn Iterator<Item = f32> + '_> {
         match self {
-            Truth::Objects(objs) => objs.iter().map(|o| shape_sdf(&o.shape, o.to_object(p)) * o.world_from_object.scale).fold(f32::INFINITY, f32::min),
-            Truth::Spheres(s) => s.iter().map(|(c, r)| (p - *c).length() - r).fold(f32::INFINITY, f32::min),
+            Truth::Objects(objs) => Box::new(objs.iter().map(move |o| shape_sdf(&o.shape, o.to_object(p)) * o.world_from_object.scale)),
+            Truth::Spheres(s) => Box::new(s.iter().map(move |(c, r)| (p - *c).length() - r)),
         }
     }
 
     /// Index of the piece nearest `p` (object or sphere) and its signed distance there.
     pub fn nearest_piece(&self, p: Vec3) -> (usize, f32) {
-        let d: Box<dyn Iterator<Item = f32>> = match self {
-            Truth::Objects(objs) => Box::new(objs.iter().map(move |o| shape_sdf(&o.shape, o.to_object(p)) * o.world_from_object.scale)),
-            Truth::Spheres(s) => Box::new(s.iter().map(move |(c, r)| (p - *c).length() - r)),
-        };
-        d.enumerate().fold((0, f32::INFINITY), |best, (i, v)| if v < best.1 { (i, v) } else { best })
+        self.piece_distances(p).enumerate().fold((0, f32::INFINITY), |best, (i, v)| if v < best.1 { (i, v) } else { best })
     }
 
     /// Names of the pieces [`Truth::nearest_piece`] indexes.

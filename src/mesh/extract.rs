@@ -67,7 +67,7 @@ impl Level {
     pub fn density(self, voxel: f32) -> f32 {
         match self {
             Level::Density(d) => d,
-            Level::Opacity(a) => -(-a).ln_1p() / voxel,
+            Level::Opacity(a) => crate::math::composite::tau_from_alpha(a) / voxel,
         }
     }
 
@@ -109,6 +109,16 @@ pub enum SurfaceAt {
     /// Moved along the normal to where a ray coming in along it has gathered this opacity, in
     /// (0, 1) ([`super::snap`]), looking [`SNAP_REACH_VOXELS`] either side of the level.
     RayOpacity(f32),
+}
+
+impl SurfaceAt {
+    /// Why the placement is refused (a ray opacity outside (0, 1)).
+    pub fn problem(self) -> Option<String> {
+        match self {
+            SurfaceAt::RayOpacity(a) if !(a > 0.0 && a < 1.0) => Some(format!("must be strictly between 0 and 1, got {a}")),
+            _ => None,
+        }
+    }
 }
 
 /// `cnerf export`'s [`SurfaceAt::RayOpacity`]: a vertex goes where a ray coming in along its
@@ -275,10 +285,8 @@ pub fn extract_mesh(volume: &GridView<'_, f32>, weights: &Weights<f32>, opts: &M
     if opts.refine == 0 {
         return Err("refine must be at least 1".into());
     }
-    if let SurfaceAt::RayOpacity(a) = opts.surface_at {
-        if !(a > 0.0 && a < 1.0) {
-            return Err(format!("ray opacity must be strictly between 0 and 1, got {a}"));
-        }
+    if let Some(p) = opts.surface_at.problem() {
+        return Err(format!("ray opacity {p}"));
     }
     let mut field = density_field(volume, weights, opts)?;
     let level = opts.level.density(volume.voxel_size());

@@ -77,7 +77,7 @@ pub fn ray_opacity_shift(field: &ScalarGrid, level: f32, p: Vec3, n: Vec3, reach
 /// Move every vertex for which `movable` holds to where its ray has gathered `opacity` in (0, 1)
 /// ([module docs](self)), looking at most `reach` (world units) either side of the level.
 pub fn snap_to_ray_opacity(field: &ScalarGrid, level: f32, positions: &mut [Vec3], normals: &[Vec3], reach: f32, opacity: f32, movable: impl Fn(Vec3) -> bool + Sync) -> SnapReport {
-    let target = -(-opacity).ln_1p();
+    let target = crate::math::composite::tau_from_alpha(opacity);
     let shifts: Vec<Option<f32>> = positions
         .par_iter()
         .zip(normals.par_iter())
