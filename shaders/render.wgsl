@@ -1,5 +1,6 @@
-// Render kernel: one invocation per ray. March with occupancy skipping, trilinear gather, the whole
-// MLP per sample, front-to-back compositing with the stable formulas (alpha = -expm1(-tau),
+// Render kernel: one invocation per ray. March with occupancy skipping (a contracted volume: the
+// shell, the inner box, the shell and the sky sample, each sample with its own segment length),
+// trilinear gather, the whole MLP per sample, front-to-back compositing with the stable formulas (alpha = -expm1(-tau),
 // transmittance from the running optical depth, stop at T < T_MIN), mirroring
 // src/render/pipeline.rs ChunkWork::forward + composite_colors.
 // Output per ray: out[2r] = (rgb on the ray's bg, opacity), out[2r+1] = (sum w t, live samples, T_n,
@@ -40,7 +41,7 @@ fn main(@builtin(local_invocation_index) lid: u32, @builtin(workgroup_id) wid: v
         let feat = gather(st.p_grid, P.res);
         let dens = density_forward(feat);
         let sigma = density_activation(dens.g[0].x);
-        let tau = optical_depth(sigma, P.dt);
+        let tau = optical_depth(sigma, st.delta);
         let w = tr * alpha_from_tau(tau);
         let col = color_forward(dens.g, bias);
         rgb = fma(vec3<f32>(w), col.rgb, rgb);

@@ -44,9 +44,13 @@ fn compare(name: &str, r: &Renderer, v: &DenseVolume, occ: &Occupancy, cam: &Cam
 }
 
 fn compare_spp(name: &str, r: &Renderer, v: &DenseVolume, occ: &Occupancy, cam: &Camera, spp: usize) {
+    compare_opts(name, r, v, occ, cam, &RenderOptions { spp, ..RenderOptions::default() })
+}
+
+fn compare_opts(name: &str, r: &Renderer, v: &DenseVolume, occ: &Occupancy, cam: &Camera, opts: &RenderOptions) {
     let Some(ctx) = test_context(name) else { return };
     let w = Weights::new(r);
-    let opts = RenderOptions { spp, ..RenderOptions::default() };
+    let opts = *opts;
     let cpu = cpu_render(cam, &w, &v.view(), occ, &opts);
     let scene = GpuScene::upload(&ctx, r, v, occ).expect("upload");
     let gpu = render_image(&ctx, &scene, cam, &opts).expect("render");
@@ -136,4 +140,31 @@ fn render_long_rays_match_cpu_sample_counts() {
         assert_eq!(g[1][1] as usize, n, "ray {d}: samples");
         assert!(n > 90, "{n}");
     }
+}
+
+#[test]
+fn render_of_a_contracted_volume_matches_cpu() {
+    // an unbounded scene's grid: the inner box [-1, 1]^3 and a shell of k = 1 out to [-2, 2]^3,
+    // density everywhere (the shell and the sky sample take part), cameras in the shell and beyond it
+    let (r, mut v) = scene(17, 9, -4.0, true);
+    v.scene_box = Aabb::cube(2.0);
+    v.space = cnerf::volume::VolumeSpace::Contracted { shell: 1.0 };
+    let occ = render_occupancy(&v.view(), &Weights::new(&r));
+    let shell_cells = occ.occupied.iter().filter(|&&o| o).count();
+    assert!(shell_cells > 0 && shell_cells < occ.occupied.len(), "the occupancy should skip part of the grid: {shell_cells} of {}", occ.occupied.len());
+    for (name, from, opts) in [
+        ("contracted, camera in the shell", Vec3::new(1.6, -1.2, 0.7), RenderOptions::default()),
+        ("contracted, camera far out", Vec3::new(-9.0, 6.0, 4.0), RenderOptions::default()),
+        ("contracted, no sky sample", Vec3::new(1.6, -1.2, 0.7), RenderOptions { sky: false, ..RenderOptions::default() }),
+        ("contracted, shell within radius 3", Vec3::new(0.3, 1.4, -0.5), RenderOptions { within: 3.0, ..RenderOptions::default() }),
+    ] {
+        compare_opts(name, &r, &v, &occ, &camera(23, 19, from), &opts);
+    }
+    // the options change the picture (so the test would notice them dropped on the device)
+    let w = Weights::new(&r);
+    let cam = camera(23, 19, Vec3::new(1.6, -1.2, 0.7));
+    let with_sky = cpu_render(&cam, &w, &v.view(), &occ, &RenderOptions::default());
+    let no_sky = cpu_render(&cam, &w, &v.view(), &occ, &RenderOptions { sky: false, ..RenderOptions::default() });
+    let d = with_sky.opacity.iter().zip(&no_sky.opacity).map(|(a, b)| (a - b).abs()).fold(0.0f32, f32::max);
+    assert!(d > 1e-2, "the sky sample should add opacity: max change {d}");
 }

@@ -31,6 +31,16 @@ struct Params {
     ray_base: u32,
     accumulate: u32,
     blend: u32,
+    // contracted volumes (mirror: `Contraction`): the inner box, w = shell thickness k / the far
+    // shell's normalised contracted radius; `contracted` 0 for a bounded volume
+    inner_min: vec4<f32>,
+    inner_max: vec4<f32>,
+    contracted: u32,
+    // end each contracted ray with the sky sample (RenderOptions::sky)
+    sky: u32,
+    // leave out shell samples beyond this normalised radius (RenderOptions::within)
+    within: f32,
+    pad0: u32,
 }
 
 // A ray as the host uploads it: origin.w = jitter in [0, 1), dir.w = camera z per unit t, bg.xyz =

@@ -70,6 +70,14 @@ enum Phase {
 
 pub use crate::math::contract::SKY_STRETCH;
 
+/// Normalised contracted radius where a contracted march ends (the far shell, where the sky
+/// samples sit) for a grid of `grid_per_world` cells per world unit: half a voxel inside the outer
+/// box.
+pub fn far_shell_radius(grid_per_world: Vec3, c: &Contraction) -> f32 {
+    let half_voxel = 0.5 * (grid_per_world.recip() / c.half()).max_element();
+    1.0 + c.shell - half_voxel.min(0.5 * c.shell)
+}
+
 /// Fixed per-volume marching setup.
 #[derive(Clone, Copy, Debug)]
 pub struct Marcher<'a> {
@@ -105,9 +113,8 @@ impl<'a> Marcher<'a> {
 
     /// Normalised contracted radius of the far end of the shell march: half a voxel inside the
     /// outer box.
-    fn far_radius(&self, c: &Contraction) -> f32 {
-        let half_voxel = 0.5 * (self.grid_per_world.recip() / c.half()).max_element();
-        1.0 + c.shell - half_voxel.min(0.5 * c.shell)
+    pub fn far_radius(&self, c: &Contraction) -> f32 {
+        far_shell_radius(self.grid_per_world, c)
     }
 
     /// Append all samples of `ray` to `out` (jitter in [0, 1)); returns how many were added.

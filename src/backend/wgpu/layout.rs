@@ -43,6 +43,17 @@ pub struct GpuParams {
     pub accumulate: u32,
     /// `AlphaBlend` of the loss: 0 Srgb, 1 Linear.
     pub blend: u32,
+    /// A contracted volume's inner box (`Contraction`), `w` the shell thickness `k`.
+    pub inner_min: [f32; 4],
+    /// `w`: the far shell's normalised contracted radius (`Marcher::far_radius`).
+    pub inner_max: [f32; 4],
+    /// 1 for a contracted volume.
+    pub contracted: u32,
+    /// 1: end each contracted ray with the sky sample.
+    pub sky: u32,
+    /// Contracted marches leave out shell samples beyond this normalised radius.
+    pub within: f32,
+    pub pad0: u32,
 }
 
 /// A ray as uploaded (`struct Ray`): `origin.w` = jitter, `dir.w` = camera z per unit t, `bg.xyz`.
@@ -60,7 +71,7 @@ pub fn params_fields() -> (Vec<(&'static str, usize)>, usize) {
         ($t:ty; $($f:ident),*) => { vec![$((stringify!($f), std::mem::offset_of!($t, $f))),*] };
     }
     (
-        fields!(GpuParams; box_min, box_max, box_size, grid_per_world, occ_scale_fine, res, occ_cells, occ_coarse, new_res, n_rays, n_items, max_samples, view_dependent, dt, loss_kind, inv_rays, upsample_scale, row_width, sparse, n_tiles, tile, lr_c1, c2, beta1, beta2, eps, ray_base, accumulate, blend),
+        fields!(GpuParams; box_min, box_max, box_size, grid_per_world, occ_scale_fine, res, occ_cells, occ_coarse, new_res, n_rays, n_items, max_samples, view_dependent, dt, loss_kind, inv_rays, upsample_scale, row_width, sparse, n_tiles, tile, lr_c1, c2, beta1, beta2, eps, ray_base, accumulate, blend, inner_min, inner_max, contracted, sky, within, pad0),
         std::mem::size_of::<GpuParams>(),
     )
 }

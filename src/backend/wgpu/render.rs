@@ -9,7 +9,7 @@ use crate::camera::{Camera, Ray};
 use crate::dataset::Aabb;
 use crate::render::{RenderOptions, RenderOutputs};
 use crate::renderer::Renderer;
-use crate::volume::{DenseVolume, Occupancy};
+use crate::volume::{DenseVolume, Occupancy, VolumeSpace};
 
 pub use super::layout::OCC_COARSE;
 
@@ -36,6 +36,7 @@ impl GpuOccupancy {
 pub struct GpuScene {
     pub res: usize,
     pub scene_box: Aabb,
+    pub space: VolumeSpace,
     pub view_dependent: bool,
     pub weights: wgpu::Buffer,
     pub volume: wgpu::Buffer,
@@ -44,9 +45,6 @@ pub struct GpuScene {
 
 impl GpuScene {
     pub fn upload(ctx: &GpuContext, renderer: &Renderer, volume: &DenseVolume, occ: &Occupancy) -> Result<Self, GpuError> {
-        if volume.space != crate::volume::VolumeSpace::Box {
-            return Err(GpuError::Unsupported("a contracted volume (an unbounded scene; use --backend cpu)".into()));
-        }
         let bytes = (volume.data.len() * 4) as u64;
         if bytes > ctx.max_binding {
             return Err(GpuError::TooLarge { what: format!("volume {}^3", volume.res), bytes, limit: ctx.max_binding });
@@ -54,6 +52,7 @@ impl GpuScene {
         Ok(Self {
             res: volume.res,
             scene_box: volume.scene_box,
+            space: volume.space,
             view_dependent: renderer.spec.view_dependent,
             weights: ctx.buffer_init("renderer", &renderer.params),
             volume: ctx.buffer_init("volume", &volume.data),
@@ -68,6 +67,7 @@ impl GpuScene {
 pub struct SceneRefs<'a> {
     pub res: usize,
     pub scene_box: Aabb,
+    pub space: VolumeSpace,
     pub view_dependent: bool,
     pub weights: &'a wgpu::Buffer,
     pub volume: &'a wgpu::Buffer,
@@ -76,7 +76,7 @@ pub struct SceneRefs<'a> {
 
 impl GpuScene {
     pub fn refs(&self) -> SceneRefs<'_> {
-        SceneRefs { res: self.res, scene_box: self.scene_box, view_dependent: self.view_dependent, weights: &self.weights, volume: &self.volume, occupancy: &self.occupancy }
+        SceneRefs { res: self.res, scene_box: self.scene_box, space: self.space, view_dependent: self.view_dependent, weights: &self.weights, volume: &self.volume, occupancy: &self.occupancy }
     }
 }
 
@@ -101,6 +101,18 @@ pub fn march_params(scene_box: Aabb, res: usize, cells: usize, coarse: usize, st
     }
 }
 
+/// Sets the contraction fields of `p` for a `res`-vertex volume over `scene_box` in `space`, as
+/// [`RenderOptions::marcher`] sets up the CPU march (a bounded volume leaves them zero).
+pub fn set_contraction(p: &mut GpuParams, scene_box: Aabb, res: usize, space: VolumeSpace, opts: &RenderOptions) {
+    let Some(c) = space.contraction(scene_box) else { return };
+    let gpw = glam::Vec3::splat((res - 1) as f32) / scene_box.size();
+    p.inner_min = c.inner_min.extend(c.shell).to_array();
+    p.inner_max = c.inner_max.extend(crate::render::march::far_shell_radius(gpw, &c)).to_array();
+    p.contracted = 1;
+    p.sky = opts.sky as u32;
+    p.within = opts.within;
+}
+
 /// A host ray in the device layout.
 pub fn gpu_ray(ray: &Ray, jitter: f32, bg: [f32; 3]) -> GpuRay {
     GpuRay { origin: ray.origin.extend(jitter).to_array(), dir: ray.dir.extend(ray.z_per_t).to_array(), bg: [bg[0], bg[1], bg[2], 0.0] }
@@ -121,6 +133,7 @@ pub fn render_rays(ctx: &GpuContext, scene: &GpuScene, rays: &[GpuRay], opts: &R
 pub fn render_rays_refs(ctx: &GpuContext, scene: SceneRefs<'_>, rays: &[GpuRay], opts: &RenderOptions) -> Result<RayResults, GpuError> {
     let occ = scene.occupancy;
     let mut p = march_params(scene.scene_box, scene.res, occ.cells, occ.coarse_cells, opts.step_per_voxel, opts.max_samples_per_ray, scene.view_dependent);
+    set_contraction(&mut p, scene.scene_box, scene.res, scene.space, opts);
     p.n_rays = rays.len() as u32;
     let rbuf = ctx.buffer_init("rays", rays);
     let obuf = ctx.buffer_zeroed("render out", (rays.len() * 32) as u64)?;

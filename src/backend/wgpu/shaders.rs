@@ -51,6 +51,7 @@ const ALL_LIBS: &[(&str, &str)] = &[
     ("srgb", include_str!("../../../shaders/lib/srgb.wgsl")),
     ("blend", include_str!("../../../shaders/lib/blend.wgsl")),
     ("grid", include_str!("../../../shaders/lib/grid.wgsl")),
+    ("contract", include_str!("../../../shaders/lib/contract.wgsl")),
     ("march", include_str!("../../../shaders/lib/march.wgsl")),
     ("mlp", include_str!("../../../shaders/lib/mlp.wgsl")),
     ("atomic_add_native", include_str!("../../../shaders/lib/atomic_add_native.wgsl")),
@@ -114,7 +115,7 @@ impl Kernel {
 
     /// The `shaders/lib/` helpers the kernel uses.
     pub fn libs(self) -> &'static [&'static str] {
-        const MARCH: &[&str] = &["params", "activation", "composite", "trilinear", "ray_box", "sh", "grid", "march", "mlp"];
+        const MARCH: &[&str] = &["params", "activation", "composite", "trilinear", "ray_box", "sh", "grid", "contract", "march", "mlp"];
         match self {
             Kernel::Render | Kernel::MarchCount | Kernel::MarchFill => MARCH,
             Kernel::MlpForward => &["params", "activation", "trilinear", "sh", "grid", "mlp"],

@@ -148,7 +148,8 @@ impl GpuTrainer {
 
     pub fn refs(&self, scene: usize) -> SceneRefs<'_> {
         let s = &self.scenes[scene];
-        SceneRefs { res: s.res, scene_box: s.scene_box, view_dependent: self.renderer.view_dependent, weights: &self.renderer.params, volume: &s.volume, occupancy: &s.occupancy }
+        // (training scenes are bounded: `train::backend` refuses contracted ones on wgpu)
+        SceneRefs { res: s.res, scene_box: s.scene_box, space: crate::volume::VolumeSpace::Box, view_dependent: self.renderer.view_dependent, weights: &self.renderer.params, volume: &s.volume, occupancy: &s.occupancy }
     }
 
     fn ensure_rays(&mut self, n: usize) -> Result<(), GpuError> {
