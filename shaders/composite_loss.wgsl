@@ -4,7 +4,9 @@
 // P.blend); the loss against the display target (0 = MSE, 1 = Huber 0.1) and its gradient scaled by
 // 1 / rays, taken back through the blend to (d_p, d_tn); then the backward by a reverse scan of
 // suffix sums: dL/dtau_i = <d_p, T_{i+1} c_i - sum_{k>i} w_k c_k> - d_tn T_n,
-// dL/dsigma_i = dL/dtau_i delta_i, dL/dc_i = d_p w_i. `grads[s]` holds (T_i, w_i) between the scans
+// dL/dsigma_i = dL/dtau_i delta_i, dL/dc_i = d_p w_i; a contracted volume's shell penalty
+// lambda sum_i w_i [shell_i] adds delta_i (T_{i+1} g_i - sum_{k>i} w_k g_k), g = lambda [shell].
+// Each sample's segment length and shell flag come from `seg` (march_fill). `grads[s]` holds (T_i, w_i) between the scans
 // and (dsigma, drgb) after.
 // ray_out[2r] = (p, opacity), ray_out[2r+1] = (loss, squared error / 3 summed, sum w t, T_n).
 
@@ -16,6 +18,7 @@
 @group(0) @binding(5) var<storage, read> sig_rgb: array<vec4<f32>>;
 @group(0) @binding(6) var<storage, read_write> grads: array<vec4<f32>>;
 @group(0) @binding(7) var<storage, read_write> ray_out: array<vec4<f32>>;
+@group(0) @binding(8) var<storage, read> seg: array<vec2<f32>>;
 
 const HUBER_DELTA: f32 = 0.1;
 
@@ -33,7 +36,7 @@ fn main(@builtin(local_invocation_index) lid: u32, @builtin(workgroup_id) wid: v
     var depth = 0.0;
     for (var s = a; s < b; s++) {
         let tr = transmittance(tau_sum);
-        let tau = optical_depth(sig_rgb[s].x, P.dt);
+        let tau = optical_depth(sig_rgb[s].x, seg[s].x);
         let w = tr * alpha_from_tau(tau);
         rgb = fma(vec3<f32>(w), sig_rgb[s].yzw, rgb);
         depth = fma(w, samples[s].w, depth);
@@ -67,11 +70,13 @@ fn main(@builtin(local_invocation_index) lid: u32, @builtin(workgroup_id) wid: v
     ray_out[2u * r + 1u] = vec4<f32>(loss, se, depth, tn);
     // reverse scan
     var suffix = vec3<f32>(0.0);
+    var suffix_pen = 0.0;
     for (var s = b; s > a; s--) {
         let i = s - 1u;
         let tw = grads[i];
         let c = sig_rgb[i].yzw;
-        let tau = optical_depth(sig_rgb[i].x, P.dt);
+        let delta = seg[i].x;
+        let tau = optical_depth(sig_rgb[i].x, delta);
         let t_next = tw.x * exp(-tau);
         var dtau = d_tau_tn;
         var dc = vec3<f32>(0.0);
@@ -80,6 +85,13 @@ fn main(@builtin(local_invocation_index) lid: u32, @builtin(workgroup_id) wid: v
             dc[k] = d_rgb[k] * tw.y;
             suffix[k] = fma(tw.y, c[k], suffix[k]);
         }
-        grads[i] = vec4<f32>(dtau * P.dt, dc);
+        var dsigma = dtau * delta;
+        if (P.shell_penalty > 0.0) {
+            // the shell penalty lambda sum_i w_i [shell_i] (weight_penalty_backward)
+            let g = P.shell_penalty * seg[i].y;
+            dsigma = dsigma + delta * (t_next * g - suffix_pen);
+            suffix_pen = suffix_pen + tw.y * g;
+        }
+        grads[i] = vec4<f32>(dsigma, dc);
     }
 }

@@ -30,7 +30,7 @@ fn main(@builtin(local_invocation_index) lid: u32, @builtin(workgroup_id) wid: v
             break;
         }
         let dens = density_forward(gather(st.p_grid, P.res));
-        tau_sum = tau_sum + optical_depth(density_activation(dens.g[0].x), P.dt);
+        tau_sum = tau_sum + optical_depth(density_activation(dens.g[0].x), st.delta);
         n += 1u;
     }
     // a loop cut short by the adapter (see lib/mlp.wgsl) makes the total absurd: the host fails

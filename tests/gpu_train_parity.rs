@@ -83,11 +83,22 @@ fn pass(ctx: Arc<GpuContext>, name: &str, res: usize, n_rays: usize, density_bia
 
 #[allow(clippy::too_many_arguments)]
 fn pass_chunked(ctx: Arc<GpuContext>, name: &str, res: usize, n_rays: usize, density_bias: f32, loss: Loss, blend: AlphaBlend, frozen: bool, chunk: usize, spec: RendererSpec) {
-    let (r, v, occ) = scene_spec(res, n_rays as u64 + res as u64, density_bias, spec);
+    pass_in(ctx, name, res, n_rays, density_bias, loss, blend, frozen, chunk, spec, None)
+}
+
+/// [`pass_chunked`], the volume contracted (shell thickness 1, its grid box the outer box) with
+/// the shell penalty `Some(shell_opacity)`.
+#[allow(clippy::too_many_arguments)]
+fn pass_in(ctx: Arc<GpuContext>, name: &str, res: usize, n_rays: usize, density_bias: f32, loss: Loss, blend: AlphaBlend, frozen: bool, chunk: usize, spec: RendererSpec, contracted: Option<f32>) {
+    let (r, mut v, mut occ) = scene_spec(res, n_rays as u64 + res as u64, density_bias, spec);
+    if contracted.is_some() {
+        v.space = cnerf::volume::VolumeSpace::Contracted { shell: 1.0 };
+        occ = render_occupancy(&v.view(), &Weights::new(&r));
+    }
     let (rs, jit, bgs, tgs) = rays(n_rays, 11 + n_rays as u64);
     // CPU reference
     let w = Weights::new(&r);
-    let marcher = Marcher::new(v.scene_box, v.res, 0.5, &occ, 4096);
+    let marcher = Marcher::new(v.scene_box, v.res, 0.5, &occ, 4096).in_space(v.space);
     let mut c = ChunkWork::<f32>::default();
     for i in 0..n_rays {
         c.push_ray(rs[i], jit[i], [0.0; 3]);
@@ -101,6 +112,12 @@ fn pass_chunked(ctx: Arc<GpuContext>, name: &str, res: usize, n_rays: usize, den
         let s = 1.0 / n_rays as f32;
         d_rgb.push(rl.d_rgb.map(|v| v * s));
         d_tn.push(rl.d_tn * s);
+    }
+    c.shell_penalty = contracted.map_or(0.0, |l| l * (1.0 / n_rays as f32));
+    if contracted.is_some() {
+        let shell = c.points.iter().filter(|p| p.shell).count();
+        let sky = c.points.iter().filter(|p| p.sky).count();
+        assert!(shell > 10 && sky > 0, "{name}: the rays should sample the shell ({shell}) and the sky ({sky})");
     }
     let mut rgrad = vec![0.0f32; r.params.len()];
     c.backward(&w, &d_rgb, &d_tn, &mut rgrad, if frozen { GradMode::Skip } else { GradMode::Overwrite });
@@ -117,6 +134,7 @@ fn pass_chunked(ctx: Arc<GpuContext>, name: &str, res: usize, n_rays: usize, den
     // device
     let mut g = GpuTrainer::new(ctx, &r, &[], &[], &[(&v, &[], &[], &occ)]).expect("upload");
     g.chunk_rays = chunk;
+    g.shell_opacity = contracted.unwrap_or(0.0);
     let gr: Vec<GpuRay> = (0..n_rays).map(|i| gpu_ray(&rs[i], jit[i], bgs[i])).collect();
     let tg: Vec<[f32; 4]> = tgs.iter().map(|t| [t[0], t[1], t[2], 0.0]).collect();
     let out = g.forward_backward(0, &gr, &tg, if loss == Loss::Huber { 1 } else { 0 }, blend, 0.5, 4096, frozen).expect("pass");
@@ -180,6 +198,15 @@ fn chunked_pass_matches_cpu() {
     pass_chunked(ctx.clone(), "130 rays in chunks of 50", 9, 130, 0.0, Loss::Mse, AlphaBlend::Srgb, false, 50, RendererSpec::default());
     // and a view-independent renderer (no SH weights, their gradient stays zero)
     pass_chunked(ctx, "view-independent", 9, 90, 0.0, Loss::Mse, AlphaBlend::Srgb, false, usize::MAX, RendererSpec { view_dependent: false });
+}
+
+#[test]
+fn contracted_pass_matches_cpu() {
+    // an unbounded scene's grid: the shell's steps of dt in contracted length, the sky sample's
+    // long segment, and the shell penalty's gradient, against the CPU step's pipeline
+    let Some(ctx) = test_context("contracted pass") else { return };
+    pass_in(ctx.clone(), "contracted, shell penalty 0.05", 9, 120, -1.0, Loss::Mse, AlphaBlend::Srgb, false, usize::MAX, RendererSpec::default(), Some(0.05));
+    pass_in(ctx, "contracted, no penalty, semi-transparent", 9, 60, -3.0, Loss::Mse, AlphaBlend::Srgb, false, usize::MAX, RendererSpec::default(), Some(0.0));
 }
 
 #[test]

@@ -40,7 +40,8 @@ struct Params {
     sky: u32,
     // leave out shell samples beyond this normalised radius (RenderOptions::within)
     within: f32,
-    pad0: u32,
+    // training: the shell penalty's weight per shell sample, already over the batch's rays
+    shell_penalty: f32,
 }
 
 // A ray as the host uploads it: origin.w = jitter in [0, 1), dir.w = camera z per unit t, bg.xyz =

@@ -68,14 +68,21 @@ pub fn refresh_field_strided<E: FeatureField<f32>>(occ: &mut Occupancy, volume: 
             }))
             .flatten()
             .collect();
-        let sigma = match volume.space.contraction(volume.scene_box) {
-            None => sigma,
-            Some(c) => {
-                let scale = shell_step_scales(occ, &c, stride, phase);
-                sigma.iter().zip(scale).map(|(s, k)| s * k).collect()
-            }
-        };
+        let sigma = scale_for_space(sigma, occ, volume, stride, phase);
         occ.update_strided(&sigma, stride, phase, if pass == 0 { decay } else { 1.0 }, threshold);
+    }
+}
+
+/// The densities of cells `phase, phase + stride, ...` as the occupancy threshold (set for the
+/// step `dt`) must see them: unchanged for a bounded volume; in a contracted one, times how much
+/// longer than `dt` a march step there may be ([`shell_step_scales`]).
+pub fn scale_for_space(sigma: Vec<f32>, occ: &Occupancy, volume: &GridView<'_, f32>, stride: usize, phase: usize) -> Vec<f32> {
+    match volume.space.contraction(volume.scene_box) {
+        None => sigma,
+        Some(c) => {
+            let scale = shell_step_scales(occ, &c, stride, phase);
+            sigma.iter().zip(scale).map(|(s, k)| s * k).collect()
+        }
     }
 }
 

@@ -14,11 +14,11 @@ use crate::backend::wgpu::train::GpuTrainer;
 use crate::backend::wgpu::GpuContext;
 use std::sync::Arc;
 use crate::metrics::{score_render, score_view, Scoring};
-use crate::render::occupancy::{occupancy_cells, occupancy_points};
+use crate::render::occupancy::{occupancy_cells, occupancy_points, scale_for_space};
 use crate::render::RenderOptions;
 use crate::renderer::mlp::Weights;
 use crate::renderer::Renderer;
-use crate::volume::{DenseVolume, Occupancy, SparseVolume, VolumeSpace};
+use crate::volume::{DenseVolume, Occupancy, SparseVolume};
 use anyhow::{bail, Context};
 
 /// What the trainer asks of a backend. `idx` is the scene's index in the run.
@@ -175,12 +175,10 @@ impl WgpuSteps {
         if cfg.encoding.hash_spec().is_some() {
             bail!("hash-grid scenes (encoding: Hash) train on the CPU only for now: not on wgpu yet (use --backend cpu)");
         }
-        if let Some(s) = scenes.iter().find(|s| s.volume.space != VolumeSpace::Box) {
-            bail!("scene {}: contracted volumes (an unbounded scene, --space contract) train on the CPU only for now (use --backend cpu, or --space box)", s.name);
-        }
         let dense: Vec<_> = scenes.iter().map(|s| (s.volume.to_dense(), s.volume.rows_to_dense(&s.adam.m), s.volume.rows_to_dense(&s.adam.v))).collect();
         let list: Vec<_> = scenes.iter().zip(&dense).map(|(s, (v, m, vv))| (v, &m[..], &vv[..], &s.occupancy)).collect();
-        let g = GpuTrainer::new(ctx.clone(), renderer, &renderer_adam.m, &renderer_adam.v, &list).context("uploading the run to the device")?;
+        let mut g = GpuTrainer::new(ctx.clone(), renderer, &renderer_adam.m, &renderer_adam.v, &list).context("uploading the run to the device")?;
+        g.shell_opacity = cfg.shell_opacity;
         scenes.iter_mut().for_each(release_scene);
         Ok(Self { g })
     }
@@ -227,7 +225,7 @@ impl StepBackend for WgpuSteps {
         };
         for pass in 0..passes {
             let pts = occupancy_points(&s.occupancy, &s.volume.view(), pass, stride, phase, seed);
-            let sigma = self.g.density_at(idx, &pts)?;
+            let sigma = scale_for_space(self.g.density_at(idx, &pts)?, &s.occupancy, &s.volume.view(), stride, phase);
             s.occupancy.update_strided(&sigma, stride, phase, if pass == 0 { decay } else { 1.0 }, threshold);
         }
         self.g.set_occupancy(idx, &s.occupancy);

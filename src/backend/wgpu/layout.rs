@@ -53,7 +53,8 @@ pub struct GpuParams {
     pub sky: u32,
     /// Contracted marches leave out shell samples beyond this normalised radius.
     pub within: f32,
-    pub pad0: u32,
+    /// Training: the shell penalty's weight (`shell_opacity / rays`), 0 for a bounded volume.
+    pub shell_penalty: f32,
 }
 
 /// A ray as uploaded (`struct Ray`): `origin.w` = jitter, `dir.w` = camera z per unit t, `bg.xyz`.
@@ -71,7 +72,7 @@ pub fn params_fields() -> (Vec<(&'static str, usize)>, usize) {
         ($t:ty; $($f:ident),*) => { vec![$((stringify!($f), std::mem::offset_of!($t, $f))),*] };
     }
     (
-        fields!(GpuParams; box_min, box_max, box_size, grid_per_world, occ_scale_fine, res, occ_cells, occ_coarse, new_res, n_rays, n_items, max_samples, view_dependent, dt, loss_kind, inv_rays, upsample_scale, row_width, sparse, n_tiles, tile, lr_c1, c2, beta1, beta2, eps, ray_base, accumulate, blend, inner_min, inner_max, contracted, sky, within, pad0),
+        fields!(GpuParams; box_min, box_max, box_size, grid_per_world, occ_scale_fine, res, occ_cells, occ_coarse, new_res, n_rays, n_items, max_samples, view_dependent, dt, loss_kind, inv_rays, upsample_scale, row_width, sparse, n_tiles, tile, lr_c1, c2, beta1, beta2, eps, ray_base, accumulate, blend, inner_min, inner_max, contracted, sky, within, shell_penalty),
         std::mem::size_of::<GpuParams>(),
     )
 }

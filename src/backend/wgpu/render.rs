@@ -102,15 +102,16 @@ pub fn march_params(scene_box: Aabb, res: usize, cells: usize, coarse: usize, st
 }
 
 /// Sets the contraction fields of `p` for a `res`-vertex volume over `scene_box` in `space`, as
-/// [`RenderOptions::marcher`] sets up the CPU march (a bounded volume leaves them zero).
-pub fn set_contraction(p: &mut GpuParams, scene_box: Aabb, res: usize, space: VolumeSpace, opts: &RenderOptions) {
+/// [`RenderOptions::marcher`] sets up the CPU march (a bounded volume leaves them zero): `sky`
+/// ends each ray with the sky sample, `within` caps the shell's normalised radius.
+pub fn set_contraction(p: &mut GpuParams, scene_box: Aabb, res: usize, space: VolumeSpace, sky: bool, within: f32) {
     let Some(c) = space.contraction(scene_box) else { return };
     let gpw = glam::Vec3::splat((res - 1) as f32) / scene_box.size();
     p.inner_min = c.inner_min.extend(c.shell).to_array();
     p.inner_max = c.inner_max.extend(crate::render::march::far_shell_radius(gpw, &c)).to_array();
     p.contracted = 1;
-    p.sky = opts.sky as u32;
-    p.within = opts.within;
+    p.sky = sky as u32;
+    p.within = within;
 }
 
 /// A host ray in the device layout.
@@ -133,7 +134,7 @@ pub fn render_rays(ctx: &GpuContext, scene: &GpuScene, rays: &[GpuRay], opts: &R
 pub fn render_rays_refs(ctx: &GpuContext, scene: SceneRefs<'_>, rays: &[GpuRay], opts: &RenderOptions) -> Result<RayResults, GpuError> {
     let occ = scene.occupancy;
     let mut p = march_params(scene.scene_box, scene.res, occ.cells, occ.coarse_cells, opts.step_per_voxel, opts.max_samples_per_ray, scene.view_dependent);
-    set_contraction(&mut p, scene.scene_box, scene.res, scene.space, opts);
+    set_contraction(&mut p, scene.scene_box, scene.res, scene.space, opts.sky, opts.within);
     p.n_rays = rays.len() as u32;
     let rbuf = ctx.buffer_init("rays", rays);
     let obuf = ctx.buffer_zeroed("render out", (rays.len() * 32) as u64)?;

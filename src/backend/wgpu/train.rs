@@ -16,7 +16,7 @@
 
 use super::context::{groups, GpuContext, GpuError};
 use super::layout::{act, GpuParams, GpuRay};
-use super::render::{march_params, render_image_refs, GpuOccupancy, SceneRefs};
+use super::render::{march_params, render_image_refs, set_contraction, GpuOccupancy, SceneRefs};
 use super::shaders::{Kernel, CUT_COUNT, REDUCE_WG, WG};
 use crate::camera::Camera;
 use crate::dataset::Aabb;
@@ -24,7 +24,7 @@ use crate::render::{RenderOptions, RenderOutputs};
 use crate::renderer::{Renderer, FEATURES};
 use crate::math::blend::AlphaBlend;
 use crate::math::adam::AdamParams;
-use crate::volume::{DenseVolume, Occupancy};
+use crate::volume::{DenseVolume, Occupancy, VolumeSpace};
 use std::sync::Arc;
 
 /// Samples per workgroup tile of the weight-gradient partial sums.
@@ -46,6 +46,7 @@ pub struct GpuRendererState {
 pub struct GpuTrainScene {
     pub res: usize,
     pub scene_box: Aabb,
+    pub space: VolumeSpace,
     pub volume: wgpu::Buffer,
     pub m: wgpu::Buffer,
     pub v: wgpu::Buffer,
@@ -66,6 +67,8 @@ struct Scratch {
     offsets: Option<wgpu::Buffer>,
     ray_out: Option<wgpu::Buffer>,
     samples: Option<wgpu::Buffer>,
+    /// Per sample: segment length and shell flag (`march_fill` -> `composite_loss`).
+    seg: Option<wgpu::Buffer>,
     act: Option<wgpu::Buffer>,
     sig_rgb: Option<wgpu::Buffer>,
     grads: Option<wgpu::Buffer>,
@@ -93,6 +96,9 @@ pub struct GpuTrainer {
     scratch: Scratch,
     /// Rays per pass (lowered when a batch's samples do not fit one binding).
     pub chunk_rays: usize,
+    /// A contracted scene's shell penalty `shell_opacity` (`TrainConfig`), applied per ray as the
+    /// CPU step does; bounded scenes have no shell samples.
+    pub shell_opacity: f32,
 }
 
 fn zeroed(ctx: &GpuContext, label: &str, floats: usize) -> Result<wgpu::Buffer, GpuError> {
@@ -115,6 +121,7 @@ impl GpuTrainScene {
         Ok(Self {
             res: volume.res,
             scene_box: volume.scene_box,
+            space: volume.space,
             volume: upload_f32(ctx, "volume", &volume.data)?,
             m: moment("volume adam m", m)?,
             v: moment("volume adam v", v)?,
@@ -143,13 +150,12 @@ impl GpuTrainer {
             dummy: zeroed(&ctx, "dummy", 4)?,
         };
         let scenes = scenes.iter().map(|(vol, m, v, occ)| GpuTrainScene::upload(&ctx, vol, m, v, occ)).collect::<Result<Vec<_>, _>>()?;
-        Ok(Self { ctx, renderer: r, scenes, scratch: Scratch::default(), chunk_rays: usize::MAX })
+        Ok(Self { ctx, renderer: r, scenes, scratch: Scratch::default(), chunk_rays: usize::MAX, shell_opacity: 0.0 })
     }
 
     pub fn refs(&self, scene: usize) -> SceneRefs<'_> {
         let s = &self.scenes[scene];
-        // (training scenes are bounded: `train::backend` refuses contracted ones on wgpu)
-        SceneRefs { res: s.res, scene_box: s.scene_box, space: crate::volume::VolumeSpace::Box, view_dependent: self.renderer.view_dependent, weights: &self.renderer.params, volume: &s.volume, occupancy: &s.occupancy }
+        SceneRefs { res: s.res, scene_box: s.scene_box, space: s.space, view_dependent: self.renderer.view_dependent, weights: &self.renderer.params, volume: &s.volume, occupancy: &s.occupancy }
     }
 
     fn ensure_rays(&mut self, n: usize) -> Result<(), GpuError> {
@@ -181,6 +187,7 @@ impl GpuTrainer {
         let s = &mut self.scratch;
         s.act = None; // free before allocating the replacement
         s.samples = Some(ctx.buffer_zeroed("samples", (cap * 16) as u64)?);
+        s.seg = Some(ctx.buffer_zeroed("sample segments", (cap * 8) as u64)?);
         s.act = Some(ctx.buffer_zeroed("activations", (cap * act::STRIDE * 4) as u64)?);
         s.sig_rgb = Some(ctx.buffer_zeroed("sigma rgb", (cap * 16) as u64)?);
         s.grads = Some(ctx.buffer_zeroed("sample grads", (cap * 16) as u64)?);
@@ -250,6 +257,11 @@ impl GpuTrainer {
         };
         p.inv_rays = inv_rays;
         p.accumulate = accumulate as u32;
+        // a contracted scene marches as the CPU step's marcher does (sky sample on, no radius cap)
+        set_contraction(&mut p, sc.scene_box, sc.res, sc.space, true, f32::INFINITY);
+        if p.contracted == 1 {
+            p.shell_penalty = self.shell_opacity * inv_rays;
+        }
         // 1. counts and offsets
         let total = {
             let s = &self.scratch;
@@ -270,6 +282,7 @@ impl GpuTrainer {
         let sc = &self.scenes[scene];
         let occ = &sc.occupancy;
         let (rb, tb, ob, ro) = (s.rays.as_ref().expect("rays"), s.targets.as_ref().expect("targets"), s.offsets.as_ref().expect("offsets"), s.ray_out.as_ref().expect("ray out"));
+        let seg = s.seg.as_ref().expect("segments");
         let (sb, ab, sg, gb, df, pb) = (
             s.samples.as_ref().expect("samples"),
             s.act.as_ref().expect("act"),
@@ -281,9 +294,9 @@ impl GpuTrainer {
         let w = &self.renderer.params;
         p.n_items = total;
         let mut enc = ctx.encoder();
-        ctx.dispatch(&mut enc, Kernel::MarchFill, &p, &[(1, w), (2, &sc.volume), (3, &occ.fine), (4, &occ.coarse), (5, rb), (6, ob), (7, sb)], groups(nr, WG));
+        ctx.dispatch(&mut enc, Kernel::MarchFill, &p, &[(1, w), (2, &sc.volume), (3, &occ.fine), (4, &occ.coarse), (5, rb), (6, ob), (7, sb), (8, seg)], groups(nr, WG));
         ctx.dispatch(&mut enc, Kernel::MlpForward, &p, &[(1, w), (2, &sc.volume), (3, rb), (4, ob), (5, sb), (6, ab), (7, sg)], groups(ns, WG));
-        ctx.dispatch(&mut enc, Kernel::CompositeLoss, &p, &[(1, rb), (2, tb), (3, ob), (4, sb), (5, sg), (6, gb), (7, ro)], groups(nr, WG));
+        ctx.dispatch(&mut enc, Kernel::CompositeLoss, &p, &[(1, rb), (2, tb), (3, ob), (4, sb), (5, sg), (6, gb), (7, ro), (8, seg)], groups(nr, WG));
         ctx.dispatch(&mut enc, Kernel::MlpBackward, &p, &[(1, w), (2, sg), (3, gb), (4, ab), (5, df)], groups(ns, WG));
         if !frozen {
             let mut q = p;
