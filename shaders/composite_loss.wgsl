@@ -8,7 +8,9 @@
 // lambda sum_i w_i [shell_i] adds delta_i (T_{i+1} g_i - sum_{k>i} w_k g_k), g = lambda [shell].
 // Each sample's segment length and shell flag come from `seg` (march_fill). `grads[s]` holds (T_i, w_i) between the scans
 // and (dsigma, drgb) after.
-// ray_out[2r] = (p, opacity), ray_out[2r+1] = (loss, squared error / 3 summed, sum w t, T_n).
+// ray_out[2r] = (p, opacity), ray_out[2r+1] = (loss, squared error / 3 summed, sum w t, T_n); with
+// P.colour, the image's correction (targets[4r + 1 ..]) applies to the blended prediction, and
+// ray_out[2n + 3r ..] receives its gradient (before the 1 / rays scaling).
 
 @group(0) @binding(0) var<uniform> P: Params;
 @group(0) @binding(1) var<storage, read> rays: array<Ray>;
@@ -45,9 +47,16 @@ fn main(@builtin(local_invocation_index) lid: u32, @builtin(workgroup_id) wid: v
     }
     let tn = transmittance(tau_sum);
     let opacity = -expm1(-tau_sum);
-    let pred = blend_premultiplied(P.blend, rgb, tn, opacity, bg);
+    let blended = blend_premultiplied(P.blend, rgb, tn, opacity, bg);
+    // the image's colour correction (P.colour: targets[4r + 1 ..] hold it)
+    var corr: Colour;
+    var pred = blended;
+    if (P.colour == 1u) {
+        corr = colour_from(targets[4u * r + 1u], targets[4u * r + 2u], targets[4u * r + 3u]);
+        pred = correct_display(corr, blended);
+    }
     // loss in display space
-    let want = targets[r].xyz;
+    let want = targets[select(r, 4u * r, P.colour == 1u)].xyz;
     var loss = 0.0;
     var se = 0.0;
     var d_pred = vec3<f32>(0.0);
@@ -61,9 +70,19 @@ fn main(@builtin(local_invocation_index) lid: u32, @builtin(workgroup_id) wid: v
             dk = 2.0 * HUBER_DELTA * sign(e);
         }
         loss += lk / 3.0;
-        d_pred[k] = dk / 3.0 * P.inv_rays;
+        d_pred[k] = dk / 3.0;
     }
-    let back = blend_premultiplied_backward(P.blend, rgb, tn, opacity, bg, d_pred);
+    if (P.colour == 1u) {
+        // the correction's gradient (unscaled, as the CPU sums it before scaling by 1 / rays)
+        let cb = correct_display_backward(corr, blended, d_pred);
+        d_pred = cb.d_p;
+        let base = 2u * P.n_rays + 3u * r;
+        let g = cb.d_params;
+        ray_out[base] = vec4<f32>(g[0], g[1], g[2], g[3]);
+        ray_out[base + 1u] = vec4<f32>(g[4], g[5], g[6], g[7]);
+        ray_out[base + 2u] = vec4<f32>(g[8], g[9], g[10], g[11]);
+    }
+    let back = blend_premultiplied_backward(P.blend, rgb, tn, opacity, bg, d_pred * P.inv_rays);
     let d_rgb = back.xyz;
     let d_tau_tn = -(back.w * tn);
     ray_out[2u * r] = vec4<f32>(rgb, opacity);

@@ -39,26 +39,28 @@ fn loss_curve_matches_cpu() {
     let Some(ctx) = test_context("loss curve") else { return };
     let dir = tempfile::tempdir().unwrap();
     let data = toy(dir.path());
-    loss_curves_agree(ctx, dir.path(), &data, "toy");
+    loss_curves_agree(ctx, dir.path(), &data, "toy", TINY);
 }
 
 #[test]
-fn loss_curve_of_a_contracted_scene_matches_cpu() {
-    // opaque images: the volume is contracted (shell, sky sample, shell penalty, the occupancy's
-    // shell scaling), as an unbounded capture trains
+fn loss_curve_of_a_contracted_scene_with_colour_corrections_matches_cpu() {
+    // opaque images whose exposure varies: the volume is contracted (shell, sky sample, shell
+    // penalty, the occupancy's shell scaling) and each image's colour correction is learned, as an
+    // unbounded capture trains
     let Some(ctx) = test_context("contracted loss curve") else { return };
     let dir = tempfile::tempdir().unwrap();
     let data = dir.path().join("garden");
-    let scene = Path::new(env!("CARGO_MANIFEST_DIR")).join("scenes/garden_synth.ron");
+    let scene = Path::new(env!("CARGO_MANIFEST_DIR")).join("scenes/garden_synth_exposure.ron");
     cnerf().args(["synth", s(&scene), "--out", s(&data), "--train", "10", "--val", "1", "--test", "1", "--width", "24", "--height", "24", "--spp", "1"]).assert().success();
-    loss_curves_agree(ctx, dir.path(), &data, "garden");
+    let cfg = format!("{}, colour_correction: Some(()))", TINY.trim_end_matches(')'));
+    loss_curves_agree(ctx, dir.path(), &data, "garden", &cfg);
 }
 
-/// 300 steps of [`TINY`] on `data` on the CPU and on wgpu: every 20-step window of the training MSE
-/// within 1 %, the final test PSNR within 0.05 dB.
-fn loss_curves_agree(ctx: std::sync::Arc<cnerf::backend::wgpu::GpuContext>, root: &Path, data: &Path, name: &str) {
+/// 300 steps of `config` on `data` on the CPU and on wgpu: every 20-step window of the training
+/// MSE within 1 %, the final test PSNR within 0.05 dB.
+fn loss_curves_agree(ctx: std::sync::Arc<cnerf::backend::wgpu::GpuContext>, root: &Path, data: &Path, name: &str, config: &str) {
     let ds = cnerf::dataset::load(data, &Default::default()).unwrap();
-    let cfg: TrainConfig = ron::from_str(TINY).unwrap();
+    let cfg: TrainConfig = ron::from_str(config).unwrap();
     let run = |backend: &Backend, out: &str| {
         let job = TrainJob { scenes: vec![(name.into(), ds.clone())], config: cfg.clone(), budget: Budget::Steps(300), renderer: RendererSource::New, out: root.join(out), resume: false, progress: false, init_volumes: vec![] };
         train_on(job, backend).expect("train")

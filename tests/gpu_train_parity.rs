@@ -21,7 +21,7 @@ use cnerf::renderer::mlp::Weights;
 use cnerf::renderer::{GradMode, Layout, Renderer, RendererSpec, FEATURES};
 use cnerf::train::adam::{update_rows_compact, AdamParams, AdamState};
 use cnerf::train::config::Loss;
-use cnerf::train::step::ray_loss;
+use cnerf::train::step::{ray_loss, ray_loss_corrected};
 use cnerf::volume::{scatter_add, DenseVolume, Occupancy};
 use glam::Vec3;
 use rand::{Rng, SeedableRng};
@@ -288,4 +288,58 @@ fn upsample_and_density_match_cpu() {
             assert!((a - b).abs() <= 1e-5 * a.abs().max(1.0), "sigma {a} vs {b}");
         }
     }
+}
+
+#[test]
+fn colour_corrected_pass_matches_cpu() {
+    // each ray's image correction (an exposure and white-balance change, away from the identity)
+    // applied to its blended prediction before the loss, and the correction's gradient per ray
+    let Some(ctx) = test_context("colour-corrected pass") else { return };
+    let (r, v, occ) = scene(9, 31, -1.0);
+    let n_rays = 90;
+    let (rs, jit, bgs, tgs) = rays(n_rays, 5);
+    let corr = |i: usize| -> [f32; 12] {
+        let e = 1.0 + 0.15 * ((i % 3) as f32 - 1.0);
+        [e * 1.05, 0.02, -0.01, 0.01, e, 0.03, -0.02, 0.0, e * 0.95, 0.01 * (i % 2) as f32, -0.005, 0.0]
+    };
+    let w = Weights::new(&r);
+    let marcher = Marcher::new(v.scene_box, v.res, 0.5, &occ, 4096);
+    let mut c = ChunkWork::<f32>::default();
+    for i in 0..n_rays {
+        c.push_ray(rs[i], jit[i], [0.0; 3]);
+    }
+    c.forward(&w, &v.view(), &marcher);
+    let s = 1.0 / n_rays as f32;
+    let (mut d_rgb, mut d_tn, mut cgrad, mut losses) = (vec![], vec![], vec![], vec![]);
+    for (i, ((o, t), bg)) in c.outputs.iter().zip(&tgs).zip(&bgs).enumerate() {
+        let mut g = [0.0f32; 12];
+        let rl = ray_loss_corrected(Loss::Mse, AlphaBlend::Srgb, o, *bg, *t, Some((&corr(i), &mut g)));
+        losses.push(rl.loss);
+        cgrad.extend(g);
+        d_rgb.push(rl.d_rgb.map(|x| x * s));
+        d_tn.push(rl.d_tn * s);
+    }
+    let mut rgrad = vec![0.0f32; r.params.len()];
+    c.backward(&w, &d_rgb, &d_tn, &mut rgrad, GradMode::Overwrite);
+    let mut vgrad = vec![0.0f32; v.data.len()];
+    for (p, d) in c.points.iter().zip(&c.mlp.dfeat) {
+        scatter_add(&mut vgrad, v.res, FEATURES, p.p_grid, d);
+    }
+    let mut g = GpuTrainer::new(ctx, &r, &[], &[], &[(&v, &[], &[], &occ)]).expect("upload");
+    let gr: Vec<GpuRay> = (0..n_rays).map(|i| gpu_ray(&rs[i], jit[i], bgs[i])).collect();
+    let tg: Vec<[f32; 4]> = tgs.iter().map(|t| [t[0], t[1], t[2], 0.0]).collect();
+    let cs: Vec<[f32; 12]> = (0..n_rays).map(corr).collect();
+    let out = g.forward_backward_corrected(0, &gr, &tg, Some(&cs), 0, AlphaBlend::Srgb, 0.5, 4096, false).expect("pass");
+    assert_eq!(out.samples, c.live_count());
+    let worst = losses.iter().enumerate().map(|(i, l)| (out.ray_out[2 * i + 1][0] - l).abs()).fold(0.0f32, f32::max);
+    println!("colour-corrected: {n_rays} rays, {} samples, max |d loss| {worst:.2e}", out.samples);
+    assert!(worst <= 2e-5, "losses differ by {worst}");
+    let gc: Vec<f32> = out.colour_grad.iter().flatten().copied().collect();
+    close_rel("colour-corrected correction grad", &cgrad, &gc);
+    close_rel("colour-corrected renderer grad", &rgrad, &g.read_renderer_grad().expect("read"));
+    close_rel("colour-corrected volume grad", &vgrad, &g.read_scene_grad(0).expect("read").0);
+    // the corrections matter: the uncorrected losses differ
+    let plain = g.forward_backward(0, &gr, &tg, 0, AlphaBlend::Srgb, 0.5, 4096, false).expect("pass");
+    let moved = (0..n_rays).map(|i| (plain.ray_out[2 * i + 1][0] - out.ray_out[2 * i + 1][0]).abs()).fold(0.0f32, f32::max);
+    assert!(moved > 1e-3 && plain.colour_grad.is_empty(), "corrections should change the loss: {moved}");
 }

@@ -42,6 +42,12 @@ struct Params {
     within: f32,
     // training: the shell penalty's weight per shell sample, already over the batch's rays
     shell_penalty: f32,
+    // training: 1 when each ray carries its image's colour correction (targets, 4 vec4s per ray) and
+    // composite_loss writes its gradient (ray_out, after the per-ray pairs)
+    colour: u32,
+    pad1: u32,
+    pad2: u32,
+    pad3: u32,
 }
 
 // A ray as the host uploads it: origin.w = jitter in [0, 1), dir.w = camera z per unit t, bg.xyz =

@@ -23,3 +23,10 @@ fn srgb_to_linear(c: f32) -> f32 {
     }
     return pow((c + 0.055) / 1.055, 2.4);
 }
+
+fn srgb_to_linear_grad(c: f32) -> f32 {
+    if (c <= 0.04045) {
+        return 1.0 / 12.92;
+    }
+    return 2.4 / 1.055 * pow((c + 0.055) / 1.055, 1.4);
+}

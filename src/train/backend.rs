@@ -10,6 +10,7 @@ use super::config::{Loss, OptimizerAtStage, TrainConfig};
 use super::scene::SceneState;
 use super::schedule::Refresh;
 use super::step::{train_step, StepStats, TaskWork, TASKS};
+use crate::math::colour::COLOUR_PARAMS;
 use crate::backend::wgpu::train::GpuTrainer;
 use crate::backend::wgpu::GpuContext;
 use std::sync::Arc;
@@ -166,9 +167,6 @@ impl WgpuSteps {
         if cfg.distortion > 0.0 {
             bail!("distortion > 0 is not supported on the wgpu backend yet (use --backend cpu)");
         }
-        if cfg.colour_correction.is_some() {
-            bail!("per-image colour correction trains on the CPU only for now (use --backend cpu)");
-        }
         if cfg.encoding.nerf_spec().is_some() {
             bail!("the NeRF baseline (encoding: Nerf) trains on the CPU only: not on wgpu (use --backend cpu)");
         }
@@ -241,10 +239,23 @@ impl StepBackend for WgpuSteps {
             Loss::Mse => 0,
             Loss::Huber => 1,
         };
-        let out = self.g.forward_backward(idx, &rays, &targets, loss_kind, cfg.blend, cfg.step_per_voxel, 4096, frozen)?;
+        // each ray's image correction, when the run learns them
+        let colour: Option<Vec<_>> = s.colour.as_ref().filter(|_| cfg.colour_correction.is_some()).map(|c| drawn.iter().map(|d| c.params[d.frame]).collect());
+        let out = self.g.forward_backward_corrected(idx, &rays, &targets, colour.as_deref(), loss_kind, cfg.blend, cfg.step_per_voxel, 4096, frozen)?;
         s.adam.step += 1;
         self.g.adam_volume(idx, lr_volume, s.adam.step);
         let n = rays.len();
+        if colour.is_some() {
+            // per frame, in ray order, scaled per ray like the loss; the host's update, as the CPU's
+            let mut g = vec![0.0f32; s.dataset.train.len() * COLOUR_PARAMS];
+            let scale = 1.0 / n as f32;
+            for (d, rg) in drawn.iter().zip(&out.colour_grad) {
+                for k in 0..COLOUR_PARAMS {
+                    g[d.frame * COLOUR_PARAMS + k] += rg[k] * scale;
+                }
+            }
+            super::step::update_colour_corrections(s, cfg, lr_volume, g);
+        }
         let (mut loss, mut mse) = (0.0f64, 0.0f64);
         for r in 0..n {
             loss += out.ray_out[2 * r + 1][0] as f64;

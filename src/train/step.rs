@@ -441,11 +441,9 @@ pub(super) fn ray_phase<E: FeatureField<f32>>(
 #[allow(clippy::too_many_arguments)]
 pub(super) fn finish_step<L>(scene: &mut SceneState, cfg: &TrainConfig, lr_volume: f32, works: &[TaskWork<L>], renderer_grad: &mut [f32], frozen: bool, mut phases: StepPhases, touched_rows: usize, out_of_range: bool) -> StepStats {
     let total_rays = cfg.rays_per_batch;
-    let hp = AdamParams::default();
-    if let (Some(cs), Some(cc)) = (scene.colour.as_mut(), cfg.colour_correction) {
-        let n = cs.params.len();
+    if scene.colour.is_some() && cfg.colour_correction.is_some() {
         let s = 1.0 / total_rays as f32;
-        let mut g = vec![0.0f32; n * COLOUR_PARAMS];
+        let mut g = vec![0.0f32; scene.dataset.train.len() * COLOUR_PARAMS];
         for w in works.iter() {
             for (gi, wg) in g.chunks_exact_mut(COLOUR_PARAMS).zip(&w.colour_grad) {
                 for k in 0..COLOUR_PARAMS {
@@ -453,11 +451,7 @@ pub(super) fn finish_step<L>(scene: &mut SceneState, cfg: &TrainConfig, lr_volum
                 }
             }
         }
-        let flat = cs.params.as_flattened_mut();
-        for (i, gi) in g.iter_mut().enumerate() {
-            *gi += cc.regularisation * 2.0 * (flat[i] - COLOUR_IDENTITY[i % COLOUR_PARAMS]) / n as f32;
-        }
-        cs.adam.update_dense(&hp, cc.lr * lr_volume / cfg.lr_volume, flat, &g);
+        update_colour_corrections(scene, cfg, lr_volume, g);
     }
     let t3 = std::time::Instant::now();
     if !frozen {
@@ -479,6 +473,19 @@ pub(super) fn finish_step<L>(scene: &mut SceneState, cfg: &TrainConfig, lr_volum
     s.loss /= total_rays as f64;
     s.mse /= total_rays as f64;
     s
+}
+
+/// The colour corrections' Adam step from the loss gradient `g` (per train frame, 12 values each,
+/// already scaled per ray like the loss) plus the pull towards the identity,
+/// `regularisation * |c - I|^2 / frames` (any backend's step ends here).
+pub(super) fn update_colour_corrections(scene: &mut SceneState, cfg: &TrainConfig, lr_volume: f32, mut g: Vec<f32>) {
+    let (Some(cs), Some(cc)) = (scene.colour.as_mut(), cfg.colour_correction) else { return };
+    let n = cs.params.len();
+    let flat = cs.params.as_flattened_mut();
+    for (i, gi) in g.iter_mut().enumerate() {
+        *gi += cc.regularisation * 2.0 * (flat[i] - COLOUR_IDENTITY[i % COLOUR_PARAMS]) / n as f32;
+    }
+    cs.adam.update_dense(&AdamParams::default(), cc.lr * lr_volume / cfg.lr_volume, flat, &g);
 }
 
 /// Run one step. `renderer_grad` receives the summed renderer gradient unless `frozen`.

@@ -55,6 +55,13 @@ pub struct GpuParams {
     pub within: f32,
     /// Training: the shell penalty's weight (`shell_opacity / rays`), 0 for a bounded volume.
     pub shell_penalty: f32,
+    /// Training: 1 when each ray carries its image's colour correction (`targets`: the target,
+    /// then the 12 values in 3 vec4s) and `composite_loss` writes the correction's gradient
+    /// (`ray_out[2 n + 3 r ..]`, 3 vec4s per ray).
+    pub colour: u32,
+    pub pad1: u32,
+    pub pad2: u32,
+    pub pad3: u32,
 }
 
 /// A ray as uploaded (`struct Ray`): `origin.w` = jitter, `dir.w` = camera z per unit t, `bg.xyz`.
@@ -72,7 +79,7 @@ pub fn params_fields() -> (Vec<(&'static str, usize)>, usize) {
         ($t:ty; $($f:ident),*) => { vec![$((stringify!($f), std::mem::offset_of!($t, $f))),*] };
     }
     (
-        fields!(GpuParams; box_min, box_max, box_size, grid_per_world, occ_scale_fine, res, occ_cells, occ_coarse, new_res, n_rays, n_items, max_samples, view_dependent, dt, loss_kind, inv_rays, upsample_scale, row_width, sparse, n_tiles, tile, lr_c1, c2, beta1, beta2, eps, ray_base, accumulate, blend, inner_min, inner_max, contracted, sky, within, shell_penalty),
+        fields!(GpuParams; box_min, box_max, box_size, grid_per_world, occ_scale_fine, res, occ_cells, occ_coarse, new_res, n_rays, n_items, max_samples, view_dependent, dt, loss_kind, inv_rays, upsample_scale, row_width, sparse, n_tiles, tile, lr_c1, c2, beta1, beta2, eps, ray_base, accumulate, blend, inner_min, inner_max, contracted, sky, within, shell_penalty, colour, pad1, pad2, pad3),
         std::mem::size_of::<GpuParams>(),
     )
 }

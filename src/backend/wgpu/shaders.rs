@@ -50,6 +50,7 @@ const ALL_LIBS: &[(&str, &str)] = &[
     ("sh", include_str!("../../../shaders/lib/sh.wgsl")),
     ("srgb", include_str!("../../../shaders/lib/srgb.wgsl")),
     ("blend", include_str!("../../../shaders/lib/blend.wgsl")),
+    ("colour", include_str!("../../../shaders/lib/colour.wgsl")),
     ("grid", include_str!("../../../shaders/lib/grid.wgsl")),
     ("contract", include_str!("../../../shaders/lib/contract.wgsl")),
     ("march", include_str!("../../../shaders/lib/march.wgsl")),
@@ -119,7 +120,7 @@ impl Kernel {
         match self {
             Kernel::Render | Kernel::MarchCount | Kernel::MarchFill => MARCH,
             Kernel::MlpForward => &["params", "activation", "trilinear", "sh", "grid", "mlp"],
-            Kernel::CompositeLoss => &["params", "composite", "srgb", "blend"],
+            Kernel::CompositeLoss => &["params", "composite", "srgb", "blend", "colour"],
             Kernel::MlpBackward => &["params", "activation", "mlp"],
             Kernel::ScanOffsets | Kernel::WeightGradPartial | Kernel::WeightGradReduce | Kernel::Adam => &["params"],
             Kernel::ScatterAddNative => &["params", "trilinear", "atomic_add_native"],

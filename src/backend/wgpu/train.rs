@@ -24,6 +24,7 @@ use crate::render::{RenderOptions, RenderOutputs};
 use crate::renderer::{Renderer, FEATURES};
 use crate::math::blend::AlphaBlend;
 use crate::math::adam::AdamParams;
+use crate::math::colour::COLOUR_PARAMS;
 use crate::volume::{DenseVolume, Occupancy, VolumeSpace};
 use std::sync::Arc;
 
@@ -83,6 +84,9 @@ pub struct PassOutputs {
     pub samples: usize,
     /// Per ray: `(rgb, opacity)` then `(loss, squared error / 3, sum w t, T_n)`.
     pub ray_out: Vec<[f32; 4]>,
+    /// Per ray, when the pass applied colour corrections: the gradient of the loss (before the
+    /// `1 / rays` scaling) with respect to its image's correction.
+    pub colour_grad: Vec<[f32; COLOUR_PARAMS]>,
 }
 
 /// Parameters and their two Adam moments, read back: `(values, m, v)`.
@@ -166,10 +170,12 @@ impl GpuTrainer {
         let cap = n.max(64).next_power_of_two();
         let s = &mut self.scratch;
         s.rays = Some(ctx.buffer_zeroed("rays", (cap * std::mem::size_of::<GpuRay>()) as u64)?);
-        s.targets = Some(ctx.buffer_zeroed("targets", (cap * 16) as u64)?);
+        // a target and, with colour corrections, their 12 values: 4 vec4s per ray
+        s.targets = Some(ctx.buffer_zeroed("targets", (cap * 64) as u64)?);
         s.counts = Some(ctx.buffer_zeroed("counts", (cap * 4) as u64)?);
         s.offsets = Some(ctx.buffer_zeroed("offsets", ((cap + 1) * 4) as u64)?);
-        s.ray_out = Some(ctx.buffer_zeroed("ray out", (cap * 32) as u64)?);
+        // 2 vec4s per ray, then 3 per ray for the colour-correction gradients
+        s.ray_out = Some(ctx.buffer_zeroed("ray out", (cap * 80) as u64)?);
         s.cap_rays = cap;
         Ok(())
     }
@@ -209,16 +215,25 @@ impl GpuTrainer {
     /// renderer gradient accumulates over the chunks).
     #[allow(clippy::too_many_arguments)]
     pub fn forward_backward(&mut self, scene: usize, rays: &[GpuRay], targets: &[[f32; 4]], loss_kind: u32, blend: AlphaBlend, step_per_voxel: f32, max_samples: usize, frozen: bool) -> Result<PassOutputs, GpuError> {
+        self.forward_backward_corrected(scene, rays, targets, None, loss_kind, blend, step_per_voxel, max_samples, frozen)
+    }
+
+    /// [`GpuTrainer::forward_backward`] with each ray's prediction passed through its image's colour
+    /// correction `colour[r]` before the loss (`crate::math::colour::correct_display`); the
+    /// outputs then hold each ray's correction gradient.
+    #[allow(clippy::too_many_arguments)]
+    pub fn forward_backward_corrected(&mut self, scene: usize, rays: &[GpuRay], targets: &[[f32; 4]], colour: Option<&[[f32; COLOUR_PARAMS]]>, loss_kind: u32, blend: AlphaBlend, step_per_voxel: f32, max_samples: usize, frozen: bool) -> Result<PassOutputs, GpuError> {
         let inv = 1.0 / rays.len().max(1) as f32;
-        let mut out = PassOutputs { samples: 0, ray_out: Vec::with_capacity(2 * rays.len()) };
+        let mut out = PassOutputs { samples: 0, ray_out: Vec::with_capacity(2 * rays.len()), colour_grad: Vec::new() };
         let mut chunk = self.chunk_rays.max(1).min(rays.len().max(1));
         let mut at = 0;
         while at < rays.len() || (rays.is_empty() && at == 0) {
             let b = (at + chunk).min(rays.len());
-            match self.pass(scene, &rays[at..b], &targets[at..b], loss_kind, blend, step_per_voxel, max_samples, frozen, inv, at > 0) {
+            match self.pass(scene, &rays[at..b], &targets[at..b], colour.map(|c| &c[at..b]), loss_kind, blend, step_per_voxel, max_samples, frozen, inv, at > 0) {
                 Ok(o) => {
                     out.samples += o.samples;
                     out.ray_out.extend(o.ray_out);
+                    out.colour_grad.extend(o.colour_grad);
                     at = b;
                     if rays.is_empty() {
                         break;
@@ -237,14 +252,21 @@ impl GpuTrainer {
     /// One forward + backward over a chunk (`inv_rays` scales the loss gradient; `accumulate` adds
     /// the renderer gradient to the previous chunks').
     #[allow(clippy::too_many_arguments)]
-    fn pass(&mut self, scene: usize, rays: &[GpuRay], targets: &[[f32; 4]], loss_kind: u32, blend: AlphaBlend, step_per_voxel: f32, max_samples: usize, frozen: bool, inv_rays: f32, accumulate: bool) -> Result<PassOutputs, GpuError> {
+    fn pass(&mut self, scene: usize, rays: &[GpuRay], targets: &[[f32; 4]], colour: Option<&[[f32; COLOUR_PARAMS]]>, loss_kind: u32, blend: AlphaBlend, step_per_voxel: f32, max_samples: usize, frozen: bool, inv_rays: f32, accumulate: bool) -> Result<PassOutputs, GpuError> {
         let nr = rays.len();
         self.ensure_rays(nr)?;
         let ctx = self.ctx.clone();
         {
             let s = &self.scratch;
             ctx.write(s.rays.as_ref().expect("rays"), rays);
-            ctx.write(s.targets.as_ref().expect("targets"), targets);
+            match colour {
+                None => ctx.write(s.targets.as_ref().expect("targets"), targets),
+                Some(c) => {
+                    // per ray: the target, then its image's 12 correction values
+                    let packed: Vec<[f32; 4]> = targets.iter().zip(c).flat_map(|(t, k)| [*t, [k[0], k[1], k[2], k[3]], [k[4], k[5], k[6], k[7]], [k[8], k[9], k[10], k[11]]]).collect();
+                    ctx.write(s.targets.as_ref().expect("targets"), &packed);
+                }
+            }
         }
         let sc = &self.scenes[scene];
         let occ = &sc.occupancy;
@@ -257,6 +279,7 @@ impl GpuTrainer {
         };
         p.inv_rays = inv_rays;
         p.accumulate = accumulate as u32;
+        p.colour = colour.is_some() as u32;
         // a contracted scene marches as the CPU step's marcher does (sky sample on, no radius cap)
         set_contraction(&mut p, sc.scene_box, sc.res, sc.space, true, f32::INFINITY);
         if p.contracted == 1 {
@@ -307,8 +330,9 @@ impl GpuTrainer {
         }
         ctx.dispatch(&mut enc, ctx.scatter_kernel(), &p, &[(1, sb), (2, df), (3, &sc.grad), (4, &sc.touched)], groups(ns, WG));
         ctx.submit(enc);
-        let ray_out = ctx.read::<[f32; 4]>(ro, 2 * nr)?;
-        Ok(PassOutputs { samples: ns, ray_out })
+        let mut ray_out = ctx.read::<[f32; 4]>(ro, if colour.is_some() { 5 * nr } else { 2 * nr })?;
+        let colour_grad = ray_out.split_off(2 * nr).chunks_exact(3).map(|g| std::array::from_fn(|i| g[i / 4][i % 4])).collect();
+        Ok(PassOutputs { samples: ns, ray_out, colour_grad })
     }
 
     fn adam_params(lr: f32, step: u64) -> GpuParams {
