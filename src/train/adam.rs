@@ -54,37 +54,20 @@ const PREFETCH_AHEAD: usize = 8;
 #[allow(clippy::too_many_arguments)]
 #[must_use]
 pub fn update_rows_compact<const W: usize>(hp: &AdamParams, lr: f32, step: u64, rows: &[u32], grads: &[[f32; W]], params: &mut [f32], m: &mut [f32], v: &mut [f32]) -> bool {
-    update_rows_with(hp, lr, step, rows.len(), |i| (rows[i], &grads[i]), params, m, v)
-}
-
-/// [`update_rows_compact`] over `(row, gradient index)` pairs: pair `(r, g)` updates row `r` from
-/// `grads[g]`. Rows listed in ascending order stream through memory (each row is one cache line
-/// of each buffer), where the order rows were first touched in is random.
-#[allow(clippy::too_many_arguments)]
-#[must_use]
-pub fn update_rows_indexed<const W: usize>(hp: &AdamParams, lr: f32, step: u64, pairs: &[(u32, u32)], grads: &[[f32; W]], params: &mut [f32], m: &mut [f32], v: &mut [f32]) -> bool {
-    update_rows_with(hp, lr, step, pairs.len(), |i| (pairs[i].0, &grads[pairs[i].1 as usize]), params, m, v)
-}
-
-/// The sparse update over `n` rows, the `i`-th being `at(i) = (row, its gradient)`.
-#[allow(clippy::too_many_arguments)]
-#[inline(always)]
-fn update_rows_with<'g, const W: usize>(hp: &AdamParams, lr: f32, step: u64, n: usize, at: impl Fn(usize) -> (u32, &'g [f32; W]), params: &mut [f32], m: &mut [f32], v: &mut [f32]) -> bool {
     let mut out_of_range = false;
     let t = step.max(1) as i32;
     let (a, c2) = (lr / (1.0 - hp.beta1.powi(t)), 1.0 / (1.0 - hp.beta2.powi(t)));
     let (pr, mr, vr) = (params.as_chunks_mut::<W>().0, m.as_chunks_mut::<W>().0, v.as_chunks_mut::<W>().0);
-    for i in 0..n {
+    for (i, (&r, g)) in rows.iter().zip(grads).enumerate() {
         // the rows are scattered: fetch the ones a few iterations ahead while this one computes
-        if i + PREFETCH_AHEAD < n {
-            let a = at(i + PREFETCH_AHEAD).0 as usize;
+        if let Some(&ahead) = rows.get(i + PREFETCH_AHEAD) {
+            let a = ahead as usize;
             if a < pr.len() {
                 crate::prefetch::prefetch(pr[a].as_ptr());
                 crate::prefetch::prefetch(mr[a].as_ptr());
                 crate::prefetch::prefetch(vr[a].as_ptr());
             }
         }
-        let (r, g) = at(i);
         let r = r as usize;
         let (p, m, v) = (&mut pr[r], &mut mr[r], &mut vr[r]);
         let mut bad = false;
@@ -131,20 +114,5 @@ mod tests {
         assert!(update_rows_compact::<2>(&hp, 0.5, 2, &[0], &[[-1.0, 0.0]], &mut big, &mut m, &mut v));
         let mut p = vec![0.0; 2];
         assert!(update_rows_compact::<2>(&hp, 0.5, 3, &[0], &[[f32::NAN, 0.0]], &mut p, &mut m, &mut v));
-    }
-
-    #[test]
-    fn indexed_rows_update_like_the_listed_rows_in_any_order() {
-        let hp = AdamParams::default();
-        let grads = [[0.3, -2.0], [1.5, 0.25], [-0.7, 0.0]];
-        let rows = [4u32, 0, 2];
-        let start: Vec<f32> = (0..10).map(|i| 0.1 * i as f32).collect();
-        let (mut p1, mut m1, mut v1) = (start.clone(), vec![0.01; 10], vec![0.02; 10]);
-        assert!(!update_rows_compact::<2>(&hp, 0.1, 7, &rows, &grads, &mut p1, &mut m1, &mut v1));
-        // the same rows in ascending order, each naming its gradient
-        let pairs = [(0u32, 1u32), (2, 2), (4, 0)];
-        let (mut p2, mut m2, mut v2) = (start, vec![0.01; 10], vec![0.02; 10]);
-        assert!(!update_rows_indexed::<2>(&hp, 0.1, 7, &pairs, &grads, &mut p2, &mut m2, &mut v2));
-        assert_eq!((p1, m1, v1), (p2, m2, v2));
     }
 }

@@ -8,7 +8,7 @@
 //!    sums are deterministic), then applies the TV term, then runs sparse Adam on the rows it touched.
 //!    Corners in the empty slot (absent bricks) are not trained: empty space stays the empty feature.
 
-use super::adam::{update_rows_indexed, AdamParams};
+use super::adam::{update_rows_compact, AdamParams};
 use super::config::{Loss, PixelSampling, TrainConfig};
 use super::scene::{SceneState, UNTOUCHED};
 use crate::math::blend::{blend_premultiplied, blend_premultiplied_backward, blend_straight, AlphaBlend};
@@ -43,8 +43,6 @@ pub struct TaskWork<L = Corners<f32>> {
     /// and their gradients (`cgrad[i]` belongs to `rows[i]`).
     rows: Vec<u32>,
     cgrad: Vec<[f32; FEATURES]>,
-    /// Adam phase: the range's touched rows in ascending order, each with its index into `cgrad`.
-    order: Vec<(u32, u32)>,
     /// Per train frame: the gradient of its colour correction (when the run learns them).
     colour_grad: Vec<[f32; COLOUR_PARAMS]>,
     loss: f64,
@@ -288,34 +286,6 @@ fn scatter_part(works: &[TaskWork], part: usize, bounds: &[usize], slot: &mut [u
     }
 }
 
-/// The `count` touched rows of a range in ascending order, each with its compact-gradient index:
-/// `slot` read front to back (eight entries at a time, skipping untouched runs), each touched
-/// entry reset to [`UNTOUCHED`] as it is read, so the range is clean for the next step.
-fn touched_in_order(slot: &mut [u32], count: usize, order: &mut Vec<(u32, u32)>) {
-    order.clear();
-    order.reserve(count);
-    let mut base = 0u32;
-    let (chunks, tail) = slot.as_chunks_mut::<8>();
-    for c in chunks {
-        if c.iter().any(|&s| s != UNTOUCHED) {
-            for (k, s) in c.iter_mut().enumerate() {
-                if *s != UNTOUCHED {
-                    order.push((base + k as u32, *s));
-                    *s = UNTOUCHED;
-                }
-            }
-        }
-        base += 8;
-    }
-    for (k, s) in tail.iter_mut().enumerate() {
-        if *s != UNTOUCHED {
-            order.push((base + k as u32, *s));
-            *s = UNTOUCHED;
-        }
-    }
-    debug_assert_eq!(order.len(), count);
-}
-
 /// Per row range: the volume values, Adam's two moments and the touched-row slots, as
 /// [`split_rows`] cuts them.
 #[allow(clippy::type_complexity)]
@@ -528,17 +498,16 @@ pub fn train_step(
     let hp = AdamParams::default();
     let f = FEATURES;
     let mut bufs: Vec<(Vec<u32>, Vec<[f32; FEATURES]>)> = works.iter_mut().take(parts).map(|w| (std::mem::take(&mut w.rows), std::mem::take(&mut w.cgrad))).collect();
-    let mut orders: Vec<Vec<(u32, u32)>> = works.iter_mut().take(parts).map(|w| std::mem::take(&mut w.order)).collect();
     let works_ref = &*works;
     let tv = cfg.tv_weight;
     let out_of_range = std::sync::atomic::AtomicBool::new(false);
-    let adam_part = |data: &mut [f32], m: &mut [f32], v: &mut [f32], slot: &mut [u32], rows: &[u32], cgrad: &[[f32; FEATURES]], order: &mut Vec<(u32, u32)>| {
-        // the touched rows in ascending order (every row's update is its own, so the order
-        // changes no value): the three buffers stream instead of missing the cache row by row
-        touched_in_order(slot, rows.len(), order);
+    let adam_part = |data: &mut [f32], m: &mut [f32], v: &mut [f32], slot: &mut [u32], rows: &[u32], cgrad: &[[f32; FEATURES]]| {
         // divergence guard: the values just updated must stay finite and in range
-        if update_rows_indexed::<FEATURES>(&hp, lr_volume, adam_step, order, cgrad, data, m, v) {
+        if update_rows_compact::<FEATURES>(&hp, lr_volume, adam_step, rows, cgrad, data, m, v) {
             out_of_range.store(true, std::sync::atomic::Ordering::Relaxed);
+        }
+        for &r in rows.iter() {
+            slot[r as usize] = UNTOUCHED;
         }
     };
     if tv > 0.0 {
@@ -570,7 +539,7 @@ pub fn train_step(
         phases.scatter = (t2 - t1).as_secs_f64();
         // 2c. sparse Adam on the touched rows (TV read the values, so only after every range's TV)
         let (datas, ms, vs, touched) = range_state(scene, &bounds);
-        datas.into_par_iter().zip(ms).zip(vs).zip(touched).zip(bufs.par_iter()).zip(orders.par_iter_mut()).for_each(|(((((data, m), v), slot), (rows, cgrad)), order)| adam_part(data, m, v, slot, rows, cgrad, order));
+        datas.into_par_iter().zip(ms).zip(vs).zip(touched).zip(bufs.par_iter()).for_each(|((((data, m), v), slot), (rows, cgrad))| adam_part(data, m, v, slot, rows, cgrad));
         phases.adam = t2.elapsed().as_secs_f64();
     } else {
         // 2a + 2c in one pass per range: each range's rows take their Adam update right after their
@@ -583,13 +552,12 @@ pub fn train_step(
             .zip(vs)
             .zip(touched)
             .zip(bufs.par_iter_mut())
-            .zip(orders.par_iter_mut())
             .enumerate()
-            .map(|(part, (((((data, m), v), slot), (rows, cgrad)), order))| {
+            .map(|(part, ((((data, m), v), slot), (rows, cgrad)))| {
                 let ts = std::time::Instant::now();
                 scatter_part(works_ref, part, bounds_ref, slot, rows, cgrad);
                 let ta = std::time::Instant::now();
-                adam_part(data, m, v, slot, rows, cgrad, order);
+                adam_part(data, m, v, slot, rows, cgrad);
                 ((ta - ts).as_secs_f64(), ta.elapsed().as_secs_f64())
             })
             .reduce(|| (0.0, 0.0), |x, y| (x.0 + y.0, x.1 + y.1));
@@ -599,10 +567,9 @@ pub fn train_step(
         phases.adam = wall * (1.0 - share);
     }
     let touched_rows = bufs.iter().map(|(r, _)| r.len()).sum();
-    for ((w, (r, g)), o) in works.iter_mut().zip(bufs).zip(orders) {
+    for (w, (r, g)) in works.iter_mut().zip(bufs) {
         w.rows = r;
         w.cgrad = g;
-        w.order = o;
     }
     finish_step(scene, cfg, lr_volume, works, renderer_grad, frozen, phases, touched_rows, out_of_range.load(std::sync::atomic::Ordering::Relaxed))
 }
@@ -650,20 +617,6 @@ mod tests {
         let ds = Dataset { root: ".".into(), name: "tiny".into(), dialect: Dialect::NerfSynthetic, train, val: vec![], test: vec![], scene_box: b, background: [1.0; 3], has_alpha: false };
         let v = crate::volume::DenseVolume::random(9, FEATURES, b, 0.5, 4);
         SceneState::new("tiny".into(), ds, crate::volume::SparseVolume::full(&v, &[0.0; FEATURES]), cfg)
-    }
-
-    #[test]
-    fn touched_rows_come_in_ascending_order_and_the_slots_are_reset() {
-        // slots of a 21-row range (two whole chunks of 8 and a tail of 5), touched in this order
-        let first_touched = [17u32, 3, 20, 8, 0, 9];
-        let mut slot = vec![UNTOUCHED; 21];
-        for (ci, &r) in first_touched.iter().enumerate() {
-            slot[r as usize] = ci as u32;
-        }
-        let mut order = vec![(99, 99)];
-        touched_in_order(&mut slot, first_touched.len(), &mut order);
-        assert_eq!(order, vec![(0, 4), (3, 1), (8, 3), (9, 5), (17, 0), (20, 2)]);
-        assert!(slot.iter().all(|&s| s == UNTOUCHED));
     }
 
     #[test]
