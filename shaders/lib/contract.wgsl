@@ -27,42 +27,44 @@ fn inner_half() -> vec3<f32> {
     return (P.inner_max.xyz - P.inner_min.xyz) * 0.5;
 }
 
+// A world point in the inner box's normalised coordinates u = (p - c) / h, with r = |u|_inf in w.
+fn normalised(p: vec3<f32>) -> vec4<f32> {
+    let u = (p - inner_centre()) / inner_half();
+    let a = abs(u);
+    return vec4<f32>(u, max(a.x, max(a.y, a.z)));
+}
+
 // Normalised L-inf radius of a world point (<= 1 inside the inner box).
 fn contraction_radius(p: vec3<f32>) -> f32 {
-    let a = abs((p - inner_centre()) / inner_half());
-    return max(a.x, max(a.y, a.z));
+    return normalised(p).w;
 }
 
 // World point -> contracted point (finite points: the march never samples at infinity).
 fn contract(p: vec3<f32>) -> vec3<f32> {
-    let c = inner_centre();
-    let h = inner_half();
-    let u = (p - c) / h;
-    let a = abs(u);
-    let r = max(a.x, max(a.y, a.z));
-    if (r <= 1.0) {
+    let n = normalised(p);
+    if (n.w <= 1.0) {
         return p;
     }
-    return c + h * u * (contract_radius(r, P.inner_min.w) / r);
+    return inner_centre() + inner_half() * n.xyz * (contract_radius(n.w, P.inner_min.w) / n.w);
 }
 
 // Speed of the contracted point along the unit direction `dir` at world point `p`
 // (Contraction::speed): 1 inside the inner box.
 fn contraction_speed(p: vec3<f32>, dir: vec3<f32>) -> f32 {
-    let c = inner_centre();
-    let h = inner_half();
-    let u = (p - c) / h;
-    let a = abs(u);
-    let r = max(a.x, max(a.y, a.z));
+    let n = normalised(p);
+    let u = n.xyz;
+    let r = n.w;
     if (r <= 1.0) {
         return length(dir);
     }
+    let a = abs(u);
     var m = 2u;
     if (a.x >= a.y && a.x >= a.z) {
         m = 0u;
     } else if (a.y >= a.z) {
         m = 1u;
     }
+    let h = inner_half();
     let du = dir / h;
     let dr = sign(u[m]) * du[m];
     let k = P.inner_min.w;
