@@ -6,7 +6,9 @@
 // suffix sums: dL/dtau_i = <d_p, T_{i+1} c_i - sum_{k>i} w_k c_k> - d_tn T_n,
 // dL/dsigma_i = dL/dtau_i delta_i, dL/dc_i = d_p w_i; a contracted volume's shell penalty
 // lambda sum_i w_i [shell_i] adds delta_i (T_{i+1} g_i - sum_{k>i} w_k g_k), g = lambda [shell].
-// Each sample's segment length and shell flag come from `seg` (march_fill). `grads[s]` holds (T_i, w_i) between the scans
+// Each sample's segment length and shell flag come from `seg` (march_fill). The distortion loss
+// (P.distortion > 0, src/math/distortion.rs) on the weights of the samples at finite distance, s
+// the path length through the grid over R - 1, adds its dL/dw_i the same way. `grads[s]` holds (T_i, w_i) between the scans
 // and (dsigma, drgb) after.
 // ray_out[2r] = (p, opacity), ray_out[2r+1] = (loss, squared error / 3 summed, sum w t, T_n); with
 // P.colour, the image's correction (targets[4r + 1 ..]) applies to the blended prediction, and
@@ -36,6 +38,11 @@ fn main(@builtin(local_invocation_index) lid: u32, @builtin(workgroup_id) wid: v
     var tau_sum = 0.0;
     var rgb = vec3<f32>(0.0);
     var depth = 0.0;
+    // the distortion loss's path length s along the ray and its weight sums, the sky sample left out
+    var path = 0.0;
+    var w_tot = 0.0;
+    var ws_tot = 0.0;
+    var n_dist = 0u;
     for (var s = a; s < b; s++) {
         let tr = transmittance(tau_sum);
         let tau = optical_depth(sig_rgb[s].x, seg[s].x);
@@ -43,8 +50,18 @@ fn main(@builtin(local_invocation_index) lid: u32, @builtin(workgroup_id) wid: v
         rgb = fma(vec3<f32>(w), sig_rgb[s].yzw, rgb);
         depth = fma(w, samples[s].w, depth);
         tau_sum = tau_sum + tau;
-        grads[s] = vec4<f32>(tr, w, 0.0, 0.0);
+        if (s > a) {
+            path = path + length(samples[s].xyz - samples[s - 1u].xyz) * P.dist_s_per_grid;
+        }
+        if (seg[s].y != 2.0) {
+            w_tot = w_tot + w;
+            ws_tot = ws_tot + w * path;
+            n_dist += 1u;
+        }
+        grads[s] = vec4<f32>(tr, w, path, 0.0);
     }
+    // (the CPU leaves a ray with fewer than two such samples out of the loss)
+    let dist_on = P.distortion > 0.0 && n_dist >= 2u;
     let tn = transmittance(tau_sum);
     let opacity = -expm1(-tau_sum);
     let blended = blend_premultiplied(P.blend, rgb, tn, opacity, bg);
@@ -90,6 +107,9 @@ fn main(@builtin(local_invocation_index) lid: u32, @builtin(workgroup_id) wid: v
     // reverse scan
     var suffix = vec3<f32>(0.0);
     var suffix_pen = 0.0;
+    var suffix_dist = 0.0;
+    var w_after = 0.0;
+    var ws_after = 0.0;
     for (var s = b; s > a; s--) {
         let i = s - 1u;
         let tw = grads[i];
@@ -107,9 +127,24 @@ fn main(@builtin(local_invocation_index) lid: u32, @builtin(workgroup_id) wid: v
         var dsigma = dtau * delta;
         if (P.shell_penalty > 0.0) {
             // the shell penalty lambda sum_i w_i [shell_i] (weight_penalty_backward)
-            let g = P.shell_penalty * seg[i].y;
+            let g = select(0.0, P.shell_penalty, seg[i].y == 1.0);
             dsigma = dsigma + delta * (t_next * g - suffix_pen);
             suffix_pen = suffix_pen + tw.y * g;
+        }
+        if (dist_on && seg[i].y != 2.0) {
+            // the distortion loss (distortion_grad): dL/dw_i = 2 sum_j w_j |s_i - s_j| + 2/3 w_i ds,
+            // from the sums before and after i; then as a penalty on the weights
+            let si = tw.z;
+            let w_before = w_tot - w_after - tw.y;
+            let ws_before = ws_tot - ws_after - tw.y * si;
+            let spread = si * w_before - ws_before + ws_after - si * w_after;
+            let g = P.distortion * (2.0 * spread + 2.0 / 3.0 * tw.y * P.dist_ds);
+            dsigma = dsigma + delta * (t_next * g - suffix_dist);
+            suffix_dist = suffix_dist + tw.y * g;
+            w_after = w_after + tw.y;
+            ws_after = ws_after + tw.y * si;
+        } else if (dist_on) {
+            dsigma = dsigma - delta * suffix_dist;
         }
         grads[i] = vec4<f32>(dsigma, dc);
     }

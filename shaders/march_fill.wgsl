@@ -9,7 +9,7 @@
 @group(0) @binding(5) var<storage, read> rays: array<Ray>;
 @group(0) @binding(6) var<storage, read> offsets: array<u32>;
 @group(0) @binding(7) var<storage, read_write> samples: array<vec4<f32>>;
-// per sample: (segment length, 1 for a contracted volume's shell sample else 0)
+// per sample: (segment length, 1 for a contracted volume's shell sample, 2 for its sky sample, else 0)
 @group(0) @binding(8) var<storage, read_write> seg: array<vec2<f32>>;
 
 @compute @workgroup_size(WG)
@@ -37,7 +37,7 @@ fn main(@builtin(local_invocation_index) lid: u32, @builtin(workgroup_id) wid: v
         let dens = density_forward(gather(st.p_grid, P.res));
         tau_sum = tau_sum + optical_depth(density_activation(dens.g[0].x), st.delta);
         samples[start + n] = vec4<f32>(st.p_grid, st.t);
-        seg[start + n] = vec2<f32>(st.delta, select(0.0, 1.0, st.shell));
+        seg[start + n] = vec2<f32>(st.delta, select(select(0.0, 1.0, st.shell), 2.0, st.sky));
         n += 1u;
     }
 }

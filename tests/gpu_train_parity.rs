@@ -83,13 +83,13 @@ fn pass(ctx: Arc<GpuContext>, name: &str, res: usize, n_rays: usize, density_bia
 
 #[allow(clippy::too_many_arguments)]
 fn pass_chunked(ctx: Arc<GpuContext>, name: &str, res: usize, n_rays: usize, density_bias: f32, loss: Loss, blend: AlphaBlend, frozen: bool, chunk: usize, spec: RendererSpec) {
-    pass_in(ctx, name, res, n_rays, density_bias, loss, blend, frozen, chunk, spec, None)
+    pass_in(ctx, name, res, n_rays, density_bias, loss, blend, frozen, chunk, spec, None, 0.0)
 }
 
 /// [`pass_chunked`], the volume contracted (shell thickness 1, its grid box the outer box) with
-/// the shell penalty `Some(shell_opacity)`.
+/// the shell penalty `Some(shell_opacity)`, and the distortion loss of weight `distortion`.
 #[allow(clippy::too_many_arguments)]
-fn pass_in(ctx: Arc<GpuContext>, name: &str, res: usize, n_rays: usize, density_bias: f32, loss: Loss, blend: AlphaBlend, frozen: bool, chunk: usize, spec: RendererSpec, contracted: Option<f32>) {
+fn pass_in(ctx: Arc<GpuContext>, name: &str, res: usize, n_rays: usize, density_bias: f32, loss: Loss, blend: AlphaBlend, frozen: bool, chunk: usize, spec: RendererSpec, contracted: Option<f32>, distortion: f32) {
     let (r, mut v, mut occ) = scene_spec(res, n_rays as u64 + res as u64, density_bias, spec);
     if contracted.is_some() {
         v.space = cnerf::volume::VolumeSpace::Contracted { shell: 1.0 };
@@ -114,6 +114,10 @@ fn pass_in(ctx: Arc<GpuContext>, name: &str, res: usize, n_rays: usize, density_
         d_tn.push(rl.d_tn * s);
     }
     c.shell_penalty = contracted.map_or(0.0, |l| l * (1.0 / n_rays as f32));
+    c.distortion = (distortion > 0.0).then(|| {
+        let grid_span = (marcher.grid_per_world * marcher.scene_box.size()).max_element();
+        cnerf::render::pipeline::DistortionLoss { weight: distortion * (1.0 / n_rays as f32), s_per_grid: 1.0 / grid_span, ds: 0.5 / grid_span }
+    });
     if contracted.is_some() {
         let shell = c.points.iter().filter(|p| p.shell).count();
         let sky = c.points.iter().filter(|p| p.sky).count();
@@ -135,6 +139,7 @@ fn pass_in(ctx: Arc<GpuContext>, name: &str, res: usize, n_rays: usize, density_
     let mut g = GpuTrainer::new(ctx, &r, &[], &[], &[(&v, &[], &[], &occ)]).expect("upload");
     g.chunk_rays = chunk;
     g.shell_opacity = contracted.unwrap_or(0.0);
+    g.distortion = distortion;
     let gr: Vec<GpuRay> = (0..n_rays).map(|i| gpu_ray(&rs[i], jit[i], bgs[i])).collect();
     let tg: Vec<[f32; 4]> = tgs.iter().map(|t| [t[0], t[1], t[2], 0.0]).collect();
     let out = g.forward_backward(0, &gr, &tg, if loss == Loss::Huber { 1 } else { 0 }, blend, 0.5, 4096, frozen).expect("pass");
@@ -205,8 +210,8 @@ fn contracted_pass_matches_cpu() {
     // an unbounded scene's grid: the shell's steps of dt in contracted length, the sky sample's
     // long segment, and the shell penalty's gradient, against the CPU step's pipeline
     let Some(ctx) = test_context("contracted pass") else { return };
-    pass_in(ctx.clone(), "contracted, shell penalty 0.05", 9, 120, -1.0, Loss::Mse, AlphaBlend::Srgb, false, usize::MAX, RendererSpec::default(), Some(0.05));
-    pass_in(ctx, "contracted, no penalty, semi-transparent", 9, 60, -3.0, Loss::Mse, AlphaBlend::Srgb, false, usize::MAX, RendererSpec::default(), Some(0.0));
+    pass_in(ctx.clone(), "contracted, shell penalty 0.05", 9, 120, -1.0, Loss::Mse, AlphaBlend::Srgb, false, usize::MAX, RendererSpec::default(), Some(0.05), 0.0);
+    pass_in(ctx, "contracted, no penalty, semi-transparent", 9, 60, -3.0, Loss::Mse, AlphaBlend::Srgb, false, usize::MAX, RendererSpec::default(), Some(0.0), 0.0);
 }
 
 #[test]
@@ -250,7 +255,7 @@ fn adam_matches_cpu_dense_and_sparse() {
     ra.update_dense(&hp, 0.01, &mut rp, &rgrad);
     let (mut vp, mut m2, mut v2) = (v.data.clone(), vm, vv);
     let grads: Vec<[f32; FEATURES]> = rows.iter().map(|&r| std::array::from_fn(|c| vgrad[r as usize * FEATURES + c])).collect();
-    update_rows_compact::<FEATURES>(&hp, 0.05, 7, &rows, &grads, &mut vp, &mut m2, &mut v2);
+    assert!(!update_rows_compact::<FEATURES>(&hp, 0.05, 7, &rows, &grads, &mut vp, &mut m2, &mut v2), "the reference update stays in range");
     let (gp, gm, gvv) = g.read_renderer().unwrap();
     for (name, a, b) in [("renderer params", &rp, &gp), ("renderer m", &ra.m, &gm), ("renderer v", &ra.v, &gvv)] {
         let d = a.iter().zip(b.iter()).fold(0.0f32, |m, (x, y)| m.max((x - y).abs()));
@@ -288,6 +293,15 @@ fn upsample_and_density_match_cpu() {
             assert!((a - b).abs() <= 1e-5 * a.abs().max(1.0), "sigma {a} vs {b}");
         }
     }
+}
+
+#[test]
+fn distortion_pass_matches_cpu() {
+    // mip-NeRF 360's distortion loss on each ray's weights: a bounded volume, and a contracted one
+    // (shell path lengths, the sky sample left out) with the shell penalty beside it
+    let Some(ctx) = test_context("distortion pass") else { return };
+    pass_in(ctx.clone(), "distortion 0.01, bounded", 9, 120, -1.0, Loss::Mse, AlphaBlend::Srgb, false, usize::MAX, RendererSpec::default(), None, 0.01);
+    pass_in(ctx, "distortion 0.01, contracted, shell penalty 0.05", 9, 120, -1.0, Loss::Mse, AlphaBlend::Srgb, false, usize::MAX, RendererSpec::default(), Some(0.05), 0.01);
 }
 
 #[test]

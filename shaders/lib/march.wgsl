@@ -23,8 +23,9 @@ struct March {
     t: f32,
     p_grid: vec3<f32>,
     delta: f32,
-    // a contracted volume's shell sample (beyond the inner box, not the sky sample)
+    // a contracted volume's shell sample (beyond the inner box, not the sky sample), its sky sample
     shell: bool,
+    sky: bool,
     // contracted volumes: where the ray is, the shell interval it is stepping through, whether it
     // meets the inner box, and where it leaves the far box
     phase: u32,
@@ -37,7 +38,7 @@ struct March {
 fn march_start(o: vec3<f32>, d: vec3<f32>, jitter: f32) -> March {
     if (P.contracted == 0u) {
         let hit = ray_box_interval(o, d, P.box_min.xyz, P.box_max.xyz, 0.0);
-        return March(hit.x, hit.y, 0u, jitter, 0u, hit.z == 0.0, 0.0, vec3<f32>(0.0), P.dt, false, PHASE_INNER, 0.0, 0.0, false, 0.0);
+        return March(hit.x, hit.y, 0u, jitter, 0u, hit.z == 0.0, 0.0, vec3<f32>(0.0), P.dt, false, false, PHASE_INNER, 0.0, 0.0, false, 0.0);
     }
     let inner = ray_box_interval(o, d, P.inner_min.xyz, P.inner_max.xyz, 0.0);
     let r_far = uncontract_radius(P.inner_max.w, P.inner_min.w);
@@ -45,7 +46,7 @@ fn march_start(o: vec3<f32>, d: vec3<f32>, jitter: f32) -> March {
     let h = inner_half() * r_far;
     let far = ray_box_interval(o, d, c - h, c + h, 0.0);
     let has_inner = inner.z != 0.0;
-    var st = March(inner.x, inner.y, 0u, jitter, 0u, false, 0.0, vec3<f32>(0.0), P.dt, false, PHASE_SHELL_IN, far.x, select(far.y, inner.x, has_inner), has_inner, far.y);
+    var st = March(inner.x, inner.y, 0u, jitter, 0u, false, 0.0, vec3<f32>(0.0), P.dt, false, false, PHASE_SHELL_IN, far.x, select(far.y, inner.x, has_inner), has_inner, far.y);
     if (far.z == 0.0) {
         st.phase = PHASE_SKY;
     }
@@ -139,6 +140,7 @@ fn march_contracted_next(st: ptr<function, March>, o: vec3<f32>, d: vec3<f32>) -
                 (*st).p_grid = (p - P.box_min.xyz) * P.grid_per_world.xyz;
                 (*st).delta = SKY_STRETCH * P.dt;
                 (*st).shell = false;
+                (*st).sky = true;
                 (*st).emitted += 1u;
                 return true;
             }
@@ -175,6 +177,7 @@ fn march_shell_next(st: ptr<function, March>, o: vec3<f32>, d: vec3<f32>) -> boo
             (*st).p_grid = (p - P.box_min.xyz) * P.grid_per_world.xyz;
             (*st).delta = dd;
             (*st).shell = r > 1.0;
+            (*st).sky = false;
             return true;
         }
     }
@@ -229,6 +232,7 @@ fn march_box_next(st: ptr<function, March>, o: vec3<f32>, d: vec3<f32>) -> bool 
         (*st).p_grid = (p - P.box_min.xyz) * P.grid_per_world.xyz;
         (*st).delta = P.dt;
         (*st).shell = false;
+        (*st).sky = false;
         (*st).emitted += 1u;
         (*st).k += 1u;
         return true;

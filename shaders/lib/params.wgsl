@@ -45,9 +45,11 @@ struct Params {
     // training: 1 when each ray carries its image's colour correction (targets, 4 vec4s per ray) and
     // composite_loss writes its gradient (ray_out, after the per-ray pairs)
     colour: u32,
-    pad1: u32,
-    pad2: u32,
-    pad3: u32,
+    // training: the distortion loss's weight over the batch's rays (0: off), and its units: path
+    // length per grid unit (1 / (R - 1)) and each sample's span (the step over R - 1)
+    distortion: f32,
+    dist_s_per_grid: f32,
+    dist_ds: f32,
 }
 
 // A ray as the host uploads it: origin.w = jitter in [0, 1), dir.w = camera z per unit t, bg.xyz =

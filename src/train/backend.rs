@@ -164,9 +164,6 @@ impl WgpuSteps {
         if cfg.tv_weight > 0.0 {
             bail!("tv_weight > 0 is not supported on the wgpu backend yet (use --backend cpu)");
         }
-        if cfg.distortion > 0.0 {
-            bail!("distortion > 0 is not supported on the wgpu backend yet (use --backend cpu)");
-        }
         if cfg.encoding.nerf_spec().is_some() {
             bail!("the NeRF baseline (encoding: Nerf) trains on the CPU only: not on wgpu (use --backend cpu)");
         }
@@ -177,6 +174,7 @@ impl WgpuSteps {
         let list: Vec<_> = scenes.iter().zip(&dense).map(|(s, (v, m, vv))| (v, &m[..], &vv[..], &s.occupancy)).collect();
         let mut g = GpuTrainer::new(ctx.clone(), renderer, &renderer_adam.m, &renderer_adam.v, &list).context("uploading the run to the device")?;
         g.shell_opacity = cfg.shell_opacity;
+        g.distortion = cfg.distortion;
         scenes.iter_mut().for_each(release_scene);
         Ok(Self { g })
     }

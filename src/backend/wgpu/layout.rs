@@ -59,9 +59,11 @@ pub struct GpuParams {
     /// then the 12 values in 3 vec4s) and `composite_loss` writes the correction's gradient
     /// (`ray_out[2 n + 3 r ..]`, 3 vec4s per ray).
     pub colour: u32,
-    pub pad1: u32,
-    pub pad2: u32,
-    pub pad3: u32,
+    /// Training: the distortion loss's weight over the batch's rays (`distortion / rays`, 0: off),
+    /// and its units (`render::pipeline::DistortionLoss`): `s` per grid unit and each sample's span.
+    pub distortion: f32,
+    pub dist_s_per_grid: f32,
+    pub dist_ds: f32,
 }
 
 /// A ray as uploaded (`struct Ray`): `origin.w` = jitter, `dir.w` = camera z per unit t, `bg.xyz`.
@@ -79,7 +81,7 @@ pub fn params_fields() -> (Vec<(&'static str, usize)>, usize) {
         ($t:ty; $($f:ident),*) => { vec![$((stringify!($f), std::mem::offset_of!($t, $f))),*] };
     }
     (
-        fields!(GpuParams; box_min, box_max, box_size, grid_per_world, occ_scale_fine, res, occ_cells, occ_coarse, new_res, n_rays, n_items, max_samples, view_dependent, dt, loss_kind, inv_rays, upsample_scale, row_width, sparse, n_tiles, tile, lr_c1, c2, beta1, beta2, eps, ray_base, accumulate, blend, inner_min, inner_max, contracted, sky, within, shell_penalty, colour, pad1, pad2, pad3),
+        fields!(GpuParams; box_min, box_max, box_size, grid_per_world, occ_scale_fine, res, occ_cells, occ_coarse, new_res, n_rays, n_items, max_samples, view_dependent, dt, loss_kind, inv_rays, upsample_scale, row_width, sparse, n_tiles, tile, lr_c1, c2, beta1, beta2, eps, ray_base, accumulate, blend, inner_min, inner_max, contracted, sky, within, shell_penalty, colour, distortion, dist_s_per_grid, dist_ds),
         std::mem::size_of::<GpuParams>(),
     )
 }

@@ -103,6 +103,9 @@ pub struct GpuTrainer {
     /// A contracted scene's shell penalty `shell_opacity` (`TrainConfig`), applied per ray as the
     /// CPU step does; bounded scenes have no shell samples.
     pub shell_opacity: f32,
+    /// The distortion loss's weight `distortion` (`TrainConfig`; 0: off), applied per ray as the CPU
+    /// step does.
+    pub distortion: f32,
 }
 
 fn zeroed(ctx: &GpuContext, label: &str, floats: usize) -> Result<wgpu::Buffer, GpuError> {
@@ -154,7 +157,7 @@ impl GpuTrainer {
             dummy: zeroed(&ctx, "dummy", 4)?,
         };
         let scenes = scenes.iter().map(|(vol, m, v, occ)| GpuTrainScene::upload(&ctx, vol, m, v, occ)).collect::<Result<Vec<_>, _>>()?;
-        Ok(Self { ctx, renderer: r, scenes, scratch: Scratch::default(), chunk_rays: usize::MAX, shell_opacity: 0.0 })
+        Ok(Self { ctx, renderer: r, scenes, scratch: Scratch::default(), chunk_rays: usize::MAX, shell_opacity: 0.0, distortion: 0.0 })
     }
 
     pub fn refs(&self, scene: usize) -> SceneRefs<'_> {
@@ -284,6 +287,14 @@ impl GpuTrainer {
         set_contraction(&mut p, sc.scene_box, sc.res, sc.space, true, f32::INFINITY);
         if p.contracted == 1 {
             p.shell_penalty = self.shell_opacity * inv_rays;
+        }
+        if self.distortion > 0.0 {
+            // the CPU step's units (`render::pipeline::DistortionLoss`)
+            let gpw = glam::Vec3::splat((sc.res - 1) as f32) / sc.scene_box.size();
+            let grid_span = (gpw * sc.scene_box.size()).max_element();
+            p.distortion = self.distortion * inv_rays;
+            p.dist_s_per_grid = 1.0 / grid_span;
+            p.dist_ds = step_per_voxel / grid_span;
         }
         // 1. counts and offsets
         let total = {
