@@ -143,7 +143,7 @@ impl<T: Real> Renderer<T> {
     /// Seeded He-uniform initialisation; biases 0 except the raw-density bias.
     pub fn init(spec: RendererSpec, seed: u64) -> Self {
         use rand::{Rng, SeedableRng};
-        let mut rng = rand_pcg::Pcg64::seed_from_u64(seed ^ 0x5eed_0f_4e4d);
+        let mut rng = rand_pcg::Pcg64::seed_from_u64(seed ^ 0x005e_ed0f_4e4d);
         let l = Layout::new();
         let mut p = vec![T::zero(); l.total];
         for (name, range, [fan_in, _]) in l.blocks() {

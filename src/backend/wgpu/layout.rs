@@ -110,5 +110,5 @@ pub mod act {
     pub const DH1: usize = DG + GEO;
     pub const STRIDE: usize = DH1 + HIDDEN;
     // the weight-gradient kernel reads deltas and records as vec4s
-    const _: () = assert!(DZ4 % 4 == 0 && DH3 % 4 == 0 && DG % 4 == 0 && DH1 % 4 == 0 && STRIDE % 4 == 0);
+    const _: () = assert!(DZ4.is_multiple_of(4) && DH3.is_multiple_of(4) && DG.is_multiple_of(4) && DH1.is_multiple_of(4) && STRIDE.is_multiple_of(4));
 }
