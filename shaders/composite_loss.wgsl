@@ -4,11 +4,12 @@
 // P.blend); the loss against the display target (0 = MSE, 1 = Huber 0.1) and its gradient scaled by
 // 1 / rays, taken back through the blend to (d_p, d_tn); then the backward by a reverse scan of
 // suffix sums: dL/dtau_i = <d_p, T_{i+1} c_i - sum_{k>i} w_k c_k> - d_tn T_n,
-// dL/dsigma_i = dL/dtau_i delta_i, dL/dc_i = d_p w_i; a contracted volume's shell penalty
-// lambda sum_i w_i [shell_i] adds delta_i (T_{i+1} g_i - sum_{k>i} w_k g_k), g = lambda [shell].
-// Each sample's segment length and shell flag come from `seg` (march_fill). The distortion loss
+// dL/dsigma_i = dL/dtau_i delta_i, dL/dc_i = d_p w_i; penalties on the weights add
+// delta_i (T_{i+1} g_i - sum_{k>i} w_k g_k) with g_i their dL/dw_i, summed: a contracted volume's
+// shell penalty lambda sum_i w_i [shell_i] (g = lambda [shell]), and the distortion loss
 // (P.distortion > 0, src/math/distortion.rs) on the weights of the samples at finite distance, s
-// the path length through the grid over R - 1, adds its dL/dw_i the same way. `grads[s]` holds (T_i, w_i) between the scans
+// the path length through the grid over R - 1. Each sample's segment length and kind (inner,
+// shell, sky) come from `seg` (march_fill). `grads[s]` holds (T_i, w_i) between the scans
 // and (dsigma, drgb) after.
 // ray_out[2r] = (p, opacity), ray_out[2r+1] = (loss, squared error / 3 summed, sum w t, T_n); with
 // P.colour, the image's correction (targets[4r + 1 ..]) applies to the blended prediction, and
@@ -106,8 +107,10 @@ fn main(@builtin(local_invocation_index) lid: u32, @builtin(workgroup_id) wid: v
     ray_out[2u * r + 1u] = vec4<f32>(loss, se, depth, tn);
     // reverse scan
     var suffix = vec3<f32>(0.0);
-    var suffix_pen = 0.0;
-    var suffix_dist = 0.0;
+    // the weight penalties' suffix sum_{k>i} w_k g_k (g_k = dL/dw_k of the shell penalty and the
+    // distortion loss together)
+    let penalties = P.shell_penalty > 0.0 || dist_on;
+    var suffix_g = 0.0;
     var w_after = 0.0;
     var ws_after = 0.0;
     for (var s = b; s > a; s--) {
@@ -125,26 +128,23 @@ fn main(@builtin(local_invocation_index) lid: u32, @builtin(workgroup_id) wid: v
             suffix[k] = fma(tw.y, c[k], suffix[k]);
         }
         var dsigma = dtau * delta;
-        if (P.shell_penalty > 0.0) {
+        if (penalties) {
             // the shell penalty lambda sum_i w_i [shell_i] (weight_penalty_backward)
-            let g = select(0.0, P.shell_penalty, seg[i].y == 1.0);
-            dsigma = dsigma + delta * (t_next * g - suffix_pen);
-            suffix_pen = suffix_pen + tw.y * g;
-        }
-        if (dist_on && seg[i].y != 2.0) {
-            // the distortion loss (distortion_grad): dL/dw_i = 2 sum_j w_j |s_i - s_j| + 2/3 w_i ds,
-            // from the sums before and after i; then as a penalty on the weights
-            let si = tw.z;
-            let w_before = w_tot - w_after - tw.y;
-            let ws_before = ws_tot - ws_after - tw.y * si;
-            let spread = si * w_before - ws_before + ws_after - si * w_after;
-            let g = P.distortion * (2.0 * spread + 2.0 / 3.0 * tw.y * P.dist_ds);
-            dsigma = dsigma + delta * (t_next * g - suffix_dist);
-            suffix_dist = suffix_dist + tw.y * g;
-            w_after = w_after + tw.y;
-            ws_after = ws_after + tw.y * si;
-        } else if (dist_on) {
-            dsigma = dsigma - delta * suffix_dist;
+            var g = select(0.0, P.shell_penalty, seg[i].y == 1.0);
+            if (dist_on && seg[i].y != 2.0) {
+                // the distortion loss (distortion_grad): dL/dw_i = 2 sum_j w_j |s_i - s_j| + 2/3 w_i ds,
+                // from the sums before and after i
+                let si = tw.z;
+                let w_before = w_tot - w_after - tw.y;
+                let ws_before = ws_tot - ws_after - tw.y * si;
+                let spread = si * w_before - ws_before + ws_after - si * w_after;
+                g = g + P.distortion * (2.0 * spread + 2.0 / 3.0 * tw.y * P.dist_ds);
+                w_after = w_after + tw.y;
+                ws_after = ws_after + tw.y * si;
+            }
+            // through the weights (weight_gradient_backward): d/dsigma_i = delta_i (T_{i+1} g_i - suffix)
+            dsigma = dsigma + delta * (t_next * g - suffix_g);
+            suffix_g = suffix_g + tw.y * g;
         }
         grads[i] = vec4<f32>(dsigma, dc);
     }

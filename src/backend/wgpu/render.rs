@@ -80,38 +80,37 @@ impl GpuScene {
     }
 }
 
-/// The uniform block for marching `res`-vertex volumes over `scene_box` with `occ`.
-pub fn march_params(scene_box: Aabb, res: usize, cells: usize, coarse: usize, step_per_voxel: f32, max_samples: usize, view_dependent: bool) -> GpuParams {
+/// The uniform block for marching `scene` as `opts` say (the step, the per-ray cap, and for a
+/// contracted volume the sky sample and the shell's radius cap), as [`RenderOptions::marcher`]
+/// sets up the CPU march.
+pub fn march_params(scene: SceneRefs<'_>, opts: &RenderOptions) -> GpuParams {
+    let (scene_box, res) = (scene.scene_box, scene.res);
     let size = scene_box.size();
     let gpw = glam::Vec3::splat((res - 1) as f32) / size;
     let voxel = size.min_element() / (res - 1) as f32;
-    GpuParams {
+    let mut p = GpuParams {
         box_min: scene_box.min.extend(0.0).to_array(),
         box_max: scene_box.max.extend(0.0).to_array(),
         box_size: size.extend(0.0).to_array(),
         grid_per_world: gpw.extend(0.0).to_array(),
-        occ_scale_fine: crate::volume::occupancy_cell_scale(scene_box, cells).extend(0.0).to_array(),
+        occ_scale_fine: crate::volume::occupancy_cell_scale(scene_box, scene.occupancy.cells).extend(0.0).to_array(),
         res: res as u32,
-        occ_cells: cells as u32,
-        occ_coarse: coarse as u32,
-        max_samples: max_samples.min(u32::MAX as usize) as u32,
-        view_dependent: view_dependent as u32,
-        dt: step_per_voxel * voxel,
+        occ_cells: scene.occupancy.cells as u32,
+        occ_coarse: scene.occupancy.coarse_cells as u32,
+        max_samples: opts.max_samples_per_ray.min(u32::MAX as usize) as u32,
+        view_dependent: scene.view_dependent as u32,
+        dt: opts.step_per_voxel * voxel,
         ..Default::default()
+    };
+    // a bounded volume leaves the contraction's fields zero
+    if let Some(c) = scene.space.contraction(scene_box) {
+        p.inner_min = c.inner_min.extend(c.shell).to_array();
+        p.inner_max = c.inner_max.extend(crate::render::march::far_shell_radius(gpw, &c)).to_array();
+        p.contracted = 1;
+        p.sky = opts.sky as u32;
+        p.within = opts.within;
     }
-}
-
-/// Sets the contraction fields of `p` for a `res`-vertex volume over `scene_box` in `space`, as
-/// [`RenderOptions::marcher`] sets up the CPU march (a bounded volume leaves them zero): `sky`
-/// ends each ray with the sky sample, `within` caps the shell's normalised radius.
-pub fn set_contraction(p: &mut GpuParams, scene_box: Aabb, res: usize, space: VolumeSpace, sky: bool, within: f32) {
-    let Some(c) = space.contraction(scene_box) else { return };
-    let gpw = glam::Vec3::splat((res - 1) as f32) / scene_box.size();
-    p.inner_min = c.inner_min.extend(c.shell).to_array();
-    p.inner_max = c.inner_max.extend(crate::render::march::far_shell_radius(gpw, &c)).to_array();
-    p.contracted = 1;
-    p.sky = sky as u32;
-    p.within = within;
+    p
 }
 
 /// A host ray in the device layout.
@@ -133,8 +132,7 @@ pub fn render_rays(ctx: &GpuContext, scene: &GpuScene, rays: &[GpuRay], opts: &R
 /// [`render_rays`] for any [`SceneRefs`].
 pub fn render_rays_refs(ctx: &GpuContext, scene: SceneRefs<'_>, rays: &[GpuRay], opts: &RenderOptions) -> Result<RayResults, GpuError> {
     let occ = scene.occupancy;
-    let mut p = march_params(scene.scene_box, scene.res, occ.cells, occ.coarse_cells, opts.step_per_voxel, opts.max_samples_per_ray, scene.view_dependent);
-    set_contraction(&mut p, scene.scene_box, scene.res, scene.space, opts.sky, opts.within);
+    let mut p = march_params(scene, opts);
     p.n_rays = rays.len() as u32;
     let rbuf = ctx.buffer_init("rays", rays);
     let obuf = ctx.buffer_zeroed("render out", (rays.len() * 32) as u64)?;

@@ -16,7 +16,7 @@
 
 use super::context::{groups, GpuContext, GpuError};
 use super::layout::{act, GpuParams, GpuRay};
-use super::render::{march_params, render_image_refs, set_contraction, GpuOccupancy, SceneRefs};
+use super::render::{march_params, render_image_refs, GpuOccupancy, SceneRefs};
 use super::shaders::{Kernel, CUT_COUNT, REDUCE_WG, WG};
 use crate::camera::Camera;
 use crate::dataset::Aabb;
@@ -271,9 +271,12 @@ impl GpuTrainer {
                 }
             }
         }
+        // the CPU step's marcher (`SceneState::marcher`): in the volume's space, sky sample on, no
+        // radius cap
+        let march = RenderOptions { step_per_voxel, max_samples_per_ray: max_samples, ..RenderOptions::default() };
+        let mut p = march_params(self.refs(scene), &march);
         let sc = &self.scenes[scene];
         let occ = &sc.occupancy;
-        let mut p = march_params(sc.scene_box, sc.res, occ.cells, occ.coarse_cells, step_per_voxel, max_samples, self.renderer.view_dependent);
         p.n_rays = nr as u32;
         p.loss_kind = loss_kind;
         p.blend = match blend {
@@ -283,15 +286,12 @@ impl GpuTrainer {
         p.inv_rays = inv_rays;
         p.accumulate = accumulate as u32;
         p.colour = colour.is_some() as u32;
-        // a contracted scene marches as the CPU step's marcher does (sky sample on, no radius cap)
-        set_contraction(&mut p, sc.scene_box, sc.res, sc.space, true, f32::INFINITY);
         if p.contracted == 1 {
             p.shell_penalty = self.shell_opacity * inv_rays;
         }
         if self.distortion > 0.0 {
             // the CPU step's units (`render::pipeline::DistortionLoss`)
-            let gpw = glam::Vec3::splat((sc.res - 1) as f32) / sc.scene_box.size();
-            let grid_span = (gpw * sc.scene_box.size()).max_element();
+            let grid_span = (glam::Vec3::from_slice(&p.grid_per_world[..3]) * glam::Vec3::from_slice(&p.box_size[..3])).max_element();
             p.distortion = self.distortion * inv_rays;
             p.dist_s_per_grid = 1.0 / grid_span;
             p.dist_ds = step_per_voxel / grid_span;
