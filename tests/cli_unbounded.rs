@@ -39,6 +39,16 @@ fn an_opaque_scene_trains_contracted_and_beats_the_box() {
     let (v, _) = cnerf::volume::load_volume(&vol).unwrap();
     assert_eq!(v.space, cnerf::volume::VolumeSpace::Contracted { shell: 1.0 });
     assert_eq!((v.scene_box.min.to_array(), v.scene_box.max.to_array()), ([-2.0; 3], [2.0; 3]), "the grid spans the outer box");
+    // the hemisphere rig looks down: the shell overhead, which no camera sees, was emptied at the
+    // end (`coverage_min_cameras`), and the zenith's outer vertex holds the renderer's empty feature
+    let summary: serde_json::Value = serde_json::from_slice(&std::fs::read(d.path().join("auto/summary.json")).unwrap()).unwrap();
+    let emptied = summary["scenes"][0]["unseen_vertices_emptied"].as_u64().unwrap();
+    assert!(emptied > 1000, "{summary}");
+    let renderer = cnerf::renderer::load_renderer(&d.path().join("auto/renderer.safetensors")).unwrap();
+    let empty = cnerf::renderer::empty::empty_feature(&renderer).feature;
+    let r = v.res;
+    let zenith = &v.data[cnerf::volume::vertex_index(r, v.channels, r / 2, r / 2, r - 1, 0)..][..v.channels];
+    assert_eq!(zenith, empty.as_slice());
     // floaters: the views move out to 1.3 x the rig's radius (4), and the report lists them
     let text = cnerf(&["floaters", d.path().join("auto").to_str().unwrap(), "--geometry", scene.to_str().unwrap(), "--views", "2"]);
     assert!(text.contains("environment-only rays") && text.contains("near (within"), "{text}");

@@ -4,6 +4,8 @@
 //! `(i, j)` (column, row; row 0 at the top) is sampled at its centre `(i + 0.5, j + 0.5)`:
 //! `dir_in_camera = ((i + 0.5 - cx) / fx, -(j + 0.5 - cy) / fy, -1)`.
 
+pub mod coverage;
+
 use glam::{Mat3, Mat4, Vec3};
 use serde::{Deserialize, Serialize};
 

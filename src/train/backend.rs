@@ -48,6 +48,9 @@ pub trait StepBackend {
     /// Whether the host volume is the one trained (so absent bricks can be given the current
     /// renderer's empty feature before a refresh).
     fn trains_host_volume(&self) -> bool;
+    /// Set the vertices of scene `idx` that `seen` (dense vertex order) leaves out to `empty` (the
+    /// renderer's empty feature), on whichever copy is trained; how many changed.
+    fn empty_unseen(&mut self, idx: usize, s: &mut SceneState, seen: &[bool], empty: &[f32]) -> anyhow::Result<usize>;
     /// The end of the run: the host holds everything; anything to report.
     fn finish(&mut self, scenes: &mut [SceneState], renderer: &mut Renderer, adam: &mut AdamState) -> anyhow::Result<()>;
 }
@@ -145,6 +148,10 @@ impl StepBackend for CpuSteps {
 
     fn trains_host_volume(&self) -> bool {
         true
+    }
+
+    fn empty_unseen(&mut self, _idx: usize, s: &mut SceneState, seen: &[bool], empty: &[f32]) -> anyhow::Result<usize> {
+        Ok(s.volume.empty_unseen(seen, empty))
     }
 
     fn finish(&mut self, _: &mut [SceneState], _: &mut Renderer, _: &mut AdamState) -> anyhow::Result<()> {
@@ -292,6 +299,16 @@ impl StepBackend for WgpuSteps {
 
     fn trains_host_volume(&self) -> bool {
         false
+    }
+
+    /// The device's dense volume read back, emptied and written again.
+    fn empty_unseen(&mut self, idx: usize, s: &mut SceneState, seen: &[bool], empty: &[f32]) -> anyhow::Result<usize> {
+        let (mut d, _, _) = self.g.read_scene(idx)?;
+        let n = crate::volume::coverage::empty_unseen_dense(&mut d, s.volume.res, seen, empty);
+        if n > 0 {
+            self.g.write_volume(idx, &d);
+        }
+        Ok(n)
     }
 
     fn finish(&mut self, scenes: &mut [SceneState], renderer: &mut Renderer, adam: &mut AdamState) -> anyhow::Result<()> {

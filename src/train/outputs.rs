@@ -29,6 +29,9 @@ pub struct SceneSummary {
     /// Bytes the training held for this volume at the end: features, Adam's two moments, the
     /// per-row gradient slots and the brick index.
     pub training_bytes: usize,
+    /// Vertices set to the empty feature at the end because fewer than `coverage_min_cameras`
+    /// training cameras see them.
+    pub unseen_vertices_emptied: usize,
 }
 
 /// Where one coarse-to-fine stage's training time went (this run's part of it, on resume).
@@ -151,6 +154,7 @@ pub fn write_run(out: &Path, frozen: bool, renderer: &Renderer, weights: &Weight
             storage,
             trained_bricks_kept: s.volume.kept_fraction(),
             training_bytes: s.training_bytes(),
+            unseen_vertices_emptied: 0,
         });
     }
     log.write_csv(&out.join("log.csv")).with_context(|| format!("writing {}", out.join("log.csv").display()))?;

@@ -151,6 +151,26 @@ fn next_stage(st: &mut CheckpointState, step: u64, secs: f64, model: &mut Model,
     Ok(())
 }
 
+/// The end of training: in every volume scene, the vertices that fewer than
+/// `cfg.coverage_min_cameras` of its training cameras see ([`crate::volume::coverage`]) get the
+/// renderer's empty feature. How many changed, per scene (0 for hash grids and NeRF fields).
+fn empty_unseen(model: &mut Model, steps: &mut dyn StepBackend, cfg: &TrainConfig) -> anyhow::Result<Vec<usize>> {
+    let mut out = vec![0; model.scenes.len()];
+    if cfg.coverage_min_cameras == 0 {
+        return Ok(out);
+    }
+    let empty = crate::renderer::empty::empty_feature(&model.renderer).feature;
+    for (idx, s) in model.scenes.iter_mut().enumerate() {
+        if s.hash.is_some() || s.nerf.is_some() || s.dataset.train.is_empty() {
+            continue;
+        }
+        let cameras: Vec<_> = s.dataset.train.iter().map(|f| f.camera).collect();
+        let seen = crate::volume::coverage::seen_by_at_least(&s.volume.view(), &crate::camera::coverage::Coverage::new(&cameras), cfg.coverage_min_cameras);
+        out[idx] = steps.empty_unseen(idx, s, &seen, &empty)?;
+    }
+    Ok(out)
+}
+
 /// Train on a backend. On wgpu the renderer, the volumes and their optimiser state stay on the
 /// device for the whole run; they are read back for checkpoints and the outputs.
 pub fn train_on(mut job: TrainJob, backend: &Backend) -> anyhow::Result<TrainSummary> {
@@ -187,10 +207,15 @@ pub fn train_on(mut job: TrainJob, backend: &Backend) -> anyhow::Result<TrainSum
     let (mut rays, mut live, mut marched, mut step_mse) = (0u64, 0u64, 0u64, Vec::new());
     let mut stages = vec![StageSummary { resolution: cfg.stages[st.stage].resolution, ..Default::default() }];
     let mut stage_clock = clock.base();
+    let mut emptied: Option<Vec<usize>> = None;
     loop {
         secs = clock.seconds();
         stages.last_mut().expect("a stage").seconds = secs - stage_clock;
         let budget_done = schedule.budget_done(step, secs);
+        if budget_done && emptied.is_none() {
+            // before the last evaluation and the checkpoint, so both see the volume as it is saved
+            emptied = Some(empty_unseen(&mut model, &mut *steps, cfg)?);
+        }
         // evaluation and checkpoints, with the clock paused
         if eval.due(secs, budget_done) && step > 0 {
             let (r, dt) = clock.paused(|| eval.run(secs, step, &model.scenes, &*steps, &weights, cfg, &progress));
@@ -264,11 +289,18 @@ pub fn train_on(mut job: TrainJob, backend: &Backend) -> anyhow::Result<TrainSum
         }
     }
     progress.finish();
+    let emptied = match emptied {
+        Some(e) => e,
+        None => empty_unseen(&mut model, &mut *steps, cfg)?,
+    };
     steps.finish(&mut model.scenes, &mut model.renderer, &mut model.renderer_adam)?;
     // the host weights were not kept up to date during a device run (sparse saving reads them)
     weights = Weights::new(&model.renderer);
     check_state(step, &model, &ck_dir)?;
-    let (renderer_file, scenes) = write_run(&job.out, frozen, &model.renderer, &weights, &model.scenes, &eval.log)?;
+    let (renderer_file, mut scenes) = write_run(&job.out, frozen, &model.renderer, &weights, &model.scenes, &eval.log)?;
+    for (s, n) in scenes.iter_mut().zip(emptied) {
+        s.unseen_vertices_emptied = n;
+    }
     let train_seconds = secs - clock.base();
     for g in &mut stages {
         g.samples_per_second = g.live_samples as f64 / g.seconds.max(1e-9);

@@ -3,6 +3,7 @@
 //! Layout (one function defines it, [`vertex_index`]): channels-last, x fastest,
 //! `index = ((z R + y) R + x) F + c`. Vertex 0 is on the box minimum, vertex `R-1` on the maximum.
 
+pub mod coverage;
 mod field;
 mod file;
 mod grid;
