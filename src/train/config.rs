@@ -214,6 +214,12 @@ pub struct TrainConfig {
     /// the test views and fewer floaters; spheres and the other orbits see every vertex from at
     /// least 2 cameras, so nothing changes there. 0: off.
     pub coverage_min_cameras: usize,
+    /// The same before each upsampling to the next stage, with its own threshold (0, the default:
+    /// off): what a coarse stage put where few cameras look is not carried into the finer grid, and
+    /// the photos grow back what they need. At 4 on garden (60 s, two pairs of runs) the floaters'
+    /// mean opacity fell by a quarter to two fifths, but PSNR and the share of hazy rays moved
+    /// either way within the runs' spread, so it stays off.
+    pub coverage_min_cameras_stages: usize,
     /// Per-image colour correction (`None`: off, the default).
     pub colour_correction: Option<ColourCorrection>,
     /// Random backgrounds for datasets with alpha (so empty space is learnt as empty).
@@ -273,6 +279,7 @@ impl Default for TrainConfig {
             shell_opacity: 0.003,
             distortion: 0.0,
             coverage_min_cameras: 2,
+            coverage_min_cameras_stages: 0,
             random_background: true,
             blend: crate::math::blend::AlphaBlend::Srgb,
             pixel_sampling: PixelSampling::Centre,

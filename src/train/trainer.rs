@@ -141,6 +141,8 @@ fn next_stage(st: &mut CheckpointState, step: u64, secs: f64, model: &mut Model,
     // before the occupancy warm-up every cell is occupied, and every brick is kept
     let prune = cfg.sparse.filter(|sp| res >= sp.from_resolution).map(|sp| sp.dilation);
     let empty = crate::renderer::empty::empty_feature(&model.renderer).feature;
+    // what the coarse stage left where few cameras look is not carried into the finer grid
+    empty_unseen_at(model, backend, cfg.coverage_min_cameras_stages)?;
     for (idx, s) in model.scenes.iter_mut().enumerate() {
         backend.upsample(idx, s, res, cfg, prune, &empty)?;
         if step >= cfg.occupancy_warmup {
@@ -151,12 +153,17 @@ fn next_stage(st: &mut CheckpointState, step: u64, secs: f64, model: &mut Model,
     Ok(())
 }
 
-/// The end of training: in every volume scene, the vertices that fewer than
-/// `cfg.coverage_min_cameras` of its training cameras see ([`crate::volume::coverage`]) get the
-/// renderer's empty feature. How many changed, per scene (0 for hash grids and NeRF fields).
+/// The end of training: [`empty_unseen_at`] `cfg.coverage_min_cameras`.
 fn empty_unseen(model: &mut Model, steps: &mut dyn StepBackend, cfg: &TrainConfig) -> anyhow::Result<Vec<usize>> {
+    empty_unseen_at(model, steps, cfg.coverage_min_cameras)
+}
+
+/// In every volume scene, the vertices that fewer than `min_cameras` of its training cameras see
+/// ([`crate::volume::coverage`]) get the renderer's empty feature (0: none). How many changed, per
+/// scene (0 for hash grids and NeRF fields).
+fn empty_unseen_at(model: &mut Model, steps: &mut dyn StepBackend, min_cameras: usize) -> anyhow::Result<Vec<usize>> {
     let mut out = vec![0; model.scenes.len()];
-    if cfg.coverage_min_cameras == 0 {
+    if min_cameras == 0 {
         return Ok(out);
     }
     let empty = crate::renderer::empty::empty_feature(&model.renderer).feature;
@@ -165,7 +172,7 @@ fn empty_unseen(model: &mut Model, steps: &mut dyn StepBackend, cfg: &TrainConfi
             continue;
         }
         let cameras: Vec<_> = s.dataset.train.iter().map(|f| f.camera).collect();
-        let seen = crate::volume::coverage::seen_by_at_least(&s.volume.view(), &crate::camera::coverage::Coverage::new(&cameras), cfg.coverage_min_cameras);
+        let seen = crate::volume::coverage::seen_by_at_least(&s.volume.view(), &crate::camera::coverage::Coverage::new(&cameras), min_cameras);
         out[idx] = steps.empty_unseen(idx, s, &seen, &empty)?;
     }
     Ok(out)
