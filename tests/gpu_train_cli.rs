@@ -53,12 +53,15 @@ fn loss_curve_of_a_contracted_scene_with_colour_corrections_matches_cpu() {
     let scene = Path::new(env!("CARGO_MANIFEST_DIR")).join("scenes/garden_synth_exposure.ron");
     cnerf().args(["synth", s(&scene), "--out", s(&data), "--train", "10", "--val", "1", "--test", "1", "--width", "24", "--height", "24", "--spp", "1"]).assert().success();
     let cfg = format!("{}, colour_correction: Some(()))", TINY.trim_end_matches(')'));
-    loss_curves_agree(ctx, dir.path(), &data, "garden", &cfg);
+    let (cpu, gpu) = loss_curves_agree(ctx, dir.path(), &data, "garden", &cfg);
+    // the hemisphere rig leaves the shell overhead unseen: there is something to empty
+    assert!(cpu > 1000 && gpu == cpu, "{cpu} {gpu}");
 }
 
 /// 300 steps of `config` on `data` on the CPU and on wgpu: every 20-step window of the training
 /// MSE within 1 %, the final test PSNR within 0.05 dB.
-fn loss_curves_agree(ctx: std::sync::Arc<cnerf::backend::wgpu::GpuContext>, root: &Path, data: &Path, name: &str, config: &str) {
+/// Returns the vertices each run emptied at the end (CPU, wgpu).
+fn loss_curves_agree(ctx: std::sync::Arc<cnerf::backend::wgpu::GpuContext>, root: &Path, data: &Path, name: &str, config: &str) -> (usize, usize) {
     let ds = cnerf::dataset::load(data, &Default::default()).unwrap();
     let cfg: TrainConfig = ron::from_str(config).unwrap();
     let run = |backend: &Backend, out: &str| {
@@ -81,6 +84,12 @@ fn loss_curves_agree(ctx: std::sync::Arc<cnerf::backend::wgpu::GpuContext>, root
     assert!(worst <= 0.01, "loss curves differ by {:.2}% in a window", worst * 100.0);
     assert!((pa - pb).abs() <= 0.05, "final PSNR cpu {pa} vs wgpu {pb}");
     assert!(cpu.step_mse[290..].iter().sum::<f64>() < 0.5 * cpu.step_mse[..10].iter().sum::<f64>(), "the run must learn something");
+    // the end-of-run emptying of what fewer than 2 cameras see changed the same vertices on the
+    // device's dense copy as on the host's (both grids dense at 32^3)
+    let (ea, eb) = (cpu.scenes[0].unseen_vertices_emptied, gpu.scenes[0].unseen_vertices_emptied);
+    println!("unseen vertices emptied: cpu {ea}, wgpu {eb}");
+    assert_eq!(ea, eb);
+    (ea, eb)
 }
 
 #[test]
