@@ -48,6 +48,9 @@ pub trait StepBackend {
     /// Whether the host volume is the one trained (so absent bricks can be given the current
     /// renderer's empty feature before a refresh).
     fn trains_host_volume(&self) -> bool;
+    /// Bring the host renderer's parameters up to date (wgpu trains them on the device; the
+    /// moments stay there).
+    fn read_renderer(&mut self, renderer: &mut Renderer) -> anyhow::Result<()>;
     /// Set the vertices of scene `idx` that `seen` (dense vertex order) leaves out to `empty` (the
     /// renderer's empty feature), on whichever copy is trained; how many changed.
     fn empty_unseen(&mut self, idx: usize, s: &mut SceneState, seen: &[bool], empty: &[f32]) -> anyhow::Result<usize>;
@@ -148,6 +151,10 @@ impl StepBackend for CpuSteps {
 
     fn trains_host_volume(&self) -> bool {
         true
+    }
+
+    fn read_renderer(&mut self, _: &mut Renderer) -> anyhow::Result<()> {
+        Ok(())
     }
 
     fn empty_unseen(&mut self, _idx: usize, s: &mut SceneState, seen: &[bool], empty: &[f32]) -> anyhow::Result<usize> {
@@ -299,6 +306,11 @@ impl StepBackend for WgpuSteps {
 
     fn trains_host_volume(&self) -> bool {
         false
+    }
+
+    fn read_renderer(&mut self, renderer: &mut Renderer) -> anyhow::Result<()> {
+        renderer.params = self.g.read_renderer()?.0;
+        Ok(())
     }
 
     /// The device's dense volume read back, emptied and written again.

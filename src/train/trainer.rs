@@ -166,6 +166,8 @@ fn empty_unseen_at(model: &mut Model, steps: &mut dyn StepBackend, min_cameras: 
     if min_cameras == 0 {
         return Ok(out);
     }
+    // the empty feature of the renderer as trained so far (on wgpu the host copy lags behind)
+    steps.read_renderer(&mut model.renderer)?;
     let empty = crate::renderer::empty::empty_feature(&model.renderer).feature;
     for (idx, s) in model.scenes.iter_mut().enumerate() {
         if s.hash.is_some() || s.nerf.is_some() || s.dataset.train.is_empty() {
