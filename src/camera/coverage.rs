@@ -49,7 +49,7 @@ impl Coverage {
         {
             let p = camera_from_world.transform_point3(p_in_world);
             let depth = -p.z;
-            if !(depth > 0.0) {
+            if depth.is_nan() || depth <= 0.0 {
                 return false;
             }
             let (u, v) = (k.cx + k.fx * p.x / depth, k.cy - k.fy * p.y / depth);
