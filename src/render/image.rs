@@ -24,6 +24,19 @@ thread_local! {
 /// Opacity below which a pixel has no depth (`z = +inf`).
 pub const DEPTH_OPACITY_FLOOR: f32 = 1e-2;
 
+/// The marching step renders take by default, in voxels of the volume: the training default
+/// (`TrainConfig::step_per_voxel`), so a render marches as the volume was trained.
+pub const DEFAULT_STEP_PER_VOXEL: f32 = 0.5;
+
+/// Why a marching step is refused: it must be a finite number in `[0.05, 8]` voxels.
+pub fn check_step_per_voxel(s: f32) -> Result<f32, String> {
+    if s.is_finite() && (0.05..=8.0).contains(&s) {
+        Ok(s)
+    } else {
+        Err(format!("--step-per-voxel: expected a number of voxels in [0.05, 8], got {s}"))
+    }
+}
+
 #[derive(Clone, Copy, Debug)]
 pub struct RenderOptions {
     /// Marching step in voxels of the volume.
@@ -42,7 +55,7 @@ pub struct RenderOptions {
 
 impl Default for RenderOptions {
     fn default() -> Self {
-        Self { step_per_voxel: 0.5, max_samples_per_ray: 4096, spp: 1, sky: true, within: f32::INFINITY }
+        Self { step_per_voxel: DEFAULT_STEP_PER_VOXEL, max_samples_per_ray: 4096, spp: 1, sky: true, within: f32::INFINITY }
     }
 }
 

@@ -9,7 +9,7 @@
 
 use crate::renderer::mlp::Weights;
 use crate::renderer::{load_renderer, Renderer};
-use crate::render::occupancy::{occupancy_cells, occupancy_threshold};
+use crate::render::occupancy::{occupancy_cells, occupancy_density_threshold};
 use crate::render::multi::PlacedVolume;
 use crate::volume::instance_file::{is_instance_file, read_instance_file, InstanceFileError};
 use crate::volume::{load_volume_any, GridView, Occupancy, Similarity, Volume, VolumeFileError};
@@ -146,6 +146,12 @@ struct RunScene {
     volume_file: String,
 }
 
+/// The density a cell must reach to be occupied in a render's occupancy: alpha
+/// [`RENDER_OCCUPANCY_ALPHA`] over half a voxel of size `voxel`, whatever step the render marches.
+pub fn render_occupancy_threshold(voxel: f32) -> f32 {
+    occupancy_density_threshold(RENDER_OCCUPANCY_ALPHA, voxel)
+}
+
 /// Occupancy for rendering, rebuilt from the density: every cell starts occupied, then
 /// [`RENDER_OCCUPANCY_PASSES`] jittered density samples per cell (no decay, seed 0) against the
 /// threshold of alpha [`RENDER_OCCUPANCY_ALPHA`] over half a voxel.
@@ -156,7 +162,7 @@ pub fn render_occupancy(volume: &GridView<'_, f32>, weights: &Weights<f32>) -> O
 /// [`render_occupancy`] of any encoding `field` (a hash grid), marched on the geometry `volume`.
 pub fn render_occupancy_of<E: crate::volume::FeatureField<f32>>(volume: &GridView<'_, f32>, field: &E, weights: &Weights<f32>) -> Occupancy {
     let mut occ = Occupancy::full(occupancy_cells(volume.res, RENDER_OCCUPANCY_CELLS_MAX), volume.scene_box);
-    let threshold = occupancy_threshold(RENDER_OCCUPANCY_ALPHA, 0.5 * volume.voxel_size());
+    let threshold = render_occupancy_threshold(volume.voxel_size());
     crate::render::occupancy::refresh_field_strided(&mut occ, volume, field, weights, 0.0, threshold, RENDER_OCCUPANCY_PASSES, 1, 0, 0);
     occ
 }

@@ -14,4 +14,4 @@ pub mod march;
 pub mod pipeline;
 pub mod prune;
 
-pub use image::{check_spp, render_image, RenderOptions, RenderOutputs};
+pub use image::{check_spp, check_step_per_voxel, DEFAULT_STEP_PER_VOXEL, render_image, RenderOptions, RenderOutputs};

@@ -116,3 +116,17 @@ pub fn occupancy_points(occ: &Occupancy, volume: &GridView<'_, f32>, pass: usize
 pub fn occupancy_threshold(alpha: f32, dt: f32) -> f32 {
     -(1.0 - alpha).ln() / dt
 }
+
+/// The step, in voxels, over which occupancy alphas are measured, in training and in rendering
+/// alike, whatever step either marches with: a cell is occupied where the density reaches
+/// `occupancy_threshold(alpha, OCCUPANCY_STEP_PER_VOXEL * voxel)`. Training's threshold used to
+/// follow its own step, so a run trained at `step_per_voxel: 1.0` kept density at half the render
+/// occupancy's threshold, which the render then skipped (cornell: 32.8 dB rendered against 37.6 dB
+/// in training, session 16).
+pub const OCCUPANCY_STEP_PER_VOXEL: f32 = 0.5;
+
+/// The density threshold of an occupancy alpha `alpha` in a grid of voxel size `voxel` (world
+/// units): alpha over [`OCCUPANCY_STEP_PER_VOXEL`] voxels.
+pub fn occupancy_density_threshold(alpha: f32, voxel: f32) -> f32 {
+    occupancy_threshold(alpha, OCCUPANCY_STEP_PER_VOXEL * voxel)
+}

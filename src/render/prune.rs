@@ -6,7 +6,7 @@ use super::load::RENDER_OCCUPANCY_ALPHA;
 use crate::renderer::empty::empty_feature;
 use crate::renderer::mlp::{densities, Weights};
 use crate::renderer::{Renderer, FEATURES};
-use crate::render::occupancy::occupancy_threshold;
+use crate::render::occupancy::occupancy_density_threshold;
 use crate::volume::{dilate_bricks, save_sparse_volume, save_volume, DenseVolume, GridView, SparseVolume, VolumeFileError, VolumeMeta, VolumeStorage, BRICK3};
 use rayon::prelude::*;
 use std::borrow::Cow;
@@ -40,7 +40,7 @@ pub fn vertex_densities(v: &DenseVolume, w: &Weights<f32>) -> Vec<f32> {
 /// Density below which a vertex does not keep its brick: the density at which half a voxel step
 /// reaches alpha [`RENDER_OCCUPANCY_ALPHA`], times [`PRUNE_THRESHOLD_FRACTION`].
 pub fn prune_threshold(voxel_size: f32) -> f32 {
-    PRUNE_THRESHOLD_FRACTION * occupancy_threshold(RENDER_OCCUPANCY_ALPHA, 0.5 * voxel_size)
+    PRUNE_THRESHOLD_FRACTION * occupancy_density_threshold(RENDER_OCCUPANCY_ALPHA, voxel_size)
 }
 
 /// The stored bricks of `s` near density above [`prune_threshold`] (dilated by

@@ -232,7 +232,8 @@ pub struct TrainConfig {
     /// Colour depends on view direction.
     pub view_dependent: bool,
     /// Occupancy: cells per axis at most, refresh interval (steps), warm-up (steps), decay, and the
-    /// alpha a cell must reach over one step to count as occupied.
+    /// alpha a cell must reach over half a voxel to count as occupied (half a voxel whatever
+    /// `step_per_voxel` is, as renders measure it: [`crate::render::occupancy::OCCUPANCY_STEP_PER_VOXEL`]).
     pub occupancy_cells_max: usize,
     pub occupancy_every: u64,
     pub occupancy_warmup: u64,

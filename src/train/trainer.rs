@@ -19,7 +19,7 @@ use super::scene::{SceneState};
 use super::schedule::{Refresh, Schedule, SceneRounds, StagePosition};
 use crate::backend::Backend;
 use crate::metrics::RunLog;
-use crate::render::occupancy::{occupancy_cells, occupancy_threshold};
+use crate::render::occupancy::{occupancy_cells, occupancy_density_threshold};
 use crate::renderer::mlp::Weights;
 use crate::renderer::{Renderer, RendererSpec};
 use crate::volume::{DenseVolume, Occupancy, SparseVolume};
@@ -146,7 +146,7 @@ fn next_stage(st: &mut CheckpointState, step: u64, secs: f64, model: &mut Model,
     for (idx, s) in model.scenes.iter_mut().enumerate() {
         backend.upsample(idx, s, res, cfg, prune, &empty)?;
         if step >= cfg.occupancy_warmup {
-            let thr = occupancy_threshold(cfg.occupancy_alpha, cfg.step_per_voxel * s.volume.voxel_size());
+            let thr = training_occupancy_threshold(cfg, s.volume.voxel_size());
             backend.refresh_occupancy(idx, s, weights, 0.0, thr, Refresh::All { passes: 2 }, rng.random())?;
         }
     }
@@ -266,7 +266,7 @@ pub fn train_on(mut job: TrainJob, backend: &Backend) -> anyhow::Result<TrainSum
                 // absent bricks read the empty feature of the renderer as it is now
                 s.volume.set_empty_feature(&crate::renderer::empty::empty_feature(&model.renderer).feature);
             }
-            let thr = occupancy_threshold(cfg.occupancy_alpha, cfg.step_per_voxel * s.volume.voxel_size());
+            let thr = training_occupancy_threshold(cfg, s.volume.voxel_size());
             steps.refresh_occupancy(current, s, &weights, cfg.occupancy_decay, thr, which, rng.random())?;
         }
         let occ_seconds = t_occ.elapsed().as_secs_f64();
@@ -392,3 +392,31 @@ pub fn scene_names(paths: &[PathBuf]) -> Vec<String> {
     names
 }
 
+
+/// The density a cell must reach to count as occupied in training: `cfg.occupancy_alpha` over
+/// half a voxel of size `voxel`, whatever `cfg.step_per_voxel` is, so that a render's occupancy
+/// ([`crate::render::load::render_occupancy_threshold`]) keeps what training marched.
+pub fn training_occupancy_threshold(cfg: &TrainConfig, voxel: f32) -> f32 {
+    occupancy_density_threshold(cfg.occupancy_alpha, voxel)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Training's occupancy and a render's agree on which density is occupied at every marching
+    /// step: a run trained at `step_per_voxel: 1.0` used to keep density at half the render's
+    /// threshold, and the render skipped it.
+    #[test]
+    fn training_and_render_occupancy_share_one_density_threshold_at_any_step() {
+        let voxel = 2.0 / 127.0;
+        for step in [0.25, 0.5, 1.0, 1.5] {
+            let cfg = TrainConfig { step_per_voxel: step, ..TrainConfig::default() };
+            assert_eq!(cfg.occupancy_alpha, crate::render::load::RENDER_OCCUPANCY_ALPHA);
+            assert_eq!(training_occupancy_threshold(&cfg, voxel), crate::render::load::render_occupancy_threshold(voxel), "step {step}");
+        }
+        // and it is alpha over half a voxel: sigma * voxel / 2 = -ln(1 - alpha)
+        let sigma = crate::render::load::render_occupancy_threshold(voxel);
+        assert!((1.0 - (-sigma * 0.5 * voxel).exp() - crate::render::load::RENDER_OCCUPANCY_ALPHA).abs() < 1e-6);
+    }
+}

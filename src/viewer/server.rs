@@ -39,6 +39,8 @@ pub struct FrameConfig {
     pub spp: usize,
     /// A coarse frame is `width / coarse × height / coarse` at one ray per pixel.
     pub coarse: usize,
+    /// Marching step of every frame, in voxels of the volume.
+    pub step_per_voxel: f32,
     pub backend: String,
 }
 
@@ -131,7 +133,7 @@ impl App {
             _ => &good.after,
         };
         let t0 = Instant::now();
-        let opts = RenderOptions { spp, ..RenderOptions::default() };
+        let opts = RenderOptions { spp, step_per_voxel: f.step_per_voxel, ..RenderOptions::default() };
         match scene.render_cancellable(&cam, &good.weights, &opts, &Cancel { latest: &self.latest, seq }) {
             Ok(out) => {
                 let ms = t0.elapsed().as_secs_f64() * 1e3;
