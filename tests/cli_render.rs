@@ -154,7 +154,7 @@ fn render_and_eval_a_trained_run() {
     let a = cnerf().args(["eval", s(&f.run)]).assert().success();
     let text = stdout_of(&a);
     let line = text.lines().find(|l| l.starts_with("PSNR ")).unwrap_or_else(|| panic!("no PSNR line in\n{text}"));
-    assert!(line.ends_with("(2 views, srgb blend, 1 spp, step 0.5 voxel)"), "{line}");
+    assert!(line.ends_with("(2 views, srgb blend, 1 spp, step 1 voxel)"), "{line}");
     let report: serde_json::Value = serde_json::from_slice(&std::fs::read(f.run.join("eval_test.json")).expect("eval_test.json")).unwrap();
     let views = report["views"].as_array().expect("views");
     assert_eq!(views.len(), 2);
@@ -192,13 +192,13 @@ fn render_and_eval_a_trained_run() {
     assert!(stderr_of(&a).contains("square number"), "{}", stderr_of(&a));
     // --step-per-voxel: a coarser march scores close to the default one and is recorded; a
     // step out of range is refused by name, on render and on eval
-    let coarse_json = f.root.join("reports/step1.json");
-    let a = cnerf().args(["eval", s(&f.run), "--step-per-voxel", "1.0", "--out", s(&coarse_json)]).assert().success();
-    assert!(stdout_of(&a).contains("step 1 voxel"), "{}", stdout_of(&a));
+    let coarse_json = f.root.join("reports/step2.json");
+    let a = cnerf().args(["eval", s(&f.run), "--step-per-voxel", "2.0", "--out", s(&coarse_json)]).assert().success();
+    assert!(stdout_of(&a).contains("step 2 voxel"), "{}", stdout_of(&a));
     let coarse: serde_json::Value = serde_json::from_slice(&std::fs::read(&coarse_json).unwrap()).unwrap();
-    assert_eq!(coarse["step_per_voxel"].as_f64(), Some(1.0));
+    assert_eq!(coarse["step_per_voxel"].as_f64(), Some(2.0));
     let coarse_psnr = coarse["mean_psnr"].as_f64().unwrap();
-    assert!((coarse_psnr - mean).abs() < 1.0 && coarse_psnr != mean, "step 1.0: {coarse_psnr} dB against {mean} dB at the default step");
+    assert!((coarse_psnr - mean).abs() < 1.0 && coarse_psnr != mean, "step 2.0: {coarse_psnr} dB against {mean} dB at the default step");
     for cmd in ["eval", "render"] {
         let a = cnerf().args([cmd, s(&f.run), "--step-per-voxel", "0", "--out", s(&f.root.join("bad_step"))]).assert().failure();
         assert!(stderr_of(&a).contains("--step-per-voxel") && stderr_of(&a).contains("[0.05, 8]"), "{cmd}: {}", stderr_of(&a));

@@ -26,7 +26,7 @@ pub const DEPTH_OPACITY_FLOOR: f32 = 1e-2;
 
 /// The marching step renders take by default, in voxels of the volume: the training default
 /// (`TrainConfig::step_per_voxel`), so a render marches as the volume was trained.
-pub const DEFAULT_STEP_PER_VOXEL: f32 = 0.5;
+pub const DEFAULT_STEP_PER_VOXEL: f32 = 1.0;
 
 /// Why a marching step is refused: it must be a finite number in `[0.05, 8]` voxels.
 pub fn check_step_per_voxel(s: f32) -> Result<f32, String> {

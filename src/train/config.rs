@@ -188,7 +188,10 @@ pub struct TrainConfig {
     pub loss: Loss,
     /// Weight of the total-variation regulariser on the features touched by a batch (0 = off).
     pub tv_weight: f32,
-    /// Marching step in voxels of the current resolution.
+    /// Marching step in voxels of the current resolution (1.0 since session 16; renders take the
+    /// same default: [`crate::render::DEFAULT_STEP_PER_VOXEL`]). Against 0.5, alternating at equal
+    /// time: spheres 120 s +0.16 dB, garden 60 s +0.73 dB, cornell (≈ 60 s) +1.6 dB, and half
+    /// the samples per rendered frame.
     pub step_per_voxel: f32,
     /// How each scene is encoded (`Volume`, or `Hash(..)`).
     pub encoding: EncodingChoice,
@@ -271,7 +274,7 @@ impl Default for TrainConfig {
             lr_final_factor: 0.02,
             loss: Loss::Mse,
             tv_weight: 0.0,
-            step_per_voxel: 0.5,
+            step_per_voxel: crate::render::DEFAULT_STEP_PER_VOXEL,
             encoding: EncodingChoice::Volume,
             hash_init_scale: 1e-4,
             lr_nerf: 5e-4,
