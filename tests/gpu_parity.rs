@@ -131,8 +131,9 @@ fn render_long_rays_match_cpu_sample_counts() {
     r.params[Layout::new().b2.start] = -60.0;
     let occ = Occupancy::full(64, v.scene_box);
     let scene = GpuScene::upload(&ctx, &r, &v, &occ).expect("upload");
-    let m = cnerf::render::march::Marcher::new(v.scene_box, v.res, 0.5, &occ, 4096);
-    let opts = RenderOptions::default();
+    // half-voxel steps (not the default): long rays of ~128 samples
+    let opts = RenderOptions { step_per_voxel: 0.5, ..RenderOptions::default() };
+    let m = cnerf::render::march::Marcher::new(v.scene_box, v.res, opts.step_per_voxel, &occ, 4096);
     for (o, d) in [(Vec3::new(0.0, 0.0, 3.0), Vec3::NEG_Z), (Vec3::new(3.0, 0.01, 0.02), Vec3::NEG_X), (Vec3::new(2.0, 2.0, 2.0), Vec3::new(-1.0, -0.9, -1.1).normalize())] {
         let ray = cnerf::camera::Ray { origin: o, dir: d, z_per_t: 1.0 };
         let n = m.march(&ray, 0.5, &mut vec![]);
