@@ -36,11 +36,8 @@ pub struct EvalArgs {
     /// Rays per pixel, a square number (1, 4, 9, ...): stratified over the pixel, box filtered.
     #[arg(long, default_value_t = 1)]
     pub spp: usize,
-    /// Marching step in voxels of the volume (default: the training default, so renders march as
-    /// the volume was trained). Larger steps render faster: the README's Rendering speed section
-    /// has the measured cost in PSNR.
-    #[arg(long, default_value_t = crate::render::DEFAULT_STEP_PER_VOXEL)]
-    pub step_per_voxel: f32,
+    #[command(flatten)]
+    pub march: super::render::MarchArgs,
     /// Score renders already on disk instead of rendering: DIR/<view>.exr (straight linear RGBA,
     /// as `cnerf render` writes them, `--together` included) against --data.
     #[arg(long, requires = "data", conflicts_with_all = ["inputs", "renderer"])]
@@ -146,7 +143,7 @@ impl Source<'_> {
 
 pub fn run(a: &EvalArgs) -> anyhow::Result<()> {
     check_spp(a.spp).map_err(anyhow::Error::msg)?;
-    crate::render::check_step_per_voxel(a.step_per_voxel).map_err(anyhow::Error::msg)?;
+    let step_per_voxel = a.march.step_per_voxel()?;
     let set = match &a.images {
         Some(_) => None,
         None => Some(load_render_set(&a.inputs, a.renderer.as_deref())?),
@@ -169,7 +166,7 @@ pub fn run(a: &EvalArgs) -> anyhow::Result<()> {
         (None, None) => bail!("--out FILE.json is required when evaluating volume files"),
     };
     let blend = a.data_args.blend.unwrap_or_default();
-    let opts = RenderOptions { spp: a.spp, step_per_voxel: a.step_per_voxel, ..RenderOptions::default() };
+    let opts = RenderOptions { spp: a.spp, step_per_voxel: step_per_voxel, ..RenderOptions::default() };
     let before = match &a.changed_against {
         Some(p) => Some(load_split(p, a.split, &a.data_args).with_context(|| "--changed-against")?),
         None => None,
@@ -230,8 +227,8 @@ pub fn run(a: &EvalArgs) -> anyhow::Result<()> {
         (Some(r), Some(f)) => format!("  right half {r:.2} dB, with the left-half colour fit {f:.2} dB"),
         _ => String::new(),
     };
-    println!("PSNR {mean_psnr:.2} dB  object {}{changed}  SSIM {mean_ssim:.4}{fit_text}  ({} views, {} blend, {} spp, step {} voxel)", db(mean_psnr_object), views.len(), blend.name(), a.spp, a.step_per_voxel);
-    let report = EvalReport { split: a.split.name(), blend, background, spp: a.spp, step_per_voxel: a.step_per_voxel, renderer_file, views, mean_psnr, mean_psnr_object, mean_psnr_changed, mean_ssim, colour_fit: a.colour_fit, mean_psnr_right, mean_psnr_right_fitted };
+    println!("PSNR {mean_psnr:.2} dB  object {}{changed}  SSIM {mean_ssim:.4}{fit_text}  ({} views, {} blend, {} spp, step {} voxel)", db(mean_psnr_object), views.len(), blend.name(), a.spp, step_per_voxel);
+    let report = EvalReport { split: a.split.name(), blend, background, spp: a.spp, step_per_voxel: step_per_voxel, renderer_file, views, mean_psnr, mean_psnr_object, mean_psnr_changed, mean_ssim, colour_fit: a.colour_fit, mean_psnr_right, mean_psnr_right_fitted };
     let json = serde_json::to_string_pretty(&report)?;
     if let Some(dir) = out.parent().filter(|d| !d.as_os_str().is_empty()) {
         std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;

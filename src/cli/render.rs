@@ -18,6 +18,23 @@ use clap::Args;
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
+/// `--step-per-voxel`, shared by `render`, `eval` and `view`.
+#[derive(clap::Args, Debug, Clone, Copy)]
+pub struct MarchArgs {
+    /// Marching step in voxels of the volume (default: the training default, so renders march as
+    /// the volume was trained). Larger steps render faster: the README's "Marching step" section
+    /// (under Performance) has the measured cost in PSNR.
+    #[arg(long = "step-per-voxel", default_value_t = crate::render::DEFAULT_STEP_PER_VOXEL)]
+    step_per_voxel: f32,
+}
+
+impl MarchArgs {
+    /// The step, checked ([`crate::render::check_step_per_voxel`]).
+    pub fn step_per_voxel(&self) -> anyhow::Result<f32> {
+        crate::render::check_step_per_voxel(self.step_per_voxel).map_err(anyhow::Error::msg)
+    }
+}
+
 #[derive(Args, Debug)]
 pub struct RenderArgs {
     /// A run directory (from `cnerf train` / `cnerf fit`), or one or more volume files (then
@@ -58,11 +75,8 @@ pub struct RenderArgs {
     /// Rays per pixel, a square number (1, 4, 9, ...): stratified over the pixel, box filtered.
     #[arg(long, default_value_t = 1)]
     pub spp: usize,
-    /// Marching step in voxels of the volume (default: the training default, so renders march as
-    /// the volume was trained). Larger steps render faster: the README's Rendering speed section
-    /// has the measured cost in PSNR.
-    #[arg(long, default_value_t = crate::render::DEFAULT_STEP_PER_VOXEL)]
-    pub step_per_voxel: f32,
+    #[command(flatten)]
+    pub march: MarchArgs,
     /// What an orbit circles: `train` follows the training cameras' range when the scene's dataset
     /// is known (their median distance and elevation, over their azimuth arc), else the box;
     /// `box` always circles the scene box (fitted to the view, at --elevation).
@@ -199,10 +213,10 @@ pub fn run(a: &RenderArgs) -> anyhow::Result<()> {
         println!("backend {}", backend.describe());
     }
     check_spp(a.spp).map_err(anyhow::Error::msg)?;
-    crate::render::check_step_per_voxel(a.step_per_voxel).map_err(anyhow::Error::msg)?;
+    let step_per_voxel = a.march.step_per_voxel()?;
     let set = load_render_set(&a.inputs, a.renderer.as_deref())?;
     let data_args = DataArgs { downscale: a.downscale, scene_box: None, background: DataBackground::White, blend: None };
-    let opts = RenderOptions { spp: a.spp, step_per_voxel: a.step_per_voxel, ..RenderOptions::default() };
+    let opts = RenderOptions { spp: a.spp, step_per_voxel, ..RenderOptions::default() };
     if a.together {
         if backend.is_gpu() {
             eprintln!("note: --together composites several volumes on the CPU (not on wgpu yet)");

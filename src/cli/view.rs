@@ -35,11 +35,8 @@ pub struct ViewArgs {
     /// Rays per pixel of the refined frame (a square: 1, 4, 9, ...).
     #[arg(long, default_value_t = 1)]
     pub spp: usize,
-    /// Marching step in voxels of the volume (default: the training default, so renders march as
-    /// the volume was trained). Larger steps render faster: the README's Rendering speed section
-    /// has the measured cost in PSNR.
-    #[arg(long, default_value_t = crate::render::DEFAULT_STEP_PER_VOXEL)]
-    pub step_per_voxel: f32,
+    #[command(flatten)]
+    pub march: super::render::MarchArgs,
     /// The coarse frame (while the camera moves) divides each side by this, at one ray per pixel.
     #[arg(long, default_value_t = 4)]
     pub coarse: usize,
@@ -60,7 +57,7 @@ fn is_script(path: &std::path::Path) -> bool {
 
 pub fn run(a: &ViewArgs) -> anyhow::Result<()> {
     crate::render::check_spp(a.spp).map_err(anyhow::Error::msg)?;
-    crate::render::check_step_per_voxel(a.step_per_voxel).map_err(anyhow::Error::msg)?;
+    let step_per_voxel = a.march.step_per_voxel()?;
     for (flag, v) in [("--width", a.width), ("--height", a.height), ("--coarse", a.coarse)] {
         if v == 0 || v > 4096 {
             bail!("{flag} must be in 1..=4096, got {v}");
@@ -85,7 +82,7 @@ pub fn run(a: &ViewArgs) -> anyhow::Result<()> {
             s.good = Some(Arc::new(loaded));
         }
     }
-    let frames = FrameConfig { width: a.width, height: a.height, spp: a.spp, coarse: a.coarse, step_per_voxel: a.step_per_voxel, backend: backend.describe() };
+    let frames = FrameConfig { width: a.width, height: a.height, spp: a.spp, coarse: a.coarse, step_per_voxel: step_per_voxel, backend: backend.describe() };
     let app = Arc::new(App { state, frames, latest: AtomicU64::new(0) });
     let host = if a.host.contains(':') { format!("[{}]", a.host) } else { a.host.clone() };
     serve(&format!("{host}:{}", a.port), app, |bound| println!("cnerf view: serving http://{bound}/ (Ctrl-C stops)")).map_err(anyhow::Error::msg)

@@ -2,11 +2,10 @@
 //! anything with density, see `volume::SparseVolume`) when that keeps at most
 //! [`SPARSE_MAX_KEPT`] of its bricks, dense otherwise.
 
-use super::load::RENDER_OCCUPANCY_ALPHA;
+use super::load::render_occupancy_threshold;
 use crate::renderer::empty::empty_feature;
 use crate::renderer::mlp::{densities, Weights};
 use crate::renderer::{Renderer, FEATURES};
-use crate::render::occupancy::occupancy_density_threshold;
 use crate::volume::{dilate_bricks, save_sparse_volume, save_volume, DenseVolume, GridView, SparseVolume, VolumeFileError, VolumeMeta, VolumeStorage, BRICK3};
 use rayon::prelude::*;
 use std::borrow::Cow;
@@ -38,9 +37,9 @@ pub fn vertex_densities(v: &DenseVolume, w: &Weights<f32>) -> Vec<f32> {
 }
 
 /// Density below which a vertex does not keep its brick: the density at which half a voxel step
-/// reaches alpha [`RENDER_OCCUPANCY_ALPHA`], times [`PRUNE_THRESHOLD_FRACTION`].
+/// reaches alpha [`super::load::RENDER_OCCUPANCY_ALPHA`], times [`PRUNE_THRESHOLD_FRACTION`].
 pub fn prune_threshold(voxel_size: f32) -> f32 {
-    PRUNE_THRESHOLD_FRACTION * occupancy_density_threshold(RENDER_OCCUPANCY_ALPHA, voxel_size)
+    PRUNE_THRESHOLD_FRACTION * render_occupancy_threshold(voxel_size)
 }
 
 /// The stored bricks of `s` near density above [`prune_threshold`] (dilated by

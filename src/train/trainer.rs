@@ -392,7 +392,6 @@ pub fn scene_names(paths: &[PathBuf]) -> Vec<String> {
     names
 }
 
-
 /// The density a cell must reach to count as occupied in training: `cfg.occupancy_alpha` over
 /// half a voxel of size `voxel`, whatever `cfg.step_per_voxel` is, so that a render's occupancy
 /// ([`crate::render::load::render_occupancy_threshold`]) keeps what training marched.

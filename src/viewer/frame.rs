@@ -138,11 +138,11 @@ pub fn png_on_white(out: &RenderOutputs) -> Vec<u8> {
     buf
 }
 
-/// The world point under pixel `(i, j)`: along the pixel-centre ray at the rendered depth, or
-/// `None` where the opacity stays below the depth floor.
-pub fn pick(scene: &ViewScene, camera: &Camera, i: usize, j: usize, weights: &Weights<f32>) -> Result<Option<(glam::Vec3, f32)>, FrameError> {
+/// The world point under pixel `(i, j)`: along the pixel-centre ray at the rendered depth (marched
+/// at `step_per_voxel`, as the frames are), or `None` where the opacity stays below the depth floor.
+pub fn pick(scene: &ViewScene, camera: &Camera, i: usize, j: usize, weights: &Weights<f32>, step_per_voxel: f32) -> Result<Option<(glam::Vec3, f32)>, FrameError> {
     let cam = pixel_camera(camera, i, j);
-    let out = scene.render(&cam, weights, &RenderOptions::default())?;
+    let out = scene.render(&cam, weights, &RenderOptions { step_per_voxel, ..RenderOptions::default() })?;
     let z = out.z[0];
     if !z.is_finite() {
         return Ok(None);

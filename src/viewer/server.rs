@@ -164,7 +164,7 @@ impl App {
             (Some("before"), Some(b)) => b,
             _ => &good.after,
         };
-        match pick(scene, &cam, i, j, &good.weights) {
+        match pick(scene, &cam, i, j, &good.weights, f.step_per_voxel) {
             Ok(Some((p, a))) => json(req, &serde_json::json!({"hit": true, "point": p.to_array(), "opacity": a})),
             Ok(None) => json(req, &serde_json::json!({"hit": false})),
             Err(e) => respond(req, 500, "text/plain", format!("{e:?}").into_bytes(), &[]),
