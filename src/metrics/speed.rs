@@ -145,16 +145,26 @@ fn fma_chains(isa: VectorIsa, iters: u64, seed: f32) -> (u64, f32) {
     (iters * 8 * 4 * 2, a.iter().flatten().sum())
 }
 
+/// Rounds of [`fma_peak`]; the best counts.
+pub const FMA_PEAK_ROUNDS: usize = 7;
+
 /// Measured FMA peak over all threads, GFLOP/s, on the widest vector unit detected
-/// ([`VectorIsa::detect`]; independent chains in registers, [`fma_chains`]).
+/// ([`VectorIsa::detect`]; independent chains in registers, [`fma_chains`]): the best of
+/// [`FMA_PEAK_ROUNDS`] rounds of about 40 ms each. One round (session 16 and before) started its
+/// clock before the second thread woke and often caught a busy spell of this shared machine, so
+/// it read below what the MLP reached (104–127 % "of peak").
 pub fn fma_peak() -> (f64, VectorIsa) {
     let isa = VectorIsa::detect();
     let threads = rayon::current_num_threads();
-    let iters = 4_000_000u64 * 8 / isa.lanes() as u64;
-    let t = Instant::now();
-    let (flops, sum) = (0..threads).into_par_iter().map(|i| fma_chains(isa, iters, i as f32 * 1e-3)).reduce(|| (0, 0.0), |a, b| (a.0 + b.0, a.1 + b.1));
-    std::hint::black_box(sum);
-    (flops as f64 / t.elapsed().as_secs_f64() / 1e9, isa)
+    let iters = 8_000_000u64 * 8 / isa.lanes() as u64;
+    let mut best = 0.0f64;
+    for _ in 0..FMA_PEAK_ROUNDS {
+        let t = Instant::now();
+        let (flops, sum) = (0..threads).into_par_iter().map(|i| fma_chains(isa, iters, i as f32 * 1e-3)).reduce(|| (0, 0.0), |a, b| (a.0 + b.0, a.1 + b.1));
+        std::hint::black_box(sum);
+        best = best.max(flops as f64 / t.elapsed().as_secs_f64() / 1e9);
+    }
+    (best, isa)
 }
 
 /// A batch of `n` samples with fixed pseudo-random features, `per_ray` consecutive samples per
