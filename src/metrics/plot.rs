@@ -13,6 +13,27 @@ fn register_font() {
     });
 }
 
+/// The points `m 10^e` in `[lo, hi]` for the mantissas `m` (the labelled 1, 2, 5, or every 1..9 for
+/// the grid), ascending. Bound explicitly: plotters' own log-axis points put two labels on one
+/// power of ten (the 100 s tick was drawn twice).
+fn log_ticks(lo: f64, hi: f64, mantissas: &[u32]) -> Vec<f64> {
+    if !(lo > 0.0 && hi >= lo && hi.is_finite()) {
+        return vec![];
+    }
+    let (e0, e1) = (lo.log10().floor() as i32, hi.log10().ceil() as i32);
+    (e0..=e1).flat_map(|e| mantissas.iter().map(move |&m| tick_value(m, e))).filter(|x| (lo..=hi).contains(x)).collect()
+}
+
+/// `m 10^e`, rounded to its decimal value (so 3 x 10^-1 is 0.3, not 0.30000000000000004).
+fn tick_value(m: u32, e: i32) -> f64 {
+    format!("{m}e{e}").parse().expect("a decimal literal")
+}
+
+/// A tick's label: the shortest decimal that reads back as the value (`20`, `0.5`).
+fn tick_label(x: f64) -> String {
+    format!("{x}")
+}
+
 /// Write the plot; `title` goes on top.
 pub fn plot_psnr_vs_time(path: &Path, rows: &[LogRow], title: &str) -> anyhow::Result<()> {
     register_font();
@@ -33,18 +54,8 @@ pub fn plot_psnr_vs_time(path: &Path, rows: &[LogRow], title: &str) -> anyhow::R
             .margin(15)
             .x_label_area_size(45)
             .y_label_area_size(55)
-            .build_cartesian_2d((x0 * 0.8..x1 * 1.25).log_scale(), y0..y1)?;
-        // a log axis gets a label at every minor tick (they crowd between 60 and 100): label only
-        // 1, 2 and 5 times a power of ten
-        let nice = |x: &f64| {
-            let m = x / 10f64.powf(x.log10().floor());
-            if [1.0, 2.0, 5.0].iter().any(|k| (m - k).abs() < 1e-6) {
-                format!("{x}")
-            } else {
-                String::new()
-            }
-        };
-        chart.configure_mesh().x_desc("training seconds (log)").y_desc("test PSNR (dB)").x_label_formatter(&nice).label_style(("sans-serif", 15)).draw()?;
+            .build_cartesian_2d((x0 * 0.8..x1 * 1.25).log_scale().with_key_points(log_ticks(x0 * 0.8, x1 * 1.25, &[1, 2, 5])).with_light_points(log_ticks(x0 * 0.8, x1 * 1.25, &[1, 2, 3, 4, 5, 6, 7, 8, 9])), y0..y1)?;
+        chart.configure_mesh().x_desc("training seconds (log)").y_desc("test PSNR (dB)").x_label_formatter(&|x: &f64| tick_label(*x)).label_style(("sans-serif", 15)).draw()?;
         let mut scenes: Vec<&str> = pts.iter().map(|r| r.scene.as_str()).collect();
         scenes.dedup();
         scenes.sort();
@@ -62,4 +73,19 @@ pub fn plot_psnr_vs_time(path: &Path, rows: &[LogRow], title: &str) -> anyhow::R
     image::ImageEncoder::write_image(image::codecs::png::PngEncoder::new(&mut png), &buf, w, h, image::ExtendedColorType::Rgb8)?;
     crate::io::atomic_write(path, &png)?;
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn log_ticks_label_each_value_once() {
+        let bold = log_ticks(8.0, 112.5, &[1, 2, 5]);
+        assert_eq!(bold, vec![10.0, 20.0, 50.0, 100.0]);
+        let labels: Vec<String> = log_ticks(0.08, 750.0, &[1, 2, 5]).into_iter().map(tick_label).collect();
+        assert_eq!(labels, ["0.1", "0.2", "0.5", "1", "2", "5", "10", "20", "50", "100", "200", "500"]);
+        assert_eq!(log_ticks(30.0, 70.0, &[1, 2, 3, 4, 5, 6, 7, 8, 9]), vec![30.0, 40.0, 50.0, 60.0, 70.0]);
+        assert!(log_ticks(0.0, 1.0, &[1]).is_empty());
+    }
 }
