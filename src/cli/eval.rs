@@ -166,7 +166,7 @@ pub fn run(a: &EvalArgs) -> anyhow::Result<()> {
         (None, None) => bail!("--out FILE.json is required when evaluating volume files"),
     };
     let blend = a.data_args.blend.unwrap_or_default();
-    let opts = RenderOptions { spp: a.spp, step_per_voxel: step_per_voxel, ..RenderOptions::default() };
+    let opts = RenderOptions { spp: a.spp, step_per_voxel, ..RenderOptions::default() };
     let before = match &a.changed_against {
         Some(p) => Some(load_split(p, a.split, &a.data_args).with_context(|| "--changed-against")?),
         None => None,
@@ -228,7 +228,7 @@ pub fn run(a: &EvalArgs) -> anyhow::Result<()> {
         _ => String::new(),
     };
     println!("PSNR {mean_psnr:.2} dB  object {}{changed}  SSIM {mean_ssim:.4}{fit_text}  ({} views, {} blend, {} spp, step {} voxel)", db(mean_psnr_object), views.len(), blend.name(), a.spp, step_per_voxel);
-    let report = EvalReport { split: a.split.name(), blend, background, spp: a.spp, step_per_voxel: step_per_voxel, renderer_file, views, mean_psnr, mean_psnr_object, mean_psnr_changed, mean_ssim, colour_fit: a.colour_fit, mean_psnr_right, mean_psnr_right_fitted };
+    let report = EvalReport { split: a.split.name(), blend, background, spp: a.spp, step_per_voxel, renderer_file, views, mean_psnr, mean_psnr_object, mean_psnr_changed, mean_ssim, colour_fit: a.colour_fit, mean_psnr_right, mean_psnr_right_fitted };
     let json = serde_json::to_string_pretty(&report)?;
     if let Some(dir) = out.parent().filter(|d| !d.as_os_str().is_empty()) {
         std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;

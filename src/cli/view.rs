@@ -82,7 +82,7 @@ pub fn run(a: &ViewArgs) -> anyhow::Result<()> {
             s.good = Some(Arc::new(loaded));
         }
     }
-    let frames = FrameConfig { width: a.width, height: a.height, spp: a.spp, coarse: a.coarse, step_per_voxel: step_per_voxel, backend: backend.describe() };
+    let frames = FrameConfig { width: a.width, height: a.height, spp: a.spp, coarse: a.coarse, step_per_voxel, backend: backend.describe() };
     let app = Arc::new(App { state, frames, latest: AtomicU64::new(0) });
     let host = if a.host.contains(':') { format!("[{}]", a.host) } else { a.host.clone() };
     serve(&format!("{host}:{}", a.port), app, |bound| println!("cnerf view: serving http://{bound}/ (Ctrl-C stops)")).map_err(anyhow::Error::msg)

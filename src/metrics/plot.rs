@@ -49,12 +49,13 @@ pub fn plot_psnr_vs_time(path: &Path, rows: &[LogRow], title: &str) -> anyhow::R
         }
         let (y0, y1) = pts.iter().fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), r| (a.min(r.test_psnr), b.max(r.test_psnr)));
         let (y0, y1) = if y0.is_finite() { ((y0 - 1.0).floor(), (y1 + 1.0).ceil()) } else { (0.0, 40.0) };
+        let (lo, hi) = (x0 * 0.8, x1 * 1.25);
         let mut chart = ChartBuilder::on(&root)
             .caption(title, ("sans-serif", 22))
             .margin(15)
             .x_label_area_size(45)
             .y_label_area_size(55)
-            .build_cartesian_2d((x0 * 0.8..x1 * 1.25).log_scale().with_key_points(log_ticks(x0 * 0.8, x1 * 1.25, &[1, 2, 5])).with_light_points(log_ticks(x0 * 0.8, x1 * 1.25, &[1, 2, 3, 4, 5, 6, 7, 8, 9])), y0..y1)?;
+            .build_cartesian_2d((lo..hi).log_scale().with_key_points(log_ticks(lo, hi, &[1, 2, 5])).with_light_points(log_ticks(lo, hi, &[1, 2, 3, 4, 5, 6, 7, 8, 9])), y0..y1)?;
         chart.configure_mesh().x_desc("training seconds (log)").y_desc("test PSNR (dB)").x_label_formatter(&|x: &f64| tick_label(*x)).label_style(("sans-serif", 15)).draw()?;
         let mut scenes: Vec<&str> = pts.iter().map(|r| r.scene.as_str()).collect();
         scenes.dedup();
