@@ -86,6 +86,15 @@ fn gemm_row_blocks<T: Real, const K: usize, const O: usize, const R: usize, cons
     let full = n / R * R;
     let mut r = 0;
     while r < full {
+        if O > C {
+            // several tiles: accumulate in the output rows themselves (through a local copy of
+            // the rows, 16 -> 64 ran at 22 against 31 GFLOP/s single thread)
+            row_block_in_place::<T, K, O, R, C>(&a[r..r + R], b, r, &init, &post, (&mut c[r..r + R]).try_into().unwrap());
+            r += R;
+            continue;
+        }
+        // one tile: a local block (in place, or through `row_block_in_place`, 16 -> 32 lost a
+        // sixth: 36 against 30 GFLOP/s)
         let mut rows = [[T::zero(); O]; R];
         for (j, row) in rows.iter_mut().enumerate() {
             *row = init(r + j);
@@ -134,6 +143,36 @@ fn gemm_row_blocks<T: Real, const K: usize, const O: usize, const R: usize, cons
         }
         post.apply(r, &mut acc);
         c[r] = acc;
+    }
+}
+
+/// One block of [`gemm_row_blocks`] written into the output: `rows` (the block's `R` rows of
+/// `c`) become `post(init + a b)` for `a` the block's `R` rows of the input.
+#[inline(always)]
+fn row_block_in_place<T: Real, const K: usize, const O: usize, const R: usize, const C: usize>(a: &[[T; K]], b: &[[T; O]], r: usize, init: &impl Fn(usize) -> [T; O], post: &impl Epilogue<T, O>, rows: &mut [[T; O]; R]) {
+    for (j, row) in rows.iter_mut().enumerate() {
+        *row = init(r + j);
+    }
+    for o0 in (0..O).step_by(C) {
+        let mut acc = [[T::zero(); C]; R];
+        for (j, accj) in acc.iter_mut().enumerate() {
+            accj.copy_from_slice(&rows[j][o0..o0 + C]);
+        }
+        for k in 0..K {
+            let bk: &[T; C] = b[k][o0..o0 + C].try_into().unwrap();
+            for (j, accj) in acc.iter_mut().enumerate() {
+                let s = a[j][k];
+                for o in 0..C {
+                    accj[o] = s.mul_add(bk[o], accj[o]);
+                }
+            }
+        }
+        for (j, accj) in acc.iter().enumerate() {
+            rows[j][o0..o0 + C].copy_from_slice(accj);
+        }
+    }
+    for (j, row) in rows.iter_mut().enumerate() {
+        post.apply(r + j, row);
     }
 }
 
