@@ -86,9 +86,10 @@ fn gemm_row_blocks<T: Real, const K: usize, const O: usize, const R: usize, cons
     let full = n / R * R;
     let mut r = 0;
     while r < full {
-        if O > C {
-            // several tiles: accumulate in the output rows themselves (through a local copy of
-            // the rows, 16 -> 64 ran at 22 against 31 GFLOP/s single thread)
+        if O > C && K > 4 {
+            // several tiles over a long enough sum: accumulate in the output rows themselves
+            // (through a local copy of the rows, 16 -> 64 ran at 23 against 32 GFLOP/s single
+            // thread; 3 -> 64, with little work per tile, ran at 16 through the copy, 11-14 in place)
             row_block_in_place::<T, K, O, R, C>(&a[r..r + R], b, r, &init, &post, (&mut c[r..r + R]).try_into().unwrap());
             r += R;
             continue;
@@ -171,8 +172,16 @@ fn row_block_in_place<T: Real, const K: usize, const O: usize, const R: usize, c
             rows[j][o0..o0 + C].copy_from_slice(accj);
         }
     }
-    for (j, row) in rows.iter_mut().enumerate() {
-        post.apply(r + j, row);
+    // written out, as in `gemm_row_blocks` (a loop over the rows is vectorised across them)
+    post.apply(r, &mut rows[0]);
+    if R > 1 {
+        post.apply(r + 1, &mut rows[1]);
+    }
+    if R > 2 {
+        post.apply(r + 2, &mut rows[2]);
+    }
+    if R > 3 {
+        post.apply(r + 3, &mut rows[3]);
     }
 }
 
