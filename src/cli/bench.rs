@@ -76,9 +76,12 @@ pub fn run(a: &BenchArgs) -> anyhow::Result<()> {
     }
     println!("threads: {}", rayon::current_num_threads());
     println!("speed probe (start): {:.1} GFLOP/s single thread", speed_probe());
-    let (peak, isa) = fma_peak();
-    println!("FMA peak (measured, all threads, {}): {peak:.1} GFLOP/s", isa.name());
+    let (peak_before, isa) = fma_peak();
     let (sps, gf) = mlp_throughput(GradMode::Accumulate, 2.0);
+    // the peak measured on both sides of the MLP, the better one: a shared machine that slows
+    // down during one probe would otherwise put the MLP above 100 % of it
+    let peak = peak_before.max(fma_peak().0);
+    println!("FMA peak (measured, all threads, {}, best before and after the MLP): {peak:.1} GFLOP/s", isa.name());
     println!("MLP forward+backward: {:.2} M samples/s, {gf:.1} GFLOP/s ({:.0}% of peak)", sps / 1e6, 100.0 * gf / peak);
     let (sps_f, gf_f) = mlp_throughput(GradMode::Skip, 2.0);
     println!("MLP forward+backward, frozen weights (GradMode::Skip): {:.2} M samples/s, {gf_f:.1} GFLOP/s", sps_f / 1e6);
