@@ -9,6 +9,11 @@
 //! `transforms.json`) and [`scene`] (exact procedural ground truth); [`metrics`] reports PSNR / SSIM
 //! and error against run time; [`mesh`] exports surfaces; [`viewer`] serves the live view; [`cli`] is the command line.
 
+// Two lints this codebase declines on purpose: `!(x > 0.0)` is how a check rejects NaN along with
+// the out-of-range values (`x <= 0.0` would let NaN through), and numeric kernels index several
+// arrays by one loop variable (`for k in 0..3 { rgb[k] = .. bg[k] .. }`), which reads as the formula.
+#![allow(clippy::neg_cmp_op_on_partial_ord, clippy::needless_range_loop)]
+
 pub mod backend;
 pub mod camera;
 pub mod dataset;

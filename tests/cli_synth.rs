@@ -1,5 +1,7 @@
 //! `cnerf synth` against the built binary, in temp dirs.
 
+#![allow(clippy::needless_range_loop)] // numeric checks index several arrays by one variable
+
 use assert_cmd::Command;
 use std::path::Path;
 

@@ -4,6 +4,8 @@
 //! The scenes use `render::analytic`: a pass-through renderer (density `exp(min(f0, 15))`, colour
 //! `sigmoid(f1..f3)`) over volumes whose features depend on z only, so the exact answer is known.
 
+#![allow(clippy::needless_range_loop)] // numeric checks index several arrays by one variable
+
 use cnerf::camera::Ray;
 use cnerf::dataset::Aabb;
 use cnerf::math::activation::density_activation;

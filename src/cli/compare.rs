@@ -50,7 +50,7 @@ pub fn run(a: &CompareArgs) -> anyhow::Result<()> {
         let sc = &s["scenes"][0];
         let file = sc["volume_file"].as_str().map(PathBuf::from);
         let file_bytes = file.and_then(|f| std::fs::metadata(f).ok()).map_or(0, |m| m.len());
-        let psnr_at = a.at.iter().map(|&t| log.iter().filter(|r| r.seconds <= t * 1.02 && r.test_psnr.is_finite()).last().map(|r| r.test_psnr)).collect();
+        let psnr_at = a.at.iter().map(|&t| log.iter().rfind(|r| r.seconds <= t * 1.02 && r.test_psnr.is_finite()).map(|r| r.test_psnr)).collect();
         rows.push(RunRow { label: label.clone(), psnr_at, samples_per_second: s["samples_per_second"].as_f64().unwrap_or(f64::NAN), training_bytes: sc["training_bytes"].as_u64().unwrap_or(0), file_bytes });
         curves.extend(log.into_iter().map(|r| LogRow { scene: label.clone(), ..r }));
     }

@@ -189,7 +189,7 @@ pub fn load(path: &Path, dir: &Path, opts: &LoadOptions) -> Result<Dataset, Data
             } else {
                 Split::Val
             }
-        } else if opts.holdout_every > 0 && i % opts.holdout_every == 0 {
+        } else if opts.holdout_every > 0 && i.is_multiple_of(opts.holdout_every) {
             Split::Test
         } else {
             Split::Train

@@ -147,7 +147,7 @@ mod tests {
         // a ridge pulls towards the identity; degenerate input (one colour) stays finite
         let pulled = fit_affine(&from, &to, 10.0);
         assert!((pulled[0] - 1.0).abs() < (truth[0] - 1.0).abs());
-        let flat = fit_affine(&vec![[0.5; 3]; 10], &vec![[0.4; 3]; 10], 1e-4);
+        let flat = fit_affine(&[[0.5; 3]; 10], &[[0.4; 3]; 10], 1e-4);
         assert!(flat.iter().all(|v| v.is_finite()));
         let lin = affine_linear(&flat, [0.5; 3]);
         assert!(lin.iter().all(|v| (v - 0.4).abs() < 1e-3), "{lin:?}");

@@ -26,7 +26,7 @@ impl DepthView {
     pub fn sees(&self, p: Vec3, tolerance: f32) -> bool {
         let k = self.camera.intrinsics;
         let (u, v, z) = self.camera.project(p);
-        if !(z > 0.0) || !(u >= 0.0 && v >= 0.0 && u < k.width as f32 && v < k.height as f32) {
+        if !(z > 0.0 && u >= 0.0 && v >= 0.0 && u < k.width as f32 && v < k.height as f32) {
             return false;
         }
         z <= self.z[v as usize * k.width + u as usize] + tolerance

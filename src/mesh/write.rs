@@ -152,10 +152,10 @@ fn glb(m: &Mesh) -> Vec<u8> {
         ],
     });
     let mut j = serde_json::to_vec(&json).expect("json");
-    while j.len() % 4 != 0 {
+    while !j.len().is_multiple_of(4) {
         j.push(b' ');
     }
-    while bin.len() % 4 != 0 {
+    while !bin.len().is_multiple_of(4) {
         bin.push(0);
     }
     let total = 12 + 8 + j.len() + 8 + bin.len();

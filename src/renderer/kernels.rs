@@ -66,9 +66,9 @@ pub fn gemm_rows<T: Real, const K: usize, const O: usize>(a: &[[T; K]], b: &[[T;
 /// up to 16 outputs 4 rows, else 2 rows by tiles of 32 outputs.
 #[inline(never)]
 pub fn gemm_rows_then<T: Real, const K: usize, const O: usize>(a: &[[T; K]], b: &[[T; O]], init: impl Fn(usize) -> [T; O], post: impl Epilogue<T, O>, c: &mut [[T; O]]) {
-    if O > 16 && O % 32 == 0 {
+    if O > 16 && O.is_multiple_of(32) {
         gemm_row_blocks::<T, K, O, 2, 32>(a, b, init, post, c)
-    } else if O > 16 && O % 16 == 0 {
+    } else if O > 16 && O.is_multiple_of(16) {
         gemm_row_blocks::<T, K, O, 2, 16>(a, b, init, post, c)
     } else {
         gemm_row_blocks::<T, K, O, ROWS, O>(a, b, init, post, c)
@@ -81,7 +81,7 @@ fn gemm_row_blocks<T: Real, const K: usize, const O: usize, const R: usize, cons
     debug_assert_eq!(b.len(), K);
     debug_assert_eq!(a.len(), c.len());
     // (a runtime check: the branches of `gemm_rows_then` not taken for an `O` instantiate it too)
-    debug_assert!(R >= 1 && R <= 4 && C >= 1 && O % C == 0);
+    debug_assert!(R >= 1 && R <= 4 && C >= 1 && O.is_multiple_of(C));
     let n = a.len();
     let full = n / R * R;
     let mut r = 0;

@@ -205,8 +205,9 @@ pub struct TrainConfig {
     /// ray, beside the photometric loss): what the photos leave ambiguous, such as a uniform sky,
     /// goes onto the sky sample instead of hanging in the shell as floaters. 0: off.
     pub shell_opacity: f32,
-    /// Weight of mip-NeRF 360's distortion loss on each ray's weights (`sum_ij w_i w_j |s_i - s_j|
-    /// + 1/3 sum_i w_i^2 ds_i`, `s` the path length through the grid over `R - 1`): it gathers
+    /// Weight of mip-NeRF 360's distortion loss on each ray's weights
+    /// (`sum_ij w_i w_j |s_i - s_j| + 1/3 sum_i w_i^2 ds_i`, `s` the path length through the grid
+    /// over `R - 1`): it gathers
     /// what a ray holds into one place. On garden it thinned the floaters a little and cost PSNR
     /// (README, Unbounded scenes), so it is off (0) by default.
     pub distortion: f32,

@@ -81,7 +81,7 @@ impl Schedule<'_> {
     /// each cell every 4 refreshes).
     pub fn occupancy_refresh(&self, step: u64) -> Option<Refresh> {
         let cfg = self.cfg;
-        if step < cfg.occupancy_warmup || (step - cfg.occupancy_warmup) % cfg.occupancy_every != 0 {
+        if step < cfg.occupancy_warmup || !(step - cfg.occupancy_warmup).is_multiple_of(cfg.occupancy_every) {
             return None;
         }
         match (step - cfg.occupancy_warmup) / cfg.occupancy_every {

@@ -133,6 +133,7 @@ fn start(job: &mut TrainJob, ck_dir: &Path) -> anyhow::Result<(Model, Checkpoint
 
 /// Move to stage `st.stage + 1` at `step`: upsample every scene (sparse from the config's
 /// resolution on) and, after the warm-up, rebuild its occupancy.
+#[allow(clippy::too_many_arguments)]
 fn next_stage(st: &mut CheckpointState, step: u64, secs: f64, model: &mut Model, backend: &mut dyn StepBackend, weights: &Weights<f32>, cfg: &TrainConfig, rng: &mut impl Rng) -> anyhow::Result<()> {
     st.stage += 1;
     st.stage_start_step = step;

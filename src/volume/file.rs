@@ -219,6 +219,109 @@ fn check_box_and_values(path: &Path, scene_box: Aabb, values: &[&[f32]]) -> Resu
     Ok(())
 }
 
+/// The `format` of a hash-grid file ([`super::hash`]): tensor `table` `[entries, features_per_level]`
+/// (levels one after another); metadata `levels`, `table_size_log2`, `features_per_level`,
+/// `base_resolution`, `max_resolution`, `active`, `box_min`, `box_max`, `space`, `renderer_id`.
+pub const HASH_FORMAT: &str = "cnerf-hash-grid-1";
+
+/// Write a hash grid atomically (refused, writing nothing, if a value is non-finite).
+/// `march_res`: the vertices per axis of the march it was trained with (renders march the same).
+pub fn save_hash_grid(path: &Path, g: &super::hash::HashGrid, meta: &VolumeMeta, march_res: usize) -> Result<(), VolumeFileError> {
+    let mut f = TensorFile::default();
+    f.metadata.insert("march_resolution".into(), march_res.to_string());
+    let s = &g.spec;
+    for (k, v) in [("levels", s.levels), ("table_size_log2", s.table_size_log2 as usize), ("features_per_level", s.features_per_level), ("base_resolution", s.base_resolution), ("max_resolution", s.max_resolution), ("active", g.active)] {
+        f.metadata.insert(k.into(), v.to_string());
+    }
+    f.metadata.insert("format".into(), HASH_FORMAT.into());
+    f.metadata.insert("box_min".into(), vec3_str(g.scene_box.min));
+    f.metadata.insert("box_max".into(), vec3_str(g.scene_box.max));
+    f.metadata.insert("space".into(), space_str(g.space));
+    f.metadata.insert("renderer_id".into(), meta.renderer_id.clone());
+    f.tensors.insert("table".into(), Tensor { shape: vec![g.data.len() / s.features_per_level, s.features_per_level], data: g.data.clone() });
+    write_tensors(path, &f)
+}
+
+/// Whether a tensor file holds a hash grid (reads its header only).
+pub fn is_hash_grid_file(path: &Path) -> bool {
+    crate::io::tensors::read_metadata_value(path, "format").is_some_and(|f| f == HASH_FORMAT)
+}
+
+/// Read a hash grid; every field is checked (the spec against `features`, the table's shape
+/// against the spec's levels, the box, the values' range).
+/// Also returns the march resolution it was trained with.
+pub fn load_hash_grid(path: &Path, features: usize) -> Result<(super::hash::HashGrid, VolumeMeta, usize), VolumeFileError> {
+    let mut f = read_tensors(path)?;
+    let content = |what: String| VolumeFileError::from(TensorFileError::Content { path: path.display().to_string(), what });
+    let format = f.meta(path, "format")?.to_string();
+    if format != HASH_FORMAT {
+        return Err(content(format!("metadata `format` is `{format}`, expected `{HASH_FORMAT}`")));
+    }
+    let n = |f: &TensorFile, k: &str| f.meta_parse::<usize>(path, k, "an integer");
+    let spec = super::hash::HashSpec { levels: n(&f, "levels")?, table_size_log2: n(&f, "table_size_log2")? as u32, features_per_level: n(&f, "features_per_level")?, base_resolution: n(&f, "base_resolution")?, max_resolution: n(&f, "max_resolution")? };
+    spec.validate(features).map_err(content)?;
+    let active = n(&f, "active")?;
+    if active == 0 || active > spec.levels {
+        return Err(content(format!("metadata `active` is {active}, expected 1..={}", spec.levels)));
+    }
+    let lo = parse_vec3(f.meta(path, "box_min")?).ok_or_else(|| content("metadata `box_min`: expected x,y,z".into()))?;
+    let hi = parse_vec3(f.meta(path, "box_max")?).ok_or_else(|| content("metadata `box_max`: expected x,y,z".into()))?;
+    if !lo.cmplt(hi).all() {
+        return Err(content("box_min must be below box_max on every axis".into()));
+    }
+    let space = parse_space(path, &f)?;
+    let renderer_id = f.meta(path, "renderer_id")?.to_string();
+    let levels = super::hash::levels_of(&spec);
+    let entries = levels.last().map(|l| l.offset + l.entries).unwrap_or(0);
+    let data = f.take(path, "table", &[entries, spec.features_per_level])?;
+    let scene_box = Aabb::new(lo, hi);
+    check_box_and_values(path, scene_box, &[&data])?;
+    let march_res = n(&f, "march_resolution")?;
+    if !(2..=2048).contains(&march_res) {
+        return Err(content(format!("metadata `march_resolution` is {march_res}, expected 2..=2048")));
+    }
+    Ok((super::hash::HashGrid { spec, levels, scene_box, space, active, data }, VolumeMeta { renderer_id }, march_res))
+}
+
+/// The `format` of a NeRF-baseline file ([`super::nerf`]): tensor `params` (the MLP's flat
+/// parameters); metadata `frequencies`, `width`, `depth`, `features`, `box_min`, `box_max`, `space`,
+/// `march_resolution`, `renderer_id`.
+pub const NERF_FORMAT: &str = "cnerf-nerf-mlp-1";
+
+/// Write a NeRF-baseline MLP atomically (refused, writing nothing, if a value is non-finite).
+pub fn save_nerf_field(path: &Path, n: &super::nerf::NerfField, meta: &VolumeMeta, march_res: usize) -> Result<(), VolumeFileError> {
+    let mut f = TensorFile::default();
+    for (k, v) in [("frequencies", n.spec.frequencies), ("width", n.spec.width), ("depth", n.spec.depth), ("features", n.features), ("march_resolution", march_res)] {
+        f.metadata.insert(k.into(), v.to_string());
+    }
+    f.metadata.insert("format".into(), NERF_FORMAT.into());
+    f.metadata.insert("box_min".into(), vec3_str(n.scene_box.min));
+    f.metadata.insert("box_max".into(), vec3_str(n.scene_box.max));
+    f.metadata.insert("space".into(), space_str(n.space));
+    f.metadata.insert("renderer_id".into(), meta.renderer_id.clone());
+    f.tensors.insert("params".into(), Tensor { shape: vec![n.params.len()], data: n.params.clone() });
+    write_tensors(path, &f)
+}
+
+/// Read a NeRF-baseline MLP (checkpoints resume from it).
+pub fn load_nerf_field(path: &Path) -> Result<super::nerf::NerfField, VolumeFileError> {
+    let mut f = read_tensors(path)?;
+    let content = |what: String| VolumeFileError::from(TensorFileError::Content { path: path.display().to_string(), what });
+    let format = f.meta(path, "format")?.to_string();
+    if format != NERF_FORMAT {
+        return Err(content(format!("metadata `format` is `{format}`, expected `{NERF_FORMAT}`")));
+    }
+    let n = |f: &TensorFile, k: &str| f.meta_parse::<usize>(path, k, "an integer");
+    let spec = super::nerf::NerfSpec { frequencies: n(&f, "frequencies")?, width: n(&f, "width")?, depth: n(&f, "depth")? };
+    spec.validate().map_err(content)?;
+    let features = n(&f, "features")?;
+    let lo = parse_vec3(f.meta(path, "box_min")?).ok_or_else(|| content("metadata `box_min`: expected x,y,z".into()))?;
+    let hi = parse_vec3(f.meta(path, "box_max")?).ok_or_else(|| content("metadata `box_max`: expected x,y,z".into()))?;
+    let space = parse_space(path, &f)?;
+    let params = f.take(path, "params", &[spec.params(features)])?;
+    Ok(super::nerf::NerfField { spec, features, scene_box: Aabb::new(lo, hi), space, params })
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -298,107 +401,4 @@ mod tests {
         write_tensors(&p, &f).unwrap();
         assert!(load_volume(&p).unwrap_err().to_string().contains("outside"));
     }
-}
-
-/// The `format` of a hash-grid file ([`super::hash`]): tensor `table` `[entries, features_per_level]`
-/// (levels one after another); metadata `levels`, `table_size_log2`, `features_per_level`,
-/// `base_resolution`, `max_resolution`, `active`, `box_min`, `box_max`, `space`, `renderer_id`.
-pub const HASH_FORMAT: &str = "cnerf-hash-grid-1";
-
-/// Write a hash grid atomically (refused, writing nothing, if a value is non-finite).
-/// `march_res`: the vertices per axis of the march it was trained with (renders march the same).
-pub fn save_hash_grid(path: &Path, g: &super::hash::HashGrid, meta: &VolumeMeta, march_res: usize) -> Result<(), VolumeFileError> {
-    let mut f = TensorFile::default();
-    f.metadata.insert("march_resolution".into(), march_res.to_string());
-    let s = &g.spec;
-    for (k, v) in [("levels", s.levels), ("table_size_log2", s.table_size_log2 as usize), ("features_per_level", s.features_per_level), ("base_resolution", s.base_resolution), ("max_resolution", s.max_resolution), ("active", g.active)] {
-        f.metadata.insert(k.into(), v.to_string());
-    }
-    f.metadata.insert("format".into(), HASH_FORMAT.into());
-    f.metadata.insert("box_min".into(), vec3_str(g.scene_box.min));
-    f.metadata.insert("box_max".into(), vec3_str(g.scene_box.max));
-    f.metadata.insert("space".into(), space_str(g.space));
-    f.metadata.insert("renderer_id".into(), meta.renderer_id.clone());
-    f.tensors.insert("table".into(), Tensor { shape: vec![g.data.len() / s.features_per_level, s.features_per_level], data: g.data.clone() });
-    Ok(write_tensors(path, &f)?)
-}
-
-/// Whether a tensor file holds a hash grid (reads its header only).
-pub fn is_hash_grid_file(path: &Path) -> bool {
-    crate::io::tensors::read_metadata_value(path, "format").is_some_and(|f| f == HASH_FORMAT)
-}
-
-/// Read a hash grid; every field is checked (the spec against `features`, the table's shape
-/// against the spec's levels, the box, the values' range).
-/// Also returns the march resolution it was trained with.
-pub fn load_hash_grid(path: &Path, features: usize) -> Result<(super::hash::HashGrid, VolumeMeta, usize), VolumeFileError> {
-    let mut f = read_tensors(path)?;
-    let content = |what: String| VolumeFileError::from(TensorFileError::Content { path: path.display().to_string(), what });
-    let format = f.meta(path, "format")?.to_string();
-    if format != HASH_FORMAT {
-        return Err(content(format!("metadata `format` is `{format}`, expected `{HASH_FORMAT}`")));
-    }
-    let n = |f: &TensorFile, k: &str| f.meta_parse::<usize>(path, k, "an integer");
-    let spec = super::hash::HashSpec { levels: n(&f, "levels")?, table_size_log2: n(&f, "table_size_log2")? as u32, features_per_level: n(&f, "features_per_level")?, base_resolution: n(&f, "base_resolution")?, max_resolution: n(&f, "max_resolution")? };
-    spec.validate(features).map_err(content)?;
-    let active = n(&f, "active")?;
-    if active == 0 || active > spec.levels {
-        return Err(content(format!("metadata `active` is {active}, expected 1..={}", spec.levels)));
-    }
-    let lo = parse_vec3(f.meta(path, "box_min")?).ok_or_else(|| content("metadata `box_min`: expected x,y,z".into()))?;
-    let hi = parse_vec3(f.meta(path, "box_max")?).ok_or_else(|| content("metadata `box_max`: expected x,y,z".into()))?;
-    if !lo.cmplt(hi).all() {
-        return Err(content("box_min must be below box_max on every axis".into()));
-    }
-    let space = parse_space(path, &f)?;
-    let renderer_id = f.meta(path, "renderer_id")?.to_string();
-    let levels = super::hash::levels_of(&spec);
-    let entries = levels.last().map(|l| l.offset + l.entries).unwrap_or(0);
-    let data = f.take(path, "table", &[entries, spec.features_per_level])?;
-    let scene_box = Aabb::new(lo, hi);
-    check_box_and_values(path, scene_box, &[&data])?;
-    let march_res = n(&f, "march_resolution")?;
-    if !(2..=2048).contains(&march_res) {
-        return Err(content(format!("metadata `march_resolution` is {march_res}, expected 2..=2048")));
-    }
-    Ok((super::hash::HashGrid { spec, levels, scene_box, space, active, data }, VolumeMeta { renderer_id }, march_res))
-}
-
-/// The `format` of a NeRF-baseline file ([`super::nerf`]): tensor `params` (the MLP's flat
-/// parameters); metadata `frequencies`, `width`, `depth`, `features`, `box_min`, `box_max`, `space`,
-/// `march_resolution`, `renderer_id`.
-pub const NERF_FORMAT: &str = "cnerf-nerf-mlp-1";
-
-/// Write a NeRF-baseline MLP atomically (refused, writing nothing, if a value is non-finite).
-pub fn save_nerf_field(path: &Path, n: &super::nerf::NerfField, meta: &VolumeMeta, march_res: usize) -> Result<(), VolumeFileError> {
-    let mut f = TensorFile::default();
-    for (k, v) in [("frequencies", n.spec.frequencies), ("width", n.spec.width), ("depth", n.spec.depth), ("features", n.features), ("march_resolution", march_res)] {
-        f.metadata.insert(k.into(), v.to_string());
-    }
-    f.metadata.insert("format".into(), NERF_FORMAT.into());
-    f.metadata.insert("box_min".into(), vec3_str(n.scene_box.min));
-    f.metadata.insert("box_max".into(), vec3_str(n.scene_box.max));
-    f.metadata.insert("space".into(), space_str(n.space));
-    f.metadata.insert("renderer_id".into(), meta.renderer_id.clone());
-    f.tensors.insert("params".into(), Tensor { shape: vec![n.params.len()], data: n.params.clone() });
-    Ok(write_tensors(path, &f)?)
-}
-
-/// Read a NeRF-baseline MLP (checkpoints resume from it).
-pub fn load_nerf_field(path: &Path) -> Result<super::nerf::NerfField, VolumeFileError> {
-    let mut f = read_tensors(path)?;
-    let content = |what: String| VolumeFileError::from(TensorFileError::Content { path: path.display().to_string(), what });
-    let format = f.meta(path, "format")?.to_string();
-    if format != NERF_FORMAT {
-        return Err(content(format!("metadata `format` is `{format}`, expected `{NERF_FORMAT}`")));
-    }
-    let n = |f: &TensorFile, k: &str| f.meta_parse::<usize>(path, k, "an integer");
-    let spec = super::nerf::NerfSpec { frequencies: n(&f, "frequencies")?, width: n(&f, "width")?, depth: n(&f, "depth")? };
-    spec.validate().map_err(content)?;
-    let features = n(&f, "features")?;
-    let lo = parse_vec3(f.meta(path, "box_min")?).ok_or_else(|| content("metadata `box_min`: expected x,y,z".into()))?;
-    let hi = parse_vec3(f.meta(path, "box_max")?).ok_or_else(|| content("metadata `box_max`: expected x,y,z".into()))?;
-    let space = parse_space(path, &f)?;
-    let params = f.take(path, "params", &[spec.params(features)])?;
-    Ok(super::nerf::NerfField { spec, features, scene_box: Aabb::new(lo, hi), space, params })
 }

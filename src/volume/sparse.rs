@@ -339,7 +339,7 @@ mod tests {
         let full = SparseVolume::full(&v, &[0.0, 0.0]);
         assert_eq!(full.to_dense(), v);
         assert_eq!(full.rows_to_dense(&full.dense_to_rows(&v.data)), v.data);
-        let up = SparseVolume::resampled_from(&full.view(), 17, &vec![true; 125], &[0.0, 0.0]);
+        let up = SparseVolume::resampled_from(&full.view(), 17, &[true; 125], &[0.0, 0.0]);
         let dense_up = resample(&v.data, res, 2, 17);
         assert!(up.to_dense().data.iter().zip(&dense_up).all(|(a, b)| (a - b).abs() < 1e-6));
         // a subset keeps exactly the chosen bricks

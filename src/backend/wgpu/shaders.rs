@@ -18,7 +18,7 @@ pub const CUT_COUNT: u32 = 0x4000_0000;
 
 /// The vec4 code in shaders/lib/{mlp,grid}.wgsl is written for these MLP widths and any feature
 /// width that is a multiple of 4 (`FEAT4` vec4s, the `Feature` type).
-pub const WIDTHS_SUPPORTED: bool = FEATURES % 4 == 0 && HIDDEN == 32 && GEO == 16 && COLOR_HIDDEN == 64 && SH_COEFFS == 16;
+pub const WIDTHS_SUPPORTED: bool = FEATURES.is_multiple_of(4) && HIDDEN == 32 && GEO == 16 && COLOR_HIDDEN == 64 && SH_COEFFS == 16;
 
 /// Every kernel (closed set).
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
