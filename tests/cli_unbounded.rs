@@ -51,8 +51,14 @@ fn an_opaque_scene_trains_contracted_and_beats_the_box() {
     assert_eq!(zenith, empty.as_slice());
     // floaters: the views move out to 1.3 x the rig's radius (4), and the report lists them
     let text = cnerf(&["floaters", d.path().join("auto").to_str().unwrap(), "--geometry", scene.to_str().unwrap(), "--views", "2"]);
-    assert!(text.contains("environment-only rays") && text.contains("near (within"), "{text}");
     let report: serde_json::Value = serde_json::from_slice(&std::fs::read(d.path().join("auto/floaters/floaters.json")).unwrap()).unwrap();
+    // figures when some pixel sees only the environment, else a plain statement (never NaN)
+    if report["environment_rays"].as_u64().unwrap() > 0 {
+        assert!(text.contains("environment-only rays") && text.contains("near (within"), "{text}");
+    } else {
+        assert!(text.contains("no environment-only rays seen from") && report["near"].is_null(), "{text}\n{report}");
+    }
+    assert!(!text.contains("NaN"), "{text}");
     assert!((report["train_distance_max"].as_f64().unwrap() - 4.0).abs() < 1e-3, "{report}");
     let views = report["views"].as_array().unwrap();
     assert_eq!(views.len(), 2, "{report}");

@@ -166,8 +166,9 @@ struct Report {
     near_radius: f32,
     views: Vec<ViewReport>,
     environment_rays: usize,
-    near: Stats,
-    finite: Stats,
+    /// `None` (null) when no view saw an environment-only ray.
+    near: Option<Stats>,
+    finite: Option<Stats>,
 }
 
 fn percentile(sorted: &[f32], q: f64) -> f64 {
@@ -246,19 +247,21 @@ pub fn run(a: &FloatersArgs) -> anyhow::Result<()> {
         all_finite.extend(finite);
         views.push(r);
     }
-    let report = Report { farther: a.farther, threshold: a.threshold, train_distance_max: d_max, near_radius, environment_rays: all_near.len(), near: Stats::of(&all_near, a.threshold), finite: Stats::of(&all_finite, a.threshold), views };
-    println!(
-        "{} environment-only rays seen from {:.2} x the farthest training camera ({:.2} -> {:.2}):\n  near (within {:.2} of the centre): {}\n  finite (all but the sky sample): {}\n  (threshold {}; pictures in {})",
-        report.environment_rays,
-        a.farther,
-        d_max,
-        a.farther * d_max,
-        a.farther * d_max,
-        report.near.text(),
-        report.finite.text(),
-        a.threshold,
-        out_dir.display()
-    );
+    let (near_all, finite_all) = (!all_near.is_empty()).then(|| (Stats::of(&all_near, a.threshold), Stats::of(&all_finite, a.threshold))).unzip();
+    let report = Report { farther: a.farther, threshold: a.threshold, train_distance_max: d_max, near_radius, environment_rays: all_near.len(), near: near_all, finite: finite_all, views };
+    let seen_from = format!("seen from {:.2} x the farthest training camera ({:.2} -> {:.2})", a.farther, d_max, a.farther * d_max);
+    match (report.near, report.finite) {
+        (Some(ns), Some(fs)) => println!(
+            "{} environment-only rays {seen_from}:\n  near (within {:.2} of the centre): {}\n  finite (all but the sky sample): {}\n  (threshold {}; pictures in {})",
+            report.environment_rays,
+            a.farther * d_max,
+            ns.text(),
+            fs.text(),
+            a.threshold,
+            out_dir.display()
+        ),
+        _ => println!("no environment-only rays {seen_from}: every pixel of these views sees the scene's geometry, so there is no floater figure (pictures in {})", out_dir.display()),
+    }
     let p = out_dir.join("floaters.json");
     crate::io::atomic_write(&p, serde_json::to_string_pretty(&report)?.as_bytes()).with_context(|| format!("writing {}", p.display()))?;
     Ok(())
