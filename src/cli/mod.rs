@@ -2,6 +2,7 @@
 //! jobs of the library before any work starts.
 
 mod bench;
+mod clean;
 mod compare;
 mod composite;
 mod convert;
@@ -53,6 +54,8 @@ pub enum Command {
     Convert(convert::ConvertArgs),
     /// Import camera poses from another tool (COLMAP) into a dataset.
     Import(import::ImportArgs),
+    /// Empty what the training photos do not need: floaters that change no training ray's colour.
+    Clean(clean::CleanArgs),
     /// Measure floaters: opacity left on environment-only rays seen from farther than any training camera.
     Floaters(floaters::FloatersArgs),
     /// Serve a live view in the browser: a run, volume files or an edit script (followed as it changes).
@@ -81,6 +84,7 @@ pub fn run() -> anyhow::Result<()> {
         Command::Convert(a) => convert::run(&a),
         Command::Import(a) => import::run(&a),
         Command::Floaters(a) => floaters::run(&a),
+        Command::Clean(a) => clean::run(&a),
         Command::Export(a) => export::run(&a),
         Command::View(a) => view::run(&a),
         Command::Fuzz(a) => fuzz::run(&a),

@@ -13,8 +13,14 @@ use crate::math::Real;
 /// or `None` when the ray has terminated (`T_i < T_MIN`).
 #[inline(always)]
 pub fn scan_step<T: Real>(tau_sum: T, sigma: T, delta: T) -> Option<(T, T, T)> {
+    scan_step_until(tau_sum, sigma, delta, T::c(T_MIN))
+}
+
+/// [`scan_step`] with the termination threshold `t_min` (0: march to the end).
+#[inline(always)]
+pub fn scan_step_until<T: Real>(tau_sum: T, sigma: T, delta: T, t_min: T) -> Option<(T, T, T)> {
     let tr = transmittance(tau_sum);
-    if tr < T::c(T_MIN) {
+    if tr < t_min {
         return None;
     }
     let tau = optical_depth(sigma, delta);

@@ -9,6 +9,7 @@ pub mod image;
 pub mod layers;
 pub mod load;
 pub mod multi;
+pub mod needed;
 pub mod occupancy;
 pub mod march;
 pub mod pipeline;

@@ -4,7 +4,7 @@
 //! A [`ChunkWork`] holds every buffer for one chunk of rays and keeps its capacity between uses, so
 //! steady-state work allocates nothing per sample.
 
-use super::composite::{composite_backward, composite_colors, scan_step};
+use super::composite::{composite_backward, composite_colors, scan_step_until};
 use super::march::{Marcher, SamplePoint};
 use crate::camera::Ray;
 use crate::math::composite::Composited;
@@ -56,6 +56,9 @@ pub struct ChunkWork<T, L = Corners<T>> {
     /// mip-NeRF 360's distortion loss on each ray's weights ([`crate::math::distortion`]), applied
     /// by [`ChunkWork::backward`] (`None`: off).
     pub distortion: Option<DistortionLoss<T>>,
+    /// March every ray to its end instead of stopping at `T < T_MIN` (for analyses that empty
+    /// part of a ray and need what lies behind it; [`crate::render::needed`]).
+    pub no_termination: bool,
     dist: Vec<T>,
     trans: Vec<T>,
     weight: Vec<T>,
@@ -106,6 +109,7 @@ impl<T: Real, L: Copy> ChunkWork<T, L> {
         self.marched = 0;
         let m = &mut self.mlp;
         m.truncate(0);
+        let t_min = if self.no_termination { T::zero() } else { T::c(crate::math::composite::T_MIN) };
         for r in 0..rays {
             let ray = self.rays[r];
             let mut st = marcher.start(&ray, self.jitter[r]);
@@ -131,7 +135,7 @@ impl<T: Real, L: Copy> ChunkWork<T, L> {
                 for i in a..b {
                     let p = self.points[i];
                     let delta = T::c(p.delta as f64);
-                    let Some((tr, wt, tau)) = scan_step(tau_sum, m.sigma[i], delta) else {
+                    let Some((tr, wt, tau)) = scan_step_until(tau_sum, m.sigma[i], delta, t_min) else {
                         end = i;
                         break;
                     };

@@ -172,6 +172,15 @@ impl Default for ColourCorrection {
     }
 }
 
+/// Which levels of a hash grid the coarse-to-fine stages read.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+pub enum HashLevels {
+    /// Levels coarser than the stage's voxels (`N_l < R`, at least one); every level in the last stage.
+    ByStage,
+    /// Every level at every stage.
+    All,
+}
+
 /// The whole training configuration.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
@@ -199,6 +208,10 @@ pub struct TrainConfig {
     pub lr_nerf: f32,
     /// Hash grids: table entries start uniform in `[-hash_init_scale, hash_init_scale]`.
     pub hash_init_scale: f32,
+    /// Hash grids: which levels the coarse stages read (`ByStage`: those coarser than the stage's
+    /// voxels, every level in the last stage; `All`: every level from the first step, as
+    /// Instant-NGP trains; the stages then set only the march's step and occupancy).
+    pub hash_levels: HashLevels,
     /// What each scene's volume spans: its box, or the box and a contracted shell beyond it.
     pub space: SpaceChoice,
     /// Contracted volumes: weight of a penalty on the opacity of each ray's shell samples (per
@@ -278,6 +291,7 @@ impl Default for TrainConfig {
             step_per_voxel: crate::render::DEFAULT_STEP_PER_VOXEL,
             encoding: EncodingChoice::Volume,
             hash_init_scale: 1e-4,
+            hash_levels: HashLevels::ByStage,
             lr_nerf: 5e-4,
             space: SpaceChoice::Auto,
             colour_correction: None,

@@ -1,7 +1,7 @@
 //! One scene being trained: its dataset, volume, optimiser state and occupancy.
 
 use super::adam::AdamState;
-use super::config::{OptimizerAtStage, TrainConfig};
+use super::config::{HashLevels, OptimizerAtStage, TrainConfig};
 use crate::dataset::Dataset;
 use crate::renderer::mlp::Weights;
 use crate::render::occupancy::{occupancy_cells, refresh_field_strided, refresh_occupancy, refresh_occupancy_strided};
@@ -78,7 +78,8 @@ impl SceneState {
 
     /// A hash-grid scene: `grid` encodes it; the volume is the march geometry at `res` (no bricks).
     pub fn new_hash(name: String, dataset: Dataset, mut grid: crate::volume::hash::HashGrid, res: usize, cfg: &TrainConfig) -> Self {
-        grid.active = grid.levels_for_resolution(res);
+        let last = cfg.stages.last().is_some_and(|s| s.resolution == res);
+        grid.active = hash_active_levels(&grid, res, last, cfg.hash_levels);
         let geometry = SparseVolume::empty(res, crate::renderer::FEATURES, grid.scene_box, grid.space, &[0.0; crate::renderer::FEATURES]);
         let mut s = Self::new(name, dataset, geometry, cfg);
         s.hash = Some(super::hash_step::HashState::new(grid));
@@ -106,7 +107,7 @@ impl SceneState {
             // a hash grid keeps its table; the march goes finer and the levels up to it are read
             // (every level in the last stage)
             let last = cfg.stages.last().is_some_and(|s| s.resolution == res);
-            h.grid.active = if last { h.grid.levels.len() } else { h.grid.levels_for_resolution(res) };
+            h.grid.active = hash_active_levels(&h.grid, res, last, cfg.hash_levels);
             self.volume = SparseVolume::empty(res, self.volume.channels, self.volume.scene_box, self.volume.space, empty);
             self.occupancy = Occupancy::full(occupancy_cells(res, cfg.occupancy_cells_max), self.volume.scene_box);
             return;
@@ -194,10 +195,32 @@ pub fn bricks_under_occupied_cells(occ: &Occupancy, res: usize) -> Vec<bool> {
     hit
 }
 
+/// Levels of `grid` a stage marching at `res` reads: every level in the `last` stage or under
+/// [`HashLevels::All`]; else those coarser than the stage's voxels.
+pub fn hash_active_levels(grid: &crate::volume::hash::HashGrid, res: usize, last: bool, rule: HashLevels) -> usize {
+    match rule {
+        HashLevels::ByStage if !last => grid.levels_for_resolution(res),
+        _ => grid.levels.len(),
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
     use crate::dataset::Aabb;
+
+    #[test]
+    fn hash_levels_by_stage_unmask_with_the_stages_and_all_reads_every_level() {
+        use crate::volume::hash::{HashGrid, HashSpec};
+        // levels 16, 26, 43, 70, 115, 190, 312, 512
+        let g = HashGrid::random(HashSpec::default(), Aabb::cube(1.0), crate::volume::VolumeSpace::Box, 1e-4, 0);
+        let by = |res, last| hash_active_levels(&g, res, last, HashLevels::ByStage);
+        assert_eq!([by(16, false), by(32, false), by(64, false), by(128, true)], [1, 2, 3, 8]);
+        assert_eq!(by(128, false), 5, "a 128 stage that is not the last reads 16..115");
+        for (res, last) in [(16, false), (64, false), (128, true)] {
+            assert_eq!(hash_active_levels(&g, res, last, HashLevels::All), 8);
+        }
+    }
 
     #[test]
     fn occupied_cells_mark_the_bricks_under_them() {

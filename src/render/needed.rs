@@ -1,0 +1,376 @@
+//! What the training photos need of a volume, group by group.
+//!
+//! A floater that the photos leave ambiguous (a sky-coloured blob in front of the sky, seen by a
+//! few cameras) takes weight on training rays without changing their colour: emptying it costs
+//! them nothing. A surface the photos show does change them. For every group of `4³` vertices
+//! (a brick's footprint, in grid units) that training rays give weight, this traces the training
+//! rays once, to their ends (past the transmittance at which renders stop, so that what an emptied
+//! group lets through is known), and composites each ray again without the group's samples, in
+//! two contexts:
+//!
+//! - **alone**: every other sample kept, `ΔE_alone = E(without g) − E(all)`;
+//! - **restored**: every other candidate group on the ray emptied, `ΔE_restore = E(none) −
+//!   E(only g)`. This keeps a soft surface spread over several groups, which each alone could
+//!   leave to the others.
+//!
+//! `E` is the squared error of the ray's display colour against its photo, summed over the three
+//! channels (sRGB values in [0, 1], blended onto `bg` as the training targets are). A group is
+//! **unneeded** when both sums over its rays are at most `tolerance` times the weight `Σ w` those
+//! rays gave it (`w_i = T_i α_i` of its samples in the full composite). The sky sample of a
+//! contracted volume belongs to no group, and the groups holding the grid's outermost vertices
+//! (which the sky sample reads) are never emptied. Groups no training ray gives weight (inside
+//! opaque objects) are left as they are.
+
+use super::march::SamplePoint;
+use super::pipeline::ChunkWork;
+use crate::dataset::Frame;
+use crate::math::blend::{blend_premultiplied, blend_straight, AlphaBlend};
+use crate::math::composite::alpha_from_tau;
+use crate::volume::Occupancy;
+use crate::renderer::mlp::Weights;
+use crate::volume::GridView;
+use rayon::prelude::*;
+
+/// How [`assess`] traces and decides.
+#[derive(Clone, Copy, Debug)]
+pub struct NeedOptions {
+    /// Unneeded when emptying a group raises its rays' squared error by at most this much per unit
+    /// of weight they gave it, alone and restored (default `3 (2/255)²`: two 8-bit levels per
+    /// channel).
+    pub tolerance: f32,
+    /// Trace every `stride`-th pixel along each image axis (1: every pixel).
+    pub stride: usize,
+    /// Vertices per axis of a group (4: a brick's footprint).
+    pub group: usize,
+    /// Only groups in a contracted volume's shell are candidates (the inner box is kept).
+    pub shell_only: bool,
+    /// Marching step in voxels (as the renders use).
+    pub step_per_voxel: f32,
+    pub blend: AlphaBlend,
+    /// Display background the photos' alpha is blended onto.
+    pub bg: [f32; 3],
+}
+
+impl Default for NeedOptions {
+    fn default() -> Self {
+        Self { tolerance: 3.0 * (2.0f32 / 255.0).powi(2), stride: 1, group: 4, shell_only: false, step_per_voxel: super::DEFAULT_STEP_PER_VOXEL, blend: AlphaBlend::Srgb, bg: [1.0; 3] }
+    }
+}
+
+/// Sums over the training rays that gave a group weight.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct GroupNeed {
+    /// `Σ w` of the group's samples.
+    pub weight: f64,
+    /// `Σ ΔE_alone`.
+    pub alone: f64,
+    /// `Σ ΔE_restore`.
+    pub restore: f64,
+    pub rays: u32,
+}
+
+impl GroupNeed {
+    fn add(&mut self, o: &GroupNeed) {
+        self.weight += o.weight;
+        self.alone += o.alone;
+        self.restore += o.restore;
+        self.rays += o.rays;
+    }
+
+    /// Whether the photos do without the group (see the module docs).
+    pub fn unneeded(&self, tolerance: f32) -> bool {
+        let t = tolerance as f64 * self.weight;
+        self.weight > 0.0 && self.alone <= t && self.restore <= t
+    }
+}
+
+/// Per group (`groups_per_axis³`, index `(z n + y) n + x`), what the training rays say.
+#[derive(Clone, Debug)]
+pub struct NeedMap {
+    /// Vertices per axis of a group.
+    pub group: usize,
+    pub groups_per_axis: usize,
+    pub groups: Vec<GroupNeed>,
+    /// Per group: unneeded (emptied by [`NeedMap::keep_mask`]).
+    pub drop: Vec<bool>,
+    /// Restore passes run.
+    pub restore_passes: usize,
+    /// Rays traced, and the sum of their squared errors `E(all)`.
+    pub rays: u64,
+    pub sse: f64,
+}
+
+impl NeedMap {
+    /// Per vertex of a grid of `res` vertices per axis (dense order): whether it is kept (false in
+    /// unneeded groups).
+    pub fn keep_mask(&self, res: usize) -> Vec<bool> {
+        let (n, drop) = (self.groups_per_axis, &self.drop);
+        let gs = self.group;
+        (0..res * res * res).into_par_iter().with_min_len(4096).map(|i| !drop[((i / (res * res) / gs) * n + (i / res) % res / gs) * n + (i % res) / gs]).collect()
+    }
+
+    /// Groups the rays gave weight, and how many of those are unneeded.
+    pub fn counts(&self) -> (usize, usize) {
+        let weighted = self.groups.iter().filter(|g| g.weight > 0.0).count();
+        (weighted, self.drop.iter().filter(|&&d| d).count())
+    }
+}
+
+/// Group of a sample: that of its nearest vertex (`None`: the sky sample, outside the candidates,
+/// or a group `protected` marks).
+#[inline]
+fn group_of(p: &SamplePoint, gs: usize, n: usize, shell_only: bool, protected: &[bool]) -> Option<u32> {
+    if p.sky || (shell_only && !p.shell) {
+        return None;
+    }
+    let g = p.p_grid.map(|v| ((v.max(0.0).round() as usize) / gs).min(n - 1));
+    let g = ((g[2] * n + g[1]) * n + g[0]) as u32;
+    (!protected[g as usize]).then_some(g)
+}
+
+/// Groups never emptied: for a contracted volume, those holding the grid's two outermost vertex
+/// layers, which the sky sample of every ray reads (the sky at infinity).
+fn protected_groups(volume: &GridView<'_, f32>, gs: usize) -> Vec<bool> {
+    let (r, n) = (volume.res, volume.res.div_ceil(gs));
+    let contracted = volume.space.contraction(volume.scene_box).is_some();
+    let edge = |b: usize| b * gs <= 1 || (b + 1) * gs >= r - 2;
+    (0..n * n * n).map(|i| contracted && (edge(i % n) || edge((i / n) % n) || edge(i / (n * n)))).collect()
+}
+
+/// Squared error (summed over channels) of a ray's display colour `premultiplied p`, final
+/// transmittance `tn`, against the display target `y`.
+#[inline]
+fn ray_error(blend: AlphaBlend, p: [f32; 3], tn: f32, bg: [f32; 3], y: [f32; 3]) -> f64 {
+    let d = blend_premultiplied(blend, p, tn, 1.0 - tn, bg);
+    (0..3).map(|k| ((d[k] - y[k]) as f64).powi(2)).sum()
+}
+
+/// Composite samples (`alpha`, linear colour `rgb`) leaving out those `skip` says: `(p, T_n)`.
+#[inline]
+fn composite_skipping(alpha: &[f32], rgb: &[[f32; 3]], skip: impl Fn(usize) -> bool) -> ([f32; 3], f32) {
+    let (mut p, mut t) = ([0.0f32; 3], 1.0f32);
+    for i in 0..alpha.len() {
+        if skip(i) {
+            continue;
+        }
+        let w = t * alpha[i];
+        for k in 0..3 {
+            p[k] = w.mul_add(rgb[i][k], p[k]);
+        }
+        t *= 1.0 - alpha[i];
+    }
+    (p, t)
+}
+
+/// One traced training ray (marched to its end, past where renders stop), as the passes read it.
+struct TracedRay<'a> {
+    /// Per sample: opacity, linear colour, group.
+    alpha: &'a [f32],
+    rgb: &'a [[f32; 3]],
+    gid: &'a [Option<u32>],
+    /// Display target.
+    y: [f32; 3],
+}
+
+impl TracedRay<'_> {
+    /// Error of the ray composited without the samples `skip` says.
+    fn error_without(&self, blend: AlphaBlend, bg: [f32; 3], skip: impl Fn(usize) -> bool) -> f64 {
+        let (p, t) = composite_skipping(self.alpha, self.rgb, skip);
+        ray_error(blend, p, t, bg, self.y)
+    }
+}
+
+/// Trace the training `frames` through `volume` and fold each ray into per-thread sums.
+fn trace<A: Send, I: Fn() -> A + Sync + Send, F: Fn(&mut A, &TracedRay) + Sync + Send, R: Fn(A, A) -> A + Sync + Send>(
+    volume: &GridView<'_, f32>,
+    weights: &Weights<f32>,
+    occupancy: &Occupancy,
+    frames: &[Frame],
+    opts: &NeedOptions,
+    init: I,
+    fold: F,
+    reduce: R,
+) -> A {
+    let n = volume.res.div_ceil(opts.group);
+    let ro = super::RenderOptions { step_per_voxel: opts.step_per_voxel, ..Default::default() };
+    let marcher = ro.marcher(volume, occupancy, 1.0);
+    let stride = opts.stride.max(1);
+    let rows: Vec<(usize, usize)> = frames.iter().enumerate().flat_map(|(f, fr)| (0..fr.camera.intrinsics.height).step_by(stride).map(move |j| (f, j))).collect();
+    let protected = protected_groups(volume, opts.group);
+    rows.par_chunks(8)
+        .fold(
+            || (init(), ChunkWork::<f32>::default(), Vec::<[f32; 3]>::new()),
+            |(mut acc, mut work, mut targets), chunk| {
+                work.clear();
+                targets.clear();
+                for &(f, j) in chunk {
+                    let fr = &frames[f];
+                    let w = fr.camera.intrinsics.width;
+                    for i in (0..w).step_by(stride) {
+                        let px = fr.image.pixels[j * w + i];
+                        targets.push(blend_straight(opts.blend, [px[0], px[1], px[2]], px[3], opts.bg));
+                        work.push_ray(fr.camera.pixel_ray(i, j), 0.5, [0.0; 3]);
+                    }
+                }
+                work.no_termination = true;
+                work.forward(weights, volume, &marcher);
+                let (mut alpha, mut gid) = (Vec::new(), Vec::new());
+                for (r, y) in targets.iter().enumerate() {
+                    let (a, b) = (work.live_start[r] as usize, work.live_start[r + 1] as usize);
+                    alpha.clear();
+                    alpha.extend((a..b).map(|i| alpha_from_tau(work.mlp.sigma[i] * work.points[i].delta)));
+                    gid.clear();
+                    gid.extend(work.points[a..b].iter().map(|p| group_of(p, opts.group, n, opts.shell_only, &protected)));
+                    let ray = TracedRay { alpha: &alpha, rgb: &work.mlp.rgb[a..b], gid: &gid, y: *y };
+                    fold(&mut acc, &ray);
+                }
+                (acc, work, targets)
+            },
+        )
+        .map(|(acc, _, _)| acc)
+        .reduce(&init, reduce)
+}
+
+/// The ray's groups (first appearance order) with their weights `Σ T_i α_i` in the full composite.
+fn ray_groups(ray: &TracedRay, out: &mut Vec<(u32, f64)>) {
+    out.clear();
+    let mut t = 1.0f32;
+    for (k, g) in ray.gid.iter().enumerate() {
+        let w = t * ray.alpha[k];
+        t *= 1.0 - ray.alpha[k];
+        if let Some(g) = *g {
+            match out.iter_mut().find(|(h, _)| *h == g) {
+                Some(e) => e.1 += w as f64,
+                None => out.push((g, w as f64)),
+            }
+        }
+    }
+}
+
+/// Training rays traced and the sum of their squared errors (the volume as it is).
+pub fn training_error(volume: &GridView<'_, f32>, weights: &Weights<f32>, occupancy: &Occupancy, frames: &[Frame], opts: &NeedOptions) -> (u64, f64) {
+    let (blend, bg) = (opts.blend, opts.bg);
+    trace(volume, weights, occupancy, frames, opts, || (0u64, 0f64), |acc, ray| {
+        acc.0 += 1;
+        acc.1 += ray.error_without(blend, bg, |_| false);
+    }, |a, b| (a.0 + b.0, a.1 + b.1))
+}
+
+/// [`training_error`] as predicted with the groups `drop` marks left out of each ray's composite.
+pub fn predicted_error(volume: &GridView<'_, f32>, weights: &Weights<f32>, occupancy: &Occupancy, frames: &[Frame], opts: &NeedOptions, drop: &[bool]) -> (u64, f64) {
+    let (blend, bg) = (opts.blend, opts.bg);
+    trace(volume, weights, occupancy, frames, opts, || (0u64, 0f64), |acc, ray| {
+        acc.0 += 1;
+        acc.1 += ray.error_without(blend, bg, |k| ray.gid[k].is_some_and(|g| drop[g as usize]));
+    }, |a, b| (a.0 + b.0, a.1 + b.1))
+}
+
+fn add_maps(mut a: (Vec<GroupNeed>, u64, f64), b: (Vec<GroupNeed>, u64, f64)) -> (Vec<GroupNeed>, u64, f64) {
+    for (x, y) in a.0.iter_mut().zip(&b.0) {
+        x.add(y);
+    }
+    (a.0, a.1 + b.1, a.2 + b.2)
+}
+
+/// Most restore passes [`assess`] runs.
+pub const RESTORE_PASSES: usize = 4;
+
+/// Trace the training `frames` through `volume` and decide, per group, whether the photos need it
+/// (module docs): the alone pass, then restore passes until none restores a group.
+pub fn assess(volume: &GridView<'_, f32>, weights: &Weights<f32>, occupancy: &Occupancy, frames: &[Frame], opts: &NeedOptions) -> NeedMap {
+    let n = volume.res.div_ceil(opts.group);
+    let (blend, bg, tol) = (opts.blend, opts.bg, opts.tolerance as f64);
+    let empty = || (vec![GroupNeed::default(); n * n * n], 0u64, 0f64);
+    // the alone pass
+    let (mut groups, rays, sse) = trace(
+        volume,
+        weights,
+        occupancy,
+        frames,
+        opts,
+        empty,
+        |acc, ray| {
+            let e_all = ray.error_without(blend, bg, |_| false);
+            acc.1 += 1;
+            acc.2 += e_all;
+            let mut list = Vec::new();
+            ray_groups(ray, &mut list);
+            for &(g, w) in list.iter().filter(|(_, w)| *w > 0.0) {
+                let e = &mut acc.0[g as usize];
+                e.weight += w;
+                e.alone += ray.error_without(blend, bg, |k| ray.gid[k] == Some(g)) - e_all;
+                e.rays += 1;
+            }
+        },
+        add_maps,
+    );
+    let mut drop: Vec<bool> = groups.iter().map(|g| g.weight > 0.0 && g.alone <= tol * g.weight).collect();
+    // restore passes: with every dropped group of a ray emptied, what bringing one back gains
+    let mut passes = 0;
+    while passes < RESTORE_PASSES {
+        passes += 1;
+        let dropped = &drop;
+        let (gain, _, _) = trace(
+            volume,
+            weights,
+            occupancy,
+            frames,
+            opts,
+            empty,
+            |acc, ray| {
+                let gone = |k: usize| ray.gid[k].is_some_and(|g| dropped[g as usize]);
+                if !(0..ray.gid.len()).any(gone) {
+                    return;
+                }
+                let e_gone = ray.error_without(blend, bg, gone);
+                let mut list = Vec::new();
+                ray_groups(ray, &mut list);
+                for &(g, w) in list.iter().filter(|(g, w)| *w > 0.0 && dropped[*g as usize]) {
+                    let e = &mut acc.0[g as usize];
+                    e.weight += w;
+                    e.restore += e_gone - ray.error_without(blend, bg, |k| k < ray.gid.len() && gone(k) && ray.gid[k] != Some(g));
+                }
+            },
+            add_maps,
+        );
+        let mut restored = 0;
+        for (i, g) in gain.iter().enumerate() {
+            if drop[i] && g.restore > tol * g.weight {
+                drop[i] = false;
+                restored += 1;
+            }
+            if drop[i] || restored > 0 {
+                groups[i].restore = g.restore;
+            }
+        }
+        if restored == 0 {
+            break;
+        }
+    }
+    NeedMap { group: opts.group, groups_per_axis: n, groups, drop, rays, sse, restore_passes: passes }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn compositing_without_samples_matches_the_formula() {
+        // two samples: alpha 0.5 red, alpha 0.5 green
+        let alpha = [0.5, 0.5];
+        let rgb = [[1.0, 0.0, 0.0], [0.0, 1.0, 0.0]];
+        let (p, t) = composite_skipping(&alpha, &rgb, |_| false);
+        assert_eq!((p, t), ([0.5, 0.25, 0.0], 0.25));
+        let (p, t) = composite_skipping(&alpha, &rgb, |k| k == 0);
+        assert_eq!((p, t), ([0.0, 0.5, 0.0], 0.5));
+    }
+
+    #[test]
+    fn a_group_that_changes_nothing_is_unneeded_and_one_that_matters_is_kept() {
+        let tol = NeedOptions::default().tolerance;
+        assert!(GroupNeed { weight: 10.0, alone: 1e-5, restore: -0.2, rays: 30 }.unneeded(tol));
+        assert!(!GroupNeed { weight: 10.0, alone: 1.0, restore: 0.0, rays: 30 }.unneeded(tol), "emptying it alone hurts");
+        assert!(!GroupNeed { weight: 10.0, alone: 0.0, restore: 1.0, rays: 30 }.unneeded(tol), "a share of a soft surface");
+        assert!(!GroupNeed::default().unneeded(tol), "no weight: left alone");
+    }
+}

@@ -1,0 +1,76 @@
+//! `cnerf clean`: a floater injected into a trained volume (an opaque blob in empty space, in view
+//! of the training cameras) is found unneeded and emptied, while the object the photos show stays:
+//! the cleaned volume scores within a bound of the volume before the injection, the injected one
+//! clearly below it.
+
+mod common;
+
+use assert_cmd::Command;
+use std::path::Path;
+
+fn cnerf() -> Command {
+    Command::new(common::cnerf_bin())
+}
+
+fn run(args: &[&str]) -> String {
+    let out = cnerf().args(args).assert().success();
+    String::from_utf8_lossy(&out.get_output().stdout).to_string()
+}
+
+fn eval_psnr(text: &str) -> f64 {
+    let line = text.lines().find(|l| l.starts_with("PSNR")).unwrap_or_else(|| panic!("no PSNR line in {text}"));
+    line.split_whitespace().nth(1).unwrap().parse().unwrap()
+}
+
+#[test]
+fn clean_empties_an_injected_floater_and_keeps_the_object() {
+    let t = tempfile::tempdir().unwrap();
+    let data = t.path().join("toy");
+    let scene = Path::new(env!("CARGO_MANIFEST_DIR")).join("scenes/toy.ron");
+    run(&["synth", scene.to_str().unwrap(), "--out", data.to_str().unwrap(), "--width", "48", "--height", "48", "--train", "40", "--val", "1", "--test", "4"]);
+    let cfg = t.path().join("c.ron");
+    std::fs::write(&cfg, "(stages: [(resolution: 16, until: Share(0.2)), (resolution: 32, until: Share(0.3)), (resolution: 64, until: Share(0.5))], rays_per_batch: 1024, eval_views: 2, eval_every_seconds: 1000.0, seed: 5)").unwrap();
+    let out = t.path().join("run");
+    run(&["train", data.to_str().unwrap(), "--out", out.to_str().unwrap(), "--steps", "500", "--config", cfg.to_str().unwrap()]);
+    let renderer = out.join("renderer.safetensors");
+    let vol = out.join("volumes/toy.safetensors");
+    let score = |f: &Path| eval_psnr(&run(&["eval", f.to_str().unwrap(), "--renderer", renderer.to_str().unwrap(), "--data", data.to_str().unwrap(), "--out", t.path().join("ev").to_str().unwrap()]));
+    let before = score(&vol);
+
+    // an opaque blob of 4^3 vertices in the empty corner (0.3, -0.3, 0.3) of the toy's box: the
+    // feature of the vertex inside the base (solid)
+    let (mut v, meta) = cnerf::volume::load_volume(&vol).unwrap();
+    let (r, ch) = (v.res, v.channels);
+    let view = v.view();
+    let vertex = |p: glam::Vec3| view.grid_from_world(p).round().as_uvec3();
+    let solid = vertex(glam::Vec3::new(0.0, 0.0, -0.15));
+    let at = |x: u32, y: u32, z: u32| cnerf::volume::vertex_index(r, ch, x as usize, y as usize, z as usize, 0);
+    let feature: Vec<f32> = v.data[at(solid.x, solid.y, solid.z)..][..ch].to_vec();
+    let c = vertex(glam::Vec3::new(0.3, -0.3, 0.3));
+    for z in c.z - 2..c.z + 2 {
+        for y in c.y - 2..c.y + 2 {
+            for x in c.x - 2..c.x + 2 {
+                let i = at(x, y, z);
+                v.data[i..i + ch].copy_from_slice(&feature);
+            }
+        }
+    }
+    let injected = t.path().join("injected.safetensors");
+    cnerf::volume::save_volume(&injected, &v, &meta).unwrap();
+    let with_blob = score(&injected);
+    assert!(with_blob < before - 0.5, "the blob should show: {before:.2} -> {with_blob:.2} dB");
+
+    let cleaned = t.path().join("cleaned.safetensors");
+    let text = run(&["clean", injected.to_str().unwrap(), "--renderer", renderer.to_str().unwrap(), "--data", data.to_str().unwrap(), "--out", cleaned.to_str().unwrap()]);
+    assert!(text.contains("unneeded") && text.contains("predicted"), "{text}");
+    let after = score(&cleaned);
+    assert!(after > before - 0.3, "cleaning should take the blob out and keep the toy: before {before:.2}, with the blob {with_blob:.2}, cleaned {after:.2} dB\n{text}");
+    // the blob's vertices now hold the empty feature
+    let (cv, _) = cnerf::volume::load_volume(&cleaned).unwrap();
+    let i = at(c.x, c.y, c.z);
+    assert_ne!(&cv.data[i..i + ch], feature.as_slice(), "the blob's centre vertex was emptied");
+
+    // the input is never overwritten
+    let e = cnerf().args(["clean", injected.to_str().unwrap(), "--renderer", renderer.to_str().unwrap(), "--data", data.to_str().unwrap(), "--out", injected.to_str().unwrap()]).assert().failure();
+    assert!(String::from_utf8_lossy(&e.get_output().stderr).contains("is the input"));
+}
