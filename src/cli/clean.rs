@@ -31,7 +31,7 @@ pub struct CleanArgs {
     #[arg(long)]
     pub tolerance: Option<f32>,
     /// Trace every N-th pixel of each training view along each axis.
-    #[arg(long, default_value_t = 1)]
+    #[arg(long, default_value_t = 2)]
     pub stride: usize,
     /// Vertices per axis of a group decided together (1: each vertex on its own).
     #[arg(long, default_value_t = 4)]

@@ -181,6 +181,7 @@ impl TracedRay<'_> {
 }
 
 /// Trace the training `frames` through `volume` and fold each ray into per-thread sums.
+#[allow(clippy::too_many_arguments)]
 fn trace<A: Send, I: Fn() -> A + Sync + Send, F: Fn(&mut A, &TracedRay) + Sync + Send, R: Fn(A, A) -> A + Sync + Send>(
     volume: &GridView<'_, f32>,
     weights: &Weights<f32>,
