@@ -75,3 +75,19 @@ fn clean_empties_an_injected_floater_and_keeps_the_object() {
     let e = cnerf().args(["clean", injected.to_str().unwrap(), "--renderer", renderer.to_str().unwrap(), "--data", data.to_str().unwrap(), "--out", injected.to_str().unwrap()]).assert().failure();
     assert!(String::from_utf8_lossy(&e.get_output().stderr).contains("is the input"));
 }
+
+#[test]
+fn clean_at_stages_runs_between_stages_and_training_still_clears_a_floor() {
+    let t = tempfile::tempdir().unwrap();
+    let data = t.path().join("toy");
+    let scene = Path::new(env!("CARGO_MANIFEST_DIR")).join("scenes/toy.ron");
+    run(&["synth", scene.to_str().unwrap(), "--out", data.to_str().unwrap(), "--width", "40", "--height", "40", "--train", "30", "--val", "1", "--test", "3"]);
+    let cfg = t.path().join("c.ron");
+    std::fs::write(&cfg, "(clean_at_stages: 2, stages: [(resolution: 16, until: Share(0.3)), (resolution: 32, until: Share(0.7))], rays_per_batch: 1024, eval_views: 2, eval_every_seconds: 1000.0, seed: 2)").unwrap();
+    let out = t.path().join("run");
+    let o = cnerf().args(["train", data.to_str().unwrap(), "--out", out.to_str().unwrap(), "--steps", "300", "--config", cfg.to_str().unwrap()]).assert().success();
+    let err = String::from_utf8_lossy(&o.get_output().stderr).to_string();
+    assert!(err.contains("cleaned at 16^3"), "one cleaning, before the 32^3 stage: {err}");
+    let psnr = eval_psnr(&run(&["eval", out.to_str().unwrap()]));
+    assert!(psnr > 22.0, "toy with cleaning between stages: {psnr:.2} dB");
+}

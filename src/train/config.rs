@@ -237,6 +237,10 @@ pub struct TrainConfig {
     /// mean opacity fell by a quarter to two fifths, but PSNR and the share of hazy rays moved
     /// either way within the runs' spread, so it stays off.
     pub coverage_min_cameras_stages: usize,
+    /// Before each upsampling to the next stage, empty the groups of this many vertices per axis
+    /// that the training photos do not need ([`crate::render::needed`], every 4th pixel traced),
+    /// on the CPU backend (0, the default: off).
+    pub clean_at_stages: usize,
     /// Per-image colour correction (`None`: off, the default).
     pub colour_correction: Option<ColourCorrection>,
     /// Random backgrounds for datasets with alpha (so empty space is learnt as empty).
@@ -299,6 +303,7 @@ impl Default for TrainConfig {
             distortion: 0.0,
             coverage_min_cameras: 2,
             coverage_min_cameras_stages: 0,
+            clean_at_stages: 0,
             random_background: true,
             blend: crate::math::blend::AlphaBlend::Srgb,
             pixel_sampling: PixelSampling::Centre,

@@ -144,12 +144,39 @@ fn next_stage(st: &mut CheckpointState, step: u64, secs: f64, model: &mut Model,
     let empty = crate::renderer::empty::empty_feature(&model.renderer).feature;
     // what the coarse stage left where few cameras look is not carried into the finer grid
     empty_unseen_at(model, backend, cfg.coverage_min_cameras_stages)?;
+    clean_unneeded(model, backend, cfg)?;
     for (idx, s) in model.scenes.iter_mut().enumerate() {
         backend.upsample(idx, s, res, cfg, prune, &empty)?;
         if step >= cfg.occupancy_warmup {
             let thr = training_occupancy_threshold(cfg, s.volume.voxel_size());
             backend.refresh_occupancy(idx, s, weights, 0.0, thr, Refresh::All { passes: 2 }, rng.random())?;
         }
+    }
+    Ok(())
+}
+
+/// `cfg.clean_at_stages`: in every volume scene, empty the vertex groups the training photos do
+/// not need ([`crate::render::needed`]), on the CPU backend.
+fn clean_unneeded(model: &mut Model, steps: &mut dyn StepBackend, cfg: &TrainConfig) -> anyhow::Result<()> {
+    if cfg.clean_at_stages == 0 {
+        return Ok(());
+    }
+    if !steps.trains_host_volume() {
+        eprintln!("clean_at_stages: not on wgpu yet (the volumes stay on the device); skipped");
+        return Ok(());
+    }
+    let weights = Weights::new(&model.renderer);
+    let empty = crate::renderer::empty::empty_feature(&model.renderer).feature;
+    for (idx, s) in model.scenes.iter_mut().enumerate() {
+        if s.hash.is_some() || s.nerf.is_some() || s.dataset.train.is_empty() {
+            continue;
+        }
+        let opts = crate::render::needed::NeedOptions { group: cfg.clean_at_stages, stride: 4, step_per_voxel: cfg.step_per_voxel, blend: cfg.blend, bg: s.dataset.background, ..Default::default() };
+        let map = crate::render::needed::assess(&s.volume.view(), &weights, &s.occupancy, &s.dataset.train, &opts);
+        let keep = map.keep_mask(s.volume.res);
+        let n = steps.empty_unseen(idx, s, &keep, &empty)?;
+        let (weighted, dropped) = map.counts();
+        eprintln!("  {}: cleaned at {}^3: {dropped} of {weighted} groups unneeded, {n} vertices emptied", s.name, s.volume.res);
     }
     Ok(())
 }
