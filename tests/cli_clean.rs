@@ -62,7 +62,7 @@ fn clean_empties_an_injected_floater_and_keeps_the_object() {
 
     let cleaned = t.path().join("cleaned.safetensors");
     let text = run(&["clean", injected.to_str().unwrap(), "--renderer", renderer.to_str().unwrap(), "--data", data.to_str().unwrap(), "--out", cleaned.to_str().unwrap()]);
-    assert!(text.contains("unneeded") && text.contains("predicted"), "{text}");
+    assert!(text.contains("pass 1:") && text.contains("unneeded") && text.contains("predicted"), "{text}");
     let after = score(&cleaned);
     eprintln!("toy test views: before {before:.2}, with the blob {with_blob:.2}, cleaned {after:.2} dB\n{text}");
     assert!(after > before - 0.3, "cleaning should take the blob out and keep the toy: before {before:.2}, with the blob {with_blob:.2}, cleaned {after:.2} dB\n{text}");

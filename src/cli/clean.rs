@@ -13,6 +13,10 @@ use anyhow::{bail, Context};
 use clap::Args;
 use std::path::PathBuf;
 
+/// Most verification rounds: each empties the groups found unneeded, traces the training rays
+/// through the result, and brings back the groups whose rays got worse than the tolerance.
+const VERIFY_ROUNDS: usize = 3;
+
 #[derive(Args, Debug)]
 pub struct CleanArgs {
     /// A run directory, or a volume file (then --renderer is required).
@@ -30,17 +34,30 @@ pub struct CleanArgs {
     /// group may cause and still be emptied (default 3 (2/255)^2: two 8-bit levels per channel).
     #[arg(long)]
     pub tolerance: Option<f32>,
-    /// Trace every N-th pixel of each training view along each axis.
-    #[arg(long, default_value_t = 2)]
-    pub stride: usize,
+    /// Trace every N-th pixel of each training view along each axis (default: the largest stride
+    /// that still traces at least a million rays, every pixel when the views hold fewer).
+    #[arg(long)]
+    pub stride: Option<usize>,
     /// Vertices per axis of a group decided together (1: each vertex on its own).
-    #[arg(long, default_value_t = 4)]
+    #[arg(long, default_value_t = 2)]
     pub group: usize,
+    /// Passes: each assesses the volume as the last left it (what emptying exposed, such as the
+    /// inside of an opaque floater, is decided in the next); stops early when one empties nothing.
+    #[arg(long, default_value_t = 3)]
+    pub passes: usize,
     /// Only a contracted volume's shell is cleaned (the inner box is kept as it is).
     #[arg(long)]
     pub shell_only: bool,
     #[command(flatten)]
     pub data_args: DataArgs,
+}
+
+/// Rays the default stride keeps at least.
+const AUTO_STRIDE_RAYS: usize = 1_000_000;
+
+/// The largest stride `s` with `pixels / s² >= AUTO_STRIDE_RAYS` (1 for fewer pixels).
+fn auto_stride(pixels: usize) -> usize {
+    ((pixels as f64 / AUTO_STRIDE_RAYS as f64).sqrt().floor() as usize).max(1)
 }
 
 pub fn run(a: &CleanArgs) -> anyhow::Result<()> {
@@ -60,7 +77,7 @@ pub fn run(a: &CleanArgs) -> anyhow::Result<()> {
     let defaults = NeedOptions::default();
     let opts = NeedOptions {
         tolerance: a.tolerance.unwrap_or(defaults.tolerance),
-        stride: a.stride.max(1),
+        stride: a.stride.unwrap_or_else(|| auto_stride(ds.train.iter().map(|f| f.camera.intrinsics.width * f.camera.intrinsics.height).sum())).max(1),
         group: a.group.max(1),
         shell_only: a.shell_only,
         blend: a.data_args.blend.unwrap_or(defaults.blend),
@@ -68,21 +85,63 @@ pub fn run(a: &CleanArgs) -> anyhow::Result<()> {
         ..defaults
     };
     anyhow::ensure!(opts.tolerance.is_finite() && opts.tolerance >= 0.0, "--tolerance must be a number >= 0");
-    let t0 = std::time::Instant::now();
-    let map = assess(&scene.volume.view(), &set.weights, &scene.occupancy, &ds.train, &opts);
-    let (weighted, unneeded) = map.counts();
-    let predicted = crate::render::needed::predicted_error(&scene.volume.view(), &set.weights, &scene.occupancy, &ds.train, &opts, &map.drop);
-    let res = scene.volume.view().res;
-    let keep = map.keep_mask(res);
-    let empty = crate::renderer::empty::empty_feature(&set.renderer).feature;
-    let changed = match &mut scene.volume {
-        Volume::Sparse(s) => s.empty_unseen(&keep, &empty),
-        Volume::Dense(d) => crate::volume::coverage::empty_unseen_dense(&mut d.data, d.res, &keep, &empty),
-    };
-    // the training rays again, through the cleaned volume: what emptying cost them
-    scene.occupancy = crate::render::load::render_occupancy(&scene.volume.view(), &set.weights);
-    let after = crate::render::needed::training_error(&scene.volume.view(), &set.weights, &scene.occupancy, &ds.train, &opts);
     let psnr = |sse: f64, rays: u64| -10.0 * (sse / (3.0 * rays.max(1) as f64)).log10();
+    let t0 = std::time::Instant::now();
+    let res = scene.volume.view().res;
+    let empty = crate::renderer::empty::empty_feature(&set.renderer).feature;
+    let emptied = |v: &mut Volume, keep: &[bool]| match v {
+        Volume::Sparse(s) => s.empty_unseen(keep, &empty),
+        Volume::Dense(d) => crate::volume::coverage::empty_unseen_dense(&mut d.data, d.res, keep, &empty),
+    };
+    println!(
+        "{}: groups of {}^3 vertices, tolerance {:.2e} per unit weight{}, training rays of {} views every {} px",
+        scene.volume_file.display(),
+        opts.group,
+        opts.tolerance,
+        if opts.shell_only { " (shell only)" } else { "" },
+        ds.train.len(),
+        opts.stride
+    );
+    let (mut first_psnr, mut total_changed) = (None, 0);
+    for pass in 1..=a.passes.max(1) {
+        let mut map = assess(&scene.volume.view(), &set.weights, &scene.occupancy, &ds.train, &opts);
+        first_psnr.get_or_insert(psnr(map.sse, map.rays));
+        let predicted = crate::render::needed::predicted_error(&scene.volume.view(), &set.weights, &scene.occupancy, &ds.train, &opts, &map.drop);
+        // verify on the emptied volume: a group whose rays got worse than the tolerance comes back
+        let mut rounds = vec![];
+        for _ in 0..VERIFY_ROUNDS {
+            let mut cleaned = scene.volume.clone();
+            emptied(&mut cleaned, &map.keep_mask(res));
+            let occ = crate::render::load::render_occupancy(&cleaned.view(), &set.weights);
+            let (per_group, _, e1, rays) = crate::render::needed::verify(&scene.volume.view(), &scene.occupancy, &cleaned.view(), &occ, &set.weights, &ds.train, &opts, &map.drop);
+            let mut back = 0;
+            for (d, (w, loss)) in map.drop.iter_mut().zip(&per_group) {
+                if *d && *loss > opts.tolerance as f64 * w {
+                    *d = false;
+                    back += 1;
+                }
+            }
+            rounds.push(format!("{:.2} dB, {back} back", psnr(e1, rays)));
+            if back == 0 {
+                break;
+            }
+        }
+        let (weighted, unneeded) = map.counts();
+        let changed = emptied(&mut scene.volume, &map.keep_mask(res));
+        total_changed += changed;
+        // what emptying exposed (the inside of an opaque floater) is assessed in the next pass
+        scene.occupancy = crate::render::load::render_occupancy(&scene.volume.view(), &set.weights);
+        println!(
+            "  pass {pass}: {unneeded} of {weighted} groups that training rays reach are unneeded ({} restore passes; predicted {:.2} dB; verified: {}); {changed} vertices emptied",
+            map.restore_passes,
+            psnr(predicted.1, predicted.0),
+            rounds.join("; ")
+        );
+        if changed == 0 {
+            break;
+        }
+    }
+    let after = crate::render::needed::training_error(&scene.volume.view(), &set.weights, &scene.occupancy, &ds.train, &opts);
     let meta = crate::volume::VolumeMeta { renderer_id: set.renderer.id.clone() };
     crate::io::create_dir_all_for(&a.out)?;
     let w = &set.weights;
@@ -92,21 +151,9 @@ pub fn run(a: &CleanArgs) -> anyhow::Result<()> {
     }
     .with_context(|| format!("writing {}", a.out.display()))?;
     println!(
-        "{}: {} of {} groups of {}^3 vertices that training rays reach are unneeded (tolerance {:.2e} per unit weight{}, {} restore passes); {} vertices emptied\n  training rays ({} of {} views, every {} px): PSNR {:.2} dB -> {:.2} dB (predicted {:.2} dB)\n  -> {} ({:?}) in {:.1} s",
-        scene.volume_file.display(),
-        unneeded,
-        weighted,
-        opts.group,
-        opts.tolerance,
-        if opts.shell_only { ", shell only" } else { "" },
-        map.restore_passes,
-        changed,
-        map.rays,
-        ds.train.len(),
-        opts.stride,
-        psnr(map.sse, map.rays),
+        "  training rays: PSNR {:.2} dB -> {:.2} dB; {total_changed} vertices emptied -> {} ({:?}) in {:.1} s",
+        first_psnr.unwrap_or(f64::NAN),
         psnr(after.1, after.0),
-        psnr(predicted.1, predicted.0),
         a.out.display(),
         to,
         t0.elapsed().as_secs_f64()

@@ -248,6 +248,86 @@ fn ray_groups(ray: &TracedRay, out: &mut Vec<(u32, f64)>) {
     }
 }
 
+/// The real cost of emptying the groups `drop` marks: the training rays traced through `volume`
+/// and through `cleaned` (the same volume with those groups emptied, and its occupancy); each
+/// ray's rise in squared error `E(cleaned) − E(volume)` is shared among the dropped groups on it
+/// by their weights in `volume`'s composite. Per group: `(Σ weight, Σ share of the rise)`; and
+/// the two volumes' total errors and the ray count.
+#[allow(clippy::too_many_arguments)]
+pub fn verify(volume: &GridView<'_, f32>, occupancy: &Occupancy, cleaned: &GridView<'_, f32>, cleaned_occupancy: &Occupancy, weights: &Weights<f32>, frames: &[Frame], opts: &NeedOptions, drop: &[bool]) -> (Vec<(f64, f64)>, f64, f64, u64) {
+    let n = volume.res.div_ceil(opts.group);
+    let ro = super::RenderOptions { step_per_voxel: opts.step_per_voxel, ..Default::default() };
+    let (m0, m1) = (ro.marcher(volume, occupancy, 1.0), ro.marcher(cleaned, cleaned_occupancy, 1.0));
+    let stride = opts.stride.max(1);
+    let rows: Vec<(usize, usize)> = frames.iter().enumerate().flat_map(|(f, fr)| (0..fr.camera.intrinsics.height).step_by(stride).map(move |j| (f, j))).collect();
+    let protected = protected_groups(volume, opts.group);
+    let (blend, bg) = (opts.blend, opts.bg);
+    type Acc = (Vec<(f64, f64)>, f64, f64, u64);
+    let init = || -> Acc { (vec![(0.0, 0.0); n * n * n], 0.0, 0.0, 0) };
+    rows.par_chunks(8)
+        .fold(
+            || (init(), ChunkWork::<f32>::default(), ChunkWork::<f32>::default(), Vec::<[f32; 3]>::new()),
+            |(mut acc, mut w0, mut w1, mut targets), chunk| {
+                w0.clear();
+                w1.clear();
+                targets.clear();
+                for &(f, j) in chunk {
+                    let fr = &frames[f];
+                    let w = fr.camera.intrinsics.width;
+                    for i in (0..w).step_by(stride) {
+                        let px = fr.image.pixels[j * w + i];
+                        targets.push(blend_straight(blend, [px[0], px[1], px[2]], px[3], bg));
+                        w0.push_ray(fr.camera.pixel_ray(i, j), 0.5, [0.0; 3]);
+                        w1.push_ray(fr.camera.pixel_ray(i, j), 0.5, [0.0; 3]);
+                    }
+                }
+                w0.forward(weights, volume, &m0);
+                w1.forward(weights, cleaned, &m1);
+                let mut list: Vec<(u32, f64)> = Vec::new();
+                for (r, y) in targets.iter().enumerate() {
+                    let err = |o: &crate::math::composite::Composited<f32>| ray_error(blend, o.rgb, o.transmittance, bg, *y);
+                    let (e0, e1) = (err(&w0.outputs[r]), err(&w1.outputs[r]));
+                    acc.1 += e0;
+                    acc.2 += e1;
+                    acc.3 += 1;
+                    // the dropped groups on the ray, by weight in the volume's composite
+                    let (a, b) = (w0.live_start[r] as usize, w0.live_start[r + 1] as usize);
+                    list.clear();
+                    let mut t = 1.0f32;
+                    for i in a..b {
+                        let al = alpha_from_tau(w0.mlp.sigma[i] * w0.points[i].delta);
+                        let wt = t * al;
+                        t *= 1.0 - al;
+                        if let Some(g) = group_of(&w0.points[i], opts.group, n, opts.shell_only, &protected).filter(|g| drop[*g as usize]) {
+                            match list.iter_mut().find(|(h, _)| *h == g) {
+                                Some(e) => e.1 += wt as f64,
+                                None => list.push((g, wt as f64)),
+                            }
+                        }
+                    }
+                    let total: f64 = list.iter().map(|(_, w)| w).sum();
+                    if total <= 0.0 {
+                        continue;
+                    }
+                    for &(g, w) in &list {
+                        let e = &mut acc.0[g as usize];
+                        e.0 += w;
+                        e.1 += (e1 - e0) * w / total;
+                    }
+                }
+                (acc, w0, w1, targets)
+            },
+        )
+        .map(|(acc, ..)| acc)
+        .reduce(init, |mut a, b| {
+            for (x, y) in a.0.iter_mut().zip(&b.0) {
+                x.0 += y.0;
+                x.1 += y.1;
+            }
+            (a.0, a.1 + b.1, a.2 + b.2, a.3 + b.3)
+        })
+}
+
 /// Training rays traced and the sum of their squared errors (the volume as it is).
 pub fn training_error(volume: &GridView<'_, f32>, weights: &Weights<f32>, occupancy: &Occupancy, frames: &[Frame], opts: &NeedOptions) -> (u64, f64) {
     let (blend, bg) = (opts.blend, opts.bg);
