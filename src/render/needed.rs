@@ -2,8 +2,8 @@
 //!
 //! A floater that the photos leave ambiguous (a sky-coloured blob in front of the sky, seen by a
 //! few cameras) takes weight on training rays without changing their colour: emptying it costs
-//! them nothing. A surface the photos show does change them. For every group of `4³` vertices
-//! (a brick's footprint, in grid units) that training rays give weight, this traces the training
+//! them nothing. A surface the photos show does change them. For every group of `g³` vertices
+//! ([`NeedOptions::group`]) that training rays give weight, this traces the training
 //! rays once, to their ends (past the transmittance at which renders stop, so that what an emptied
 //! group lets through is known), and composites each ray again without the group's samples, in
 //! two contexts:
@@ -19,7 +19,10 @@
 //! rays gave it (`w_i = T_i α_i` of its samples in the full composite). The sky sample of a
 //! contracted volume belongs to no group, and the groups holding the grid's outermost vertices
 //! (which the sky sample reads) are never emptied. Groups no training ray gives weight (inside
-//! opaque objects) are left as they are.
+//! opaque objects) are left as they are. [`verify`] then measures what emptying the chosen groups
+//! really does to the rays (emptying vertices also changes the trilinear features of neighbouring
+//! cells, which the prediction does not see), so a caller can bring back the groups it hurt
+//! (`cnerf clean` does, for up to 3 rounds).
 
 use super::march::SamplePoint;
 use super::pipeline::ChunkWork;
