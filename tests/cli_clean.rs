@@ -6,28 +6,26 @@
 mod common;
 
 use assert_cmd::Command;
+use common::{eval_psnr, run_ok as run};
 use std::path::Path;
 
 fn cnerf() -> Command {
     Command::new(common::cnerf_bin())
 }
 
-fn run(args: &[&str]) -> String {
-    let out = cnerf().args(args).assert().success();
-    String::from_utf8_lossy(&out.get_output().stdout).to_string()
-}
-
-fn eval_psnr(text: &str) -> f64 {
-    let line = text.lines().find(|l| l.starts_with("PSNR")).unwrap_or_else(|| panic!("no PSNR line in {text}"));
-    line.split_whitespace().nth(1).unwrap().parse().unwrap()
+/// `cnerf synth` of the toy into `dir/toy` at `size`² pixels (1 validation view).
+fn toy_dataset(dir: &Path, size: usize, train: usize, test: usize) -> std::path::PathBuf {
+    let data = dir.join("toy");
+    let scene = Path::new(env!("CARGO_MANIFEST_DIR")).join("scenes/toy.ron");
+    let (size, train, test) = (size.to_string(), train.to_string(), test.to_string());
+    run(&["synth", scene.to_str().unwrap(), "--out", data.to_str().unwrap(), "--width", &size, "--height", &size, "--train", &train, "--val", "1", "--test", &test]);
+    data
 }
 
 #[test]
 fn clean_empties_an_injected_floater_and_keeps_the_object() {
     let t = tempfile::tempdir().unwrap();
-    let data = t.path().join("toy");
-    let scene = Path::new(env!("CARGO_MANIFEST_DIR")).join("scenes/toy.ron");
-    run(&["synth", scene.to_str().unwrap(), "--out", data.to_str().unwrap(), "--width", "48", "--height", "48", "--train", "40", "--val", "1", "--test", "4"]);
+    let data = toy_dataset(t.path(), 48, 40, 4);
     let cfg = t.path().join("c.ron");
     std::fs::write(&cfg, "(stages: [(resolution: 16, until: Share(0.2)), (resolution: 32, until: Share(0.3)), (resolution: 64, until: Share(0.5))], rays_per_batch: 1024, eval_views: 2, eval_every_seconds: 1000.0, seed: 5)").unwrap();
     let out = t.path().join("run");
@@ -79,9 +77,7 @@ fn clean_empties_an_injected_floater_and_keeps_the_object() {
 #[test]
 fn clean_at_stages_runs_between_stages_and_training_still_clears_a_floor() {
     let t = tempfile::tempdir().unwrap();
-    let data = t.path().join("toy");
-    let scene = Path::new(env!("CARGO_MANIFEST_DIR")).join("scenes/toy.ron");
-    run(&["synth", scene.to_str().unwrap(), "--out", data.to_str().unwrap(), "--width", "40", "--height", "40", "--train", "30", "--val", "1", "--test", "3"]);
+    let data = toy_dataset(t.path(), 40, 30, 3);
     let cfg = t.path().join("c.ron");
     std::fs::write(&cfg, "(clean_at_stages: 2, stages: [(resolution: 16, until: Share(0.3)), (resolution: 32, until: Share(0.7))], rays_per_batch: 1024, eval_views: 2, eval_every_seconds: 1000.0, seed: 2)").unwrap();
     let out = t.path().join("run");

@@ -7,20 +7,11 @@
 mod common;
 
 use assert_cmd::Command;
+use common::{eval_psnr, run_ok as run};
 use std::path::Path;
 
 fn cnerf() -> Command {
     Command::new(common::cnerf_bin())
-}
-
-fn run(args: &[&str]) -> String {
-    let out = cnerf().args(args).assert().success();
-    String::from_utf8_lossy(&out.get_output().stdout).to_string()
-}
-
-fn eval_psnr(text: &str) -> f64 {
-    let line = text.lines().find(|l| l.starts_with("PSNR")).unwrap_or_else(|| panic!("no PSNR line in {text}"));
-    line.split_whitespace().nth(1).unwrap().parse().unwrap()
 }
 
 #[test]

@@ -1,21 +1,18 @@
 //! `cnerf clean RUN | VOLUME --renderer R [--data DATASET] --out FILE`: empty what the training
-//! photos do not need ([`crate::render::needed`]): the groups of `4³` vertices whose emptying
-//! changes no training ray's colour by more than the tolerance, alone or with the other candidates
-//! emptied. Floaters that the photos leave ambiguous go; surfaces they show stay.
+//! photos do not need ([`crate::render::needed::clean`]): the groups of `g³` vertices whose
+//! emptying changes no training ray's colour by more than the tolerance, alone or with the other
+//! candidates emptied, verified on the emptied volume. Floaters that the photos leave ambiguous
+//! go; surfaces they show stay.
 
 use super::render::{load_split, scene_dataset};
 use super::train::DataArgs;
 use crate::dataset::Split;
 use crate::render::load::load_render_set;
-use crate::render::needed::{assess, NeedOptions};
+use crate::render::needed::{clean, rays_psnr, training_error, NeedOptions};
 use crate::volume::Volume;
 use anyhow::{bail, Context};
 use clap::Args;
 use std::path::PathBuf;
-
-/// Most verification rounds: each empties the groups found unneeded, traces the training rays
-/// through the result, and brings back the groups whose rays got worse than the tolerance.
-const VERIFY_ROUNDS: usize = 3;
 
 #[derive(Args, Debug)]
 pub struct CleanArgs {
@@ -85,14 +82,7 @@ pub fn run(a: &CleanArgs) -> anyhow::Result<()> {
         ..defaults
     };
     anyhow::ensure!(opts.tolerance.is_finite() && opts.tolerance >= 0.0, "--tolerance must be a number >= 0");
-    let psnr = |sse: f64, rays: u64| -10.0 * (sse / (3.0 * rays.max(1) as f64)).log10();
     let t0 = std::time::Instant::now();
-    let res = scene.volume.view().res;
-    let empty = crate::renderer::empty::empty_feature(&set.renderer).feature;
-    let emptied = |v: &mut Volume, keep: &[bool]| match v {
-        Volume::Sparse(s) => s.empty_unseen(keep, &empty),
-        Volume::Dense(d) => crate::volume::coverage::empty_unseen_dense(&mut d.data, d.res, keep, &empty),
-    };
     println!(
         "{}: groups of {}^3 vertices, tolerance {:.2e} per unit weight{}, training rays of {} views every {} px",
         scene.volume_file.display(),
@@ -102,46 +92,23 @@ pub fn run(a: &CleanArgs) -> anyhow::Result<()> {
         ds.train.len(),
         opts.stride
     );
-    let (mut first_psnr, mut total_changed) = (None, 0);
-    for pass in 1..=a.passes.max(1) {
-        let mut map = assess(&scene.volume.view(), &set.weights, &scene.occupancy, &ds.train, &opts);
-        first_psnr.get_or_insert(psnr(map.sse, map.rays));
-        let predicted = crate::render::needed::predicted_error(&scene.volume.view(), &set.weights, &scene.occupancy, &ds.train, &opts, &map.drop);
-        // verify on the emptied volume: a group whose rays got worse than the tolerance comes back
-        let mut rounds = vec![];
-        for _ in 0..VERIFY_ROUNDS {
-            let mut cleaned = scene.volume.clone();
-            emptied(&mut cleaned, &map.keep_mask(res));
-            let occ = crate::render::load::render_occupancy(&cleaned.view(), &set.weights);
-            let (per_group, _, e1, rays) = crate::render::needed::verify(&scene.volume.view(), &scene.occupancy, &cleaned.view(), &occ, &set.weights, &ds.train, &opts, &map.drop);
-            let mut back = 0;
-            for (d, (w, loss)) in map.drop.iter_mut().zip(&per_group) {
-                if *d && *loss > opts.tolerance as f64 * w {
-                    *d = false;
-                    back += 1;
-                }
-            }
-            rounds.push(format!("{:.2} dB, {back} back", psnr(e1, rays)));
-            if back == 0 {
-                break;
-            }
-        }
-        let (weighted, unneeded) = map.counts();
-        let changed = emptied(&mut scene.volume, &map.keep_mask(res));
-        total_changed += changed;
-        // what emptying exposed (the inside of an opaque floater) is assessed in the next pass
-        scene.occupancy = crate::render::load::render_occupancy(&scene.volume.view(), &set.weights);
+    let empty = crate::renderer::empty::empty_feature(&set.renderer).feature;
+    let passes = clean(&mut scene.volume, &mut scene.occupancy, &set.weights, &empty, &ds.train, &opts, a.passes);
+    for (k, p) in passes.iter().enumerate() {
+        let verified: Vec<String> = p.verified.iter().map(|(psnr, back)| format!("{psnr:.2} dB, {back} back")).collect();
         println!(
-            "  pass {pass}: {unneeded} of {weighted} groups that training rays reach are unneeded ({} restore passes; predicted {:.2} dB; verified: {}); {changed} vertices emptied",
-            map.restore_passes,
-            psnr(predicted.1, predicted.0),
-            rounds.join("; ")
+            "  pass {}: {} of {} groups that training rays reach are unneeded ({} restore passes; predicted {:.2} dB; verified: {}); {} vertices emptied",
+            k + 1,
+            p.unneeded,
+            p.weighted,
+            p.restore_passes,
+            p.psnr_predicted,
+            verified.join("; "),
+            p.vertices_emptied
         );
-        if changed == 0 {
-            break;
-        }
     }
-    let after = crate::render::needed::training_error(&scene.volume.view(), &set.weights, &scene.occupancy, &ds.train, &opts);
+    let total_changed: usize = passes.iter().map(|p| p.vertices_emptied).sum();
+    let after = training_error(&scene.volume.view(), &set.weights, &scene.occupancy, &ds.train, &opts, None);
     let meta = crate::volume::VolumeMeta { renderer_id: set.renderer.id.clone() };
     crate::io::create_dir_all_for(&a.out)?;
     let w = &set.weights;
@@ -152,8 +119,8 @@ pub fn run(a: &CleanArgs) -> anyhow::Result<()> {
     .with_context(|| format!("writing {}", a.out.display()))?;
     println!(
         "  training rays: PSNR {:.2} dB -> {:.2} dB; {total_changed} vertices emptied -> {} ({:?}) in {:.1} s",
-        first_psnr.unwrap_or(f64::NAN),
-        psnr(after.1, after.0),
+        passes.first().map_or(f64::NAN, |p| p.psnr_before),
+        rays_psnr(after.1, after.0),
         a.out.display(),
         to,
         t0.elapsed().as_secs_f64()

@@ -75,9 +75,46 @@ pub fn composite_reference<T: Real>(sigma: &[T], rgb: &[[T; 3]], delta: &[T], t:
     out
 }
 
+/// Compositing from per-sample opacities `alpha_i` and colours `c_i`, leaving out the samples
+/// `skip` names: `p = sum_{i kept} T_i alpha_i c_i`, `T_i = prod_{j < i, j kept} (1 - alpha_j)`;
+/// returns `(p, T_n)` (no background, no early termination). With nothing skipped it is
+/// [`composite_reference`] on `tau_i = -ln(1 - alpha_i)` without `T_MIN`.
+pub fn composite_alpha_without<T: Real>(alpha: &[T], rgb: &[[T; 3]], skip: impl Fn(usize) -> bool) -> ([T; 3], T) {
+    let (mut p, mut t) = ([T::zero(); 3], T::one());
+    for i in 0..alpha.len() {
+        if skip(i) {
+            continue;
+        }
+        let w = t * alpha[i];
+        for k in 0..3 {
+            p[k] = w.mul_add(rgb[i][k], p[k]);
+        }
+        t = t * (T::one() - alpha[i]);
+    }
+    (p, t)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn compositing_without_samples_matches_the_formula_and_the_reference() {
+        // two samples: alpha 0.5 red, alpha 0.5 green
+        let alpha = [0.5, 0.5];
+        let rgb = [[1.0, 0.0, 0.0], [0.0, 1.0, 0.0]];
+        let (p, t) = composite_alpha_without(&alpha, &rgb, |_| false);
+        assert_eq!((p, t), ([0.5, 0.25, 0.0], 0.25));
+        let (p, t) = composite_alpha_without(&alpha, &rgb, |k| k == 0);
+        assert_eq!((p, t), ([0.0, 0.5, 0.0], 0.5));
+        // nothing skipped: the reference compositing of the same optical depths
+        let a = [0.3f64, 0.9, 0.05, 0.6];
+        let c = [[0.2, 0.4, 0.6], [0.9, 0.1, 0.3], [0.5, 0.5, 0.5], [1.0, 0.0, 0.7]];
+        let tau: Vec<f64> = a.iter().map(|&x| tau_from_alpha(x)).collect();
+        let r = composite_reference(&tau, &c, &[1.0; 4], &[0.0; 4], [0.0; 3]);
+        let (p, t) = composite_alpha_without(&a, &c, |_| false);
+        assert!((t - r.transmittance).abs() < 1e-12 && (0..3).all(|k| (p[k] - r.rgb[k]).abs() < 1e-12));
+    }
 
     #[test]
     fn tau_from_alpha_inverts_alpha_from_tau() {

@@ -22,16 +22,15 @@
 //! opaque objects) are left as they are. [`verify`] then measures what emptying the chosen groups
 //! really does to the rays (emptying vertices also changes the trilinear features of neighbouring
 //! cells, which the prediction does not see), so a caller can bring back the groups it hurt
-//! (`cnerf clean` does, for up to 3 rounds).
+//! ([`clean`] does, for up to [`VERIFY_ROUNDS`] rounds per pass).
 
 use super::march::SamplePoint;
 use super::pipeline::ChunkWork;
 use crate::dataset::Frame;
 use crate::math::blend::{blend_premultiplied, blend_straight, AlphaBlend};
-use crate::math::composite::alpha_from_tau;
-use crate::volume::Occupancy;
+use crate::math::composite::{alpha_from_tau, composite_alpha_without, optical_depth};
 use crate::renderer::mlp::Weights;
-use crate::volume::GridView;
+use crate::volume::{GridView, Occupancy, Volume};
 use rayon::prelude::*;
 
 /// How [`assess`] traces and decides.
@@ -67,7 +66,7 @@ pub struct GroupNeed {
     pub weight: f64,
     /// `Σ ΔE_alone`.
     pub alone: f64,
-    /// `Σ ΔE_restore`.
+    /// `Σ ΔE_restore` (of the last restore pass; 0 before one).
     pub restore: f64,
     pub rays: u32,
 }
@@ -148,29 +147,14 @@ fn ray_error(blend: AlphaBlend, p: [f32; 3], tn: f32, bg: [f32; 3], y: [f32; 3])
     (0..3).map(|k| ((d[k] - y[k]) as f64).powi(2)).sum()
 }
 
-/// Composite samples (`alpha`, linear colour `rgb`) leaving out those `skip` says: `(p, T_n)`.
-#[inline]
-fn composite_skipping(alpha: &[f32], rgb: &[[f32; 3]], skip: impl Fn(usize) -> bool) -> ([f32; 3], f32) {
-    let (mut p, mut t) = ([0.0f32; 3], 1.0f32);
-    for i in 0..alpha.len() {
-        if skip(i) {
-            continue;
-        }
-        let w = t * alpha[i];
-        for k in 0..3 {
-            p[k] = w.mul_add(rgb[i][k], p[k]);
-        }
-        t *= 1.0 - alpha[i];
-    }
-    (p, t)
-}
-
-/// One traced training ray (marched to its end, past where renders stop), as the passes read it.
+/// One traced training ray, as the passes read it.
 struct TracedRay<'a> {
     /// Per sample: opacity, linear colour, group.
     alpha: &'a [f32],
     rgb: &'a [[f32; 3]],
     gid: &'a [Option<u32>],
+    /// The ray's groups (first appearance order) with their weights `Σ T_i α_i` in the full composite.
+    groups: &'a [(u32, f64)],
     /// Display target.
     y: [f32; 3],
 }
@@ -178,175 +162,173 @@ struct TracedRay<'a> {
 impl TracedRay<'_> {
     /// Error of the ray composited without the samples `skip` says.
     fn error_without(&self, blend: AlphaBlend, bg: [f32; 3], skip: impl Fn(usize) -> bool) -> f64 {
-        let (p, t) = composite_skipping(self.alpha, self.rgb, skip);
+        let (p, t) = composite_alpha_without(self.alpha, self.rgb, skip);
         ray_error(blend, p, t, bg, self.y)
     }
 }
 
-/// Trace the training `frames` through `volume` and fold each ray into per-thread sums.
-#[allow(clippy::too_many_arguments)]
-fn trace<A: Send, I: Fn() -> A + Sync + Send, F: Fn(&mut A, &TracedRay) + Sync + Send, R: Fn(A, A) -> A + Sync + Send>(
-    volume: &GridView<'_, f32>,
-    weights: &Weights<f32>,
-    occupancy: &Occupancy,
-    frames: &[Frame],
-    opts: &NeedOptions,
-    init: I,
-    fold: F,
-    reduce: R,
-) -> A {
-    let n = volume.res.div_ceil(opts.group);
-    let ro = super::RenderOptions { step_per_voxel: opts.step_per_voxel, ..Default::default() };
-    let marcher = ro.marcher(volume, occupancy, 1.0);
-    let stride = opts.stride.max(1);
-    let rows: Vec<(usize, usize)> = frames.iter().enumerate().flat_map(|(f, fr)| (0..fr.camera.intrinsics.height).step_by(stride).map(move |j| (f, j))).collect();
-    let protected = protected_groups(volume, opts.group);
-    rows.par_chunks(8)
-        .fold(
-            || (init(), ChunkWork::<f32>::default(), Vec::<[f32; 3]>::new()),
-            |(mut acc, mut work, mut targets), chunk| {
-                work.clear();
-                targets.clear();
-                for &(f, j) in chunk {
-                    let fr = &frames[f];
-                    let w = fr.camera.intrinsics.width;
-                    for i in (0..w).step_by(stride) {
-                        let px = fr.image.pixels[j * w + i];
-                        targets.push(blend_straight(opts.blend, [px[0], px[1], px[2]], px[3], opts.bg));
-                        work.push_ray(fr.camera.pixel_ray(i, j), 0.5, [0.0; 3]);
-                    }
-                }
-                work.no_termination = true;
-                work.forward(weights, volume, &marcher);
-                let (mut alpha, mut gid) = (Vec::new(), Vec::new());
-                for (r, y) in targets.iter().enumerate() {
-                    let (a, b) = (work.live_start[r] as usize, work.live_start[r + 1] as usize);
-                    alpha.clear();
-                    alpha.extend((a..b).map(|i| alpha_from_tau(work.mlp.sigma[i] * work.points[i].delta)));
-                    gid.clear();
-                    gid.extend(work.points[a..b].iter().map(|p| group_of(p, opts.group, n, opts.shell_only, &protected)));
-                    let ray = TracedRay { alpha: &alpha, rgb: &work.mlp.rgb[a..b], gid: &gid, y: *y };
-                    fold(&mut acc, &ray);
-                }
-                (acc, work, targets)
-            },
-        )
-        .map(|(acc, _, _)| acc)
-        .reduce(&init, reduce)
+/// What tracing needs besides the volume: the renderer, the training views and the options, with
+/// the row list and the protected groups they give.
+struct Tracing<'a> {
+    weights: &'a Weights<f32>,
+    frames: &'a [Frame],
+    opts: &'a NeedOptions,
+    /// `(frame, pixel row)` of every traced row.
+    rows: Vec<(usize, usize)>,
+    protected: Vec<bool>,
+    groups_per_axis: usize,
 }
 
-/// The ray's groups (first appearance order) with their weights `Σ T_i α_i` in the full composite.
-fn ray_groups(ray: &TracedRay, out: &mut Vec<(u32, f64)>) {
-    out.clear();
-    let mut t = 1.0f32;
-    for (k, g) in ray.gid.iter().enumerate() {
-        let w = t * ray.alpha[k];
-        t *= 1.0 - ray.alpha[k];
-        if let Some(g) = *g {
-            match out.iter_mut().find(|(h, _)| *h == g) {
-                Some(e) => e.1 += w as f64,
-                None => out.push((g, w as f64)),
+impl<'a> Tracing<'a> {
+    fn new(volume: &GridView<'_, f32>, weights: &'a Weights<f32>, frames: &'a [Frame], opts: &'a NeedOptions) -> Self {
+        let stride = opts.stride.max(1);
+        let rows = frames.iter().enumerate().flat_map(|(f, fr)| (0..fr.camera.intrinsics.height).step_by(stride).map(move |j| (f, j))).collect();
+        Self { weights, frames, opts, rows, protected: protected_groups(volume, opts.group), groups_per_axis: volume.res.div_ceil(opts.group) }
+    }
+
+    /// Push the rays of `rows` (every `stride`-th pixel) into each of `works`; their display
+    /// targets into `targets`.
+    fn push_rays(&self, rows: &[(usize, usize)], works: &mut [&mut ChunkWork<f32>], targets: &mut Vec<[f32; 3]>) {
+        targets.clear();
+        for w in works.iter_mut() {
+            w.clear();
+        }
+        for &(f, j) in rows {
+            let fr = &self.frames[f];
+            let width = fr.camera.intrinsics.width;
+            for i in (0..width).step_by(self.opts.stride.max(1)) {
+                let px = fr.image.pixels[j * width + i];
+                targets.push(blend_straight(self.opts.blend, [px[0], px[1], px[2]], px[3], self.opts.bg));
+                for w in works.iter_mut() {
+                    w.push_ray(fr.camera.pixel_ray(i, j), 0.5, [0.0; 3]);
+                }
             }
         }
     }
+
+    /// Ray `r` of a forward `work`: its samples' opacities and groups, and the ray's groups with
+    /// their weights.
+    fn samples(&self, work: &ChunkWork<f32>, r: usize, alpha: &mut Vec<f32>, gid: &mut Vec<Option<u32>>, groups: &mut Vec<(u32, f64)>) {
+        let (a, b) = (work.live_start[r] as usize, work.live_start[r + 1] as usize);
+        alpha.clear();
+        alpha.extend((a..b).map(|i| alpha_from_tau(optical_depth(work.mlp.sigma[i], work.points[i].delta))));
+        gid.clear();
+        gid.extend(work.points[a..b].iter().map(|p| group_of(p, self.opts.group, self.groups_per_axis, self.opts.shell_only, &self.protected)));
+        groups.clear();
+        let mut t = 1.0f32;
+        for (k, g) in gid.iter().enumerate() {
+            let w = t * alpha[k];
+            t *= 1.0 - alpha[k];
+            if let Some(g) = *g {
+                match groups.iter_mut().find(|(h, _)| *h == g) {
+                    Some(e) => e.1 += w as f64,
+                    None => groups.push((g, w as f64)),
+                }
+            }
+        }
+    }
+
+    /// Trace the training rays through `volume` to their ends (past where renders stop) and fold
+    /// each into per-thread sums.
+    fn fold<A: Send>(&self, volume: &GridView<'_, f32>, occupancy: &Occupancy, init: impl Fn() -> A + Sync + Send, fold: impl Fn(&mut A, &TracedRay) + Sync + Send, reduce: impl Fn(A, A) -> A + Sync + Send) -> A {
+        let ro = super::RenderOptions { step_per_voxel: self.opts.step_per_voxel, ..Default::default() };
+        let marcher = ro.marcher(volume, occupancy, 1.0);
+        self.rows
+            .par_chunks(8)
+            .fold(
+                || (init(), ChunkWork::<f32>::default(), Vec::new(), (Vec::new(), Vec::new(), Vec::new())),
+                |(mut acc, mut work, mut targets, (mut alpha, mut gid, mut groups)), chunk| {
+                    self.push_rays(chunk, &mut [&mut work], &mut targets);
+                    work.no_termination = true;
+                    work.forward(self.weights, volume, &marcher);
+                    for (r, y) in targets.iter().enumerate() {
+                        self.samples(&work, r, &mut alpha, &mut gid, &mut groups);
+                        let (a, b) = (work.live_start[r] as usize, work.live_start[r + 1] as usize);
+                        fold(&mut acc, &TracedRay { alpha: &alpha, rgb: &work.mlp.rgb[a..b], gid: &gid, groups: &groups, y: *y });
+                    }
+                    (acc, work, targets, (alpha, gid, groups))
+                },
+            )
+            .map(|(acc, ..)| acc)
+            .reduce(&init, reduce)
+    }
 }
 
-/// The real cost of emptying the groups `drop` marks: the training rays traced through `volume`
+/// What emptying the groups `drop` marks really did ([`verify`]).
+#[derive(Clone, Debug)]
+pub struct Verified {
+    /// Per group: `(Σ weight, Σ share of the rise)` over the rays it was dropped on.
+    pub groups: Vec<(f64, f64)>,
+    /// Rays rendered, and the sum of their squared errors through the emptied volume.
+    pub rays: u64,
+    pub sse: f64,
+}
+
+/// The real cost of emptying the groups `drop` marks: the training rays rendered through `volume`
 /// and through `cleaned` (the same volume with those groups emptied, and its occupancy); each
 /// ray's rise in squared error `E(cleaned) − E(volume)` is shared among the dropped groups on it
-/// by their weights in `volume`'s composite. Per group: `(Σ weight, Σ share of the rise)`; and
-/// the two volumes' total errors and the ray count.
+/// by their weights in `volume`'s composite.
 #[allow(clippy::too_many_arguments)]
-pub fn verify(volume: &GridView<'_, f32>, occupancy: &Occupancy, cleaned: &GridView<'_, f32>, cleaned_occupancy: &Occupancy, weights: &Weights<f32>, frames: &[Frame], opts: &NeedOptions, drop: &[bool]) -> (Vec<(f64, f64)>, f64, f64, u64) {
-    let n = volume.res.div_ceil(opts.group);
+pub fn verify(volume: &GridView<'_, f32>, occupancy: &Occupancy, cleaned: &GridView<'_, f32>, cleaned_occupancy: &Occupancy, weights: &Weights<f32>, frames: &[Frame], opts: &NeedOptions, drop: &[bool]) -> Verified {
+    let tr = Tracing::new(volume, weights, frames, opts);
+    let n = tr.groups_per_axis;
     let ro = super::RenderOptions { step_per_voxel: opts.step_per_voxel, ..Default::default() };
     let (m0, m1) = (ro.marcher(volume, occupancy, 1.0), ro.marcher(cleaned, cleaned_occupancy, 1.0));
-    let stride = opts.stride.max(1);
-    let rows: Vec<(usize, usize)> = frames.iter().enumerate().flat_map(|(f, fr)| (0..fr.camera.intrinsics.height).step_by(stride).map(move |j| (f, j))).collect();
-    let protected = protected_groups(volume, opts.group);
     let (blend, bg) = (opts.blend, opts.bg);
-    type Acc = (Vec<(f64, f64)>, f64, f64, u64);
-    let init = || -> Acc { (vec![(0.0, 0.0); n * n * n], 0.0, 0.0, 0) };
-    rows.par_chunks(8)
+    let init = || Verified { groups: vec![(0.0, 0.0); n * n * n], rays: 0, sse: 0.0 };
+    tr.rows
+        .par_chunks(8)
         .fold(
-            || (init(), ChunkWork::<f32>::default(), ChunkWork::<f32>::default(), Vec::<[f32; 3]>::new()),
-            |(mut acc, mut w0, mut w1, mut targets), chunk| {
-                w0.clear();
-                w1.clear();
-                targets.clear();
-                for &(f, j) in chunk {
-                    let fr = &frames[f];
-                    let w = fr.camera.intrinsics.width;
-                    for i in (0..w).step_by(stride) {
-                        let px = fr.image.pixels[j * w + i];
-                        targets.push(blend_straight(blend, [px[0], px[1], px[2]], px[3], bg));
-                        w0.push_ray(fr.camera.pixel_ray(i, j), 0.5, [0.0; 3]);
-                        w1.push_ray(fr.camera.pixel_ray(i, j), 0.5, [0.0; 3]);
-                    }
-                }
+            || (init(), ChunkWork::<f32>::default(), ChunkWork::<f32>::default(), Vec::new(), (Vec::new(), Vec::new(), Vec::new())),
+            |(mut acc, mut w0, mut w1, mut targets, (mut alpha, mut gid, mut groups)), chunk| {
+                tr.push_rays(chunk, &mut [&mut w0, &mut w1], &mut targets);
                 w0.forward(weights, volume, &m0);
                 w1.forward(weights, cleaned, &m1);
-                let mut list: Vec<(u32, f64)> = Vec::new();
                 for (r, y) in targets.iter().enumerate() {
                     let err = |o: &crate::math::composite::Composited<f32>| ray_error(blend, o.rgb, o.transmittance, bg, *y);
                     let (e0, e1) = (err(&w0.outputs[r]), err(&w1.outputs[r]));
-                    acc.1 += e0;
-                    acc.2 += e1;
-                    acc.3 += 1;
-                    // the dropped groups on the ray, by weight in the volume's composite
-                    let (a, b) = (w0.live_start[r] as usize, w0.live_start[r + 1] as usize);
-                    list.clear();
-                    let mut t = 1.0f32;
-                    for i in a..b {
-                        let al = alpha_from_tau(w0.mlp.sigma[i] * w0.points[i].delta);
-                        let wt = t * al;
-                        t *= 1.0 - al;
-                        if let Some(g) = group_of(&w0.points[i], opts.group, n, opts.shell_only, &protected).filter(|g| drop[*g as usize]) {
-                            match list.iter_mut().find(|(h, _)| *h == g) {
-                                Some(e) => e.1 += wt as f64,
-                                None => list.push((g, wt as f64)),
-                            }
-                        }
-                    }
-                    let total: f64 = list.iter().map(|(_, w)| w).sum();
+                    acc.rays += 1;
+                    acc.sse += e1;
+                    tr.samples(&w0, r, &mut alpha, &mut gid, &mut groups);
+                    let dropped = || groups.iter().filter(|(g, _)| drop[*g as usize]);
+                    let total: f64 = dropped().map(|(_, w)| w).sum();
                     if total <= 0.0 {
                         continue;
                     }
-                    for &(g, w) in &list {
-                        let e = &mut acc.0[g as usize];
+                    for &(g, w) in dropped() {
+                        let e = &mut acc.groups[g as usize];
                         e.0 += w;
                         e.1 += (e1 - e0) * w / total;
                     }
                 }
-                (acc, w0, w1, targets)
+                (acc, w0, w1, targets, (alpha, gid, groups))
             },
         )
         .map(|(acc, ..)| acc)
         .reduce(init, |mut a, b| {
-            for (x, y) in a.0.iter_mut().zip(&b.0) {
+            for (x, y) in a.groups.iter_mut().zip(&b.groups) {
                 x.0 += y.0;
                 x.1 += y.1;
             }
-            (a.0, a.1 + b.1, a.2 + b.2, a.3 + b.3)
+            Verified { groups: a.groups, rays: a.rays + b.rays, sse: a.sse + b.sse }
         })
 }
 
-/// Training rays traced and the sum of their squared errors (the volume as it is).
-pub fn training_error(volume: &GridView<'_, f32>, weights: &Weights<f32>, occupancy: &Occupancy, frames: &[Frame], opts: &NeedOptions) -> (u64, f64) {
+/// Training rays traced and the sum of their squared errors, with the groups `drop` marks left
+/// out of each ray's composite (none: the volume as it is).
+pub fn training_error(volume: &GridView<'_, f32>, weights: &Weights<f32>, occupancy: &Occupancy, frames: &[Frame], opts: &NeedOptions, drop: Option<&[bool]>) -> (u64, f64) {
     let (blend, bg) = (opts.blend, opts.bg);
-    trace(volume, weights, occupancy, frames, opts, || (0u64, 0f64), |acc, ray| {
-        acc.0 += 1;
-        acc.1 += ray.error_without(blend, bg, |_| false);
-    }, |a, b| (a.0 + b.0, a.1 + b.1))
-}
-
-/// [`training_error`] as predicted with the groups `drop` marks left out of each ray's composite.
-pub fn predicted_error(volume: &GridView<'_, f32>, weights: &Weights<f32>, occupancy: &Occupancy, frames: &[Frame], opts: &NeedOptions, drop: &[bool]) -> (u64, f64) {
-    let (blend, bg) = (opts.blend, opts.bg);
-    trace(volume, weights, occupancy, frames, opts, || (0u64, 0f64), |acc, ray| {
-        acc.0 += 1;
-        acc.1 += ray.error_without(blend, bg, |k| ray.gid[k].is_some_and(|g| drop[g as usize]));
-    }, |a, b| (a.0 + b.0, a.1 + b.1))
+    let gone = |g: &Option<u32>| drop.is_some_and(|d| g.is_some_and(|g| d[g as usize]));
+    Tracing::new(volume, weights, frames, opts).fold(
+        volume,
+        occupancy,
+        || (0u64, 0f64),
+        |acc, ray| {
+            acc.0 += 1;
+            acc.1 += ray.error_without(blend, bg, |k| gone(&ray.gid[k]));
+        },
+        |a, b| (a.0 + b.0, a.1 + b.1),
+    )
 }
 
 fn add_maps(mut a: (Vec<GroupNeed>, u64, f64), b: (Vec<GroupNeed>, u64, f64)) -> (Vec<GroupNeed>, u64, f64) {
@@ -362,24 +344,20 @@ pub const RESTORE_PASSES: usize = 4;
 /// Trace the training `frames` through `volume` and decide, per group, whether the photos need it
 /// (module docs): the alone pass, then restore passes until none restores a group.
 pub fn assess(volume: &GridView<'_, f32>, weights: &Weights<f32>, occupancy: &Occupancy, frames: &[Frame], opts: &NeedOptions) -> NeedMap {
-    let n = volume.res.div_ceil(opts.group);
-    let (blend, bg, tol) = (opts.blend, opts.bg, opts.tolerance as f64);
+    let tr = Tracing::new(volume, weights, frames, opts);
+    let n = tr.groups_per_axis;
+    let (blend, bg, tol) = (opts.blend, opts.bg, opts.tolerance);
     let empty = || (vec![GroupNeed::default(); n * n * n], 0u64, 0f64);
     // the alone pass
-    let (mut groups, rays, sse) = trace(
+    let (mut groups, rays, sse) = tr.fold(
         volume,
-        weights,
         occupancy,
-        frames,
-        opts,
         empty,
         |acc, ray| {
             let e_all = ray.error_without(blend, bg, |_| false);
             acc.1 += 1;
             acc.2 += e_all;
-            let mut list = Vec::new();
-            ray_groups(ray, &mut list);
-            for &(g, w) in list.iter().filter(|(_, w)| *w > 0.0) {
+            for &(g, w) in ray.groups.iter().filter(|(_, w)| *w > 0.0) {
                 let e = &mut acc.0[g as usize];
                 e.weight += w;
                 e.alone += ray.error_without(blend, bg, |k| ray.gid[k] == Some(g)) - e_all;
@@ -388,18 +366,16 @@ pub fn assess(volume: &GridView<'_, f32>, weights: &Weights<f32>, occupancy: &Oc
         },
         add_maps,
     );
-    let mut drop: Vec<bool> = groups.iter().map(|g| g.weight > 0.0 && g.alone <= tol * g.weight).collect();
-    // restore passes: with every dropped group of a ray emptied, what bringing one back gains
+    let mut drop: Vec<bool> = groups.iter().map(|g| g.unneeded(tol)).collect();
+    // restore passes: with every dropped group of a ray emptied, what bringing one back gains (a
+    // dropped group's rays are the alone pass's, so its weight there is its weight here)
     let mut passes = 0;
     while passes < RESTORE_PASSES {
         passes += 1;
         let dropped = &drop;
-        let (gain, _, _) = trace(
+        let (gain, _, _) = tr.fold(
             volume,
-            weights,
             occupancy,
-            frames,
-            opts,
             empty,
             |acc, ray| {
                 let gone = |k: usize| ray.gid[k].is_some_and(|g| dropped[g as usize]);
@@ -407,24 +383,23 @@ pub fn assess(volume: &GridView<'_, f32>, weights: &Weights<f32>, occupancy: &Oc
                     return;
                 }
                 let e_gone = ray.error_without(blend, bg, gone);
-                let mut list = Vec::new();
-                ray_groups(ray, &mut list);
-                for &(g, w) in list.iter().filter(|(g, w)| *w > 0.0 && dropped[*g as usize]) {
+                for &(g, w) in ray.groups.iter().filter(|(g, w)| *w > 0.0 && dropped[*g as usize]) {
                     let e = &mut acc.0[g as usize];
                     e.weight += w;
-                    e.restore += e_gone - ray.error_without(blend, bg, |k| k < ray.gid.len() && gone(k) && ray.gid[k] != Some(g));
+                    e.restore += e_gone - ray.error_without(blend, bg, |k| gone(k) && ray.gid[k] != Some(g));
                 }
             },
             add_maps,
         );
         let mut restored = 0;
         for (i, g) in gain.iter().enumerate() {
-            if drop[i] && g.restore > tol * g.weight {
+            if !drop[i] {
+                continue;
+            }
+            groups[i].restore = g.restore;
+            if !groups[i].unneeded(tol) {
                 drop[i] = false;
                 restored += 1;
-            }
-            if drop[i] || restored > 0 {
-                groups[i].restore = g.restore;
             }
         }
         if restored == 0 {
@@ -434,20 +409,75 @@ pub fn assess(volume: &GridView<'_, f32>, weights: &Weights<f32>, occupancy: &Oc
     NeedMap { group: opts.group, groups_per_axis: n, groups, drop, rays, sse, restore_passes: passes }
 }
 
+/// Most verification rounds per pass of [`clean`]: each empties the groups found unneeded,
+/// renders the training rays through the result, and brings back the groups whose rays got worse
+/// than the tolerance.
+pub const VERIFY_ROUNDS: usize = 3;
+
+/// One pass of [`clean`].
+#[derive(Clone, Debug)]
+pub struct CleanPass {
+    /// Groups the training rays reach, and how many were emptied.
+    pub weighted: usize,
+    pub unneeded: usize,
+    pub restore_passes: usize,
+    /// Training-ray PSNR before the pass, and as [`assess`] predicted it after.
+    pub psnr_before: f64,
+    pub psnr_predicted: f64,
+    /// Per verification round: the training rays' PSNR through the emptied volume and how many
+    /// groups came back.
+    pub verified: Vec<(f64, usize)>,
+    pub vertices_emptied: usize,
+}
+
+/// PSNR (data range 1) of `rays` rays whose squared errors, summed over 3 channels, sum to `sse`.
+pub fn rays_psnr(sse: f64, rays: u64) -> f64 {
+    -10.0 * (sse / (3.0 * rays.max(1) as f64)).log10()
+}
+
+/// Empty what the training photos do not need, in up to `passes` passes (each assesses the volume
+/// as the last left it: emptying the skin of an opaque floater exposes its inside), each pass's
+/// choice verified for up to [`VERIFY_ROUNDS`] rounds; `empty` is the renderer's empty feature and
+/// `occupancy` is rebuilt after each pass. Stops after a pass that empties nothing.
+#[allow(clippy::too_many_arguments)]
+pub fn clean(volume: &mut Volume, occupancy: &mut Occupancy, weights: &Weights<f32>, empty: &[f32], frames: &[Frame], opts: &NeedOptions, passes: usize) -> Vec<CleanPass> {
+    let res = volume.view().res;
+    let mut out = vec![];
+    for _ in 0..passes.max(1) {
+        let mut map = assess(&volume.view(), weights, occupancy, frames, opts);
+        let predicted = training_error(&volume.view(), weights, occupancy, frames, opts, Some(&map.drop));
+        let mut verified = vec![];
+        for _ in 0..VERIFY_ROUNDS {
+            let mut cleaned = volume.clone();
+            cleaned.empty_unseen(&map.keep_mask(res), empty);
+            let occ = super::load::render_occupancy(&cleaned.view(), weights);
+            let v = verify(&volume.view(), occupancy, &cleaned.view(), &occ, weights, frames, opts, &map.drop);
+            let mut back = 0;
+            for (d, (w, loss)) in map.drop.iter_mut().zip(&v.groups) {
+                if *d && *loss > opts.tolerance as f64 * w {
+                    *d = false;
+                    back += 1;
+                }
+            }
+            verified.push((rays_psnr(v.sse, v.rays), back));
+            if back == 0 {
+                break;
+            }
+        }
+        let (weighted, unneeded) = map.counts();
+        let vertices_emptied = volume.empty_unseen(&map.keep_mask(res), empty);
+        *occupancy = super::load::render_occupancy(&volume.view(), weights);
+        out.push(CleanPass { weighted, unneeded, restore_passes: map.restore_passes, psnr_before: rays_psnr(map.sse, map.rays), psnr_predicted: rays_psnr(predicted.1, predicted.0), verified, vertices_emptied });
+        if vertices_emptied == 0 {
+            break;
+        }
+    }
+    out
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
-
-    #[test]
-    fn compositing_without_samples_matches_the_formula() {
-        // two samples: alpha 0.5 red, alpha 0.5 green
-        let alpha = [0.5, 0.5];
-        let rgb = [[1.0, 0.0, 0.0], [0.0, 1.0, 0.0]];
-        let (p, t) = composite_skipping(&alpha, &rgb, |_| false);
-        assert_eq!((p, t), ([0.5, 0.25, 0.0], 0.25));
-        let (p, t) = composite_skipping(&alpha, &rgb, |k| k == 0);
-        assert_eq!((p, t), ([0.0, 0.5, 0.0], 0.5));
-    }
 
     #[test]
     fn a_group_that_changes_nothing_is_unneeded_and_one_that_matters_is_kept() {

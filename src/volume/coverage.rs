@@ -99,6 +99,16 @@ fn empty_one(out: &mut [f32], empty: &[f32]) -> usize {
     usize::from(changed)
 }
 
+impl super::Volume {
+    /// [`SparseVolume::empty_unseen`] or [`empty_unseen_dense`], as the volume is stored.
+    pub fn empty_unseen(&mut self, seen: &[bool], empty: &[f32]) -> usize {
+        match self {
+            super::Volume::Sparse(s) => s.empty_unseen(seen, empty),
+            super::Volume::Dense(d) => empty_unseen_dense(&mut d.data, d.res, seen, empty),
+        }
+    }
+}
+
 impl SparseVolume {
     /// Set every stored vertex that `seen` (dense vertex order, [`seen_vertices`]) leaves out to
     /// `empty` (padding vertices past the grid too); the layout is kept (so are optimiser moments

@@ -21,3 +21,15 @@ pub fn shared_dataset(name: &str) -> Option<PathBuf> {
 pub fn cnerf_bin() -> PathBuf {
     PathBuf::from(env!("CARGO_BIN_EXE_cnerf"))
 }
+
+/// Run `cnerf ARGS`, assert that it succeeds, and return its stdout.
+pub fn run_ok(args: &[&str]) -> String {
+    let out = assert_cmd::Command::new(cnerf_bin()).args(args).assert().success();
+    String::from_utf8_lossy(&out.get_output().stdout).to_string()
+}
+
+/// The whole-image PSNR of `cnerf eval`'s summary line (`PSNR x dB ...`).
+pub fn eval_psnr(text: &str) -> f64 {
+    let line = text.lines().find(|l| l.starts_with("PSNR")).unwrap_or_else(|| panic!("no PSNR line in {text}"));
+    line.split_whitespace().nth(1).unwrap().parse().unwrap()
+}
