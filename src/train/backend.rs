@@ -253,7 +253,7 @@ impl StepBackend for WgpuSteps {
         };
         // each ray's image correction, when the run learns them
         let colour: Option<Vec<_>> = s.colour.as_ref().filter(|_| cfg.colour_correction.is_some()).map(|c| drawn.iter().map(|d| c.params[d.frame]).collect());
-        let out = self.g.forward_backward_corrected(idx, &rays, &targets, colour.as_deref(), loss_kind, cfg.blend, cfg.step_per_voxel, 4096, frozen)?;
+        let out = self.g.forward_backward_corrected(idx, &rays, &targets, colour.as_deref(), loss_kind, cfg.blend, cfg.step_at(s.volume.res), 4096, frozen)?;
         s.adam.step += 1;
         self.g.adam_volume(idx, lr_volume, s.adam.step);
         let n = rays.len();

@@ -20,6 +20,16 @@ pub struct Stage {
     /// Vertices per axis.
     pub resolution: usize,
     pub until: Until,
+    /// This stage's march step in voxels of its grid (left out: the run's `step_per_voxel`).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub step_per_voxel: Option<f32>,
+}
+
+impl Stage {
+    /// A stage at the run's march step.
+    pub fn new(resolution: usize, until: Until) -> Self {
+        Self { resolution, until, step_per_voxel: None }
+    }
 }
 
 /// What to do with Adam's moments when a stage upsamples the volume.
@@ -280,10 +290,10 @@ impl Default for TrainConfig {
     fn default() -> Self {
         Self {
             stages: vec![
-                Stage { resolution: 16, until: Until::Share(0.05) },
-                Stage { resolution: 32, until: Until::Share(0.15) },
-                Stage { resolution: 64, until: Until::Share(0.50) },
-                Stage { resolution: 128, until: Until::Share(0.30) },
+                Stage::new(16, Until::Share(0.05)),
+                Stage::new(32, Until::Share(0.15)),
+                Stage::new(64, Until::Share(0.50)),
+                Stage::new(128, Until::Share(0.30)),
             ],
             optimizer_at_stage: OptimizerAtStage::Reset,
             rays_per_batch: 2048,
@@ -336,6 +346,12 @@ pub enum ConfigError {
 }
 
 impl TrainConfig {
+    /// The march step (voxels) of training at grid resolution `res`: the step of the first stage at
+    /// that resolution when it names one, else `step_per_voxel`.
+    pub fn step_at(&self, res: usize) -> f32 {
+        self.stages.iter().find(|s| s.resolution == res).and_then(|s| s.step_per_voxel).unwrap_or(self.step_per_voxel)
+    }
+
     pub fn load(path: &Path) -> Result<Self, ConfigError> {
         let p = path.display().to_string();
         let text = std::fs::read_to_string(path).map_err(|e| ConfigError::Read { path: p.clone(), err: e })?;
@@ -390,6 +406,13 @@ impl TrainConfig {
         if !(self.step_per_voxel > 0.0 && self.step_per_voxel.is_finite()) {
             return Err("step_per_voxel: expected a positive number".into());
         }
+        for (i, s) in self.stages.iter().enumerate() {
+            if let Some(v) = s.step_per_voxel {
+                if !(v > 0.0 && v.is_finite()) {
+                    return Err(format!("stages[{i}].step_per_voxel: expected a positive number, got {v}"));
+                }
+            }
+        }
         if self.rays_per_batch == 0 || self.eval_views == 0 || self.steps_per_round == 0 {
             return Err("rays_per_batch, eval_views and steps_per_round must be at least 1".into());
         }
@@ -441,5 +464,19 @@ mod tests {
         assert!(e.contains("t.ron:3:") && e.contains("rays_per_bach"), "{e}");
         std::fs::write(&p, "(stages: [(resolution: 64, until: Steps(1)), (resolution: 16, until: Steps(1))])").unwrap();
         assert!(TrainConfig::load(&p).unwrap_err().to_string().contains("stages[1]"));
+    }
+
+    #[test]
+    fn a_stage_may_name_its_own_march_step() {
+        let d = tempfile::tempdir().unwrap();
+        let p = d.path().join("t.ron");
+        std::fs::write(&p, "(step_per_voxel: 1.0, stages: [(resolution: 16, until: Share(0.5)), (resolution: 32, until: Share(0.5), step_per_voxel: Some(0.5))])").unwrap();
+        let c = TrainConfig::load(&p).unwrap();
+        assert_eq!((c.step_at(16), c.step_at(32)), (1.0, 0.5));
+        // a stage without a step writes none (configs written before the field read the same)
+        assert!(!ron::to_string(&c.stages[0]).unwrap().contains("step_per_voxel"));
+        std::fs::write(&p, "(stages: [(resolution: 16, until: Share(1.0), step_per_voxel: Some(0.0))])").unwrap();
+        let e = TrainConfig::load(&p).unwrap_err().to_string();
+        assert!(e.contains("stages[0].step_per_voxel"), "{e}");
     }
 }

@@ -42,7 +42,7 @@ pub fn refine_config(baked: &SparseVolume, renderer: &Renderer) -> TrainConfig {
         lr_volume: 2.0 * d.lr_volume * d.lr_final_factor,
         lr_final_factor: 0.25,
         occupancy_warmup: 1,
-        stages: vec![Stage { resolution: baked.res, until: Until::Share(1.0) }],
+        stages: vec![Stage::new(baked.res, Until::Share(1.0))],
         view_dependent: renderer.spec.view_dependent,
         space: match baked.space {
             VolumeSpace::Box => SpaceChoice::Box,

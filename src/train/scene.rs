@@ -133,10 +133,10 @@ impl SceneState {
         self.occupancy = Occupancy::full(occupancy_cells(res, cfg.occupancy_cells_max), self.volume.scene_box);
     }
 
-    /// The march a training step takes through this scene's volume: `cfg.step_per_voxel` at the
-    /// current resolution, through its occupancy, in its space.
+    /// The march a training step takes through this scene's volume: the current stage's step
+    /// ([`TrainConfig::step_at`]) at the current resolution, through its occupancy, in its space.
     pub fn marcher(&self, cfg: &TrainConfig) -> crate::render::march::Marcher<'_> {
-        crate::render::march::Marcher::new(self.volume.scene_box, self.volume.res, cfg.step_per_voxel, &self.occupancy, 4096).in_space(self.volume.space)
+        crate::render::march::Marcher::new(self.volume.scene_box, self.volume.res, cfg.step_at(self.volume.res), &self.occupancy, 4096).in_space(self.volume.space)
     }
 
     /// Refresh the occupancy grid from the current density: one jittered sample per cell per pass.

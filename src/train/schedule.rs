@@ -121,7 +121,7 @@ mod tests {
 
     fn cfg() -> TrainConfig {
         TrainConfig {
-            stages: vec![Stage { resolution: 16, until: Until::Share(1.0) }, Stage { resolution: 32, until: Until::Steps(5) }, Stage { resolution: 64, until: Until::Share(3.0) }],
+            stages: vec![Stage::new(16, Until::Share(1.0)), Stage::new(32, Until::Steps(5)), Stage::new(64, Until::Share(3.0))],
             ..Default::default()
         }
     }

@@ -384,7 +384,7 @@ pub(super) fn ray_phase<E: FeatureField<f32>>(
             c.shell_penalty = if marcher.contraction.is_some() { cfg.shell_opacity * s } else { 0.0 };
             c.distortion = (cfg.distortion > 0.0).then(|| {
                 let grid_span = (marcher.grid_per_world * marcher.scene_box.size()).max_element();
-                DistortionLoss { weight: cfg.distortion * s, s_per_grid: 1.0 / grid_span, ds: cfg.step_per_voxel / grid_span }
+                DistortionLoss { weight: cfg.distortion * s, s_per_grid: 1.0 / grid_span, ds: cfg.step_at(scene.volume.res) / grid_span }
             });
             c.backward(weights, &d_rgb, &d_tn, &mut w.grad, mode);
             for (cn, d) in c.corners.iter().zip(&c.mlp.dfeat) {
