@@ -32,6 +32,26 @@ pub struct DistortionLoss<T> {
     pub ds: T,
 }
 
+/// Training cameras per vertex of a grid (dense order `(z R + y) R + x`, counted up to `cap`): the
+/// shell penalty's weight at a sample is `max(1, cap / n)` at its nearest vertex (`n = 0` counts
+/// as 1).
+#[derive(Clone, Debug, PartialEq)]
+pub struct ShellCover {
+    pub res: usize,
+    pub cap: usize,
+    pub counts: Vec<u8>,
+}
+
+impl ShellCover {
+    /// The penalty's factor at grid point `p` (grid units).
+    pub fn factor(&self, p: [f32; 3]) -> f32 {
+        let r = self.res;
+        let v = |x: f32| (x.round().max(0.0) as usize).min(r - 1);
+        let n = self.counts[(v(p[2]) * r + v(p[1])) * r + v(p[0])].max(1) as f32;
+        (self.cap as f32 / n).max(1.0)
+    }
+}
+
 /// Buffers and results for one chunk of rays.
 #[derive(Clone, Debug, Default)]
 pub struct ChunkWork<T, L = Corners<T>> {
@@ -53,6 +73,8 @@ pub struct ChunkWork<T, L = Corners<T>> {
     /// applied by [`ChunkWork::backward`] (0: none). It moves what the photos leave ambiguous (a
     /// uniform sky) out of the shell onto the sky sample.
     pub shell_penalty: T,
+    /// When set, each shell sample's penalty is `shell_penalty` times [`ShellCover::factor`].
+    pub shell_cover: Option<std::sync::Arc<ShellCover>>,
     /// mip-NeRF 360's distortion loss on each ray's weights ([`crate::math::distortion`]), applied
     /// by [`ChunkWork::backward`] (`None`: off).
     pub distortion: Option<DistortionLoss<T>>,
@@ -196,7 +218,13 @@ impl<T: Real, L: Copy> ChunkWork<T, L> {
             );
             if self.shell_penalty > T::zero() {
                 let pts = &self.points[a..b];
-                super::composite::weight_penalty_backward(&m.sigma[a..b], &self.delta[a..b], &self.trans[a..b], &self.weight[a..b], |i| pts[i].shell, self.shell_penalty, &mut self.dsigma[a..b]);
+                match &self.shell_cover {
+                    None => super::composite::weight_penalty_backward(&m.sigma[a..b], &self.delta[a..b], &self.trans[a..b], &self.weight[a..b], |i| pts[i].shell, self.shell_penalty, &mut self.dsigma[a..b]),
+                    Some(cover) => {
+                        let lambda = self.shell_penalty;
+                        super::composite::weight_gradient_backward(&m.sigma[a..b], &self.delta[a..b], &self.trans[a..b], &self.weight[a..b], |i| if pts[i].shell { lambda * T::c(cover.factor(pts[i].p_grid) as f64) } else { T::zero() }, &mut self.dsigma[a..b]);
+                    }
+                }
             }
             if let Some(d) = self.distortion {
                 distortion_backward(&d, &self.points[a..b], &m.sigma[a..b], &self.delta[a..b], &self.trans[a..b], &self.weight[a..b], &mut self.dist, &mut self.dsigma[a..b]);

@@ -178,6 +178,9 @@ impl WgpuSteps {
         if cfg.tv_weight > 0.0 {
             bail!("tv_weight > 0 is not supported on the wgpu backend yet (use --backend cpu)");
         }
+        if cfg.shell_opacity_cameras > 0 && scenes.iter().any(|s| s.volume.space.contraction(s.volume.scene_box).is_some()) {
+            eprintln!("note: shell_opacity_cameras (the shell penalty weighted by coverage) is CPU-only: the wgpu trainer applies the uniform shell penalty (set shell_opacity_cameras: 0 to match it on the CPU)");
+        }
         if cfg.encoding.nerf_spec().is_some() {
             bail!("the NeRF baseline (encoding: Nerf) trains on the CPU only: not on wgpu (use --backend cpu)");
         }

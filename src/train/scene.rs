@@ -32,6 +32,9 @@ pub struct SceneState {
     /// The scene's MLP, when it is the NeRF baseline (`encoding: Nerf(..)`); `volume` then holds
     /// only the march geometry.
     pub nerf: Option<super::nerf_step::NerfState>,
+    /// Camera counts per vertex for the coverage-weighted shell penalty
+    /// (`TrainConfig::shell_opacity_cameras`), at the grid's current resolution.
+    pub shell_cover: Option<std::sync::Arc<crate::render::pipeline::ShellCover>>,
 }
 
 /// One correction per train frame ([`crate::math::colour`]) and its Adam state.
@@ -56,7 +59,7 @@ impl SceneState {
         let k = cfg.eval_views.min(dataset.test.len());
         let eval_views = (0..k).map(|i| i * views / k.max(1)).collect();
         let colour = cfg.colour_correction.map(|_| ColourState::identity(dataset.train.len()));
-        let mut s = Self { name, dataset, volume, adam: AdamState::new(0), touched: Vec::new(), occupancy, eval_views, colour, hash: None, nerf: None };
+        let mut s = Self { name, dataset, volume, adam: AdamState::new(0), touched: Vec::new(), occupancy, eval_views, colour, hash: None, nerf: None, shell_cover: None };
         s.reset_buffers();
         s
     }
@@ -131,6 +134,22 @@ impl SceneState {
         self.touched = vec![UNTOUCHED; self.volume.rows()];
         self.adam = adam;
         self.occupancy = Occupancy::full(occupancy_cells(res, cfg.occupancy_cells_max), self.volume.scene_box);
+    }
+
+    /// Make `shell_cover` match the current grid when the run weights its shell penalty by
+    /// coverage and the volume is contracted (recounted after an upsampling); else drop it.
+    pub fn refresh_shell_cover(&mut self, cfg: &TrainConfig) {
+        let k = cfg.shell_opacity_cameras;
+        if k == 0 || self.volume.space.contraction(self.volume.scene_box).is_none() || self.dataset.train.is_empty() {
+            self.shell_cover = None;
+            return;
+        }
+        if self.shell_cover.as_ref().is_some_and(|c| c.res == self.volume.res) {
+            return;
+        }
+        let cameras: Vec<_> = self.dataset.train.iter().map(|f| f.camera).collect();
+        let counts = crate::volume::coverage::camera_counts(&self.volume.view(), &crate::camera::coverage::Coverage::new(&cameras), k);
+        self.shell_cover = Some(std::sync::Arc::new(crate::render::pipeline::ShellCover { res: self.volume.res, cap: k, counts }));
     }
 
     /// The march a training step takes through this scene's volume: the current stage's step

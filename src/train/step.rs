@@ -382,6 +382,7 @@ pub(super) fn ray_phase<E: FeatureField<f32>>(
             }
             // (a bounded volume has no shell samples: the penalty's pass would add nothing)
             c.shell_penalty = if marcher.contraction.is_some() { cfg.shell_opacity * s } else { 0.0 };
+            c.shell_cover = scene.shell_cover.clone();
             c.distortion = (cfg.distortion > 0.0).then(|| {
                 let grid_span = (marcher.grid_per_world * marcher.scene_box.size()).max_element();
                 DistortionLoss { weight: cfg.distortion * s, s_per_grid: 1.0 / grid_span, ds: cfg.step_at(scene.volume.res) / grid_span }
@@ -471,6 +472,7 @@ pub fn train_step(
     frozen: bool,
 ) -> StepStats {
     assert_eq!(works.len(), TASKS);
+    scene.refresh_shell_cover(cfg);
     let res = scene.volume.res;
     let marcher = scene.marcher(cfg);
     let mode = if frozen { GradMode::Skip } else { GradMode::Accumulate };

@@ -72,6 +72,14 @@ pub fn seen_by_at_least(geom: &GridView<'_, f32>, coverage: &Coverage, cameras: 
     dilate_vertices(&inside, r)
 }
 
+/// Per vertex of `geom`'s grid (dense vertex order): how many cameras of `coverage` hold it in
+/// their frustum ([`COVERAGE_MARGIN_PX`]), counted up to `cap`.
+pub fn camera_counts(geom: &GridView<'_, f32>, coverage: &Coverage, cap: usize) -> Vec<u8> {
+    let r = geom.res;
+    let cap = cap.min(u8::MAX as usize);
+    (0..r * r * r).into_par_iter().with_min_len(4096).map(|i| coverage.count(vertex_world(geom, [i % r, (i / r) % r, i / (r * r)]), COVERAGE_MARGIN_PX, cap) as u8).collect()
+}
+
 /// 3x3x3 dilation of a vertex mask (`r^3` flags), separably along x, y, z.
 fn dilate_vertices(mask: &[bool], r: usize) -> Vec<bool> {
     let mut a = mask.to_vec();
@@ -168,6 +176,28 @@ mod tests {
         assert!(at(10, 8, 16) && !at(11, 8, 16));
         let n = seen.iter().filter(|&&s| s).count();
         assert!(n > 17 * 20 && n < 17 * 17 * 17 / 4, "{n}");
+    }
+
+    #[test]
+    fn camera_counts_count_the_frustums_up_to_the_cap() {
+        // two narrow cameras on +z and +x looking at the centre of a 17^3 grid: the centre is in
+        // both, the z axis near the +z face in the first only, a corner in neither; a cap of 1
+        // stops at one
+        let v = DenseVolume::random(17, 2, Aabb::cube(1.0), 1.0, 3);
+        let k = Intrinsics::from_fov_x(32, 32, 0.1);
+        let cov = Coverage::new(&[Camera::look_at(k, Vec3::new(0.0, 0.0, 5.0), Vec3::ZERO, Vec3::Y), Camera::look_at(k, Vec3::new(5.0, 0.0, 0.0), Vec3::ZERO, Vec3::Y)]);
+        let at = |c: &[u8], x: usize, y: usize, z: usize| c[(z * 17 + y) * 17 + x];
+        let counts = camera_counts(&v.view(), &cov, 8);
+        assert_eq!((at(&counts, 8, 8, 8), at(&counts, 8, 8, 16), at(&counts, 0, 0, 0)), (2, 1, 0));
+        let capped = camera_counts(&v.view(), &cov, 1);
+        assert_eq!(at(&capped, 8, 8, 8), 1);
+        // the shell penalty's factor: cap / n at the nearest vertex, n = 0 read as 1, at least 1
+        let cover = crate::render::pipeline::ShellCover { res: 17, cap: 8, counts };
+        assert_eq!(cover.factor([8.2, 7.9, 8.4]), 4.0);
+        assert_eq!(cover.factor([8.0, 8.0, 15.6]), 8.0);
+        assert_eq!(cover.factor([0.0, 0.0, 0.0]), 8.0);
+        let cover = crate::render::pipeline::ShellCover { res: 17, cap: 2, counts: cover.counts };
+        assert_eq!(cover.factor([8.0, 8.0, 8.0]), 1.0);
     }
 
     #[test]
