@@ -228,11 +228,12 @@ pub struct TrainConfig {
     /// ray, beside the photometric loss): what the photos leave ambiguous, such as a uniform sky,
     /// goes onto the sky sample instead of hanging in the shell as floaters. 0: off.
     pub shell_opacity: f32,
-    /// Weight the shell penalty by how few training cameras see each shell sample: `shell_opacity
-    /// * max(1, K / n)`, `n` the cameras whose frustum holds the sample's nearest vertex (counted up
-    /// to `K`; none counts as one). What only a few photos see can be fitted by a haze in front of
-    /// the sky as well as by the sky itself; this pushes it to the sky harder. Default 8 (README,
-    /// Unbounded scenes: on garden a third of the floaters at the same PSNR); 0: a uniform penalty.
+    /// Weight the shell penalty by how few training cameras see each shell sample: the sample's
+    /// penalty is `shell_opacity * max(1, K / n)`, `n` the cameras whose frustum holds its nearest
+    /// vertex (counted up to `K`; none counts as one). What only a few photos see can be fitted by
+    /// a haze in front of the sky as well as by the sky itself; this pushes it to the sky harder.
+    /// Default 8 (README, Unbounded scenes: on garden a third to a half of the floaters at the same
+    /// PSNR or better); 0: a uniform penalty.
     pub shell_opacity_cameras: usize,
     /// Weight of mip-NeRF 360's distortion loss on each ray's weights
     /// (`sum_ij w_i w_j |s_i - s_j| + 1/3 sum_i w_i^2 ds_i`, `s` the path length through the grid
