@@ -92,12 +92,6 @@ pub fn weight_gradient_backward<T: Real>(sigma: &[T], delta: &[T], trans: &[T], 
     }
 }
 
-/// Adds `lambda * d(sum_i w_i [in_i]) / d sigma_j` into `dsigma`: the gradient of a penalty on the
-/// weight of the samples with `in_i` true ([`weight_gradient_backward`] with `g_i = lambda [in_i]`).
-pub fn weight_penalty_backward<T: Real>(sigma: &[T], delta: &[T], trans: &[T], weight: &[T], in_penalty: impl Fn(usize) -> bool, lambda: T, dsigma: &mut [T]) {
-    weight_gradient_backward(sigma, delta, trans, weight, |i| if in_penalty(i) { lambda } else { T::zero() }, dsigma);
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -128,7 +122,8 @@ mod tests {
             t *= 1.0 - a;
         }
         let mut ds = [0.0; 5];
-        weight_penalty_backward(&sigma, &delta, &trans, &weight, g, 2.0, &mut ds);
+        // a penalty 2 sum_i w_i [g_i]: weight_gradient_backward with g_i = 2 [g_i]
+        weight_gradient_backward(&sigma, &delta, &trans, &weight, |i| if g(i) { 2.0 } else { 0.0 }, &mut ds);
         for j in 0..5 {
             let (mut a, mut b) = (sigma, sigma);
             a[j] += 1e-6;

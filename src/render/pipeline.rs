@@ -218,13 +218,14 @@ impl<T: Real, L: Copy> ChunkWork<T, L> {
             );
             if self.shell_penalty > T::zero() {
                 let pts = &self.points[a..b];
-                match &self.shell_cover {
-                    None => super::composite::weight_penalty_backward(&m.sigma[a..b], &self.delta[a..b], &self.trans[a..b], &self.weight[a..b], |i| pts[i].shell, self.shell_penalty, &mut self.dsigma[a..b]),
-                    Some(cover) => {
-                        let lambda = self.shell_penalty;
-                        super::composite::weight_gradient_backward(&m.sigma[a..b], &self.delta[a..b], &self.trans[a..b], &self.weight[a..b], |i| if pts[i].shell { lambda * T::c(cover.factor(pts[i].p_grid) as f64) } else { T::zero() }, &mut self.dsigma[a..b]);
-                    }
-                }
+                // the penalty lambda_i sum_i w_i over shell samples: d/dw_i = lambda_i
+                let (lambda, cover) = (self.shell_penalty, self.shell_cover.as_deref());
+                let lambda_at = |i: usize| match (pts[i].shell, cover) {
+                    (false, _) => T::zero(),
+                    (true, None) => lambda,
+                    (true, Some(c)) => lambda * T::c(c.factor(pts[i].p_grid) as f64),
+                };
+                super::composite::weight_gradient_backward(&m.sigma[a..b], &self.delta[a..b], &self.trans[a..b], &self.weight[a..b], lambda_at, &mut self.dsigma[a..b]);
             }
             if let Some(d) = self.distortion {
                 distortion_backward(&d, &self.points[a..b], &m.sigma[a..b], &self.delta[a..b], &self.trans[a..b], &self.weight[a..b], &mut self.dist, &mut self.dsigma[a..b]);

@@ -459,32 +459,31 @@ impl TrainConfig {
 mod tests {
     use super::*;
 
-    #[test]
-    fn parses_partial_config_and_reports_position() {
+    /// `TrainConfig::load` of `text` written to a file `t.ron`.
+    fn load(text: &str) -> Result<TrainConfig, ConfigError> {
         let d = tempfile::tempdir().unwrap();
         let p = d.path().join("t.ron");
-        std::fs::write(&p, "(rays_per_batch: 1024, stages: [(resolution: 16, until: Steps(10))])").unwrap();
-        let c = TrainConfig::load(&p).unwrap();
+        std::fs::write(&p, text).unwrap();
+        TrainConfig::load(&p)
+    }
+
+    #[test]
+    fn parses_partial_config_and_reports_position() {
+        let c = load("(rays_per_batch: 1024, stages: [(resolution: 16, until: Steps(10))])").unwrap();
         assert_eq!(c.rays_per_batch, 1024);
         assert_eq!(c.stages.len(), 1);
-        std::fs::write(&p, "(\n  rays_per_batch: 1024,\n  rays_per_bach: 3,\n)").unwrap();
-        let e = TrainConfig::load(&p).unwrap_err().to_string();
+        let e = load("(\n  rays_per_batch: 1024,\n  rays_per_bach: 3,\n)").unwrap_err().to_string();
         assert!(e.contains("t.ron:3:") && e.contains("rays_per_bach"), "{e}");
-        std::fs::write(&p, "(stages: [(resolution: 64, until: Steps(1)), (resolution: 16, until: Steps(1))])").unwrap();
-        assert!(TrainConfig::load(&p).unwrap_err().to_string().contains("stages[1]"));
+        assert!(load("(stages: [(resolution: 64, until: Steps(1)), (resolution: 16, until: Steps(1))])").unwrap_err().to_string().contains("stages[1]"));
     }
 
     #[test]
     fn a_stage_may_name_its_own_march_step() {
-        let d = tempfile::tempdir().unwrap();
-        let p = d.path().join("t.ron");
-        std::fs::write(&p, "(step_per_voxel: 1.0, stages: [(resolution: 16, until: Share(0.5)), (resolution: 32, until: Share(0.5), step_per_voxel: Some(0.5))])").unwrap();
-        let c = TrainConfig::load(&p).unwrap();
+        let c = load("(step_per_voxel: 1.0, stages: [(resolution: 16, until: Share(0.5)), (resolution: 32, until: Share(0.5), step_per_voxel: Some(0.5))])").unwrap();
         assert_eq!((c.step_at(16), c.step_at(32)), (1.0, 0.5));
         // a stage without a step writes none (configs written before the field read the same)
         assert!(!ron::to_string(&c.stages[0]).unwrap().contains("step_per_voxel"));
-        std::fs::write(&p, "(stages: [(resolution: 16, until: Share(1.0), step_per_voxel: Some(0.0))])").unwrap();
-        let e = TrainConfig::load(&p).unwrap_err().to_string();
+        let e = load("(stages: [(resolution: 16, until: Share(1.0), step_per_voxel: Some(0.0))])").unwrap_err().to_string();
         assert!(e.contains("stages[0].step_per_voxel"), "{e}");
     }
 }

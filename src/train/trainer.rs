@@ -171,7 +171,7 @@ fn clean_unneeded(model: &mut Model, steps: &mut dyn StepBackend, cfg: &TrainCon
         if s.hash.is_some() || s.nerf.is_some() || s.dataset.train.is_empty() {
             continue;
         }
-        let opts = crate::render::needed::NeedOptions { group: cfg.clean_at_stages, stride: 4, step_per_voxel: cfg.step_per_voxel, blend: cfg.blend, bg: s.dataset.background, ..Default::default() };
+        let opts = crate::render::needed::NeedOptions { group: cfg.clean_at_stages, stride: 4, step_per_voxel: cfg.step_at(s.volume.res), blend: cfg.blend, bg: s.dataset.background, ..Default::default() };
         let map = crate::render::needed::assess(&s.volume.view(), &weights, &s.occupancy, &s.dataset.train, &opts);
         let keep = map.keep_mask(s.volume.res);
         let n = steps.empty_unseen(idx, s, &keep, &empty)?;

@@ -47,11 +47,7 @@ pub fn seen_vertices(geom: &GridView<'_, f32>, coverage: &Coverage) -> Vec<bool>
 /// all).
 pub fn seen_by_at_least(geom: &GridView<'_, f32>, coverage: &Coverage, cameras: usize) -> Vec<bool> {
     let r = geom.res;
-    let mut inside: Vec<bool> = (0..r * r * r)
-        .into_par_iter()
-        .with_min_len(4096)
-        .map(|i| coverage.count(vertex_world(geom, [i % r, (i / r) % r, i / (r * r)]), COVERAGE_MARGIN_PX, cameras) >= cameras)
-        .collect();
+    let mut inside: Vec<bool> = vertex_counts(geom, coverage, cameras).map(|n| n >= cameras).collect();
     let contraction = geom.space.contraction(geom.scene_box);
     for &c in coverage.centres() {
         let p = contraction.map_or(c, |k| k.contract(c));
@@ -75,9 +71,13 @@ pub fn seen_by_at_least(geom: &GridView<'_, f32>, coverage: &Coverage, cameras: 
 /// Per vertex of `geom`'s grid (dense vertex order): how many cameras of `coverage` hold it in
 /// their frustum ([`COVERAGE_MARGIN_PX`]), counted up to `cap`.
 pub fn camera_counts(geom: &GridView<'_, f32>, coverage: &Coverage, cap: usize) -> Vec<u8> {
+    vertex_counts(geom, coverage, cap.min(u8::MAX as usize)).map(|n| n as u8).collect()
+}
+
+/// Per vertex, in dense order: the cameras whose frustum holds it, counted up to `cap`.
+fn vertex_counts<'a>(geom: &'a GridView<'_, f32>, coverage: &'a Coverage, cap: usize) -> impl IndexedParallelIterator<Item = usize> + 'a {
     let r = geom.res;
-    let cap = cap.min(u8::MAX as usize);
-    (0..r * r * r).into_par_iter().with_min_len(4096).map(|i| coverage.count(vertex_world(geom, [i % r, (i / r) % r, i / (r * r)]), COVERAGE_MARGIN_PX, cap) as u8).collect()
+    (0..r * r * r).into_par_iter().with_min_len(4096).map(move |i| coverage.count(vertex_world(geom, [i % r, (i / r) % r, i / (r * r)]), COVERAGE_MARGIN_PX, cap))
 }
 
 /// 3x3x3 dilation of a vertex mask (`r^3` flags), separably along x, y, z.
