@@ -124,7 +124,7 @@ impl SurfaceAt {
 /// `cnerf export`'s [`SurfaceAt::RayOpacity`]: a vertex goes where a ray coming in along its
 /// normal has gathered opacity 0.1. Measured (Chamfer mean, voxels, level set -> 0.1; `--seen` at
 /// its level 0.1 / without it at 0.05): spheres 0.27 -> 0.42 / 0.34 -> 0.31, toy 0.51 -> 0.40 /
-/// 0.91 -> 0.61, tabletop 0.52 -> 0.34 / 0.77 -> 0.39, room 1.12 -> 1.02 / 2.30 -> 2.00 (README).
+/// 0.91 -> 0.61, tabletop 0.52 -> 0.34 / 0.77 -> 0.39, room 1.12 -> 1.02 / 2.30 -> 2.00 (docs/measurements.md, Mesh export).
 /// 0.5, the median depth, put the objects' vertices 0.6 voxel inside them.
 pub const DEFAULT_RAY_OPACITY: f32 = 0.1;
 
