@@ -169,3 +169,21 @@ fn render_of_a_contracted_volume_matches_cpu() {
     let d = with_sky.opacity.iter().zip(&no_sky.opacity).map(|(a, b)| (a - b).abs()).fold(0.0f32, f32::max);
     assert!(d > 1e-2, "the sky sample should add opacity: max change {d}");
 }
+
+#[test]
+fn a_volume_with_view_frames_is_left_to_the_cpu() {
+    // the render kernel does not read view frames (an edit's output) yet: the upload says so, and
+    // the backend's scene renders such a volume on the CPU
+    let Some(ctx) = test_context("view frames") else { return };
+    let (r, mut v) = scene(9, 3, -1.0, true);
+    v.frames = Some(vec![cnerf::math::frame::IDENTITY_FRAME; 9 * 9 * 9]);
+    let occ = Occupancy::full(8, v.scene_box);
+    match GpuScene::upload(&ctx, &r, &v, &occ) {
+        Err(e) => assert!(e.to_string().contains("view frames"), "{e}"),
+        Ok(_) => panic!("a volume with view frames must not be uploaded"),
+    }
+    let backend = cnerf::backend::Backend::Wgpu(ctx);
+    let w = Weights::new(&r);
+    let scene = backend.scene(&r, &w, v.view(), &occ).expect("falls back to the CPU");
+    assert!(matches!(scene, cnerf::backend::SceneRenderer::Cpu { .. }));
+}

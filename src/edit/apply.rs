@@ -67,6 +67,24 @@ fn sample(v: &DenseVolume, p: Vec3) -> [f32; FEATURES] {
     v.view().gather_fixed::<FEATURES>(g.to_array())
 }
 
+/// The source's view frame at a world point (trilinear blend, normalised), `None` where it has none.
+fn sample_frame(v: &DenseVolume, p: Vec3) -> Option<[f32; 4]> {
+    v.frames.as_ref()?;
+    let view = v.view();
+    let g = v.grid_from_world(p);
+    let q = view.frame_at(&view.corners(g.to_array()))?;
+    Some(glam::Quat::from_array(q).normalize().to_array())
+}
+
+/// The frame a written vertex gets: the placement's turn, then the source's own frame.
+fn written_frame(placed: Option<[f32; 4]>, source: Option<[f32; 4]>) -> Option<[f32; 4]> {
+    match (placed, source) {
+        (None, s) => s,
+        (p, None) => p,
+        (Some(p), Some(s)) => Some(crate::math::frame::compose_frames(s, p)),
+    }
+}
+
 /// Inclusive vertex index range per axis covering world box `b` (clamped to the grid), or `None`.
 fn vertex_range(v: &DenseVolume, b: Aabb) -> Option<[(usize, usize); 3]> {
     let lo = v.grid_from_world(b.min);
@@ -113,6 +131,9 @@ pub fn clear(v: &mut DenseVolume, region: &Region, inside: bool, ctx: &EditConte
         for (i, &m) in mask.iter().enumerate() {
             if m {
                 s[i * FEATURES..(i + 1) * FEATURES].copy_from_slice(&ctx.empty);
+                if let Some(fr) = &mut v.frames {
+                    fr[z * res * res + i] = crate::math::frame::IDENTITY_FRAME;
+                }
                 n += 1;
             }
         }
@@ -135,6 +156,9 @@ pub trait BackwardMap: Sync {
     fn newton_stats(&self, _state: &Self::State) -> NewtonStats {
         NewtonStats::default()
     }
+    /// The view frame of the backward map at source point `p` ([`crate::math::frame`]: the rotation
+    /// of its Jacobian); `None` where it turns nothing.
+    fn frame_at(&self, p: Vec3) -> Option<[f32; 4]>;
 }
 
 impl BackwardMap for Similarity {
@@ -146,6 +170,12 @@ impl BackwardMap for Similarity {
     }
     fn image_bounds(&self, b: Aabb) -> Aabb {
         self.apply_box(b)
+    }
+    /// The inverse rotation, everywhere.
+    fn frame_at(&self, _p: Vec3) -> Option<[f32; 4]> {
+        let q = self.rotation.inverse().normalize();
+        let q = if q.w < 0.0 { -q } else { q };
+        (!crate::math::frame::is_identity_frame(q.to_array())).then(|| q.to_array())
     }
 }
 
@@ -184,6 +214,13 @@ impl BackwardMap for DeformedPlacement {
     fn source_of(&self, q: Vec3, s: &mut Solver) -> Result<Option<Vec3>, InversionFailure> {
         let x = self.then.apply_inverse(q).as_dvec3();
         Ok(self.map.backward(x, s)?.map(|p| p.as_vec3()))
+    }
+    /// The transpose of the rotation of the forward Jacobian `s Q J_D(p)` (the backward map's).
+    fn frame_at(&self, p: Vec3) -> Option<[f32; 4]> {
+        let j = glam::DMat3::from_quat(self.then.rotation.as_dquat()) * self.map.jacobian(p.as_dvec3());
+        let u = crate::math::frame::polar_rotation(j)?.transpose();
+        let q = crate::math::frame::frame_of(u);
+        (!crate::math::frame::is_identity_frame(q)).then_some(q)
     }
     /// The deformed boundary of `b` sampled at [`DeformedPlacement::spacing`] (a continuous one-to-one
     /// map takes a box's interior inside its boundary's image), grown by three samples, then placed.
@@ -258,7 +295,8 @@ pub fn clear_placed(dst: &mut DenseVolume, src: &DenseVolume, region: &Region, d
     paste_or_clear(dst, src, region, dst_from_src, Blend::Replace, ctx, true).expect("a similarity always inverts").0
 }
 
-type SlabWrites = Vec<(usize, [f32; FEATURES])>;
+/// Per written vertex: its index in the slab, its feature and its view frame (`None`: identity).
+type SlabWrites = Vec<(usize, [f32; FEATURES], Option<[f32; 4]>)>;
 /// One z-slab's writes and its solver state, or the first vertex that failed to invert.
 type SlabResult<S> = Result<(SlabWrites, Option<S>), PasteFailure>;
 
@@ -311,7 +349,10 @@ fn paste_or_clear<M: BackwardMap>(dst: &mut DenseVolume, src: &DenseVolume, regi
                         sig[i] > dst_sig[k] || (sig[i] == dst_sig[k] && feats[i].iter().zip(&d).map(|(a, b)| a.total_cmp(b)).find(|o| o.is_ne()) == Some(std::cmp::Ordering::Greater))
                     }
                 })
-                .map(|(_, &i)| (idx[i].0, if write_empty { ctx.empty } else { feats[i] }))
+                .map(|(_, &i)| match write_empty {
+                    true => (idx[i].0, ctx.empty, None),
+                    false => (idx[i].0, feats[i], written_frame(placement.frame_at(pts[i]), sample_frame(src, pts[i]))),
+                })
                 .collect();
             Ok((w, Some(state)))
         })
@@ -327,12 +368,19 @@ fn paste_or_clear<M: BackwardMap>(dst: &mut DenseVolume, src: &DenseVolume, regi
         a.merge(&placement.newton_stats(s));
         a
     });
+    // a turned write gives the destination frames (the identity wherever nothing turned)
+    if dst.frames.is_none() && slabs.iter().flatten().any(|w| w.2.is_some()) {
+        dst.frames = Some(vec![crate::math::frame::IDENTITY_FRAME; res * res * res]);
+    }
     let mut n = 0;
     for (k, w) in slabs.iter().enumerate() {
         let z = z0 + k;
         let s = &mut dst.data[z * slab..(z + 1) * slab];
-        for (i, f) in w {
+        for (i, f, q) in w {
             s[i * FEATURES..(i + 1) * FEATURES].copy_from_slice(f);
+            if let Some(fr) = &mut dst.frames {
+                fr[z * res * res + i] = q.unwrap_or(crate::math::frame::IDENTITY_FRAME);
+            }
             n += 1;
         }
     }

@@ -291,6 +291,97 @@ fn sparse_volume_renders_like_the_dense_one() {
     eprintln!("sparse kept {:.1}% of bricks; render max abs diff {diff:.2e}", s.kept_fraction() * 100.0);
 }
 
+/// View frames: what rotating and deforming edits write, and what renders read.
+mod frames {
+    use super::*;
+    use crate::math::frame::{is_identity_frame, IDENTITY_FRAME};
+    use glam::Quat;
+
+    fn psnr(a: &[[f32; 3]], b: &[[f32; 3]]) -> f64 {
+        let mse: f64 = a.iter().zip(b).flat_map(|(x, y)| (0..3).map(move |k| ((x[k] - y[k]) as f64).powi(2))).sum::<f64>() / (3 * a.len()) as f64;
+        -10.0 * mse.max(1e-20).log10()
+    }
+
+    /// A ball whose features vary around it (so a turn shows), on `res`³ over the unit cube.
+    fn textured_ball(r: &Renderer<f32>, res: usize) -> DenseVolume {
+        let e = empty_feature(r).feature;
+        let mut v = ball_volume(r, res, Aabb::cube(1.0), Vec3::ZERO, 0.5, dense_feature(r, e, 60.0));
+        for z in 0..res {
+            for y in 0..res {
+                for x in 0..res {
+                    let p = vertex_position(&v, x, y, z);
+                    for c in 0..FEATURES {
+                        v.data[vertex_index(res, FEATURES, x, y, z, c)] += 0.3 * (3.0 * p.x + c as f32).sin() * (2.0 * p.y - p.z).cos();
+                    }
+                }
+            }
+        }
+        v
+    }
+
+    #[test]
+    fn a_turning_paste_writes_the_inverse_turn_and_a_translation_writes_none() {
+        let r = renderer();
+        let w = Weights::new(&r);
+        let cx = ctx(&w, &r);
+        let v = textured_ball(&r, 17);
+        let mut moved = DenseVolume::filled(17, FEATURES, v.scene_box, 0.0);
+        paste(&mut moved, &v, &Region::All, &Similarity { translation: Vec3::new(0.125, 0.0, 0.0), ..Similarity::IDENTITY }, Blend::Replace, &cx);
+        assert!(moved.frames.is_none(), "a translation turns nothing: no frames");
+        let rot = Quat::from_axis_angle(Vec3::new(0.2, 0.3, 1.0).normalize(), 0.6);
+        let mut turned = DenseVolume::filled(17, FEATURES, v.scene_box, 0.0);
+        let n = paste(&mut turned, &v, &Region::All, &Similarity { rotation: rot, ..Similarity::IDENTITY }, Blend::Replace, &cx);
+        let fr = turned.frames.as_ref().expect("a turn writes frames");
+        let written: Vec<_> = fr.iter().filter(|q| !is_identity_frame(**q)).collect();
+        assert!(written.len() * 2 > n, "{} of {n} written vertices carry the turn", written.len());
+        for q in written {
+            let d = crate::math::frame::rotate_by_frame(*q, Vec3::X);
+            assert!((d - rot.inverse() * Vec3::X).length() < 1e-5, "frame {q:?}");
+        }
+        // identity frames change no pixel
+        let occ = render_occupancy(&v.view(), &w);
+        let plain = render_image(&camera(), &w, &v.view(), &occ, &RenderOptions::default());
+        let with = DenseVolume { frames: Some(vec![IDENTITY_FRAME; 17 * 17 * 17]), ..v.clone() };
+        let same = render_image(&camera(), &w, &with.view(), &occ, &RenderOptions::default());
+        assert_eq!(plain.premultiplied, same.premultiplied);
+    }
+
+    /// A ball turned by an edit renders from a camera as the original does from the camera turned
+    /// back: with view frames the view-dependent colour follows the turn; without them it does not.
+    #[test]
+    fn view_frames_keep_a_turned_objects_view_dependent_look() {
+        let r = renderer();
+        let w = Weights::new(&r);
+        let cx = ctx(&w, &r);
+        let v = textured_ball(&r, 33);
+        let rot = Quat::from_axis_angle(Vec3::new(0.3, -0.2, 1.0).normalize(), 1.0);
+        let mut turned = DenseVolume::filled(33, FEATURES, v.scene_box, 0.0);
+        clear(&mut turned, &Region::All, true, &cx);
+        paste(&mut turned, &v, &Region::All, &Similarity { rotation: rot, ..Similarity::IDENTITY }, Blend::Replace, &cx);
+        let no_frames = DenseVolume { frames: None, ..turned.clone() };
+        let (eye, up) = (Vec3::new(0.5, -3.2, 1.2), Vec3::Z);
+        let cam = Camera::look_at(Intrinsics::from_fov_x(64, 64, 0.7), eye, Vec3::ZERO, up);
+        let back = Camera::look_at(Intrinsics::from_fov_x(64, 64, 0.7), rot.inverse() * eye, Vec3::ZERO, rot.inverse() * up);
+        let opts = RenderOptions::default();
+        let want = render_image(&back, &w, &v.view(), &render_occupancy(&v.view(), &w), &opts);
+        let occ = render_occupancy(&turned.view(), &w);
+        let with = render_image(&cam, &w, &turned.view(), &occ, &opts);
+        let without = render_image(&cam, &w, &no_frames.view(), &occ, &opts);
+        assert!(want.opacity.iter().filter(|&&a| a > 0.9).count() > 300, "the ball is in view");
+        let (pw, po) = (psnr(&with.premultiplied, &want.premultiplied), psnr(&without.premultiplied, &want.premultiplied));
+        eprintln!("turned ball against the original seen from the turned-back camera: with frames {pw:.1} dB, without {po:.1} dB");
+        assert!(pw > po + 6.0 && pw > 30.0, "with frames {pw:.1} dB, without {po:.1} dB");
+        // the multi-volume path reads them too: the turned volume placed by a translation, seen
+        // from a camera moved along, renders as the single path does
+        let t = Vec3::new(0.3, -0.2, 0.1);
+        let moved_cam = Camera::look_at(Intrinsics::from_fov_x(64, 64, 0.7), eye + t, t, up);
+        let placed = [PlacedVolume { volume: turned.view(), occupancy: &occ, world_from_volume: Similarity { translation: t, ..Similarity::IDENTITY } }];
+        let multi = render_image_multi(&moved_cam, &w, &placed, &opts);
+        let pm = psnr(&multi.premultiplied, &with.premultiplied);
+        assert!(pm > 50.0, "multi-volume path with frames: {pm:.1} dB against the single path");
+    }
+}
+
 /// Deformations through the destination-driven resampler.
 mod deform {
     use super::*;
@@ -366,6 +457,62 @@ mod deform {
                 }
             }
             prop_assert!(checked > 3000, "{checked} vertices checked");
+        }
+    }
+
+    /// A deformation's view frame is the inverse of its local rotation (a twist turns directions
+    /// back by about its angle at that height), and there and back again the frames return to the
+    /// identity on the interior (the source's frames composed with the inverse map's).
+    #[test]
+    fn deformation_frames_undo_the_local_turn_and_cancel_there_and_back() {
+        use crate::edit::apply::BackwardMap;
+        let r = renderer();
+        let w = Weights::new(&r);
+        let cx = ctx(&w, &r);
+        let b = Aabb::cube(1.0);
+        let v = affine_volume(33, b);
+        let twist = Map::compile(&Deformation::Twist { axis: [0.0, 0.0, 1.0], pivot: Some([0.0; 3]), degrees_per_unit: 90.0 }, Vec3::ZERO);
+        let p = Vec3::new(0.2, -0.1, 0.4);
+        let q = placement(twist, &v).frame_at(p).expect("a twist turns");
+        let want = glam::Quat::from_rotation_z(-(90.0f32 * 0.4).to_radians()) * Vec3::X;
+        let got = crate::math::frame::rotate_by_frame(q, Vec3::X);
+        // the polar factor of a twist's Jacobian (the rotation plus a shear k r along the axis,
+        // here 0.35) tilts slightly off the twist angle's rotation
+        assert!((got - want).length() < 0.05, "twist frame: {got} vs {want}");
+        let region = Region::Sphere { center: [0.0; 3], radius: 0.5 };
+        let grown = Region::Sphere { center: [0.0; 3], radius: 0.9 };
+        for d in [
+            Deformation::Twist { axis: [0.2, 0.1, 1.0], pivot: Some([0.0; 3]), degrees_per_unit: 120.0 },
+            Deformation::Bend { axis: [0.0, 0.0, 1.0], toward: [1.0, 0.3, 0.0], pivot: Some([0.0, 0.0, -0.3]), degrees: 50.0, length: 0.6 },
+            Deformation::Lattice { min: [-0.7; 3], max: [0.7; 3], points: [4, 3, 4], moves: vec![ControlMove { at: [1, 1, 1], by: [0.1, -0.08, 0.0] }, ControlMove { at: [2, 1, 2], by: [-0.08, 0.0, 0.1] }] },
+        ] {
+            let map = Map::compile(&d, Vec3::ZERO);
+            let mut there = DenseVolume::filled(33, FEATURES, b, 0.0);
+            paste_deformed(&mut there, &v, &region, &placement(map.clone(), &v), Blend::Replace, &cx).unwrap();
+            assert!(there.frames.as_ref().is_some_and(|f| f.iter().any(|q| !crate::math::frame::is_identity_frame(*q))), "{}: frames written", d.kind());
+            let mut back = DenseVolume::filled(33, FEATURES, b, 0.0);
+            paste_deformed(&mut back, &there, &grown, &placement(Map::Inverse(Box::new(map)), &there), Blend::Replace, &cx).unwrap();
+            let fr = back.frames.as_ref().expect("frames carried");
+            let mut worst = 0.0f32;
+            for z in 0..33 {
+                for y in 0..33 {
+                    for x in 0..33 {
+                        let p = vertex_position(&v, x, y, z);
+                        if p.length() > 0.35 {
+                            continue;
+                        }
+                        if let Deformation::Bend { .. } = d {
+                            // the Jacobian jumps at the span's ends; leave two voxels around them out
+                            if (p.z + 0.3).abs() < 0.125 || (p.z - 0.3).abs() < 0.125 {
+                                continue;
+                            }
+                        }
+                        let q = fr[(z * 33 + y) * 33 + x];
+                        worst = worst.max((crate::math::frame::rotate_by_frame(q, Vec3::X) - Vec3::X).length().max((crate::math::frame::rotate_by_frame(q, Vec3::Y) - Vec3::Y).length()));
+                    }
+                }
+            }
+            assert!(worst < 0.02, "{}: there and back, frames turn directions by up to {worst} rad", d.kind());
         }
     }
 

@@ -10,6 +10,7 @@ pub mod colour;
 pub mod composite;
 pub mod contract;
 pub mod distortion;
+pub mod frame;
 pub mod hash;
 pub mod ray_box;
 pub mod sh;

@@ -74,6 +74,9 @@ pub fn render_image_multi(camera: &Camera, weights: &Weights<f32>, placed: &[Pla
             let mut meta: Vec<Merged> = Vec::new();
             let mut ray_start = vec![0usize];
             let mut pts: Vec<SamplePoint> = Vec::new();
+            // per sample: its view frame (`None`: the identity), and per (ray, volume): the local direction
+            let mut frame_of: Vec<Option<[f32; 4]>> = Vec::new();
+            let mut local_dir: Vec<glam::Vec3> = Vec::new();
             let rays: Vec<Ray> = (a..b).flat_map(|px| super::image::pixel_rays(camera, px % k.width, px / k.width, spp)).collect();
             let nr = rays.len();
             let mut z_per_t = Vec::with_capacity(nr);
@@ -86,10 +89,16 @@ pub fn render_image_multi(camera: &Camera, weights: &Weights<f32>, placed: &[Pla
                     mar.march(&local, 0.5, &mut pts);
                     let vol = p.volume;
                     m.feat.extend(pts.iter().map(|q| vol.gather_fixed::<FEATURES>(q.p_grid)));
+                    if vol.frames.is_some() {
+                        frame_of.extend(pts.iter().map(|q| vol.frame_at(&vol.corners(q.p_grid))));
+                    } else {
+                        frame_of.extend(std::iter::repeat_n(None, pts.len()));
+                    }
                     m.ray_of.extend(std::iter::repeat_n((r * nv + v) as u32, pts.len()));
                     meta.extend(pts.iter().map(|q| Merged { t: q.t, delta_local: q.delta / s.scale }));
                     // colour reads the direction in the volume's frame
                     m.sh.push(sh_encode(local.dir.normalize().to_array()));
+                    local_dir.push(local.dir.normalize());
                 }
                 ray_start.push(meta.len());
             }
@@ -118,6 +127,14 @@ pub fn render_image_multi(camera: &Camera, weights: &Weights<f32>, placed: &[Pla
             c.g.extend(live_idx.iter().map(|&i| m.g[i]));
             c.ray_of.extend(live_idx.iter().map(|&i| m.ray_of[i]));
             c.ray_bias.extend(m.sh.iter().map(|s| weights.ray_bias(s)));
+            // a live sample whose view frame turns gets its own colour bias row
+            for (k, &i) in live_idx.iter().enumerate() {
+                if let Some(q) = frame_of[i] {
+                    let d = crate::math::frame::rotate_by_frame(q, local_dir[m.ray_of[i] as usize]);
+                    c.ray_of[k] = c.ray_bias.len() as u32;
+                    c.ray_bias.push(weights.ray_bias(&sh_encode(d.to_array())));
+                }
+            }
             c.color_forward(weights);
             let (mut rgb, mut op, mut depth) = (Vec::with_capacity(nr), Vec::with_capacity(nr), Vec::with_capacity(nr));
             let mut ts = Vec::new();

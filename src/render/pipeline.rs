@@ -184,6 +184,19 @@ impl<T: Real, L: Copy> ChunkWork<T, L> {
         // rays without live samples need no colour bias (it is per-ray work, 16 x 64 MACs)
         let starts = &self.live_start;
         m.ray_bias.extend(m.sh.iter().enumerate().map(|(r, s)| if starts[r + 1] > starts[r] { w.ray_bias(s) } else { [T::zero(); COLOR_HIDDEN] }));
+        if grid.has_frames() {
+            // a sample whose view frame turns reads the colour head through its own direction
+            // (its own SH and colour bias row, after the rays')
+            for (i, c) in self.corners.iter().enumerate() {
+                if let Some(q) = grid.frame(c) {
+                    let d = crate::math::frame::rotate_by_frame(q, self.rays[m.ray_of[i] as usize].dir);
+                    let sh = sh_encode([T::c(d.x as f64), T::c(d.y as f64), T::c(d.z as f64)]);
+                    m.ray_of[i] = m.ray_bias.len() as u32;
+                    m.ray_bias.push(w.ray_bias(&sh));
+                    m.sh.push(sh);
+                }
+            }
+        }
         m.color_forward(w);
         self.outputs.clear();
         for r in 0..rays {

@@ -296,7 +296,7 @@ impl StepBackend for WgpuSteps {
             // the device trains the dense layout: every brick kept
             let (d, m, v) = self.g.read_scene(i)?;
             let (res, ch, b) = (s.volume.res, s.volume.channels, s.volume.scene_box);
-            s.volume = SparseVolume::full(&DenseVolume { res, channels: ch, scene_box: b, space: s.volume.space, data: d }, &vec![0.0; ch]);
+            s.volume = SparseVolume::full(&DenseVolume { res, channels: ch, scene_box: b, space: s.volume.space, data: d, frames: None }, &vec![0.0; ch]);
             s.adam.m = s.volume.dense_to_rows(&m);
             s.adam.v = s.volume.dense_to_rows(&v);
         }

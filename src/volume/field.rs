@@ -21,6 +21,15 @@ pub trait FeatureField<T: Real>: Sync {
     fn prefetch(&self, l: &Self::Lookup) {
         let _ = l;
     }
+    /// Whether the field carries view frames ([`crate::math::frame`]; an edit's output).
+    fn has_frames(&self) -> bool {
+        false
+    }
+    /// The view frame at a lookup (not normalised), `None` where it is the identity.
+    fn frame(&self, l: &Self::Lookup) -> Option<[f32; 4]> {
+        let _ = l;
+        None
+    }
 }
 
 impl<T: Real> FeatureField<T> for GridView<'_, T> {
@@ -39,6 +48,15 @@ impl<T: Real> FeatureField<T> for GridView<'_, T> {
     #[inline(always)]
     fn all_empty(&self, l: &Corners<T>) -> bool {
         GridView::all_empty(self, l)
+    }
+
+    fn has_frames(&self) -> bool {
+        self.frames.is_some()
+    }
+
+    #[inline]
+    fn frame(&self, l: &Corners<T>) -> Option<[f32; 4]> {
+        self.frame_at(l)
     }
 
     /// The 8 corner rows (the pairs `x`, `x + 1` are adjacent in memory).

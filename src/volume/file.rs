@@ -4,6 +4,9 @@
 //! - sparse (`cnerf-sparse-volume-1`): `brick_coords` `[n, 3]` (bx, by, bz), `features`
 //!   `[n, B, B, B, F]` (the stored bricks, metadata `brick` = B) and `empty` `[F]` (every other vertex).
 //!
+//! Either may hold `frames` (`[R, R, R, 4]`, or `[n, B, B, B, 4]` per stored brick): the view
+//! frames an edit that rotates or deforms content wrote ([`crate::math::frame`]).
+//!
 //! [`load_volume`] reads either and returns the dense grid.
 
 use super::sparse::{SparseVolume, BRICK, BRICK3, EMPTY_SLOT};
@@ -70,6 +73,9 @@ pub fn save_volume(path: &Path, v: &DenseVolume, meta: &VolumeMeta) -> Result<()
     f.metadata.insert("space".into(), space_str(v.space));
     f.metadata.insert("renderer_id".into(), meta.renderer_id.clone());
     f.tensors.insert("features".into(), Tensor { shape: vec![v.res, v.res, v.res, v.channels], data: v.data.clone() });
+    if let Some(fr) = &v.frames {
+        f.tensors.insert("frames".into(), Tensor { shape: vec![v.res, v.res, v.res, 4], data: fr.iter().flatten().copied().collect() });
+    }
     write_tensors(path, &f)
 }
 
@@ -94,6 +100,9 @@ pub fn save_sparse_volume(path: &Path, v: &SparseVolume, meta: &VolumeMeta) -> R
     f.tensors.insert("brick_coords".into(), Tensor { shape: vec![n, 3], data: coords });
     f.tensors.insert("features".into(), Tensor { shape: vec![n, BRICK, BRICK, BRICK, v.channels], data: v.data[BRICK3 * v.channels..].to_vec() });
     f.tensors.insert("empty".into(), Tensor { shape: vec![v.channels], data: v.empty_feature().to_vec() });
+    if let Some(fr) = &v.frames {
+        f.tensors.insert("frames".into(), Tensor { shape: vec![n, BRICK, BRICK, BRICK, 4], data: fr[BRICK3..].iter().flatten().copied().collect() });
+    }
     write_tensors(path, &f)
 }
 
@@ -111,6 +120,15 @@ fn load_sparse(path: &Path, mut f: TensorFile, res: usize, channels: usize, scen
     let coords = f.take(path, "brick_coords", &[n, 3])?;
     let data = f.take(path, "features", &[n, BRICK, BRICK, BRICK, channels])?;
     let empty = f.take(path, "empty", &[channels])?;
+    let frames = match f.tensors.contains_key("frames") {
+        true => {
+            let fr = f.take(path, "frames", &[n, BRICK, BRICK, BRICK, 4])?;
+            let mut all = vec![crate::math::frame::IDENTITY_FRAME; BRICK3];
+            all.extend(fr.chunks_exact(4).map(|q| [q[0], q[1], q[2], q[3]]));
+            Some(check_frames(path, all)?)
+        }
+        false => None,
+    };
     let mut index = vec![EMPTY_SLOT; nb * nb * nb];
     let mut brick_of_slot = vec![u32::MAX];
     for (i, c) in coords.chunks_exact(3).enumerate() {
@@ -130,7 +148,15 @@ fn load_sparse(path: &Path, mut f: TensorFile, res: usize, channels: usize, scen
         all.extend_from_slice(&empty);
     }
     all.extend_from_slice(&data);
-    Ok(SparseVolume { res, channels, scene_box, space: Default::default(), bricks_per_axis: nb, index, brick_of_slot, data: all })
+    Ok(SparseVolume { res, channels, scene_box, space: Default::default(), bricks_per_axis: nb, index, brick_of_slot, data: all, frames })
+}
+
+/// View frames as read from a file: every one a finite unit quaternion (within 1e-3).
+fn check_frames(path: &Path, frames: Vec<[f32; 4]>) -> Result<Vec<[f32; 4]>, VolumeFileError> {
+    if let Some(i) = frames.iter().position(|q| !(q.iter().map(|v| v * v).sum::<f32>().sqrt() - 1.0).abs().le(&1e-3)) {
+        return Err(TensorFileError::Content { path: path.display().to_string(), what: format!("tensor `frames`: entry {i} is {:?}, expected a unit quaternion [x, y, z, w]", frames[i]) });
+    }
+    Ok(frames)
 }
 
 /// Load a volume file of either format, keeping its storage (a sparse file stays sparse in memory).
@@ -172,7 +198,11 @@ pub fn load_volume_any(path: &Path) -> Result<(Volume, VolumeMeta), VolumeFileEr
         return Ok((Volume::Sparse(s), VolumeMeta { renderer_id }));
     }
     let data = f.take(path, "features", &[res, res, res, channels])?;
-    let v = DenseVolume { res, channels, scene_box: Aabb::new(lo, hi), space, data };
+    let frames = match f.tensors.contains_key("frames") {
+        true => Some(check_frames(path, f.take(path, "frames", &[res, res, res, 4])?.chunks_exact(4).map(|q| [q[0], q[1], q[2], q[3]]).collect())?),
+        false => None,
+    };
+    let v = DenseVolume { res, channels, scene_box: Aabb::new(lo, hi), space, data, frames };
     check_volume(path, &v)?;
     Ok((Volume::Dense(v), VolumeMeta { renderer_id }))
 }
@@ -325,6 +355,39 @@ pub fn load_nerf_field(path: &Path) -> Result<super::nerf::NerfField, VolumeFile
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn view_frames_survive_dense_and_sparse_files_and_bad_ones_are_refused() {
+        let d = tempfile::tempdir().unwrap();
+        let mut v = DenseVolume::random(9, 2, Aabb::cube(1.0), 0.3, 4);
+        let turn = crate::math::frame::frame_of(glam::DMat3::from_axis_angle(glam::DVec3::Z, 0.7));
+        let mut fr = vec![crate::math::frame::IDENTITY_FRAME; 9 * 9 * 9];
+        for (i, q) in fr.iter_mut().enumerate().filter(|(i, _)| i % 5 == 0) {
+            *q = if i % 2 == 0 { turn } else { crate::math::frame::compose_frames(turn, turn) };
+        }
+        v.frames = Some(fr);
+        let m = VolumeMeta { renderer_id: "abc".into() };
+        let p = d.path().join("dense.safetensors");
+        save_volume(&p, &v, &m).unwrap();
+        assert_eq!(load_volume(&p).unwrap().0, v);
+        // sparse: every brick kept, and a subset
+        let s = SparseVolume::full(&v, &[0.0, 0.0]);
+        let q = d.path().join("sparse.safetensors");
+        save_sparse_volume(&q, &s, &m).unwrap();
+        assert_eq!(load_volume(&q).unwrap().0, v);
+        let mut keep = vec![false; s.index.len()];
+        keep[0] = true;
+        let sub = s.subset(&keep);
+        save_sparse_volume(&q, &sub, &m).unwrap();
+        let back = load_volume(&q).unwrap().0;
+        assert_eq!(back.frames.as_ref().unwrap()[0], v.frames.as_ref().unwrap()[0], "a kept brick keeps its frames");
+        assert_eq!(back.frames.as_ref().unwrap()[8 * 81 + 8 * 9 + 8], crate::math::frame::IDENTITY_FRAME, "an absent brick reads the identity");
+        // a frame that is not a unit quaternion is refused, naming the tensor
+        v.frames.as_mut().unwrap()[3] = [0.0, 0.0, 0.0, 2.0];
+        save_volume(&p, &v, &m).unwrap();
+        let e = load_volume(&p).unwrap_err().to_string();
+        assert!(e.contains("frames") && e.contains("unit quaternion"), "{e}");
+    }
 
     #[test]
     fn save_load_round_trip() {

@@ -80,13 +80,16 @@ pub struct DenseVolume {
     pub space: VolumeSpace,
     /// `res^3 * channels` values, layout of [`vertex_index`].
     pub data: Vec<f32>,
+    /// View frames per vertex (dense order, [`crate::math::frame`]): set by edits that rotate or
+    /// deform content; `None` (every vertex the identity) for trained volumes.
+    pub frames: Option<Vec<[f32; 4]>>,
 }
 
 impl DenseVolume {
     /// A volume filled with `value`.
     pub fn filled(res: usize, channels: usize, scene_box: Aabb, value: f32) -> Self {
         assert!(res >= 2, "a grid needs at least 2 vertices per axis");
-        Self { res, channels, scene_box, space: VolumeSpace::Box, data: vec![value; res * res * res * channels] }
+        Self { res, channels, scene_box, space: VolumeSpace::Box, data: vec![value; res * res * res * channels], frames: None }
     }
 
     /// Seeded uniform initialisation in `[-scale, scale]`.
@@ -117,7 +120,7 @@ impl DenseVolume {
 
     /// The read-only view sampling and rendering use.
     pub fn view(&self) -> GridView<'_, f32> {
-        GridView::dense(&self.data, self.res, self.channels, self.scene_box).in_space(self.space)
+        GridView { frames: self.frames.as_deref(), ..GridView::dense(&self.data, self.res, self.channels, self.scene_box).in_space(self.space) }
     }
 
     /// Trilinear features at a world point (clamped into the box).
@@ -128,7 +131,8 @@ impl DenseVolume {
 
     /// Trilinear resampling to a new resolution over the same box (coarse-to-fine upsampling).
     pub fn resampled(&self, new_res: usize) -> Self {
-        Self { res: new_res, channels: self.channels, scene_box: self.scene_box, space: self.space, data: resample(&self.data, self.res, self.channels, new_res) }
+        assert!(self.frames.is_none(), "resampling a volume with view frames (an edit's output) is not supported");
+        Self { res: new_res, channels: self.channels, scene_box: self.scene_box, space: self.space, data: resample(&self.data, self.res, self.channels, new_res), frames: None }
     }
 
     /// Whether every value is finite.

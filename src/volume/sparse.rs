@@ -42,6 +42,9 @@ pub struct SparseVolume {
     pub brick_of_slot: Vec<u32>,
     /// `slots * BRICK^3 * channels` values, slot 0 first (the empty feature at every vertex).
     pub data: Vec<f32>,
+    /// View frames per row ([`crate::math::frame`]; the empty slot's the identity), `None` for
+    /// trained volumes.
+    pub frames: Option<Vec<[f32; 4]>>,
 }
 
 impl SparseVolume {
@@ -60,6 +63,9 @@ impl SparseVolume {
                 out.copy_from_slice(empty); // padding past the grid's last vertex
             }
         });
+        if let Some(fr) = &v.frames {
+            s.frames = Some((0..s.rows()).map(|row| s.vertex_of_row(row).filter(|c| c.iter().all(|&i| i < v.res)).map_or(crate::math::frame::IDENTITY_FRAME, |[x, y, z]| fr[dense.row(x, y, z) as usize])).collect());
+        }
         s
     }
 
@@ -90,7 +96,7 @@ impl SparseVolume {
         for row in data[..BRICK3 * channels].chunks_exact_mut(channels) {
             row.copy_from_slice(empty);
         }
-        Self { res, channels, scene_box, space, bricks_per_axis: nb, index, brick_of_slot, data }
+        Self { res, channels, scene_box, space, bricks_per_axis: nb, index, brick_of_slot, data, frames: None }
     }
 
     /// Fill every stored vertex (slots 1..) from `f(x, y, z, out)`, in parallel over slots.
@@ -110,7 +116,7 @@ impl SparseVolume {
 
     /// The read-only view sampling and rendering use.
     pub fn view(&self) -> GridView<'_, f32> {
-        GridView { data: &self.data, res: self.res, channels: self.channels, scene_box: self.scene_box, space: self.space, bricks: Some(&self.index) }
+        GridView { data: &self.data, res: self.res, channels: self.channels, scene_box: self.scene_box, space: self.space, bricks: Some(&self.index), frames: self.frames.as_deref() }
     }
 
     /// Slots, the empty one included.
@@ -210,7 +216,7 @@ impl SparseVolume {
 
     /// The same bricks with no data (for re-filling).
     fn clone_layout(&self) -> Self {
-        Self { data: Vec::new(), index: self.index.clone(), brick_of_slot: self.brick_of_slot.clone(), ..*self }
+        Self { data: Vec::new(), index: self.index.clone(), brick_of_slot: self.brick_of_slot.clone(), frames: None, ..*self }
     }
 
     /// Trilinear resampling (align-corners, as `grid::resample`) of `src` (any layout, same box) onto
@@ -253,6 +259,14 @@ impl SparseVolume {
         for slot in 1..s.slots() {
             let old = self.index[s.brick_of_slot[slot] as usize] as usize;
             s.data[slot * bricks..(slot + 1) * bricks].copy_from_slice(&self.data[old * bricks..(old + 1) * bricks]);
+        }
+        if let Some(fr) = &self.frames {
+            let mut out = vec![crate::math::frame::IDENTITY_FRAME; s.rows()];
+            for slot in 1..s.slots() {
+                let old = self.index[s.brick_of_slot[slot] as usize] as usize;
+                out[slot * BRICK3..(slot + 1) * BRICK3].copy_from_slice(&fr[old * BRICK3..(old + 1) * BRICK3]);
+            }
+            s.frames = Some(out);
         }
         s
     }

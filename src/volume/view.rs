@@ -24,6 +24,8 @@ pub struct GridView<'a, T> {
     pub space: super::VolumeSpace,
     /// `None`: dense layout. `Some(index)`: brick layout, slot of brick `(bz nb + by) nb + bx`.
     pub bricks: Option<&'a [u32]>,
+    /// View frames per row ([`crate::math::frame`]; `None`: the identity everywhere).
+    pub frames: Option<&'a [[f32; 4]]>,
 }
 
 /// The 8 corner rows and trilinear weights of one sample, corner order of [`trilinear_weights`].
@@ -37,7 +39,7 @@ impl<'a, T: Real> GridView<'a, T> {
     /// A dense grid (layout of [`super::vertex_index`]).
     pub fn dense(data: &'a [T], res: usize, channels: usize, scene_box: Aabb) -> Self {
         debug_assert_eq!(data.len(), res * res * res * channels);
-        Self { data, res, channels, scene_box, space: super::VolumeSpace::Box, bricks: None }
+        Self { data, res, channels, scene_box, space: super::VolumeSpace::Box, bricks: None, frames: None }
     }
 
     /// The same grid geometry and layout over another array of the same shape (e.g. Adam moments).
@@ -46,7 +48,7 @@ impl<'a, T: Real> GridView<'a, T> {
         'a: 'b,
     {
         debug_assert_eq!(data.len(), self.data.len());
-        GridView { data, res: self.res, channels: self.channels, scene_box: self.scene_box, space: self.space, bricks: self.bricks }
+        GridView { data, res: self.res, channels: self.channels, scene_box: self.scene_box, space: self.space, bricks: self.bricks, frames: self.frames }
     }
 
     /// The same view in `space`.
@@ -140,6 +142,19 @@ impl<'a, T: Real> GridView<'a, T> {
         out
     }
 
+    /// The view frame at a lookup: the blend of its corners' frames ([`crate::math::frame::blend_frames`],
+    /// not normalised); `None` where the view has no frames or the blend is the identity.
+    #[inline]
+    pub fn frame_at(&self, c: &Corners<T>) -> Option<[f32; 4]> {
+        let frames = self.frames?;
+        let q: [[f32; 4]; 8] = std::array::from_fn(|k| frames[c.rows[k] as usize]);
+        if q.iter().all(|&f| crate::math::frame::is_identity_frame(f)) {
+            return None;
+        }
+        let w: [f32; 8] = std::array::from_fn(|k| c.w[k].to_f32().unwrap_or(0.0));
+        Some(crate::math::frame::blend_frames(&q, &w))
+    }
+
     /// Trilinear features at grid-unit point `g` (clamped into the grid).
     #[inline(always)]
     pub fn gather_fixed<const F: usize>(&self, g: [T; 3]) -> [T; F] {
@@ -161,7 +176,16 @@ impl<'a, T: Real> GridView<'a, T> {
                 }
             }
         });
-        super::DenseVolume { res: r, channels: f, scene_box: self.scene_box, space: self.space, data }
+        let frames = self.frames.map(|fr| {
+            let mut out = Vec::with_capacity(r * r * r);
+            for z in 0..r {
+                for y in 0..r {
+                    out.extend((0..r).map(|x| fr[self.row(x, y, z) as usize]));
+                }
+            }
+            out
+        });
+        super::DenseVolume { res: r, channels: f, scene_box: self.scene_box, space: self.space, data, frames }
     }
 
     /// [`GridView::gather_fixed`] for any channel count.

@@ -45,6 +45,9 @@ pub struct GpuScene {
 
 impl GpuScene {
     pub fn upload(ctx: &GpuContext, renderer: &Renderer, volume: &DenseVolume, occ: &Occupancy) -> Result<Self, GpuError> {
+        if volume.frames.is_some() {
+            return Err(GpuError::Unsupported("a volume with view frames (an edit that rotated or deformed content wrote them; render it with --backend cpu)".into()));
+        }
         let bytes = (volume.data.len() * 4) as u64;
         if bytes > ctx.max_binding {
             return Err(GpuError::TooLarge { what: format!("volume {}^3", volume.res), bytes, limit: ctx.max_binding });
