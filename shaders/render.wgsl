@@ -13,6 +13,36 @@
 @group(0) @binding(4) var<storage, read> occ_coarse: array<u32>;
 @group(0) @binding(5) var<storage, read> rays: array<Ray>;
 @group(0) @binding(6) var<storage, read_write> out: array<vec4<f32>>;
+// view frames per vertex (P.frames = 1; else one placeholder): mirror of GridView::frames
+@group(0) @binding(7) var<storage, read> frames: array<vec4<f32>>;
+
+// Mirrors GridView::frame_at + math::frame::blend_frames: the 8 corners' frames, each turned into
+// the first one's hemisphere, blended trilinearly (not normalised); (0, 0, 0, 1) where every corner
+// is the identity.
+fn gather_frame(g: vec3<f32>, res: u32) -> vec4<f32> {
+    let cell = trilinear_cell(g, res);
+    let base = vertex_index(res, cell.base);
+    let q0 = frames[base];
+    var out = vec4<f32>(0.0);
+    var turned = false;
+    for (var k = 0u; k < 8u; k++) {
+        let q = frames[base + vertex_index(res, corner_offset(k))];
+        turned = turned || any(q.xyz != vec3<f32>(0.0));
+        let w = trilinear_weight(cell.frac, k);
+        out = fma(vec4<f32>(select(w, -w, dot(q0, q) < 0.0)), q, out);
+    }
+    if (!turned) {
+        return vec4<f32>(0.0, 0.0, 0.0, 1.0);
+    }
+    return out;
+}
+
+// Mirrors math::frame::rotate_by_frame: d turned by the normalised quaternion q (x, y, z, w).
+fn rotate_by_frame(q_in: vec4<f32>, d: vec3<f32>) -> vec3<f32> {
+    let q = normalize(q_in);
+    let t = 2.0 * cross(q.xyz, d);
+    return d + q.w * t + cross(q.xyz, t);
+}
 
 @compute @workgroup_size(WG)
 fn main(@builtin(local_invocation_index) lid: u32, @builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>) {
@@ -43,7 +73,15 @@ fn main(@builtin(local_invocation_index) lid: u32, @builtin(workgroup_id) wid: v
         let sigma = density_activation(dens.g[0].x);
         let tau = optical_depth(sigma, st.delta);
         let w = tr * alpha_from_tau(tau);
-        let col = color_forward(dens.g, bias);
+        var b = bias;
+        if (P.frames != 0u) {
+            let q = gather_frame(st.p_grid, P.res);
+            if (any(q.xyz != vec3<f32>(0.0))) {
+                // a turned sample reads the colour head through its own direction
+                b = ray_bias(sh_encode(rotate_by_frame(q, d)));
+            }
+        }
+        let col = color_forward(dens.g, b);
         rgb = fma(vec3<f32>(w), col.rgb, rgb);
         depth = fma(w, st.t, depth);
         tau_sum = tau_sum + tau;

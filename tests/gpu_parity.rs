@@ -171,19 +171,31 @@ fn render_of_a_contracted_volume_matches_cpu() {
 }
 
 #[test]
-fn a_volume_with_view_frames_is_left_to_the_cpu() {
-    // the render kernel does not read view frames (an edit's output) yet: the upload says so, and
-    // the backend's scene renders such a volume on the CPU
-    let Some(ctx) = test_context("view frames") else { return };
-    let (r, mut v) = scene(9, 3, -1.0, true);
-    v.frames = Some(vec![cnerf::math::frame::IDENTITY_FRAME; 9 * 9 * 9]);
-    let occ = Occupancy::full(8, v.scene_box);
-    match GpuScene::upload(&ctx, &r, &v, &occ) {
-        Err(e) => assert!(e.to_string().contains("view frames"), "{e}"),
-        Ok(_) => panic!("a volume with view frames must not be uploaded"),
-    }
-    let backend = cnerf::backend::Backend::Wgpu(ctx);
+fn render_with_view_frames_matches_cpu() {
+    // frames that turn by an angle growing along x about a tilted axis (an edit's output), some
+    // vertices left at the identity, some stored with the opposite sign (the same rotation)
+    let (r, mut v) = scene(17, 12, -1.0, true);
+    let axis = Vec3::new(0.3, 0.2, 1.0).normalize();
+    let frames: Vec<[f32; 4]> = (0..17 * 17 * 17)
+        .map(|i| {
+            let x = (i % 17) as f32 / 16.0;
+            let q = glam::Quat::from_axis_angle(axis, 1.5 * x).to_array();
+            match i % 7 {
+                0 => cnerf::math::frame::IDENTITY_FRAME,
+                3 => q.map(|c| -c),
+                _ => q,
+            }
+        })
+        .collect();
+    v.frames = Some(frames);
+    let occ = render_occupancy(&v.view(), &Weights::new(&r));
+    let cam = camera(23, 19, Vec3::new(2.1, -1.7, 1.3));
+    compare_opts("render 23x19 with view frames", &r, &v, &occ, &cam, &RenderOptions::default());
+    // and the frames change the picture (the test would notice them dropped on the device)
     let w = Weights::new(&r);
-    let scene = backend.scene(&r, &w, v.view(), &occ).expect("falls back to the CPU");
-    assert!(matches!(scene, cnerf::backend::SceneRenderer::Cpu { .. }));
+    let with = cpu_render(&cam, &w, &v.view(), &occ, &RenderOptions::default());
+    let plain = DenseVolume { frames: None, ..v.clone() };
+    let without = cpu_render(&cam, &w, &plain.view(), &occ, &RenderOptions::default());
+    let d = with.premultiplied.iter().zip(&without.premultiplied).flat_map(|(a, b)| (0..3).map(move |k| (a[k] - b[k]).abs())).fold(0.0f32, f32::max);
+    assert!(d > 1e-2, "view frames should change the colour: max change {d}");
 }

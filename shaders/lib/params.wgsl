@@ -50,6 +50,11 @@ struct Params {
     distortion: f32,
     dist_s_per_grid: f32,
     dist_ds: f32,
+    // renders: 1 when the volume carries view frames (binding `frames`; mirror: GridView::frames)
+    frames: u32,
+    pad0: u32,
+    pad1: u32,
+    pad2: u32,
 }
 
 // A ray as the host uploads it: origin.w = jitter in [0, 1), dir.w = camera z per unit t, bg.xyz =

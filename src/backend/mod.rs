@@ -64,10 +64,6 @@ impl Backend {
     pub fn scene<'a>(&self, renderer: &'a Renderer, weights: &'a Weights<f32>, volume: GridView<'a, f32>, occupancy: &'a Occupancy) -> Result<SceneRenderer<'a>, wgpu::GpuError> {
         Ok(match self {
             Backend::Cpu => SceneRenderer::Cpu { weights, volume, occupancy },
-            Backend::Wgpu(_) if volume.frames.is_some() => {
-                eprintln!("note: this volume has view frames (an edit rotated or deformed content), which the wgpu render kernel does not read yet: rendering on the CPU");
-                SceneRenderer::Cpu { weights, volume, occupancy }
-            }
             // the device renders the dense layout (a sparse volume is densified for the upload)
             Backend::Wgpu(c) => SceneRenderer::Wgpu { ctx: c.clone(), scene: Box::new(wgpu::render::GpuScene::upload(c, renderer, &volume.to_dense(), occupancy)?) },
         })

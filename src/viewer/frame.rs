@@ -65,8 +65,7 @@ impl ViewScene {
     pub fn new(parts: Vec<Part>, renderer: &Renderer, backend: &Backend) -> Result<Self, String> {
         let mut gpu = None;
         if let (Backend::Wgpu(ctx), [one]) = (backend, parts.as_slice()) {
-            // view frames (an edit's output) render on the CPU: the wgpu kernel does not read them yet
-            if one.world_from_volume.is_identity() && one.volume.view().frames.is_none() {
+            if one.world_from_volume.is_identity() {
                 let scene = GpuScene::upload(ctx, renderer, &one.volume.view().to_dense(), &one.occupancy).map_err(|e| e.to_string())?;
                 gpu = Some((ctx.clone(), Box::new(scene)));
             }

@@ -40,17 +40,22 @@ pub struct GpuScene {
     pub view_dependent: bool,
     pub weights: wgpu::Buffer,
     pub volume: wgpu::Buffer,
+    /// View frames per vertex (`DenseVolume::frames`), when the volume has them.
+    pub frames: Option<wgpu::Buffer>,
     pub occupancy: GpuOccupancy,
 }
 
 impl GpuScene {
     pub fn upload(ctx: &GpuContext, renderer: &Renderer, volume: &DenseVolume, occ: &Occupancy) -> Result<Self, GpuError> {
-        if volume.frames.is_some() {
-            return Err(GpuError::Unsupported("a volume with view frames (an edit that rotated or deformed content wrote them; render it with --backend cpu)".into()));
-        }
         let bytes = (volume.data.len() * 4) as u64;
         if bytes > ctx.max_binding {
             return Err(GpuError::TooLarge { what: format!("volume {}^3", volume.res), bytes, limit: ctx.max_binding });
+        }
+        if let Some(f) = &volume.frames {
+            let bytes = (f.len() * 16) as u64;
+            if bytes > ctx.max_binding {
+                return Err(GpuError::TooLarge { what: format!("view frames of a {}^3 volume", volume.res), bytes, limit: ctx.max_binding });
+            }
         }
         Ok(Self {
             res: volume.res,
@@ -59,6 +64,7 @@ impl GpuScene {
             view_dependent: renderer.spec.view_dependent,
             weights: ctx.buffer_init("renderer", &renderer.params),
             volume: ctx.buffer_init("volume", &volume.data),
+            frames: volume.frames.as_ref().map(|f| ctx.buffer_init("view frames", f)),
             occupancy: GpuOccupancy::upload(ctx, occ),
         })
     }
@@ -74,12 +80,13 @@ pub struct SceneRefs<'a> {
     pub view_dependent: bool,
     pub weights: &'a wgpu::Buffer,
     pub volume: &'a wgpu::Buffer,
+    pub frames: Option<&'a wgpu::Buffer>,
     pub occupancy: &'a GpuOccupancy,
 }
 
 impl GpuScene {
     pub fn refs(&self) -> SceneRefs<'_> {
-        SceneRefs { res: self.res, scene_box: self.scene_box, space: self.space, view_dependent: self.view_dependent, weights: &self.weights, volume: &self.volume, occupancy: &self.occupancy }
+        SceneRefs { res: self.res, scene_box: self.scene_box, space: self.space, view_dependent: self.view_dependent, weights: &self.weights, volume: &self.volume, frames: self.frames.as_ref(), occupancy: &self.occupancy }
     }
 }
 
@@ -103,6 +110,7 @@ pub fn march_params(scene: SceneRefs<'_>, opts: &RenderOptions) -> GpuParams {
         max_samples: opts.max_samples_per_ray.min(u32::MAX as usize) as u32,
         view_dependent: scene.view_dependent as u32,
         dt: opts.step_per_voxel * voxel,
+        frames: scene.frames.is_some() as u32,
         ..Default::default()
     };
     // a bounded volume leaves the contraction's fields zero
@@ -138,9 +146,17 @@ pub fn render_rays_refs(ctx: &GpuContext, scene: SceneRefs<'_>, rays: &[GpuRay],
     let mut p = march_params(scene, opts);
     p.n_rays = rays.len() as u32;
     let rbuf = ctx.buffer_init("rays", rays);
+    let placeholder;
+    let frames = match scene.frames {
+        Some(f) => f,
+        None => {
+            placeholder = ctx.buffer_init("view frames (none)", &[crate::math::frame::IDENTITY_FRAME]);
+            &placeholder
+        }
+    };
     let obuf = ctx.buffer_zeroed("render out", (rays.len() * 32) as u64)?;
     let mut enc = ctx.encoder();
-    ctx.dispatch(&mut enc, Kernel::Render, &p, &[(1, scene.weights), (2, scene.volume), (3, &occ.fine), (4, &occ.coarse), (5, &rbuf), (6, &obuf)], groups(rays.len(), WG));
+    ctx.dispatch(&mut enc, Kernel::Render, &p, &[(1, scene.weights), (2, scene.volume), (3, &occ.fine), (4, &occ.coarse), (5, &rbuf), (6, &obuf), (7, frames)], groups(rays.len(), WG));
     ctx.submit(enc);
     let out = ctx.read::<[f32; 4]>(&obuf, rays.len() * 2)?;
     if let Some(i) = out.chunks(2).position(|p| p[1][3] != 0.0) {

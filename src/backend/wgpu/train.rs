@@ -162,7 +162,7 @@ impl GpuTrainer {
 
     pub fn refs(&self, scene: usize) -> SceneRefs<'_> {
         let s = &self.scenes[scene];
-        SceneRefs { res: s.res, scene_box: s.scene_box, space: s.space, view_dependent: self.renderer.view_dependent, weights: &self.renderer.params, volume: &s.volume, occupancy: &s.occupancy }
+        SceneRefs { res: s.res, scene_box: s.scene_box, space: s.space, view_dependent: self.renderer.view_dependent, weights: &self.renderer.params, volume: &s.volume, frames: None, occupancy: &s.occupancy }
     }
 
     fn ensure_rays(&mut self, n: usize) -> Result<(), GpuError> {
