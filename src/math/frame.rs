@@ -15,7 +15,7 @@ use glam::{DMat3, DQuat, Quat, Vec3};
 pub const IDENTITY_FRAME: [f32; 4] = [0.0, 0.0, 0.0, 1.0];
 
 /// The orthogonal factor `U` of `j = U S` (`det j > 0`), by Higham's iteration
-/// `U <- (U + U^-T) / 2` until it moves by less than 1e-12 (quadratic convergence; at most 30
+/// `U <- (U + U^-T) / 2` until it moves by less than 1e-9 (frames are stored in f32) (quadratic convergence; at most 30
 /// steps). `None` for a singular or orientation-reversing `j`.
 pub fn polar_rotation(j: DMat3) -> Option<DMat3> {
     if !(j.determinant() > 0.0) {
@@ -26,7 +26,7 @@ pub fn polar_rotation(j: DMat3) -> Option<DMat3> {
         let next = (u + u.inverse().transpose()) * 0.5;
         let moved = (next - u).to_cols_array().iter().fold(0.0f64, |m, v| m.max(v.abs()));
         u = next;
-        if moved < 1e-12 {
+        if moved < 1e-9 {
             break;
         }
     }
