@@ -97,4 +97,10 @@ fn a_valid_deform_runs_and_reports_its_newton_solves() {
     let out = String::from_utf8_lossy(&a.get_output().stdout).into_owned();
     assert!(out.contains("operations[0] Deform") && out.contains("Newton:"), "{out}");
     assert!(root.join("edited.safetensors").exists());
+    // the deformed volume carries view frames, the input none; `cnerf info` says so
+    let info = |f: &str| String::from_utf8_lossy(&cnerf().args(["info", s(&root.join(f))]).assert().success().get_output().stdout).into_owned();
+    let (before, after) = (info("v.safetensors"), info("edited.safetensors"));
+    assert!(before.contains("feature volume 17^3 x 16 channels") && before.contains("view frames: none"), "{before}");
+    let turned: usize = after.split("view frames: ").nth(1).and_then(|t| t.split_whitespace().next()).and_then(|n| n.parse().ok()).unwrap_or(0);
+    assert!(turned > 100, "the twist turns the region's vertices: {after}");
 }

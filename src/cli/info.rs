@@ -4,7 +4,8 @@ use std::path::PathBuf;
 
 #[derive(Args, Debug)]
 pub struct InfoArgs {
-    /// A dataset directory (or transforms JSON file), or an image (.png / .exr).
+    /// A dataset directory (or transforms JSON file), an image (.png / .exr), or a volume file
+    /// (.safetensors).
     #[arg(required_unless_present = "backends")]
     pub path: Option<PathBuf>,
     /// List the compute backends: the CPU and every wgpu adapter found (and what `--backend auto` picks).
@@ -24,6 +25,33 @@ fn print_backends() {
     }
     let auto = if adapters.iter().any(|a| !a.software) { "wgpu (hardware adapter)" } else { "cpu" };
     println!("--backend auto -> {auto}");
+}
+
+/// A volume file: its grid, storage, box, space, renderer and view frames.
+fn print_volume(path: &std::path::Path) -> anyhow::Result<()> {
+    use crate::volume::{is_hash_grid_file, load_volume_any, VolumeStorage};
+    if is_hash_grid_file(path) {
+        println!("{}: a hash-grid scene (bake it into a feature volume with `cnerf convert --to volume`)", path.display());
+        return Ok(());
+    }
+    let (v, meta) = load_volume_any(path)?;
+    let view = v.view();
+    let storage = match v.storage() {
+        VolumeStorage::Sparse { kept } => format!("sparse, {:.1} % of the bricks stored", 100.0 * kept),
+        _ => "dense".to_string(),
+    };
+    println!("{}: feature volume {}^3 x {} channels, {storage}, {:.1} MB", path.display(), view.res, view.channels, v.bytes() as f64 / 1e6);
+    let b = view.scene_box;
+    println!("  box [{:.3}, {:.3}, {:.3}] .. [{:.3}, {:.3}, {:.3}], space {:?}", b.min.x, b.min.y, b.min.z, b.max.x, b.max.y, b.max.z, view.space);
+    println!("  renderer id {}", meta.renderer_id);
+    match view.frames {
+        None => println!("  view frames: none (as trained)"),
+        Some(f) => {
+            let turned = f.iter().filter(|q| !crate::math::frame::is_identity_frame(**q)).count();
+            println!("  view frames: {turned} of {} stored vertices turned (an edit rotated or deformed content)", f.len());
+        }
+    }
+    Ok(())
 }
 
 pub fn run(a: &InfoArgs) -> anyhow::Result<()> {
@@ -51,6 +79,7 @@ pub fn run(a: &InfoArgs) -> anyhow::Result<()> {
             };
             println!("{}: EXR {}x{} channels RGBA{}{z}", path.display(), l.rgba.width, l.rgba.height, if l.depth.is_some() { "Z" } else { "" });
         }
+        "safetensors" => print_volume(path)?,
         _ => {
             let ds = crate::dataset::load(path, &Default::default())?;
             println!("dataset {} ({:?}) at {}", ds.name, ds.dialect, ds.root.display());
