@@ -123,9 +123,16 @@ proptest! {
                     let i = vertex_index(res, FEATURES, x, y, z, ch);
                     prop_assert!((out.data[i] - v.data[i]).abs() < 2e-3, "vertex {:?} channel {}: {} vs {}", (x, y, z), ch, out.data[i], v.data[i]);
                 }
+                // the turn and its inverse compose to the identity frame
+                if let Some(fr) = &out.frames {
+                    let q = fr[(z * res + y) * res + x];
+                    let d = crate::math::frame::rotate_by_frame(q, Vec3::new(0.6, -0.3, 0.74).normalize()) - Vec3::new(0.6, -0.3, 0.74).normalize();
+                    prop_assert!(d.length() < 1e-4, "vertex {:?}: frame {:?} after a turn and its inverse", (x, y, z), q);
+                }
             }
         }}}
         prop_assert!(checked > 0);
+        prop_assert_eq!(out.frames.is_some(), deg != 0.0, "frames exactly when the move turns");
     }
 
     #[test]
