@@ -212,6 +212,9 @@ mod tests {
             prop_assert!(state.volumes["b"].data == direct["b"].data, "bake_all differs from pasting at once");
             prop_assert!(baked.data == direct["b"].data, "baked() differs from pasting at once");
             prop_assert!(state.volumes["a"].data == direct["a"].data);
+            // and the view frames the turns wrote
+            prop_assert!(state.volumes["b"].frames == direct["b"].frames, "bake_all's view frames differ from pasting at once");
+            prop_assert!(baked.frames == direct["b"].frames, "baked()'s view frames differ from pasting at once");
         }
     }
 

@@ -556,6 +556,7 @@ mod deform {
         assert!(newton > 0, "the lattice placements were solved by Newton");
         state.bake_all(&cx);
         assert!(state.volumes["b"].data == direct["b"].data, "instanced and direct differ");
+        assert!(state.volumes["b"].frames.is_some() && state.volumes["b"].frames == direct["b"].frames, "instanced and direct view frames differ");
     }
 
     /// A zero twist (and a lattice at rest) through `Deform` leaves the volume bit for bit.
