@@ -173,9 +173,7 @@ impl BackwardMap for Similarity {
     }
     /// The inverse rotation, everywhere.
     fn frame_at(&self, _p: Vec3) -> Option<[f32; 4]> {
-        let q = self.rotation.inverse().normalize();
-        let q = if q.w < 0.0 { -q } else { q };
-        (!crate::math::frame::is_identity_frame(q.to_array())).then(|| q.to_array())
+        crate::math::frame::turning(crate::math::frame::frame_from_quat(self.rotation.inverse().normalize()))
     }
 }
 
@@ -218,9 +216,7 @@ impl BackwardMap for DeformedPlacement {
     /// The transpose of the rotation of the forward Jacobian `s Q J_D(p)` (the backward map's).
     fn frame_at(&self, p: Vec3) -> Option<[f32; 4]> {
         let j = glam::DMat3::from_quat(self.then.rotation.as_dquat()) * self.map.jacobian(p.as_dvec3());
-        let u = crate::math::frame::polar_rotation(j)?.transpose();
-        let q = crate::math::frame::frame_of(u);
-        (!crate::math::frame::is_identity_frame(q)).then_some(q)
+        crate::math::frame::turning(crate::math::frame::frame_of(crate::math::frame::polar_rotation(j)?.transpose()))
     }
     /// The deformed boundary of `b` sampled at [`DeformedPlacement::spacing`] (a continuous one-to-one
     /// map takes a box's interior inside its boundary's image), grown by three samples, then placed.

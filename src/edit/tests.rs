@@ -394,6 +394,7 @@ mod deform {
     use super::*;
     use crate::deform::{ControlMove, Deformation, Map};
     use crate::edit::apply::{paste_deformed, DeformedPlacement};
+    use crate::math::frame::rotate_by_frame;
 
     /// Analytic and lattice deformations of moderate amount about the origin.
     fn arb_deformation() -> impl Strategy<Value = Deformation> {
@@ -442,6 +443,7 @@ mod deform {
             paste_deformed(&mut back, &there, &grown, &placement(Map::Inverse(Box::new(map.clone())), &there), Blend::Replace, &cx).unwrap();
             let tol = 1.5e-3;
             let mut checked = 0;
+            let mut worst_turn = 0.0f32;
             for z in 0..65 {
                 for y in 0..65 {
                     for x in 0..65 {
@@ -460,18 +462,26 @@ mod deform {
                             let i = vertex_index(65, FEATURES, x, y, z, c);
                             prop_assert!((back.data[i] - v.data[i]).abs() < tol, "{} at {p} channel {c}: {} vs {} (tolerance {tol})", d.kind(), back.data[i], v.data[i]);
                         }
+                        // the view frames compose back to the identity (the source's frames after the inverse map's)
+                        if let Some(fr) = &back.frames {
+                            let q = fr[(z * 65 + y) * 65 + x];
+                            let turn = (rotate_by_frame(q, Vec3::X) - Vec3::X).length().max((rotate_by_frame(q, Vec3::Y) - Vec3::Y).length());
+                            worst_turn = worst_turn.max(turn);
+                        }
                     }
                 }
             }
             prop_assert!(checked > 3000, "{checked} vertices checked");
+            prop_assert!(worst_turn < 0.02, "{}: there and back, frames turn directions by up to {worst_turn} rad", d.kind());
         }
     }
 
     /// A deformation's view frame is the inverse of its local rotation (a twist turns directions
-    /// back by about its angle at that height), and there and back again the frames return to the
-    /// identity on the interior (the source's frames composed with the inverse map's).
+    /// back by about its angle at that height), and a twist, a bend and a lattice all write frames
+    /// (there and back again they return to the identity:
+    /// `deformation_then_inverse_restores_an_affine_field`).
     #[test]
-    fn deformation_frames_undo_the_local_turn_and_cancel_there_and_back() {
+    fn deformation_frames_undo_the_local_turn() {
         use crate::edit::apply::BackwardMap;
         let r = renderer();
         let w = Weights::new(&r);
@@ -482,44 +492,19 @@ mod deform {
         let p = Vec3::new(0.2, -0.1, 0.4);
         let q = placement(twist, &v).frame_at(p).expect("a twist turns");
         let want = glam::Quat::from_rotation_z(-(90.0f32 * 0.4).to_radians()) * Vec3::X;
-        let got = crate::math::frame::rotate_by_frame(q, Vec3::X);
+        let got = rotate_by_frame(q, Vec3::X);
         // the polar factor of a twist's Jacobian (the rotation plus a shear k r along the axis,
         // here 0.35) tilts slightly off the twist angle's rotation
         assert!((got - want).length() < 0.05, "twist frame: {got} vs {want}");
         let region = Region::Sphere { center: [0.0; 3], radius: 0.5 };
-        let grown = Region::Sphere { center: [0.0; 3], radius: 0.9 };
         for d in [
             Deformation::Twist { axis: [0.2, 0.1, 1.0], pivot: Some([0.0; 3]), degrees_per_unit: 120.0 },
             Deformation::Bend { axis: [0.0, 0.0, 1.0], toward: [1.0, 0.3, 0.0], pivot: Some([0.0, 0.0, -0.3]), degrees: 50.0, length: 0.6 },
             Deformation::Lattice { min: [-0.7; 3], max: [0.7; 3], points: [4, 3, 4], moves: vec![ControlMove { at: [1, 1, 1], by: [0.1, -0.08, 0.0] }, ControlMove { at: [2, 1, 2], by: [-0.08, 0.0, 0.1] }] },
         ] {
-            let map = Map::compile(&d, Vec3::ZERO);
             let mut there = DenseVolume::filled(33, FEATURES, b, 0.0);
-            paste_deformed(&mut there, &v, &region, &placement(map.clone(), &v), Blend::Replace, &cx).unwrap();
+            paste_deformed(&mut there, &v, &region, &placement(Map::compile(&d, Vec3::ZERO), &v), Blend::Replace, &cx).unwrap();
             assert!(there.frames.as_ref().is_some_and(|f| f.iter().any(|q| !crate::math::frame::is_identity_frame(*q))), "{}: frames written", d.kind());
-            let mut back = DenseVolume::filled(33, FEATURES, b, 0.0);
-            paste_deformed(&mut back, &there, &grown, &placement(Map::Inverse(Box::new(map)), &there), Blend::Replace, &cx).unwrap();
-            let fr = back.frames.as_ref().expect("frames carried");
-            let mut worst = 0.0f32;
-            for z in 0..33 {
-                for y in 0..33 {
-                    for x in 0..33 {
-                        let p = vertex_position(&v, x, y, z);
-                        if p.length() > 0.35 {
-                            continue;
-                        }
-                        if let Deformation::Bend { .. } = d {
-                            // the Jacobian jumps at the span's ends; leave two voxels around them out
-                            if (p.z + 0.3).abs() < 0.125 || (p.z - 0.3).abs() < 0.125 {
-                                continue;
-                            }
-                        }
-                        let q = fr[(z * 33 + y) * 33 + x];
-                        worst = worst.max((crate::math::frame::rotate_by_frame(q, Vec3::X) - Vec3::X).length().max((crate::math::frame::rotate_by_frame(q, Vec3::Y) - Vec3::Y).length()));
-                    }
-                }
-            }
-            assert!(worst < 0.02, "{}: there and back, frames turn directions by up to {worst} rad", d.kind());
         }
     }
 

@@ -33,24 +33,31 @@ pub fn polar_rotation(j: DMat3) -> Option<DMat3> {
     Some(u)
 }
 
+/// The frame of unit quaternion `q`, in the sign with `w >= 0` (`q` and `-q` are one rotation).
+pub fn frame_from_quat(q: Quat) -> [f32; 4] {
+    (if q.w < 0.0 { -q } else { q }).to_array()
+}
+
 /// The unit quaternion `[x, y, z, w]` of rotation matrix `r`, with `w >= 0`.
 pub fn frame_of(r: DMat3) -> [f32; 4] {
-    let q = DQuat::from_mat3(&r).normalize();
-    let q = if q.w < 0.0 { -q } else { q };
-    [q.x as f32, q.y as f32, q.z as f32, q.w as f32]
+    frame_from_quat(DQuat::from_mat3(&r).normalize().as_quat())
 }
 
 /// The frame applying `first`, then `then` (`then ∘ first`).
 pub fn compose_frames(then: [f32; 4], first: [f32; 4]) -> [f32; 4] {
-    let q = (Quat::from_array(then) * Quat::from_array(first)).normalize();
-    let q = if q.w < 0.0 { -q } else { q };
-    q.to_array()
+    frame_from_quat((Quat::from_array(then) * Quat::from_array(first)).normalize())
 }
 
 /// Whether `q` is the identity rotation (to f32 precision).
 #[inline]
 pub fn is_identity_frame(q: [f32; 4]) -> bool {
     q[0] == 0.0 && q[1] == 0.0 && q[2] == 0.0
+}
+
+/// `q` where it turns, `None` for the identity (what an edit stores nothing for).
+#[inline]
+pub fn turning(q: [f32; 4]) -> Option<[f32; 4]> {
+    (!is_identity_frame(q)).then_some(q)
 }
 
 /// `d` rotated by frame `q` (normalised here: trilinear blends of unit quaternions are not unit).

@@ -88,11 +88,10 @@ pub fn render_image_multi(camera: &Camera, weights: &Weights<f32>, placed: &[Pla
                     pts.clear();
                     mar.march(&local, 0.5, &mut pts);
                     let vol = p.volume;
-                    m.feat.extend(pts.iter().map(|q| vol.gather_fixed::<FEATURES>(q.p_grid)));
-                    if vol.frames.is_some() {
-                        frame_of.extend(pts.iter().map(|q| vol.frame_at(&vol.corners(q.p_grid))));
-                    } else {
-                        frame_of.extend(std::iter::repeat_n(None, pts.len()));
+                    for q in &pts {
+                        let c = vol.corners(q.p_grid);
+                        m.feat.push(vol.gather_corners::<FEATURES>(&c));
+                        frame_of.push(vol.frame_at(&c));
                     }
                     m.ray_of.extend(std::iter::repeat_n((r * nv + v) as u32, pts.len()));
                     meta.extend(pts.iter().map(|q| Merged { t: q.t, delta_local: q.delta / s.scale }));

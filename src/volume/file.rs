@@ -120,15 +120,8 @@ fn load_sparse(path: &Path, mut f: TensorFile, res: usize, channels: usize, scen
     let coords = f.take(path, "brick_coords", &[n, 3])?;
     let data = f.take(path, "features", &[n, BRICK, BRICK, BRICK, channels])?;
     let empty = f.take(path, "empty", &[channels])?;
-    let frames = match f.tensors.contains_key("frames") {
-        true => {
-            let fr = f.take(path, "frames", &[n, BRICK, BRICK, BRICK, 4])?;
-            let mut all = vec![crate::math::frame::IDENTITY_FRAME; BRICK3];
-            all.extend(fr.chunks_exact(4).map(|q| [q[0], q[1], q[2], q[3]]));
-            Some(check_frames(path, all)?)
-        }
-        false => None,
-    };
+    // the empty slot's rows read the identity
+    let frames = take_frames(path, &mut f, &[n, BRICK, BRICK, BRICK, 4], BRICK3)?;
     let mut index = vec![EMPTY_SLOT; nb * nb * nb];
     let mut brick_of_slot = vec![u32::MAX];
     for (i, c) in coords.chunks_exact(3).enumerate() {
@@ -151,12 +144,19 @@ fn load_sparse(path: &Path, mut f: TensorFile, res: usize, channels: usize, scen
     Ok(SparseVolume { res, channels, scene_box, space: Default::default(), bricks_per_axis: nb, index, brick_of_slot, data: all, frames })
 }
 
-/// View frames as read from a file: every one a finite unit quaternion (within 1e-3).
-fn check_frames(path: &Path, frames: Vec<[f32; 4]>) -> Result<Vec<[f32; 4]>, VolumeFileError> {
-    if let Some(i) = frames.iter().position(|q| !(q.iter().map(|v| v * v).sum::<f32>().sqrt() - 1.0).abs().le(&1e-3)) {
-        return Err(TensorFileError::Content { path: path.display().to_string(), what: format!("tensor `frames`: entry {i} is {:?}, expected a unit quaternion [x, y, z, w]", frames[i]) });
+/// The optional tensor `frames` of `shape` (last axis 4), after `lead` identity frames; each one
+/// must be a finite unit quaternion (within 1e-3).
+fn take_frames(path: &Path, f: &mut TensorFile, shape: &[usize], lead: usize) -> Result<Option<Vec<[f32; 4]>>, VolumeFileError> {
+    if !f.tensors.contains_key("frames") {
+        return Ok(None);
     }
-    Ok(frames)
+    let flat = f.take(path, "frames", shape)?;
+    let mut frames = vec![crate::math::frame::IDENTITY_FRAME; lead];
+    frames.extend(flat.chunks_exact(4).map(|q| [q[0], q[1], q[2], q[3]]));
+    if let Some(i) = frames.iter().position(|q| !(q.iter().map(|v| v * v).sum::<f32>().sqrt() - 1.0).abs().le(&1e-3)) {
+        return Err(TensorFileError::Content { path: path.display().to_string(), what: format!("tensor `frames`: entry {} is {:?}, expected a unit quaternion [x, y, z, w]", i - lead, frames[i]) });
+    }
+    Ok(Some(frames))
 }
 
 /// Load a volume file of either format, keeping its storage (a sparse file stays sparse in memory).
@@ -198,10 +198,7 @@ pub fn load_volume_any(path: &Path) -> Result<(Volume, VolumeMeta), VolumeFileEr
         return Ok((Volume::Sparse(s), VolumeMeta { renderer_id }));
     }
     let data = f.take(path, "features", &[res, res, res, channels])?;
-    let frames = match f.tensors.contains_key("frames") {
-        true => Some(check_frames(path, f.take(path, "frames", &[res, res, res, 4])?.chunks_exact(4).map(|q| [q[0], q[1], q[2], q[3]]).collect())?),
-        false => None,
-    };
+    let frames = take_frames(path, &mut f, &[res, res, res, 4], 0)?;
     let v = DenseVolume { res, channels, scene_box: Aabb::new(lo, hi), space, data, frames };
     check_volume(path, &v)?;
     Ok((Volume::Dense(v), VolumeMeta { renderer_id }))
