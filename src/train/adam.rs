@@ -45,36 +45,90 @@ pub fn adam_one(hp: &AdamParams, lr_c1: f32, c2: f32, p: &mut f32, m: &mut f32, 
 /// Rows ahead of the current one whose parameters and moments are prefetched.
 const PREFETCH_AHEAD: usize = 8;
 
+/// Adam's two moments of one row of `W` parameters, side by side: `m` then `v`. 128-byte aligned,
+/// so for `W = 16` a row's moments fill one aligned pair of cache lines, which the sparse update
+/// fetches together (the hardware's adjacent-line prefetch), where separate `m` and `v` arrays put
+/// them in two scattered lines (session 22: Adam 1.5 -> 1.0 ms per 128^3 step, same values).
+#[derive(Clone, Copy, Debug, PartialEq)]
+#[repr(C, align(128))]
+pub struct MomentRow<const W: usize> {
+    pub m: [f32; W],
+    pub v: [f32; W],
+}
+
+impl<const W: usize> Default for MomentRow<W> {
+    fn default() -> Self {
+        Self { m: [0.0; W], v: [0.0; W] }
+    }
+}
+
+/// Adam's state for a buffer of rows of `W` parameters (a volume's features, one row per stored
+/// vertex): the moments row by row, and the global step (LazyAdam's bias correction).
+#[derive(Clone, Debug, PartialEq, Default)]
+pub struct RowMoments<const W: usize> {
+    pub rows: Vec<MomentRow<W>>,
+    pub step: u64,
+}
+
+impl<const W: usize> RowMoments<W> {
+    /// Zero moments for `values` parameters (a whole number of rows).
+    pub fn new(values: usize) -> Self {
+        assert_eq!(values % W, 0, "{values} values are not rows of {W}");
+        Self { rows: vec![MomentRow::default(); values / W], step: 0 }
+    }
+
+    /// From the flat `m` and `v` arrays (`rows * W` each, row-major), as files and devices hold them.
+    pub fn from_split(m: &[f32], v: &[f32], step: u64) -> Self {
+        assert!(m.len() == v.len() && m.len() % W == 0, "moments of {} and {} values are not rows of {W}", m.len(), v.len());
+        let rows = m.chunks_exact(W).zip(v.chunks_exact(W)).map(|(m, v)| MomentRow { m: m.try_into().unwrap(), v: v.try_into().unwrap() }).collect();
+        Self { rows, step }
+    }
+
+    /// The flat `m` and `v` arrays ([`RowMoments::from_split`]'s inverse).
+    pub fn split(&self) -> (Vec<f32>, Vec<f32>) {
+        (self.rows.iter().flat_map(|r| r.m).collect(), self.rows.iter().flat_map(|r| r.v).collect())
+    }
+
+    /// Bytes held.
+    pub fn bytes(&self) -> usize {
+        self.rows.len() * std::mem::size_of::<MomentRow<W>>()
+    }
+
+    /// Whether every moment is finite.
+    pub fn is_finite(&self) -> bool {
+        self.rows.iter().all(|r| r.m.iter().chain(&r.v).all(|x| x.is_finite()))
+    }
+}
+
 /// Sparse update over rows of `W` values: listed row `rows[i]` updates `params[r*W..(r+1)*W]`
-/// (and its moments) from the gradient `grads[i]`. `step` must already count this update.
+/// and its moments `moments[r]` from the gradient `grads[i]`. `step` must already count this update.
 ///
 /// Returns whether an updated value is non-finite or beyond [`crate::math::VALUE_ABS_MAX`] (the
 /// divergence guard, checked while the values are in registers: a second pass over the rows
 /// cost a quarter of the update).
-#[allow(clippy::too_many_arguments)]
 #[must_use]
-pub fn update_rows_compact<const W: usize>(hp: &AdamParams, lr: f32, step: u64, rows: &[u32], grads: &[[f32; W]], params: &mut [f32], m: &mut [f32], v: &mut [f32]) -> bool {
+pub fn update_rows_compact<const W: usize>(hp: &AdamParams, lr: f32, step: u64, rows: &[u32], grads: &[[f32; W]], params: &mut [f32], moments: &mut [MomentRow<W>]) -> bool {
     let mut out_of_range = false;
     let t = step.max(1) as i32;
     let (a, c2) = (lr / (1.0 - hp.beta1.powi(t)), 1.0 / (1.0 - hp.beta2.powi(t)));
-    let (pr, mr, vr) = (params.as_chunks_mut::<W>().0, m.as_chunks_mut::<W>().0, v.as_chunks_mut::<W>().0);
+    let pr = params.as_chunks_mut::<W>().0;
     for (i, (&r, g)) in rows.iter().zip(grads).enumerate() {
         // the rows are scattered: fetch the ones a few iterations ahead while this one computes
         if let Some(&ahead) = rows.get(i + PREFETCH_AHEAD) {
             let a = ahead as usize;
-            if a < pr.len() {
+            if a < pr.len() && a < moments.len() {
                 crate::prefetch::prefetch(pr[a].as_ptr());
-                crate::prefetch::prefetch(mr[a].as_ptr());
-                crate::prefetch::prefetch(vr[a].as_ptr());
+                crate::prefetch::prefetch(moments[a].m.as_ptr());
+                crate::prefetch::prefetch(moments[a].v.as_ptr());
             }
         }
         let r = r as usize;
-        let (p, m, v) = (&mut pr[r], &mut mr[r], &mut vr[r]);
+        let (p, mv) = (&mut pr[r], &mut moments[r]);
         let mut bad = false;
         for i in 0..W {
-            m[i] = hp.beta1 * m[i] + (1.0 - hp.beta1) * g[i];
-            v[i] = hp.beta2 * v[i] + (1.0 - hp.beta2) * g[i] * g[i];
-            p[i] -= a * m[i] / ((v[i] * c2).sqrt() + hp.eps);
+            mv.m[i] = hp.beta1 * mv.m[i] + (1.0 - hp.beta1) * g[i];
+            mv.v[i] = hp.beta2 * mv.v[i] + (1.0 - hp.beta2) * g[i] * g[i];
+            p[i] -= a * mv.m[i] / ((mv.v[i] * c2).sqrt() + hp.eps);
             // (NaN fails the comparison)
             bad |= !(p[i].abs() <= crate::math::VALUE_ABS_MAX);
         }
@@ -100,19 +154,24 @@ mod tests {
     fn sparse_rows_update_only_listed_rows_with_their_gradients() {
         let hp = AdamParams::default();
         let mut p = vec![0.0; 6];
-        let (mut m, mut v) = (vec![0.0; 6], vec![0.0; 6]);
-        assert!(!update_rows_compact::<2>(&hp, 0.5, 1, &[2, 1], &[[-1.0, -1.0], [1.0, 1.0]], &mut p, &mut m, &mut v));
+        let mut mv = RowMoments::<2>::new(6);
+        assert!(!update_rows_compact::<2>(&hp, 0.5, 1, &[2, 1], &[[-1.0, -1.0], [1.0, 1.0]], &mut p, &mut mv.rows));
         assert!(p[0] == 0.0 && (p[2] + 0.5).abs() < 1e-5 && (p[4] - 0.5).abs() < 1e-5);
         // the same as the dense update on those rows
         let mut s = AdamState::new(2);
         let mut q = vec![0.0; 2];
         s.update_dense(&hp, 0.5, &mut q, &[-1.0, -1.0]);
         assert_eq!(&p[4..6], &q[..]);
+        // the same moments as the dense update, and the flat arrays round-trip
+        let (m, v) = mv.split();
+        assert_eq!((&m[4..6], &v[4..6]), (&s.m[..], &s.v[..]));
+        assert!(m[..2].iter().chain(&v[..2]).all(|&x| x == 0.0), "an untouched row keeps zero moments");
+        assert_eq!(RowMoments::<2>::from_split(&m, &v, 1), RowMoments { rows: mv.rows.clone(), step: 1 });
         // a value pushed past the range, and a NaN gradient, are reported
         let mut big = vec![crate::math::VALUE_ABS_MAX; 2];
-        let (mut m, mut v) = (vec![0.0; 2], vec![0.0; 2]);
-        assert!(update_rows_compact::<2>(&hp, 0.5, 2, &[0], &[[-1.0, 0.0]], &mut big, &mut m, &mut v));
+        let mut mv = RowMoments::<2>::new(2);
+        assert!(update_rows_compact::<2>(&hp, 0.5, 2, &[0], &[[-1.0, 0.0]], &mut big, &mut mv.rows));
         let mut p = vec![0.0; 2];
-        assert!(update_rows_compact::<2>(&hp, 0.5, 3, &[0], &[[f32::NAN, 0.0]], &mut p, &mut m, &mut v));
+        assert!(update_rows_compact::<2>(&hp, 0.5, 3, &[0], &[[f32::NAN, 0.0]], &mut p, &mut mv.rows));
     }
 }

@@ -5,7 +5,7 @@
 //! The trainer's loop calls these in the same order on either backend, and draws every random
 //! seed itself, so both train on the same rays.
 
-use super::adam::{AdamParams, AdamState};
+use super::adam::{AdamParams, AdamState, RowMoments};
 use super::config::{Loss, OptimizerAtStage, TrainConfig};
 use super::scene::SceneState;
 use super::schedule::Refresh;
@@ -187,7 +187,13 @@ impl WgpuSteps {
         if cfg.encoding.hash_spec().is_some() {
             bail!("hash-grid scenes (encoding: Hash) train on the CPU only for now: not on wgpu yet (use --backend cpu)");
         }
-        let dense: Vec<_> = scenes.iter().map(|s| (s.volume.to_dense(), s.volume.rows_to_dense(&s.adam.m), s.volume.rows_to_dense(&s.adam.v))).collect();
+        let dense: Vec<_> = scenes
+            .iter()
+            .map(|s| {
+                let (m, v) = s.adam.split();
+                (s.volume.to_dense(), s.volume.rows_to_dense(&m), s.volume.rows_to_dense(&v))
+            })
+            .collect();
         let list: Vec<_> = scenes.iter().zip(&dense).map(|(s, (v, m, vv))| (v, &m[..], &vv[..], &s.occupancy)).collect();
         let mut g = GpuTrainer::new(ctx.clone(), renderer, &renderer_adam.m, &renderer_adam.v, &list).context("uploading the run to the device")?;
         g.shell_opacity = cfg.shell_opacity;
@@ -200,8 +206,7 @@ impl WgpuSteps {
 /// The host copies of what lives on the device are dropped (metadata stays).
 fn release_scene(s: &mut SceneState) {
     s.volume = SparseVolume::empty(s.volume.res, s.volume.channels, s.volume.scene_box, s.volume.space, &vec![0.0; s.volume.channels]);
-    s.adam.m = Vec::new();
-    s.adam.v = Vec::new();
+    s.adam = RowMoments::default();
     s.touched = Vec::new();
 }
 
@@ -297,8 +302,7 @@ impl StepBackend for WgpuSteps {
             let (d, m, v) = self.g.read_scene(i)?;
             let (res, ch, b) = (s.volume.res, s.volume.channels, s.volume.scene_box);
             s.volume = SparseVolume::full(&DenseVolume { res, channels: ch, scene_box: b, space: s.volume.space, data: d, frames: None }, &vec![0.0; ch]);
-            s.adam.m = s.volume.dense_to_rows(&m);
-            s.adam.v = s.volume.dense_to_rows(&v);
+            s.adam = RowMoments::from_split(&s.volume.dense_to_rows(&m), &s.volume.dense_to_rows(&v), s.adam.step);
         }
         Ok(())
     }

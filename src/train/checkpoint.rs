@@ -9,7 +9,7 @@
 //! reads them.)
 
 use crate::math::colour::COLOUR_PARAMS;
-use super::adam::AdamState;
+use super::adam::{AdamState, RowMoments};
 use super::scene::SceneState;
 use crate::io::tensors::{read_tensors, write_tensors, Tensor, TensorFile};
 use crate::renderer::{load_renderer, save_renderer, Renderer};
@@ -63,7 +63,8 @@ pub fn save(dir: &Path, state: &CheckpointState, renderer: &Renderer, renderer_a
             // the training layout as it is (every stored brick, the empty one's feature), so a
             // resume continues exactly
             save_sparse_volume(&sub.join(format!("{}.safetensors", s.name)), &s.volume, &VolumeMeta { renderer_id: renderer.id.clone() })?;
-            write_tensors(&sub.join(format!("{}_adam.safetensors", s.name)), &moments_file(&s.adam))?;
+            let (m, v) = s.adam.split();
+            write_tensors(&sub.join(format!("{}_adam.safetensors", s.name)), &moments_file(&AdamState { m, v, step: s.adam.step }))?;
             if let Some(n) = &s.nerf {
                 crate::volume::save_nerf_field(&sub.join(format!("{}_nerf.safetensors", s.name)), &n.field, &VolumeMeta { renderer_id: renderer.id.clone() }, s.volume.res)?;
                 write_tensors(&sub.join(format!("{}_nerf_adam.safetensors", s.name)), &moments_file(&n.adam))?;
@@ -156,7 +157,8 @@ pub fn load(dir: &Path, scenes: &mut [SceneState]) -> anyhow::Result<(Checkpoint
             c.params.as_flattened_mut().copy_from_slice(&params);
         }
         let n = v.data.len();
-        s.adam = read_moments(&files.join(format!("{}_adam.safetensors", s.name)), n)?;
+        let a = read_moments(&files.join(format!("{}_adam.safetensors", s.name)), n)?;
+        s.adam = RowMoments::from_split(&a.m, &a.v, a.step);
         s.touched = vec![super::scene::UNTOUCHED; v.rows()];
         s.volume = v;
     }

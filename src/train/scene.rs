@@ -1,6 +1,7 @@
 //! One scene being trained: its dataset, volume, optimiser state and occupancy.
 
-use super::adam::AdamState;
+use super::adam::{AdamState, RowMoments};
+use crate::renderer::FEATURES;
 use super::config::{HashLevels, OptimizerAtStage, TrainConfig};
 use crate::dataset::Dataset;
 use crate::renderer::mlp::Weights;
@@ -17,7 +18,7 @@ pub struct SceneState {
     /// occupied cells once a stage has pruned ([`super::config::Sparsity`]).
     pub volume: SparseVolume,
     /// Adam moments of the volume (same layout as `volume.data`).
-    pub adam: AdamState,
+    pub adam: RowMoments<FEATURES>,
     /// Per row of `volume.data`: where its gradient sits in the step's compact gradient list, or
     /// [`UNTOUCHED`] (always, outside a step).
     pub touched: Vec<u32>,
@@ -59,7 +60,7 @@ impl SceneState {
         let k = cfg.eval_views.min(dataset.test.len());
         let eval_views = (0..k).map(|i| i * views / k.max(1)).collect();
         let colour = cfg.colour_correction.map(|_| ColourState::identity(dataset.train.len()));
-        let mut s = Self { name, dataset, volume, adam: AdamState::new(0), touched: Vec::new(), occupancy, eval_views, colour, hash: None, nerf: None, shell_cover: None };
+        let mut s = Self { name, dataset, volume, adam: RowMoments::default(), touched: Vec::new(), occupancy, eval_views, colour, hash: None, nerf: None, shell_cover: None };
         s.reset_buffers();
         s
     }
@@ -68,7 +69,7 @@ impl SceneState {
     /// brick index (the step's compact gradients come on top, a few MB).
     pub fn training_bytes(&self) -> usize {
         let hash = self.hash.as_ref().map_or(0, |h| h.training_bytes()) + self.nerf.as_ref().map_or(0, |n| n.training_bytes());
-        hash + self.volume.bytes() + 4 * (self.adam.m.len() + self.adam.v.len() + self.touched.len())
+        hash + self.volume.bytes() + self.adam.bytes() + 4 * self.touched.len()
     }
 
     /// A NeRF-baseline scene: `field` encodes it; the volume is the march geometry at `res`.
@@ -92,7 +93,7 @@ impl SceneState {
     /// Fresh optimiser state, gradient and touched flags for the current volume layout.
     pub fn reset_buffers(&mut self) {
         let n = self.volume.data.len();
-        self.adam = AdamState::new(n);
+        self.adam = RowMoments::new(n);
         self.touched = vec![UNTOUCHED; self.volume.rows()];
     }
 
@@ -123,12 +124,13 @@ impl SceneState {
         let src = self.volume.view();
         let new = SparseVolume::resampled_from(&src, res, &keep, empty);
         let adam = match mode {
-            OptimizerAtStage::Reset => AdamState::new(new.data.len()),
-            OptimizerAtStage::Carry => AdamState {
-                m: resample_rows(&src.with_data(&self.adam.m), &new),
-                v: resample_rows(&src.with_data(&self.adam.v), &new).into_iter().map(|v| v.max(0.0)).collect(),
-                step: self.adam.step,
-            },
+            OptimizerAtStage::Reset => RowMoments::new(new.data.len()),
+            OptimizerAtStage::Carry => {
+                let (m, v) = self.adam.split();
+                let m = resample_rows(&src.with_data(&m), &new);
+                let v: Vec<f32> = resample_rows(&src.with_data(&v), &new).into_iter().map(|v| v.max(0.0)).collect();
+                RowMoments::from_split(&m, &v, self.adam.step)
+            }
         };
         self.volume = new;
         self.touched = vec![UNTOUCHED; self.volume.rows()];

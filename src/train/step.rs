@@ -8,7 +8,7 @@
 //!    sums are deterministic), then applies the TV term, then runs sparse Adam on the rows it touched.
 //!    Corners in the empty slot (absent bricks) are not trained: empty space stays the empty feature.
 
-use super::adam::{update_rows_compact, AdamParams};
+use super::adam::{update_rows_compact, AdamParams, MomentRow};
 use super::config::{Loss, PixelSampling, TrainConfig};
 use super::scene::{SceneState, UNTOUCHED};
 use crate::math::blend::{blend_premultiplied, blend_premultiplied_backward, blend_straight, AlphaBlend};
@@ -286,12 +286,12 @@ fn scatter_part(works: &[TaskWork], part: usize, bounds: &[usize], slot: &mut [u
     }
 }
 
-/// Per row range: the volume values, Adam's two moments and the touched-row slots, as
-/// [`split_rows`] cuts them.
+/// Per row range: the volume values, Adam's moments (one [`MomentRow`] per row) and the
+/// touched-row slots, as [`split_rows`] cuts them.
 #[allow(clippy::type_complexity)]
-fn range_state<'a>(scene: &'a mut SceneState, bounds: &[usize]) -> (Vec<&'a mut [f32]>, Vec<&'a mut [f32]>, Vec<&'a mut [f32]>, Vec<&'a mut [u32]>) {
+fn range_state<'a>(scene: &'a mut SceneState, bounds: &[usize]) -> (Vec<&'a mut [f32]>, Vec<&'a mut [MomentRow<FEATURES>]>, Vec<&'a mut [u32]>) {
     let f = FEATURES;
-    (split_rows(&mut scene.volume.data[..], bounds, f), split_rows(&mut scene.adam.m[..], bounds, f), split_rows(&mut scene.adam.v[..], bounds, f), split_rows(&mut scene.touched[..], bounds, 1))
+    (split_rows(&mut scene.volume.data[..], bounds, f), split_rows(&mut scene.adam.rows[..], bounds, 1), split_rows(&mut scene.touched[..], bounds, 1))
 }
 
 /// Phase 1 of a step, for any encoding: `TASKS` tasks draw their rays (own seeded generators),
@@ -503,9 +503,9 @@ pub fn train_step(
     let works_ref = &*works;
     let tv = cfg.tv_weight;
     let out_of_range = std::sync::atomic::AtomicBool::new(false);
-    let adam_part = |data: &mut [f32], m: &mut [f32], v: &mut [f32], slot: &mut [u32], rows: &[u32], cgrad: &[[f32; FEATURES]]| {
+    let adam_part = |data: &mut [f32], mv: &mut [MomentRow<FEATURES>], slot: &mut [u32], rows: &[u32], cgrad: &[[f32; FEATURES]]| {
         // divergence guard: the values just updated must stay finite and in range
-        if update_rows_compact::<FEATURES>(&hp, lr_volume, adam_step, rows, cgrad, data, m, v) {
+        if update_rows_compact::<FEATURES>(&hp, lr_volume, adam_step, rows, cgrad, data, mv) {
             out_of_range.store(true, std::sync::atomic::Ordering::Relaxed);
         }
         for &r in rows.iter() {
@@ -540,26 +540,25 @@ pub fn train_step(
         let t2 = std::time::Instant::now();
         phases.scatter = (t2 - t1).as_secs_f64();
         // 2c. sparse Adam on the touched rows (TV read the values, so only after every range's TV)
-        let (datas, ms, vs, touched) = range_state(scene, &bounds);
-        datas.into_par_iter().zip(ms).zip(vs).zip(touched).zip(bufs.par_iter()).for_each(|((((data, m), v), slot), (rows, cgrad))| adam_part(data, m, v, slot, rows, cgrad));
+        let (datas, mvs, touched) = range_state(scene, &bounds);
+        datas.into_par_iter().zip(mvs).zip(touched).zip(bufs.par_iter()).for_each(|(((data, mv), slot), (rows, cgrad))| adam_part(data, mv, slot, rows, cgrad));
         phases.adam = t2.elapsed().as_secs_f64();
     } else {
         // 2a + 2c in one pass per range: each range's rows take their Adam update right after their
         // scatter (one parallel phase less per step, and the compact gradient still in cache). The
         // phase split is each range's own scatter / Adam time, applied to the pass's wall time.
-        let (datas, ms, vs, touched) = range_state(scene, &bounds);
+        let (datas, mvs, touched) = range_state(scene, &bounds);
         let split: (f64, f64) = datas
             .into_par_iter()
-            .zip(ms)
-            .zip(vs)
+            .zip(mvs)
             .zip(touched)
             .zip(bufs.par_iter_mut())
             .enumerate()
-            .map(|(part, ((((data, m), v), slot), (rows, cgrad)))| {
+            .map(|(part, (((data, mv), slot), (rows, cgrad)))| {
                 let ts = std::time::Instant::now();
                 scatter_part(works_ref, part, bounds_ref, slot, rows, cgrad);
                 let ta = std::time::Instant::now();
-                adam_part(data, m, v, slot, rows, cgrad);
+                adam_part(data, mv, slot, rows, cgrad);
                 ((ta - ts).as_secs_f64(), ta.elapsed().as_secs_f64())
             })
             .reduce(|| (0.0, 0.0), |x, y| (x.0 + y.0, x.1 + y.1));
@@ -639,7 +638,7 @@ mod tests {
             }
             assert!(live > 100, "too few samples: {live}");
             assert!(scene.touched.iter().all(|&t| t == UNTOUCHED), "touched slots must be reset");
-            out.push((scene.volume.data, scene.adam.m, grad));
+            out.push((scene.volume.data, scene.adam.split().0, grad));
         }
         let (a, b) = (&out[0], &out[1]);
         let moved = a.0.iter().zip(&tiny_scene(&TrainConfig::default()).volume.data).filter(|(x, y)| x != y).count();

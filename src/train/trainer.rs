@@ -397,7 +397,7 @@ fn check_state(step: u64, model: &Model, ck_dir: &Path) -> anyhow::Result<()> {
         }
     }
     let finite = |a: &AdamState| a.m.iter().chain(&a.v).all(|v| v.is_finite());
-    if !finite(renderer_adam) || !scenes.iter().all(|s| finite(&s.adam) && s.hash.as_ref().is_none_or(|h| finite(&h.adam)) && s.nerf.as_ref().is_none_or(|n| finite(&n.adam))) {
+    if !finite(renderer_adam) || !scenes.iter().all(|s| s.adam.is_finite() && s.hash.as_ref().is_none_or(|h| finite(&h.adam)) && s.nerf.as_ref().is_none_or(|n| finite(&n.adam))) {
         bail!("training diverged by step {step}: optimiser moments overflowed (lower the learning rates); {}", kept(ck_dir));
     }
     Ok(())
