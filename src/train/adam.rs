@@ -73,13 +73,13 @@ pub struct RowMoments<const W: usize> {
 impl<const W: usize> RowMoments<W> {
     /// Zero moments for `values` parameters (a whole number of rows).
     pub fn new(values: usize) -> Self {
-        assert_eq!(values % W, 0, "{values} values are not rows of {W}");
+        assert!(values.is_multiple_of(W), "{values} values are not rows of {W}");
         Self { rows: vec![MomentRow::default(); values / W], step: 0 }
     }
 
     /// From the flat `m` and `v` arrays (`rows * W` each, row-major), as files and devices hold them.
     pub fn from_split(m: &[f32], v: &[f32], step: u64) -> Self {
-        assert!(m.len() == v.len() && m.len() % W == 0, "moments of {} and {} values are not rows of {W}", m.len(), v.len());
+        assert!(m.len() == v.len() && m.len().is_multiple_of(W), "moments of {} and {} values are not rows of {W}", m.len(), v.len());
         let rows = m.chunks_exact(W).zip(v.chunks_exact(W)).map(|(m, v)| MomentRow { m: m.try_into().unwrap(), v: v.try_into().unwrap() }).collect();
         Self { rows, step }
     }
