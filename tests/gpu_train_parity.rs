@@ -19,7 +19,7 @@ use cnerf::render::march::Marcher;
 use cnerf::render::pipeline::ChunkWork;
 use cnerf::renderer::mlp::Weights;
 use cnerf::renderer::{GradMode, Layout, Renderer, RendererSpec, FEATURES};
-use cnerf::train::adam::{update_rows_compact, AdamParams, AdamState};
+use cnerf::train::adam::{update_rows_compact, AdamParams, AdamState, RowMoments};
 use cnerf::train::config::Loss;
 use cnerf::train::step::{ray_loss, ray_loss_corrected};
 use cnerf::volume::{scatter_add, DenseVolume, Occupancy};
@@ -253,9 +253,10 @@ fn adam_matches_cpu_dense_and_sparse() {
     let mut ra = AdamState { m: rm, v: rv, step: 2 };
     let mut rp = r.params.clone();
     ra.update_dense(&hp, 0.01, &mut rp, &rgrad);
-    let (mut vp, mut m2, mut v2) = (v.data.clone(), vm, vv);
+    let (mut vp, mut mv) = (v.data.clone(), RowMoments::<FEATURES>::from_split(&vm, &vv, 6));
     let grads: Vec<[f32; FEATURES]> = rows.iter().map(|&r| std::array::from_fn(|c| vgrad[r as usize * FEATURES + c])).collect();
-    assert!(!update_rows_compact::<FEATURES>(&hp, 0.05, 7, &rows, &grads, &mut vp, &mut m2, &mut v2), "the reference update stays in range");
+    assert!(!update_rows_compact::<FEATURES>(&hp, 0.05, 7, &rows, &grads, &mut vp, &mut mv.rows), "the reference update stays in range");
+    let (m2, v2) = mv.split();
     let (gp, gm, gvv) = g.read_renderer().unwrap();
     for (name, a, b) in [("renderer params", &rp, &gp), ("renderer m", &ra.m, &gm), ("renderer v", &ra.v, &gvv)] {
         let d = a.iter().zip(b.iter()).fold(0.0f32, |m, (x, y)| m.max((x - y).abs()));
