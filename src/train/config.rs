@@ -238,8 +238,9 @@ pub struct TrainConfig {
     /// Weight of mip-NeRF 360's distortion loss on each ray's weights
     /// (`sum_ij w_i w_j |s_i - s_j| + 1/3 sum_i w_i^2 ds_i`, `s` the path length through the grid
     /// over `R - 1`): it gathers
-    /// what a ray holds into one place. On garden it thinned the floaters a little and cost PSNR
-    /// (README, Unbounded scenes), so it is off (0) by default.
+    /// what a ray holds into one place. 0.001 by default since session 22 (README, Performance: at
+    /// equal time cornell +0.8 dB, garden +0.16 dB with half the hazy rays, spheres level, and
+    /// renders 1.3-4x fewer samples); 0: off.
     pub distortion: f32,
     /// At the end of training, vertices whose trilinear support fewer than this many training
     /// cameras see (frustums, no occlusion: [`crate::volume::coverage`]) are set to the empty
@@ -318,7 +319,7 @@ impl Default for TrainConfig {
             colour_correction: None,
             shell_opacity: 0.003,
             shell_opacity_cameras: 8,
-            distortion: 0.0,
+            distortion: 0.001,
             coverage_min_cameras: 2,
             coverage_min_cameras_stages: 0,
             clean_at_stages: 0,
