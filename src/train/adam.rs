@@ -48,7 +48,8 @@ const PREFETCH_AHEAD: usize = 8;
 /// Adam's two moments of one row of `W` parameters, side by side: `m` then `v`. 128-byte aligned,
 /// so for `W = 16` a row's moments fill one aligned pair of cache lines, which the sparse update
 /// fetches together (the hardware's adjacent-line prefetch), where separate `m` and `v` arrays put
-/// them in two scattered lines (session 22: Adam 1.5 -> 1.0 ms per 128^3 step, same values).
+/// them in two scattered lines (session 22: Adam 1.2-1.4 -> 0.75-0.97 ms per 128^3 spheres step,
+/// same values). Rows of fewer than 16 floats are padded to the 128 bytes.
 #[derive(Clone, Copy, Debug, PartialEq)]
 #[repr(C, align(128))]
 pub struct MomentRow<const W: usize> {
