@@ -160,6 +160,17 @@ impl<'a> Marcher<'a> {
     /// The plain march through `b`.
     fn start_in(&self, b: &Aabb, ray: &Ray, jitter: f32) -> MarchState {
         let done = MarchState { base: Vec3::ZERO, u0: 0.0, u_end: 0.0, t_base: 0.0, k: 0, jitter, emitted: 0, done: true, phase: Phase::Inner, shell_t: 0.0, shell_end: 0.0, inner: None, far_exit: 0.0 };
+        // The f32 interval alone serves a ray that clearly crosses the box (its chord longer than
+        // a thousandth of a step, far above the two precisions' rounding, so the f64 test below
+        // would find it too) from a camera clearly nearer than the far test's bound: the result
+        // is the one the f64 path gives. Grazing rays, misses and far cameras take that path.
+        let plain = ray_box_interval(ray.origin.to_array(), ray.dir.to_array(), b.min.to_array(), b.max.to_array(), 0.0);
+        if let Some((t0, t1)) = plain {
+            let clear_hit = t1 - t0 > 1e-3 * self.dt && (t1 - t0).is_finite();
+            if clear_hit && (t0 as f64) * (f32::EPSILON as f64) < (1.0 - 1.0 / 256.0) * 1e-3 * self.dt as f64 {
+                return MarchState { base: ray.origin, u0: t0, u_end: t1, t_base: 0.0, done: false, ..done };
+            }
+        }
         let f = |v: Vec3| v.as_dvec3().to_array();
         let (o, d) = (ray.origin.as_dvec3(), ray.dir.as_dvec3());
         let Some((t0, t1)) = ray_box_interval(f(ray.origin), f(ray.dir), f(b.min), f(b.max), 0.0).filter(|(a, b)| (b - a).is_finite()) else {

@@ -32,6 +32,18 @@ impl Stage {
     }
 }
 
+/// Rays per step that grow with the number of steps taken: `rays_per_batch` until step
+/// `after_steps`, then doubled every `every_steps` steps, up to `max_rays`. A fast machine or a
+/// long budget then takes fewer, larger steps late in the run instead of ever more small ones,
+/// which fit the training views' noise (README, Known limits: the 600 s plateau).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct BatchGrowth {
+    pub after_steps: u64,
+    pub every_steps: u64,
+    pub max_rays: usize,
+}
+
 /// What to do with Adam's moments when a stage upsamples the volume.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
 pub enum OptimizerAtStage {
@@ -198,6 +210,10 @@ pub struct TrainConfig {
     pub stages: Vec<Stage>,
     pub optimizer_at_stage: OptimizerAtStage,
     pub rays_per_batch: usize,
+    /// Grow the rays per step late in long runs (`None`: `rays_per_batch` throughout). By default
+    /// doubled at 100 000 steps and again at 150 000, to 8192 rays (session 23: spheres alone for
+    /// 600 s 41.21 / 33.35 dB against 41.03 / 33.16 without; runs of up to 120 s never reach it).
+    pub batch_growth: Option<BatchGrowth>,
     pub lr_volume: f32,
     /// The shared renderer's learning rate (1e-2 since session 11: against 3e-3, +0.3 to +0.5 dB on
     /// spheres at 60 and 120 s and +0.4 dB on cornell at 60 s, side by side).
@@ -305,6 +321,7 @@ impl Default for TrainConfig {
             ],
             optimizer_at_stage: OptimizerAtStage::Reset,
             rays_per_batch: 2048,
+            batch_growth: Some(BatchGrowth { after_steps: 100_000, every_steps: 50_000, max_rays: 8192 }),
             lr_volume: 0.05,
             lr_renderer: 1e-2,
             lr_final_factor: 0.02,
@@ -357,6 +374,18 @@ pub enum ConfigError {
 impl TrainConfig {
     /// The march step (voxels) of training at grid resolution `res`: the step of the first stage at
     /// that resolution when it names one, else `step_per_voxel`.
+    /// Rays of the step after `steps` steps: `rays_per_batch`, grown by [`BatchGrowth`].
+    pub fn rays_at(&self, steps: u64) -> usize {
+        match self.batch_growth {
+            Some(g) if steps >= g.after_steps => {
+                let doublings = 1 + (steps - g.after_steps) / g.every_steps.max(1);
+                let grown = self.rays_per_batch.saturating_mul(1usize << doublings.min(30));
+                grown.min(g.max_rays.max(self.rays_per_batch))
+            }
+            _ => self.rays_per_batch,
+        }
+    }
+
     pub fn step_at(&self, res: usize) -> f32 {
         self.stages.iter().find(|s| s.resolution == res).and_then(|s| s.step_per_voxel).unwrap_or(self.step_per_voxel)
     }
@@ -425,6 +454,11 @@ impl TrainConfig {
         if self.rays_per_batch == 0 || self.eval_views == 0 || self.steps_per_round == 0 {
             return Err("rays_per_batch, eval_views and steps_per_round must be at least 1".into());
         }
+        if let Some(g) = self.batch_growth {
+            if g.every_steps == 0 || g.max_rays > 1 << 22 {
+                return Err(format!("batch_growth: every_steps must be at least 1 and max_rays at most {} (got {} and {})", 1 << 22, g.every_steps, g.max_rays));
+            }
+        }
         if self.rays_per_batch > 1 << 22 {
             return Err(format!("rays_per_batch: at most {} (got {})", 1 << 22, self.rays_per_batch));
         }
@@ -476,6 +510,17 @@ mod tests {
         let e = load("(\n  rays_per_batch: 1024,\n  rays_per_bach: 3,\n)").unwrap_err().to_string();
         assert!(e.contains("t.ron:3:") && e.contains("rays_per_bach"), "{e}");
         assert!(load("(stages: [(resolution: 64, until: Steps(1)), (resolution: 16, until: Steps(1))])").unwrap_err().to_string().contains("stages[1]"));
+    }
+
+    #[test]
+    fn batch_growth_doubles_the_rays_on_schedule_up_to_the_cap() {
+        let c = load("(rays_per_batch: 1000, batch_growth: Some((after_steps: 100, every_steps: 50, max_rays: 5000)))").unwrap();
+        let at: Vec<usize> = [0, 99, 100, 149, 150, 199, 200, 10_000].iter().map(|&s| c.rays_at(s)).collect();
+        assert_eq!(at, [1000, 1000, 2000, 2000, 4000, 4000, 5000, 5000]);
+        let d = TrainConfig::default();
+        assert_eq!((d.rays_at(99_999), d.rays_at(100_000), d.rays_at(150_000), d.rays_at(1 << 40)), (2048, 4096, 8192, 8192));
+        assert_eq!(TrainConfig { batch_growth: None, ..d }.rays_at(1 << 40), 2048);
+        assert!(load("(batch_growth: Some((after_steps: 1, every_steps: 0, max_rays: 8)))").unwrap_err().to_string().contains("batch_growth"));
     }
 
     #[test]

@@ -245,6 +245,8 @@ pub fn train_on(mut job: TrainJob, backend: &Backend) -> anyhow::Result<TrainSum
     let mut stages = vec![StageSummary { resolution: cfg.stages[st.stage].resolution, ..Default::default() }];
     let mut stage_clock = clock.base();
     let mut emptied: Option<Vec<usize>> = None;
+    // the config of the next step: `cfg` with its rays per step grown ([`TrainConfig::rays_at`])
+    let mut step_cfg = cfg.clone();
     loop {
         secs = clock.seconds();
         stages.last_mut().expect("a stage").seconds = secs - stage_clock;
@@ -299,7 +301,8 @@ pub fn train_on(mut job: TrainJob, backend: &Backend) -> anyhow::Result<TrainSum
         }
         let occ_seconds = t_occ.elapsed().as_secs_f64();
         let decay = schedule.lr_decay(step, secs);
-        let stats = steps.step(current, s, &weights, cfg, cfg.lr_volume * decay, rng.random(), frozen)?;
+        step_cfg.rays_per_batch = cfg.rays_at(step);
+        let stats = steps.step(current, s, &weights, &step_cfg, cfg.lr_volume * decay, rng.random(), frozen)?;
         step_mse.push(stats.mse);
         if !stats.loss.is_finite() {
             bail!("training diverged at step {step}: loss is {} (lower the learning rates); {}", stats.loss, kept(&ck_dir));
