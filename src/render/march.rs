@@ -164,11 +164,15 @@ impl<'a> Marcher<'a> {
         // a thousandth of a step, far above the two precisions' rounding, so the f64 test below
         // would find it too) from a camera clearly nearer than the far test's bound: the result
         // is the one the f64 path gives. Grazing rays, misses and far cameras take that path.
+        // a camera so far that `ulp(t0)` exceeds a thousandth of a step marches from the entry point
+        let far = |t0: f64| t0 * f32::EPSILON as f64 > 1e-3 * self.dt as f64;
         let plain = ray_box_interval(ray.origin.to_array(), ray.dir.to_array(), b.min.to_array(), b.max.to_array(), 0.0);
+        let plain_state = |(t0, t1): (f32, f32)| MarchState { base: ray.origin, u0: t0, u_end: t1, t_base: 0.0, done: false, ..done };
         if let Some((t0, t1)) = plain {
             let clear_hit = t1 - t0 > 1e-3 * self.dt && (t1 - t0).is_finite();
-            if clear_hit && (t0 as f64) * (f32::EPSILON as f64) < (1.0 - 1.0 / 256.0) * 1e-3 * self.dt as f64 {
-                return MarchState { base: ray.origin, u0: t0, u_end: t1, t_base: 0.0, done: false, ..done };
+            // the far test with a margin of 1/256 for the f32 rounding of `t0`
+            if clear_hit && !far(t0 as f64 * (256.0 / 255.0)) {
+                return plain_state((t0, t1));
             }
         }
         let f = |v: Vec3| v.as_dvec3().to_array();
@@ -176,16 +180,12 @@ impl<'a> Marcher<'a> {
         let Some((t0, t1)) = ray_box_interval(f(ray.origin), f(ray.dir), f(b.min), f(b.max), 0.0).filter(|(a, b)| (b - a).is_finite()) else {
             return done;
         };
-        let far = t0 * f32::EPSILON as f64 > 1e-3 * self.dt as f64;
-        if far {
+        if far(t0) {
             // the entry point, clamped into the box (it lies on its surface up to rounding)
             let entry = (o + d * t0).as_vec3().clamp(b.min, b.max);
             return MarchState { base: entry, u0: 0.0, u_end: (t1 - t0) as f32, t_base: t0 as f32, done: false, ..done };
         }
-        match ray_box_interval(ray.origin.to_array(), ray.dir.to_array(), b.min.to_array(), b.max.to_array(), 0.0) {
-            Some((t0, t1)) => MarchState { base: ray.origin, u0: t0, u_end: t1, t_base: 0.0, done: false, ..done },
-            None => done,
-        }
+        plain.map_or(done, plain_state)
     }
 
     /// Append up to `max` further samples of the ray; sets `state.done` when the ray has left the

@@ -372,8 +372,6 @@ pub enum ConfigError {
 }
 
 impl TrainConfig {
-    /// The march step (voxels) of training at grid resolution `res`: the step of the first stage at
-    /// that resolution when it names one, else `step_per_voxel`.
     /// Rays of the step after `steps` steps: `rays_per_batch`, grown by [`BatchGrowth`].
     pub fn rays_at(&self, steps: u64) -> usize {
         match self.batch_growth {
@@ -386,6 +384,8 @@ impl TrainConfig {
         }
     }
 
+    /// The march step (voxels) of training at grid resolution `res`: the step of the first stage at
+    /// that resolution when it names one, else `step_per_voxel`.
     pub fn step_at(&self, res: usize) -> f32 {
         self.stages.iter().find(|s| s.resolution == res).and_then(|s| s.step_per_voxel).unwrap_or(self.step_per_voxel)
     }
