@@ -90,6 +90,13 @@ fn main(@builtin(local_invocation_index) lid: u32, @builtin(workgroup_id) wid: v
         loss += lk / 3.0;
         d_pred[k] = dk / 3.0;
     }
+    // the opacity term v (a - a_gt)^2 (mirror: train::step::opacity_loss), its d/dT_n = -2 v (a - a_gt)
+    var d_tn_opacity = 0.0;
+    if (P.opacity_weight > 0.0) {
+        let e = opacity - targets[select(r, 4u * r, P.colour == 1u)].w;
+        loss += P.opacity_weight * e * e;
+        d_tn_opacity = -2.0 * P.opacity_weight * e * P.inv_rays;
+    }
     if (P.colour == 1u) {
         // the correction's gradient (unscaled, as the CPU sums it before scaling by 1 / rays)
         let cb = correct_display_backward(corr, blended, d_pred);
@@ -102,7 +109,7 @@ fn main(@builtin(local_invocation_index) lid: u32, @builtin(workgroup_id) wid: v
     }
     let back = blend_premultiplied_backward(P.blend, rgb, tn, opacity, bg, d_pred * P.inv_rays);
     let d_rgb = back.xyz;
-    let d_tau_tn = -(back.w * tn);
+    let d_tau_tn = -((back.w + d_tn_opacity) * tn);
     ray_out[2u * r] = vec4<f32>(rgb, opacity);
     ray_out[2u * r + 1u] = vec4<f32>(loss, se, depth, tn);
     // reverse scan

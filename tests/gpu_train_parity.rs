@@ -21,7 +21,7 @@ use cnerf::renderer::mlp::Weights;
 use cnerf::renderer::{GradMode, Layout, Renderer, RendererSpec, FEATURES};
 use cnerf::train::adam::{update_rows_compact, AdamParams, AdamState, RowMoments};
 use cnerf::train::config::Loss;
-use cnerf::train::step::{ray_loss, ray_loss_corrected};
+use cnerf::train::step::{opacity_loss, ray_loss, ray_loss_corrected};
 use cnerf::volume::{scatter_add, DenseVolume, Occupancy};
 use glam::Vec3;
 use rand::{Rng, SeedableRng};
@@ -83,13 +83,13 @@ fn pass(ctx: Arc<GpuContext>, name: &str, res: usize, n_rays: usize, density_bia
 
 #[allow(clippy::too_many_arguments)]
 fn pass_chunked(ctx: Arc<GpuContext>, name: &str, res: usize, n_rays: usize, density_bias: f32, loss: Loss, blend: AlphaBlend, frozen: bool, chunk: usize, spec: RendererSpec) {
-    pass_in(ctx, name, res, n_rays, density_bias, loss, blend, frozen, chunk, spec, None, 0.0)
+    pass_in(ctx, name, res, n_rays, density_bias, loss, blend, frozen, chunk, spec, None, 0.0, 0.0)
 }
 
 /// [`pass_chunked`], the volume contracted (shell thickness 1, its grid box the outer box) with
 /// the shell penalty `Some(shell_opacity)`, and the distortion loss of weight `distortion`.
 #[allow(clippy::too_many_arguments)]
-fn pass_in(ctx: Arc<GpuContext>, name: &str, res: usize, n_rays: usize, density_bias: f32, loss: Loss, blend: AlphaBlend, frozen: bool, chunk: usize, spec: RendererSpec, contracted: Option<f32>, distortion: f32) {
+fn pass_in(ctx: Arc<GpuContext>, name: &str, res: usize, n_rays: usize, density_bias: f32, loss: Loss, blend: AlphaBlend, frozen: bool, chunk: usize, spec: RendererSpec, contracted: Option<f32>, distortion: f32, opacity_weight: f32) {
     let (r, mut v, mut occ) = scene_spec(res, n_rays as u64 + res as u64, density_bias, spec);
     if contracted.is_some() {
         v.space = cnerf::volume::VolumeSpace::Contracted { shell: 1.0 };
@@ -106,8 +106,15 @@ fn pass_in(ctx: Arc<GpuContext>, name: &str, res: usize, n_rays: usize, density_
     c.forward(&w, &v.view(), &marcher);
     let (mut d_rgb, mut d_tn) = (vec![], vec![]);
     let mut losses = vec![];
-    for ((o, t), bg) in c.outputs.iter().zip(&tgs).zip(&bgs) {
-        let rl = ray_loss(loss, blend, o, *bg, *t);
+    // each ray's ground-truth alpha, the opacity term's target (TrainBackground::Expected)
+    let alpha_gt = |i: usize| (i % 5) as f32 / 4.0;
+    for (i, ((o, t), bg)) in c.outputs.iter().zip(&tgs).zip(&bgs).enumerate() {
+        let mut rl = ray_loss(loss, blend, o, *bg, *t);
+        if opacity_weight > 0.0 {
+            let (l, d) = opacity_loss(opacity_weight, o.opacity, alpha_gt(i));
+            rl.loss += l;
+            rl.d_tn += d;
+        }
         losses.push((rl.loss, rl.se));
         let s = 1.0 / n_rays as f32;
         d_rgb.push(rl.d_rgb.map(|v| v * s));
@@ -140,8 +147,9 @@ fn pass_in(ctx: Arc<GpuContext>, name: &str, res: usize, n_rays: usize, density_
     g.chunk_rays = chunk;
     g.shell_opacity = contracted.unwrap_or(0.0);
     g.distortion = distortion;
+    g.opacity_weight = opacity_weight;
     let gr: Vec<GpuRay> = (0..n_rays).map(|i| gpu_ray(&rs[i], jit[i], bgs[i])).collect();
-    let tg: Vec<[f32; 4]> = tgs.iter().map(|t| [t[0], t[1], t[2], 0.0]).collect();
+    let tg: Vec<[f32; 4]> = tgs.iter().enumerate().map(|(i, t)| [t[0], t[1], t[2], alpha_gt(i)]).collect();
     let out = g.forward_backward(0, &gr, &tg, if loss == Loss::Huber { 1 } else { 0 }, blend, 0.5, 4096, frozen).expect("pass");
     assert_eq!(out.samples, c.live_count(), "{name}: live samples");
     let mut worst = 0.0f32;
@@ -210,8 +218,8 @@ fn contracted_pass_matches_cpu() {
     // an unbounded scene's grid: the shell's steps of dt in contracted length, the sky sample's
     // long segment, and the shell penalty's gradient, against the CPU step's pipeline
     let Some(ctx) = test_context("contracted pass") else { return };
-    pass_in(ctx.clone(), "contracted, shell penalty 0.05", 9, 120, -1.0, Loss::Mse, AlphaBlend::Srgb, false, usize::MAX, RendererSpec::default(), Some(0.05), 0.0);
-    pass_in(ctx, "contracted, no penalty, semi-transparent", 9, 60, -3.0, Loss::Mse, AlphaBlend::Srgb, false, usize::MAX, RendererSpec::default(), Some(0.0), 0.0);
+    pass_in(ctx.clone(), "contracted, shell penalty 0.05", 9, 120, -1.0, Loss::Mse, AlphaBlend::Srgb, false, usize::MAX, RendererSpec::default(), Some(0.05), 0.0, 0.0);
+    pass_in(ctx, "contracted, no penalty, semi-transparent", 9, 60, -3.0, Loss::Mse, AlphaBlend::Srgb, false, usize::MAX, RendererSpec::default(), Some(0.0), 0.0, 0.0);
 }
 
 #[test]
@@ -301,8 +309,17 @@ fn distortion_pass_matches_cpu() {
     // mip-NeRF 360's distortion loss on each ray's weights: a bounded volume, and a contracted one
     // (shell path lengths, the sky sample left out) with the shell penalty beside it
     let Some(ctx) = test_context("distortion pass") else { return };
-    pass_in(ctx.clone(), "distortion 0.01, bounded", 9, 120, -1.0, Loss::Mse, AlphaBlend::Srgb, false, usize::MAX, RendererSpec::default(), None, 0.01);
-    pass_in(ctx, "distortion 0.01, contracted, shell penalty 0.05", 9, 120, -1.0, Loss::Mse, AlphaBlend::Srgb, false, usize::MAX, RendererSpec::default(), Some(0.05), 0.01);
+    pass_in(ctx.clone(), "distortion 0.01, bounded", 9, 120, -1.0, Loss::Mse, AlphaBlend::Srgb, false, usize::MAX, RendererSpec::default(), None, 0.01, 0.0);
+    pass_in(ctx, "distortion 0.01, contracted, shell penalty 0.05", 9, 120, -1.0, Loss::Mse, AlphaBlend::Srgb, false, usize::MAX, RendererSpec::default(), Some(0.05), 0.01, 0.0);
+}
+
+#[test]
+fn opacity_term_pass_matches_cpu() {
+    // TrainBackground::Expected's v (a - a_gt)^2 on each ray's opacity, a_gt in the target's w: on
+    // a grey background (its mean), MSE and Huber, with partly transparent rays
+    let Some(ctx) = test_context("opacity term pass") else { return };
+    pass_in(ctx.clone(), "opacity term 1/12, MSE", 9, 120, -1.0, Loss::Mse, AlphaBlend::Srgb, false, usize::MAX, RendererSpec::default(), None, 0.0, 1.0 / 12.0);
+    pass_in(ctx, "opacity term 0.5, Huber, semi-transparent", 9, 60, -3.0, Loss::Huber, AlphaBlend::Srgb, false, usize::MAX, RendererSpec::default(), None, 0.0, 0.5);
 }
 
 #[test]

@@ -52,7 +52,9 @@ struct Params {
     dist_ds: f32,
     // renders: 1 when the volume carries view frames (binding `frames`; mirror: GridView::frames)
     frames: u32,
-    pad0: u32,
+    // training: the opacity term's weight v of v (a - a_gt)^2 (TrainBackground::Expected; 0: off),
+    // a_gt in each target's w
+    opacity_weight: f32,
     pad1: u32,
     pad2: u32,
 }

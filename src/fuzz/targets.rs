@@ -202,7 +202,7 @@ fn seeds_config(_: &Path) -> Vec<Vec<u8>> {
     vec![
         b"()".to_vec(),
         b"(stages: [(resolution: 4, until: Steps(2)), (resolution: 6, until: Steps(3))], rays_per_batch: 16, eval_views: 1, eval_every_seconds: 1000.0, occupancy_warmup: 1, occupancy_every: 1)".to_vec(),
-        b"(stages: [(resolution: 16, until: Share(0.05)), (resolution: 32, until: Seconds(2.0))], optimizer_at_stage: Carry, loss: Huber, tv_weight: 0.1, random_background: false, view_dependent: false, eval_at_seconds: [1.0], checkpoint_every_seconds: 0.0, init_scale: 0.5, seed: 3, lr_final_factor: 1.0, occupancy_decay: 0.5, occupancy_alpha: 0.01, steps_per_round: 4, occupancy_cells_max: 8, step_per_voxel: 0.25, lr_volume: 0.1, lr_renderer: 0.01)".to_vec(),
+        b"(stages: [(resolution: 16, until: Share(0.05)), (resolution: 32, until: Seconds(2.0))], optimizer_at_stage: Carry, loss: Huber, tv_weight: 0.1, background: Dataset, view_dependent: false, eval_at_seconds: [1.0], checkpoint_every_seconds: 0.0, init_scale: 0.5, seed: 3, lr_final_factor: 1.0, occupancy_decay: 0.5, occupancy_alpha: 0.01, steps_per_round: 4, occupancy_cells_max: 8, step_per_voxel: 0.25, lr_volume: 0.1, lr_renderer: 0.01)".to_vec(),
     ]
 }
 

@@ -254,7 +254,9 @@ impl StepBackend for WgpuSteps {
     fn step(&mut self, idx: usize, s: &mut SceneState, _: &Weights<f32>, cfg: &TrainConfig, lr_volume: f32, seed: u64, frozen: bool) -> anyhow::Result<StepStats> {
         let drawn = super::step::draw_rays(s, cfg, seed);
         let rays: Vec<_> = drawn.iter().map(|d| crate::backend::wgpu::render::gpu_ray(&d.ray, d.jitter, d.bg)).collect();
-        let targets: Vec<[f32; 4]> = drawn.iter().map(|d| [d.target[0], d.target[1], d.target[2], 0.0]).collect();
+        // w: the pixel's alpha, the opacity term's target (`TrainBackground::Expected`)
+        let targets: Vec<[f32; 4]> = drawn.iter().map(|d| [d.target[0], d.target[1], d.target[2], d.alpha]).collect();
+        self.g.opacity_weight = super::step::backgrounds(s, cfg).2;
         let loss_kind = match cfg.loss {
             Loss::Mse => 0,
             Loss::Huber => 1,

@@ -79,6 +79,39 @@ impl Default for Sparsity {
     }
 }
 
+/// The background a training ray's target and prediction are blended onto, for datasets with
+/// alpha (opaque data has no background: every pixel is content). With `x = p_disp - c a_gt` and
+/// `y = a_gt - a` per channel (display values, sRGB blend), a ray on background `b` has the error
+/// `x + b y`; over backgrounds of mean `m` and variance `v`, `E[(x + b y)^2] = (x + m y)^2 + v y^2`.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub enum TrainBackground {
+    /// A colour drawn uniformly in `[0, 1]^3` per ray: empty space is learnt as empty, through
+    /// Monte Carlo noise in every gradient.
+    Random,
+    /// The dataset's background (white for Blender data) on every ray: what a white-background
+    /// benchmark scores, but opacity is not held where the surface is as bright as the background.
+    Dataset,
+    /// The loss over backgrounds of per-channel `mean` and `variance`, in closed form: every ray on
+    /// the grey `mean`, plus `variance (a - a_gt)^2`. `(mean: 0.5, variance: 1/12)` is `Random`'s loss
+    /// in expectation, without its noise. Exact for `Loss::Mse` and the sRGB blend; under `Huber` or
+    /// `--blend linear` the same two terms are used as an approximation.
+    Expected { mean: f32, variance: f32 },
+}
+
+impl TrainBackground {
+    /// `Random`'s expectation: uniform on [0, 1] has mean 1/2 and variance 1/12.
+    pub const RANDOM_EXPECTED: Self = Self::Expected { mean: 0.5, variance: 1.0 / 12.0 };
+
+    /// The weight `v` of the opacity term `v (a - a_gt)^2` (0 unless `Expected`).
+    pub fn opacity_weight(&self) -> f32 {
+        match *self {
+            Self::Expected { variance, .. } => variance,
+            _ => 0.0,
+        }
+    }
+}
+
 /// Where in its pixel a training ray passes.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
 pub enum PixelSampling {
@@ -277,8 +310,9 @@ pub struct TrainConfig {
     pub clean_at_stages: usize,
     /// Per-image colour correction (`None`: off, the default).
     pub colour_correction: Option<ColourCorrection>,
-    /// Random backgrounds for datasets with alpha (so empty space is learnt as empty).
-    pub random_background: bool,
+    /// The background of training rays for datasets with alpha (`TrainBackground`). The default,
+    /// `Expected(mean: 0.5, variance: 1/12)`, is `Random`'s loss without its noise.
+    pub background: TrainBackground,
     /// How straight alpha is blended onto the background, for the targets and the predictions
     /// alike: `Srgb` (on the stored values, the field's convention) or `Linear` (in linear light).
     pub blend: crate::math::blend::AlphaBlend,
@@ -340,7 +374,7 @@ impl Default for TrainConfig {
             coverage_min_cameras: 2,
             coverage_min_cameras_stages: 0,
             clean_at_stages: 0,
-            random_background: true,
+            background: TrainBackground::RANDOM_EXPECTED,
             blend: crate::math::blend::AlphaBlend::Srgb,
             pixel_sampling: PixelSampling::Centre,
             view_dependent: true,

@@ -9,7 +9,7 @@
 //!    Corners in the empty slot (absent bricks) are not trained: empty space stays the empty feature.
 
 use super::adam::{update_rows_compact, AdamParams, MomentRow};
-use super::config::{Loss, PixelSampling, TrainConfig};
+use super::config::{Loss, PixelSampling, TrainBackground, TrainConfig};
 use super::scene::{SceneState, UNTOUCHED};
 use crate::math::blend::{blend_premultiplied, blend_premultiplied_backward, blend_straight, AlphaBlend};
 use crate::math::colour::{correct_display, correct_display_backward, COLOUR_IDENTITY, COLOUR_PARAMS};
@@ -149,6 +149,27 @@ pub fn ray_loss_corrected(loss: Loss, blend: AlphaBlend, out: &Composited<f32>, 
     RayLoss { loss: l, se, d_rgb, d_tn }
 }
 
+/// For `scene` under `cfg.background`: whether each ray draws a random background, the fixed
+/// background otherwise (display values), and the opacity term's weight. Opaque datasets have no
+/// background to learn: their rays use the dataset's, with no opacity term.
+pub fn backgrounds(scene: &SceneState, cfg: &TrainConfig) -> (bool, [f32; 3], f32) {
+    if !scene.dataset.has_alpha {
+        return (false, scene.dataset.background, 0.0);
+    }
+    match cfg.background {
+        TrainBackground::Random => (true, scene.dataset.background, 0.0),
+        TrainBackground::Dataset => (false, scene.dataset.background, 0.0),
+        TrainBackground::Expected { mean, variance } => (false, [mean; 3], variance),
+    }
+}
+
+/// `w (a - alpha)^2` on a ray's opacity `a = 1 - T_n` against the pixel's straight alpha, and its
+/// derivative with respect to `T_n`: `-2 w (a - alpha)`.
+pub fn opacity_loss(w: f32, opacity: f32, alpha: f32) -> (f32, f32) {
+    let r = opacity - alpha;
+    (w * r * r, -2.0 * w * r)
+}
+
 /// One drawn training ray: the ray, its marching jitter, display background, and the target: the
 /// pixel blended onto that background in display values (by the run's [`AlphaBlend`]).
 #[derive(Clone, Copy, Debug)]
@@ -159,6 +180,9 @@ pub struct DrawnRay {
     pub jitter: f32,
     pub bg: [f32; 3],
     pub target: [f32; 3],
+    /// The pixel's straight alpha (1 for opaque data): the target of the opacity term of
+    /// [`TrainBackground::Expected`].
+    pub alpha: f32,
 }
 
 /// The generator of ray task `t` in the step with `seed`.
@@ -207,7 +231,7 @@ impl PixelDraw {
         let ray = frames[self.frame].camera.ray_at(self.i as f32 + self.u, self.j as f32 + self.v);
         let px = *self.pixel(frames);
         let target = blend_straight(blend, [px[0], px[1], px[2]], px[3], self.bg);
-        DrawnRay { frame: self.frame, ray, jitter: self.jitter, bg: self.bg, target }
+        DrawnRay { frame: self.frame, ray, jitter: self.jitter, bg: self.bg, target, alpha: px[3] }
     }
 }
 
@@ -220,8 +244,7 @@ fn draw_ray(rng: &mut rand_pcg::Pcg64, frames: &[crate::dataset::Frame], random_
 /// step trains on exactly the CPU's rays.
 pub fn draw_rays(scene: &SceneState, cfg: &TrainConfig, seed: u64) -> Vec<DrawnRay> {
     let frames = &scene.dataset.train;
-    let random_bg = cfg.random_background && scene.dataset.has_alpha;
-    let fixed_bg = scene.dataset.background;
+    let (random_bg, fixed_bg, _) = backgrounds(scene, cfg);
     let total_rays = cfg.rays_per_batch;
     let mut out = Vec::with_capacity(total_rays);
     for t in 0..TASKS {
@@ -315,8 +338,7 @@ pub(super) fn ray_phase<E: FeatureField<f32>>(
     span: impl Fn(&E::Lookup) -> Option<(u32, u32)> + Sync,
 ) {
     let frames = &scene.dataset.train;
-    let random_bg = cfg.random_background && scene.dataset.has_alpha;
-    let fixed_bg = scene.dataset.background;
+    let (random_bg, fixed_bg, opacity_weight) = backgrounds(scene, cfg);
     let colour = scene.colour.as_ref().map(|c| &c.params[..]);
     let total_rays = cfg.rays_per_batch;
     let parts = bounds.len().saturating_sub(1);
@@ -340,6 +362,7 @@ pub(super) fn ray_phase<E: FeatureField<f32>>(
         let mut draws = Vec::with_capacity(MINI_BATCH);
         let mut targets = Vec::with_capacity(MINI_BATCH);
         let mut bgs = Vec::with_capacity(MINI_BATCH);
+        let mut alphas = Vec::with_capacity(MINI_BATCH);
         let mut ray_frames = Vec::with_capacity(MINI_BATCH);
         let mut d_rgb = Vec::with_capacity(MINI_BATCH);
         let mut d_tn = Vec::with_capacity(MINI_BATCH);
@@ -350,6 +373,7 @@ pub(super) fn ray_phase<E: FeatureField<f32>>(
             c.clear();
             targets.clear();
             bgs.clear();
+            alphas.clear();
             ray_frames.clear();
             // draw the mini-batch's pixels and prefetch them (the images are larger than the
             // caches), then build the rays and targets
@@ -363,6 +387,7 @@ pub(super) fn ray_phase<E: FeatureField<f32>>(
                 let d = d.ray(frames, cfg.blend);
                 targets.push(d.target);
                 bgs.push(d.bg);
+                alphas.push(d.alpha);
                 ray_frames.push(d.frame);
                 // composited on black: the blend with the background is the loss's
                 c.push_ray(d.ray, d.jitter, [0.0; 3]);
@@ -372,9 +397,14 @@ pub(super) fn ray_phase<E: FeatureField<f32>>(
             d_rgb.clear();
             d_tn.clear();
             let s = 1.0 / total_rays as f32;
-            for (((o, tg), bg), &f) in c.outputs.iter().zip(&targets).zip(&bgs).zip(&ray_frames) {
+            for ((((o, tg), bg), &f), &alpha) in c.outputs.iter().zip(&targets).zip(&bgs).zip(&ray_frames).zip(&alphas) {
                 let corr = colour.map(|p| (&p[f], &mut w.colour_grad[f]));
-                let rl = ray_loss_corrected(cfg.loss, cfg.blend, o, *bg, *tg, corr);
+                let mut rl = ray_loss_corrected(cfg.loss, cfg.blend, o, *bg, *tg, corr);
+                if opacity_weight > 0.0 {
+                    let (l, d) = opacity_loss(opacity_weight, o.opacity, alpha);
+                    rl.loss += l;
+                    rl.d_tn += d;
+                }
                 w.loss += rl.loss as f64;
                 w.mse += rl.se as f64;
                 d_rgb.push(rl.d_rgb.map(|v| v * s));
@@ -593,6 +623,34 @@ mod tests {
                 (u.fract(), v.fract())
             })
             .collect()
+    }
+
+    /// `Expected { mean, variance }` against the mean loss over an explicit set of backgrounds with
+    /// that mean and variance: every background corner of `{0, 1}^3` (mean 1/2, variance 1/4), and
+    /// 4000 uniform draws (mean 1/2, variance 1/12, within Monte Carlo error). Loss and `d/dT_n`.
+    #[test]
+    fn expected_background_is_the_mean_over_backgrounds() {
+        let out = Composited { rgb: [0.30, 0.12, 0.05], opacity: 0.62, depth: 0.0, transmittance: 0.38 };
+        let (gt_linear, alpha) = ([0.8, 0.25, 0.1], 0.9);
+        let on = |bg: [f32; 3]| ray_loss(Loss::Mse, AlphaBlend::Srgb, &out, bg, blend_straight(AlphaBlend::Srgb, gt_linear, alpha, bg));
+        let expected = |mean: f32, variance: f32| {
+            let rl = on([mean; 3]);
+            let (l, d) = opacity_loss(variance, out.opacity, alpha);
+            (rl.loss + l, rl.d_tn + d)
+        };
+        let corners: Vec<[f32; 3]> = (0..8).map(|m| std::array::from_fn(|k| ((m >> k) & 1) as f32)).collect();
+        let mean_over = |bgs: &[[f32; 3]]| {
+            let n = bgs.len() as f32;
+            bgs.iter().map(|&b| on(b)).fold((0.0, 0.0), |(l, d), r| (l + r.loss / n, d + r.d_tn / n))
+        };
+        let (want, got) = (mean_over(&corners), expected(0.5, 0.25));
+        assert!((want.0 - got.0).abs() < 1e-6 && (want.1 - got.1).abs() < 1e-6, "corners {want:?}, closed form {got:?}");
+        let mut rng = task_rng(3, 0);
+        let uniform: Vec<[f32; 3]> = (0..4000).map(|_| [rng.random(), rng.random(), rng.random()]).collect();
+        let (want, got) = (mean_over(&uniform), expected(0.5, 1.0 / 12.0));
+        assert!((want.0 - got.0).abs() < 0.03 * got.0 && (want.1 - got.1).abs() < 0.03 * got.1.abs(), "uniform {want:?}, closed form {got:?}");
+        // and the opacity term is what the grey background alone misses
+        assert!(on([0.5; 3]).loss < got.0);
     }
 
     #[test]

@@ -66,7 +66,8 @@ pub struct GpuParams {
     pub dist_ds: f32,
     /// Renders: 1 when the volume carries view frames (`GridView::frames`, binding 7 of the render kernel).
     pub frames: u32,
-    pub pad0: u32,
+    /// Training: the opacity term's weight `v` (`TrainBackground::Expected`; 0: off).
+    pub opacity_weight: f32,
     pub pad1: u32,
     pub pad2: u32,
 }
@@ -86,7 +87,7 @@ pub fn params_fields() -> (Vec<(&'static str, usize)>, usize) {
         ($t:ty; $($f:ident),*) => { vec![$((stringify!($f), std::mem::offset_of!($t, $f))),*] };
     }
     (
-        fields!(GpuParams; box_min, box_max, box_size, grid_per_world, occ_scale_fine, res, occ_cells, occ_coarse, new_res, n_rays, n_items, max_samples, view_dependent, dt, loss_kind, inv_rays, upsample_scale, row_width, sparse, n_tiles, tile, lr_c1, c2, beta1, beta2, eps, ray_base, accumulate, blend, inner_min, inner_max, contracted, sky, within, shell_penalty, colour, distortion, dist_s_per_grid, dist_ds, frames, pad0, pad1, pad2),
+        fields!(GpuParams; box_min, box_max, box_size, grid_per_world, occ_scale_fine, res, occ_cells, occ_coarse, new_res, n_rays, n_items, max_samples, view_dependent, dt, loss_kind, inv_rays, upsample_scale, row_width, sparse, n_tiles, tile, lr_c1, c2, beta1, beta2, eps, ray_base, accumulate, blend, inner_min, inner_max, contracted, sky, within, shell_penalty, colour, distortion, dist_s_per_grid, dist_ds, frames, opacity_weight, pad1, pad2),
         std::mem::size_of::<GpuParams>(),
     )
 }

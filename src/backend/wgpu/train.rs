@@ -106,6 +106,9 @@ pub struct GpuTrainer {
     /// The distortion loss's weight `distortion` (`TrainConfig`; 0: off), applied per ray as the CPU
     /// step does.
     pub distortion: f32,
+    /// The opacity term's weight `v` of `v (a - a_gt)^2` for the next step's scene
+    /// (`TrainBackground::Expected`; 0: off), the ground-truth alpha in each target's `w`.
+    pub opacity_weight: f32,
 }
 
 fn zeroed(ctx: &GpuContext, label: &str, floats: usize) -> Result<wgpu::Buffer, GpuError> {
@@ -157,7 +160,7 @@ impl GpuTrainer {
             dummy: zeroed(&ctx, "dummy", 4)?,
         };
         let scenes = scenes.iter().map(|(vol, m, v, occ)| GpuTrainScene::upload(&ctx, vol, m, v, occ)).collect::<Result<Vec<_>, _>>()?;
-        Ok(Self { ctx, renderer: r, scenes, scratch: Scratch::default(), chunk_rays: usize::MAX, shell_opacity: 0.0, distortion: 0.0 })
+        Ok(Self { ctx, renderer: r, scenes, scratch: Scratch::default(), chunk_rays: usize::MAX, shell_opacity: 0.0, distortion: 0.0, opacity_weight: 0.0 })
     }
 
     pub fn refs(&self, scene: usize) -> SceneRefs<'_> {
@@ -286,6 +289,7 @@ impl GpuTrainer {
         p.inv_rays = inv_rays;
         p.accumulate = accumulate as u32;
         p.colour = colour.is_some() as u32;
+        p.opacity_weight = self.opacity_weight;
         if p.contracted == 1 {
             p.shell_penalty = self.shell_opacity * inv_rays;
         }
