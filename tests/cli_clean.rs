@@ -36,14 +36,17 @@ fn clean_empties_an_injected_floater_and_keeps_the_object() {
     let before = score(&vol);
 
     // an opaque blob of 4^3 vertices in the empty corner (0.3, -0.3, 0.3) of the toy's box: the
-    // feature of the vertex inside the base (solid)
+    // feature of the densest vertex of the trained volume
     let (mut v, meta) = cnerf::volume::load_volume(&vol).unwrap();
     let (r, ch) = (v.res, v.channels);
     let view = v.view();
     let vertex = |p: glam::Vec3| view.grid_from_world(p).round().as_uvec3();
-    let solid = vertex(glam::Vec3::new(0.0, 0.0, -0.15));
     let at = |x: u32, y: u32, z: u32| cnerf::volume::vertex_index(r, ch, x as usize, y as usize, z as usize, 0);
-    let feature: Vec<f32> = v.data[at(solid.x, solid.y, solid.z)..][..ch].to_vec();
+    let weights = cnerf::renderer::mlp::Weights::new(&cnerf::renderer::load_renderer(&renderer).unwrap());
+    let feats: Vec<[f32; cnerf::renderer::FEATURES]> = v.data.chunks_exact(ch).map(|f| f.try_into().unwrap()).collect();
+    let sigma = cnerf::renderer::mlp::densities(&weights, &feats);
+    let densest = (0..sigma.len()).max_by(|&a, &b| sigma[a].total_cmp(&sigma[b])).unwrap();
+    let feature: Vec<f32> = feats[densest].to_vec();
     let c = vertex(glam::Vec3::new(0.3, -0.3, 0.3));
     for z in c.z - 2..c.z + 2 {
         for y in c.y - 2..c.y + 2 {

@@ -48,6 +48,7 @@ fn train_writes_outputs_and_fit_leaves_the_renderer_untouched() {
     let s = summary(&run);
     assert_eq!(s["steps"], 60);
     assert_eq!(s["blend"], "Srgb", "the run records the field's blend, the default");
+    assert_eq!(s["background"]["Expected"]["mean"], 0.5, "and its training background, the random one's expectation: {}", s["background"]);
     assert_eq!(s["scenes"].as_array().unwrap().len(), 2);
     let csv = std::fs::read_to_string(run.join("log.csv")).unwrap();
     assert!(csv.starts_with("seconds,step,resolution,train_loss,test_psnr,scene\n") && csv.lines().count() >= 3, "{csv}");

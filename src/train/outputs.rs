@@ -73,6 +73,8 @@ pub struct TrainSummary {
     pub budget: Budget,
     /// How straight alpha was blended onto the background, for the targets and every PSNR.
     pub blend: crate::math::blend::AlphaBlend,
+    /// The training rays' background for datasets with alpha (opaque ones have none).
+    pub background: super::config::TrainBackground,
     pub steps: u64,
     pub train_seconds: f64,
     pub eval_seconds: f64,

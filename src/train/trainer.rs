@@ -348,6 +348,7 @@ pub fn train_on(mut job: TrainJob, backend: &Backend) -> anyhow::Result<TrainSum
     let summary = TrainSummary {
         budget: job.budget,
         blend: cfg.blend,
+        background: cfg.background,
         steps: step,
         train_seconds: secs,
         eval_seconds: eval.log.eval_seconds,
