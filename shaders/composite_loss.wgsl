@@ -13,7 +13,8 @@
 // and (dsigma, drgb) after.
 // ray_out[2r] = (p, opacity), ray_out[2r+1] = (loss, squared error / 3 summed, sum w t, T_n); with
 // P.colour, the image's correction (targets[4r + 1 ..]) applies to the blended prediction, and
-// ray_out[2n + 3r ..] receives its gradient (before the 1 / rays scaling).
+// ray_out[2n + 3r ..] receives its gradient (before the 1 / rays scaling). With P.opacity_weight
+// v > 0 the loss adds v (opacity - a_gt)^2, a_gt the target's w (train::step::opacity_loss).
 
 @group(0) @binding(0) var<uniform> P: Params;
 @group(0) @binding(1) var<storage, read> rays: array<Ray>;
@@ -74,7 +75,9 @@ fn main(@builtin(local_invocation_index) lid: u32, @builtin(workgroup_id) wid: v
         pred = correct_display(corr, blended);
     }
     // loss in display space
-    let want = targets[select(r, 4u * r, P.colour == 1u)].xyz;
+    // the display target, and in w the pixel's alpha (the opacity term's)
+    let tgt = targets[select(r, 4u * r, P.colour == 1u)];
+    let want = tgt.xyz;
     var loss = 0.0;
     var se = 0.0;
     var d_pred = vec3<f32>(0.0);
@@ -93,7 +96,7 @@ fn main(@builtin(local_invocation_index) lid: u32, @builtin(workgroup_id) wid: v
     // the opacity term v (a - a_gt)^2 (mirror: train::step::opacity_loss), its d/dT_n = -2 v (a - a_gt)
     var d_tn_opacity = 0.0;
     if (P.opacity_weight > 0.0) {
-        let e = opacity - targets[select(r, 4u * r, P.colour == 1u)].w;
+        let e = opacity - tgt.w;
         loss += P.opacity_weight * e * e;
         d_tn_opacity = -2.0 * P.opacity_weight * e * P.inv_rays;
     }

@@ -21,7 +21,7 @@ use cnerf::renderer::mlp::Weights;
 use cnerf::renderer::{GradMode, Layout, Renderer, RendererSpec, FEATURES};
 use cnerf::train::adam::{update_rows_compact, AdamParams, AdamState, RowMoments};
 use cnerf::train::config::Loss;
-use cnerf::train::step::{opacity_loss, ray_loss, ray_loss_corrected};
+use cnerf::train::step::{ray_loss, ray_loss_corrected};
 use cnerf::volume::{scatter_add, DenseVolume, Occupancy};
 use glam::Vec3;
 use rand::{Rng, SeedableRng};
@@ -109,12 +109,7 @@ fn pass_in(ctx: Arc<GpuContext>, name: &str, res: usize, n_rays: usize, density_
     // each ray's ground-truth alpha, the opacity term's target (TrainBackground::Expected)
     let alpha_gt = |i: usize| (i % 5) as f32 / 4.0;
     for (i, ((o, t), bg)) in c.outputs.iter().zip(&tgs).zip(&bgs).enumerate() {
-        let mut rl = ray_loss(loss, blend, o, *bg, *t);
-        if opacity_weight > 0.0 {
-            let (l, d) = opacity_loss(opacity_weight, o.opacity, alpha_gt(i));
-            rl.loss += l;
-            rl.d_tn += d;
-        }
+        let rl = ray_loss(loss, blend, o, *bg, *t).with_opacity_term(opacity_weight, o.opacity, alpha_gt(i));
         losses.push((rl.loss, rl.se));
         let s = 1.0 / n_rays as f32;
         d_rgb.push(rl.d_rgb.map(|v| v * s));

@@ -102,14 +102,6 @@ pub enum TrainBackground {
 impl TrainBackground {
     /// `Random`'s expectation: uniform on [0, 1] has mean 1/2 and variance 1/12.
     pub const RANDOM_EXPECTED: Self = Self::Expected { mean: 0.5, variance: 1.0 / 12.0 };
-
-    /// The weight `v` of the opacity term `v (a - a_gt)^2` (0 unless `Expected`).
-    pub fn opacity_weight(&self) -> f32 {
-        match *self {
-            Self::Expected { variance, .. } => variance,
-            _ => 0.0,
-        }
-    }
 }
 
 /// Where in its pixel a training ray passes.

@@ -103,6 +103,19 @@ pub struct RayLoss {
     pub d_tn: f32,
 }
 
+impl RayLoss {
+    /// This loss plus the opacity term [`opacity_loss`] of weight `w` (0: unchanged) on the ray's
+    /// `opacity` against the pixel's `alpha`.
+    pub fn with_opacity_term(mut self, w: f32, opacity: f32, alpha: f32) -> Self {
+        if w > 0.0 {
+            let (l, d) = opacity_loss(w, opacity, alpha);
+            self.loss += l;
+            self.d_tn += d;
+        }
+        self
+    }
+}
+
 /// Loss of one ray on display values: the ray's premultiplied colour `out.rgb` (composited on
 /// black) and opacity are blended onto the display background `bg` by `blend`
 /// ([`crate::math::blend`]) and compared with the display `target` (the ground truth blended the
@@ -399,12 +412,7 @@ pub(super) fn ray_phase<E: FeatureField<f32>>(
             let s = 1.0 / total_rays as f32;
             for ((((o, tg), bg), &f), &alpha) in c.outputs.iter().zip(&targets).zip(&bgs).zip(&ray_frames).zip(&alphas) {
                 let corr = colour.map(|p| (&p[f], &mut w.colour_grad[f]));
-                let mut rl = ray_loss_corrected(cfg.loss, cfg.blend, o, *bg, *tg, corr);
-                if opacity_weight > 0.0 {
-                    let (l, d) = opacity_loss(opacity_weight, o.opacity, alpha);
-                    rl.loss += l;
-                    rl.d_tn += d;
-                }
+                let rl = ray_loss_corrected(cfg.loss, cfg.blend, o, *bg, *tg, corr).with_opacity_term(opacity_weight, o.opacity, alpha);
                 w.loss += rl.loss as f64;
                 w.mse += rl.se as f64;
                 d_rgb.push(rl.d_rgb.map(|v| v * s));
@@ -634,9 +642,8 @@ mod tests {
         let (gt_linear, alpha) = ([0.8, 0.25, 0.1], 0.9);
         let on = |bg: [f32; 3]| ray_loss(Loss::Mse, AlphaBlend::Srgb, &out, bg, blend_straight(AlphaBlend::Srgb, gt_linear, alpha, bg));
         let expected = |mean: f32, variance: f32| {
-            let rl = on([mean; 3]);
-            let (l, d) = opacity_loss(variance, out.opacity, alpha);
-            (rl.loss + l, rl.d_tn + d)
+            let rl = on([mean; 3]).with_opacity_term(variance, out.opacity, alpha);
+            (rl.loss, rl.d_tn)
         };
         let corners: Vec<[f32; 3]> = (0..8).map(|m| std::array::from_fn(|k| ((m >> k) & 1) as f32)).collect();
         let mean_over = |bgs: &[[f32; 3]]| {
