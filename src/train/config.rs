@@ -245,6 +245,13 @@ pub struct TrainConfig {
     pub lr_renderer: f32,
     /// Learning rates decay exponentially to this factor at the end of the budget.
     pub lr_final_factor: f32,
+    /// Runs longer than this many steps end lower: at `lr_final_factor * lr_final_steps / steps`
+    /// (`None`: always at `lr_final_factor`; [`super::schedule::Schedule::lr_decay`]). 40 000 by
+    /// default since session 25: a fast machine or a long budget takes many more steps at each
+    /// rate and over-fits the training views (spheres alone at 600 s, two pairs side by side:
+    /// 41.67 and 41.62 dB against 41.38 and 41.10 without, README Performance); runs of up to
+    /// 40 000 steps are unchanged.
+    pub lr_final_steps: Option<u64>,
     pub loss: Loss,
     /// Weight of the total-variation regulariser on the features touched by a batch (0 = off).
     pub tv_weight: f32,
@@ -351,6 +358,7 @@ impl Default for TrainConfig {
             lr_volume: 0.05,
             lr_renderer: 1e-2,
             lr_final_factor: 0.02,
+            lr_final_steps: Some(40_000),
             loss: Loss::Mse,
             tv_weight: 0.0,
             step_per_voxel: crate::render::DEFAULT_STEP_PER_VOXEL,
@@ -490,6 +498,9 @@ impl TrainConfig {
         }
         if !(self.lr_final_factor.is_finite() && self.lr_final_factor >= 0.0) {
             return Err("lr_final_factor: expected a finite number >= 0".into());
+        }
+        if self.lr_final_steps == Some(0) {
+            return Err("lr_final_steps: expected a number of steps >= 1 (or None)".into());
         }
         if !(self.init_scale.is_finite() && self.init_scale >= 0.0 && self.init_scale <= crate::math::VALUE_ABS_MAX) {
             return Err(format!("init_scale: expected a number in [0, {}]", crate::math::VALUE_ABS_MAX));

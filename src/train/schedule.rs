@@ -51,9 +51,18 @@ impl Schedule<'_> {
         }
     }
 
-    /// The learning-rate factor: `lr_final_factor ^ progress`, from 1 to `lr_final_factor`.
+    /// The learning-rate factor `f(step) ^ progress`, from 1 to the final factor
+    /// `f(step) = lr_final_factor * min(1, lr_final_steps / step)`: runs of up to `lr_final_steps`
+    /// steps end at `lr_final_factor`, longer ones lower, in proportion to their steps (a fast machine
+    /// or a long budget takes many more steps at each rate, and over-fits the training views).
     pub fn lr_decay(&self, step: u64, secs: f64) -> f32 {
-        self.cfg.lr_final_factor.powf(self.progress(step, secs).clamp(0.0, 1.0) as f32)
+        let mut last = self.cfg.lr_final_factor;
+        if let Some(n) = self.cfg.lr_final_steps {
+            if step > n {
+                last *= (n as f64 / step as f64) as f32;
+            }
+        }
+        last.powf(self.progress(step, secs).clamp(0.0, 1.0) as f32)
     }
 
     /// Whether stage `at.stage` is over. `Steps` / `Seconds` count from the stage's start; `Share`
@@ -150,6 +159,23 @@ mod tests {
         assert_eq!(s.lr_decay(0, 0.0), 1.0);
         assert!((s.lr_decay(5, 0.0) - 0.1f32.sqrt()).abs() < 1e-6);
         assert!((s.lr_decay(20, 0.0) - 0.1).abs() < 1e-7);
+    }
+
+    #[test]
+    fn long_runs_end_at_a_final_factor_in_proportion_to_their_steps() {
+        let c = TrainConfig { lr_final_factor: 0.1, lr_final_steps: Some(1000), ..Default::default() };
+        // up to lr_final_steps steps: the plain decay
+        let s = Schedule { cfg: &c, budget: Budget::Steps(1000) };
+        assert!((s.lr_decay(500, 0.0) - 0.1f32.sqrt()).abs() < 1e-6);
+        assert!((s.lr_decay(1000, 0.0) - 0.1).abs() < 1e-7);
+        // four times the steps: a quarter of the final factor at the end, the same halfway in steps
+        let s = Schedule { cfg: &c, budget: Budget::Steps(4000) };
+        assert!((s.lr_decay(4000, 0.0) - 0.025).abs() < 1e-7);
+        assert!((s.lr_decay(2000, 0.0) - 0.05f32.sqrt()).abs() < 1e-6);
+        // a seconds budget counts the steps taken
+        let s = Schedule { cfg: &c, budget: Budget::Seconds(10.0) };
+        assert!((s.lr_decay(3000, 10.0) - 0.1 / 3.0).abs() < 1e-7);
+        assert!((s.lr_decay(900, 10.0) - 0.1).abs() < 1e-7);
     }
 
     #[test]
