@@ -154,3 +154,31 @@ fn sparse_training_matches_dense_at_equal_steps() {
     assert!(ps > pd - 0.3, "sparse {ps:.2} dB against dense {pd:.2} dB at equal steps");
     assert!(ps > 27.0, "sparse training below the toy's quality floor: {ps:.2} dB");
 }
+
+#[test]
+fn ema_decay_keeps_the_running_average_and_leaves_training_unchanged() {
+    // the same seed and steps with and without the average: the trajectory is the same, so the
+    // kept volume and renderer differ only by the averaging, and both render the toy
+    let t = tempfile::tempdir().unwrap();
+    let a = t.path().join("a");
+    toy(&a, 24, 12);
+    let plain_cfg = tiny_config(t.path(), "");
+    let ema_cfg = t.path().join("ema.ron");
+    std::fs::write(&ema_cfg, std::fs::read_to_string(&plain_cfg).unwrap().replace("rays_per_batch", "ema_decay: Some(0.99), rays_per_batch")).unwrap();
+    let (plain, ema) = (t.path().join("plain"), t.path().join("ema"));
+    for (run, cfg) in [(&plain, &plain_cfg), (&ema, &ema_cfg)] {
+        cnerf().args(["train", a.to_str().unwrap(), "--out", run.to_str().unwrap(), "--steps", "80", "--seed", "3", "--config", cfg.to_str().unwrap()]).assert().success();
+    }
+    for f in ["renderer.safetensors", "volumes/a.safetensors"] {
+        assert_ne!(std::fs::read(plain.join(f)).unwrap(), std::fs::read(ema.join(f)).unwrap(), "{f}: the average is what the run keeps");
+    }
+    let psnr = |run: &Path| summary(run)["scenes"][0]["final_test_psnr"].as_f64().unwrap();
+    let (p, e) = (psnr(&plain), psnr(&ema));
+    assert!(e.is_finite() && (e - p).abs() < 2.0, "averaged {e} dB against {p} dB");
+    // a decay outside (0, 1) is refused, naming the field
+    let bad = t.path().join("bad.ron");
+    std::fs::write(&bad, "(ema_decay: Some(1.0))").unwrap();
+    let out = cnerf().args(["train", a.to_str().unwrap(), "--out", t.path().join("bad").to_str().unwrap(), "--steps", "5", "--config", bad.to_str().unwrap()]).assert().failure();
+    let err = String::from_utf8_lossy(&out.get_output().stderr).into_owned();
+    assert!(err.contains("ema_decay"), "{err}");
+}

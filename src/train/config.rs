@@ -252,6 +252,11 @@ pub struct TrainConfig {
     /// 41.67 and 41.62 dB against 41.38 and 41.10 without, README Performance); runs of up to
     /// 40 000 steps are unchanged.
     pub lr_final_steps: Option<u64>,
+    /// Polyak averaging (CPU backend): the run keeps the exponential moving average of each
+    /// volume's values and of the renderer's parameters, `e <- d e + (1 - d) p` every step with
+    /// this decay `d` (the volume's restarted at each stage), instead of the last step's values
+    /// (`None`, the default: the last values). Evaluations during the run read the live values.
+    pub ema_decay: Option<f32>,
     pub loss: Loss,
     /// Weight of the total-variation regulariser on the features touched by a batch (0 = off).
     pub tv_weight: f32,
@@ -359,6 +364,7 @@ impl Default for TrainConfig {
             lr_renderer: 1e-2,
             lr_final_factor: 0.02,
             lr_final_steps: Some(40_000),
+            ema_decay: None,
             loss: Loss::Mse,
             tv_weight: 0.0,
             step_per_voxel: crate::render::DEFAULT_STEP_PER_VOXEL,
@@ -485,6 +491,11 @@ impl TrainConfig {
                 }
             }
         }
+        if let Some(d) = self.ema_decay {
+            if !(d > 0.0 && d < 1.0) {
+                return Err(format!("ema_decay: expected a decay in (0, 1), got {d}"));
+            }
+        }
         if self.rays_per_batch == 0 || self.eval_views == 0 || self.steps_per_round == 0 {
             return Err("rays_per_batch, eval_views and steps_per_round must be at least 1".into());
         }
@@ -558,6 +569,16 @@ mod tests {
         assert_eq!((d.rays_at(99_999), d.rays_at(100_000), d.rays_at(150_000), d.rays_at(1 << 40)), (2048, 4096, 8192, 8192));
         assert_eq!(TrainConfig { batch_growth: None, ..d }.rays_at(1 << 40), 2048);
         assert!(load("(batch_growth: Some((after_steps: 1, every_steps: 0, max_rays: 8)))").unwrap_err().to_string().contains("batch_growth"));
+    }
+
+    #[test]
+    fn ema_decay_must_lie_between_0_and_1() {
+        assert_eq!(load("(ema_decay: Some(0.999))").unwrap().ema_decay, Some(0.999));
+        for bad in ["0.0", "1.0", "1.5", "-0.1"] {
+            let e = load(&format!("(ema_decay: Some({bad}))")).unwrap_err().to_string();
+            assert!(e.contains("ema_decay"), "{bad}: {e}");
+        }
+        assert_eq!(TrainConfig::default().ema_decay, None);
     }
 
     #[test]

@@ -6,6 +6,7 @@ pub mod backend;
 pub mod checkpoint;
 pub mod clock;
 pub mod config;
+pub mod ema;
 pub mod evaluation;
 pub mod hash_step;
 pub mod nerf_step;

@@ -36,6 +36,8 @@ pub struct SceneState {
     /// Camera counts per vertex for the coverage-weighted shell penalty
     /// (`TrainConfig::shell_opacity_cameras`), at the grid's current resolution.
     pub shell_cover: Option<std::sync::Arc<crate::render::pipeline::ShellCover>>,
+    /// The running average of `volume.data` (`TrainConfig::ema_decay`).
+    pub ema: Option<super::ema::VolumeEma>,
 }
 
 /// One correction per train frame ([`crate::math::colour`]) and its Adam state.
@@ -60,7 +62,7 @@ impl SceneState {
         let k = cfg.eval_views.min(dataset.test.len());
         let eval_views = (0..k).map(|i| i * views / k.max(1)).collect();
         let colour = cfg.colour_correction.map(|_| ColourState::identity(dataset.train.len()));
-        let mut s = Self { name, dataset, volume, adam: RowMoments::default(), touched: Vec::new(), occupancy, eval_views, colour, hash: None, nerf: None, shell_cover: None };
+        let mut s = Self { name, dataset, volume, adam: RowMoments::default(), touched: Vec::new(), occupancy, eval_views, colour, hash: None, nerf: None, shell_cover: None, ema: None };
         s.reset_buffers();
         s
     }

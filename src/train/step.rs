@@ -541,10 +541,26 @@ pub fn train_step(
     let works_ref = &*works;
     let tv = cfg.tv_weight;
     let out_of_range = std::sync::atomic::AtomicBool::new(false);
-    let adam_part = |data: &mut [f32], mv: &mut [MomentRow<FEATURES>], slot: &mut [u32], rows: &[u32], cgrad: &[[f32; FEATURES]]| {
+    // the volume's running average (`ema_decay`), out of the scene while its rows are cut
+    let mut ema = scene.ema.take();
+    if let Some(e) = ema.as_mut() {
+        e.advance(adam_step);
+    }
+    let ema_clock = ema.as_ref().map(|e| e.clock().clone());
+    let ema_parts: Vec<Option<(&mut [f32], &mut [u32])>> = match ema.as_mut() {
+        Some(e) => split_rows(&mut e.values[..], &bounds, f).into_iter().zip(split_rows(&mut e.last[..], &bounds, 1)).map(Some).collect(),
+        None => (0..parts).map(|_| None).collect(),
+    };
+    let adam_part = |data: &mut [f32], mv: &mut [MomentRow<FEATURES>], slot: &mut [u32], rows: &[u32], cgrad: &[[f32; FEATURES]], mut ema: Option<(&mut [f32], &mut [u32])>| {
+        if let (Some(clock), Some((values, last))) = (&ema_clock, ema.as_mut()) {
+            crate::train::ema::catch_up(clock, adam_step, rows, data, values, last);
+        }
         // divergence guard: the values just updated must stay finite and in range
         if update_rows_compact::<FEATURES>(&hp, lr_volume, adam_step, rows, cgrad, data, mv) {
             out_of_range.store(true, std::sync::atomic::Ordering::Relaxed);
+        }
+        if let (Some(clock), Some((values, last))) = (&ema_clock, ema.as_mut()) {
+            crate::train::ema::average(clock, adam_step, rows, data, values, last);
         }
         for &r in rows.iter() {
             slot[r as usize] = UNTOUCHED;
@@ -579,7 +595,7 @@ pub fn train_step(
         phases.scatter = (t2 - t1).as_secs_f64();
         // 2c. sparse Adam on the touched rows (TV read the values, so only after every range's TV)
         let (datas, mvs, touched) = range_state(scene, &bounds);
-        datas.into_par_iter().zip(mvs).zip(touched).zip(bufs.par_iter()).for_each(|(((data, mv), slot), (rows, cgrad))| adam_part(data, mv, slot, rows, cgrad));
+        datas.into_par_iter().zip(mvs).zip(touched).zip(bufs.par_iter()).zip(ema_parts).for_each(|((((data, mv), slot), (rows, cgrad)), e)| adam_part(data, mv, slot, rows, cgrad, e));
         phases.adam = t2.elapsed().as_secs_f64();
     } else {
         // 2a + 2c in one pass per range: each range's rows take their Adam update right after their
@@ -591,12 +607,13 @@ pub fn train_step(
             .zip(mvs)
             .zip(touched)
             .zip(bufs.par_iter_mut())
+            .zip(ema_parts)
             .enumerate()
-            .map(|(part, (((data, mv), slot), (rows, cgrad)))| {
+            .map(|(part, ((((data, mv), slot), (rows, cgrad)), e))| {
                 let ts = std::time::Instant::now();
                 scatter_part(works_ref, part, bounds_ref, slot, rows, cgrad);
                 let ta = std::time::Instant::now();
-                adam_part(data, mv, slot, rows, cgrad);
+                adam_part(data, mv, slot, rows, cgrad, e);
                 ((ta - ts).as_secs_f64(), ta.elapsed().as_secs_f64())
             })
             .reduce(|| (0.0, 0.0), |x, y| (x.0 + y.0, x.1 + y.1));
@@ -605,6 +622,7 @@ pub fn train_step(
         phases.scatter = wall * share;
         phases.adam = wall * (1.0 - share);
     }
+    scene.ema = ema;
     let touched_rows = bufs.iter().map(|(r, _)| r.len()).sum();
     for (w, (r, g)) in works.iter_mut().zip(bufs) {
         w.rows = r;

@@ -147,12 +147,31 @@ fn next_stage(st: &mut CheckpointState, step: u64, secs: f64, model: &mut Model,
     clean_unneeded(model, backend, cfg)?;
     for (idx, s) in model.scenes.iter_mut().enumerate() {
         backend.upsample(idx, s, res, cfg, prune, &empty)?;
+        // the running average restarts with the finer volume
+        s.ema = None;
         if step >= cfg.occupancy_warmup {
             let thr = training_occupancy_threshold(cfg, s.volume.voxel_size());
             backend.refresh_occupancy(idx, s, weights, 0.0, thr, Refresh::All { passes: 2 }, rng.random())?;
         }
     }
     Ok(())
+}
+
+/// `ema_decay`: every volume and the renderer take their running averages, caught up to the last
+/// step; whether the renderer changed (its weights must be rebuilt).
+fn keep_averages(model: &mut Model, renderer_ema: &mut Option<(u64, Vec<f32>)>) -> bool {
+    for s in model.scenes.iter_mut() {
+        if let Some(e) = s.ema.take() {
+            s.volume.data = e.finish(&s.volume.data, s.adam.step);
+        }
+    }
+    match renderer_ema.take() {
+        Some((_, e)) => {
+            model.renderer.params = e;
+            true
+        }
+        None => false,
+    }
 }
 
 /// `cfg.clean_at_stages`: in every volume scene, empty the vertex groups the training photos do
@@ -226,6 +245,11 @@ pub fn train_on(mut job: TrainJob, backend: &Backend) -> anyhow::Result<TrainSum
     let mut steps = for_backend(backend, cfg, &mut model.scenes, &model.renderer, &model.renderer_adam)?;
     let schedule = Schedule { cfg, budget: job.budget };
     let mut weights = Weights::new(&model.renderer);
+    if cfg.ema_decay.is_some() && !steps.trains_host_volume() {
+        bail!("ema_decay: the CPU backend only (the wgpu trainer keeps the volumes on the device)");
+    }
+    // the renderer's running average (`ema_decay`; not kept in checkpoints)
+    let mut renderer_ema: Option<(u64, Vec<f32>)> = None;
     let mut log = RunLog::default();
     if job.resume {
         // continue the curve: the rows logged up to the checkpoint
@@ -253,6 +277,9 @@ pub fn train_on(mut job: TrainJob, backend: &Backend) -> anyhow::Result<TrainSum
         let budget_done = schedule.budget_done(step, secs);
         if budget_done && emptied.is_none() {
             // before the last evaluation and the checkpoint, so both see the volume as it is saved
+            if keep_averages(&mut model, &mut renderer_ema) {
+                weights = Weights::new(&model.renderer);
+            }
             emptied = Some(empty_unseen(&mut model, &mut *steps, cfg)?);
         }
         // evaluation and checkpoints, with the clock paused
@@ -300,6 +327,12 @@ pub fn train_on(mut job: TrainJob, backend: &Backend) -> anyhow::Result<TrainSum
             steps.refresh_occupancy(current, s, &weights, cfg.occupancy_decay, thr, which, rng.random())?;
         }
         let occ_seconds = t_occ.elapsed().as_secs_f64();
+        if let Some(d) = cfg.ema_decay {
+            // (re)started with the volume: at the run's start, on resuming, and after each upsampling
+            if s.hash.is_none() && s.nerf.is_none() && s.ema.as_ref().is_none_or(|e| e.values.len() != s.volume.data.len()) {
+                s.ema = Some(super::ema::VolumeEma::new(&s.volume.data, s.adam.step, d));
+            }
+        }
         let decay = schedule.lr_decay(step, secs);
         step_cfg.rays_per_batch = cfg.rays_at(step);
         let stats = steps.step(current, s, &weights, &step_cfg, cfg.lr_volume * decay, rng.random(), frozen)?;
@@ -318,6 +351,14 @@ pub fn train_on(mut job: TrainJob, backend: &Backend) -> anyhow::Result<TrainSum
                     Err(e) => return Err(e),
                 }
             }
+            if let Some(d) = cfg.ema_decay {
+                let (n, e) = renderer_ema.get_or_insert_with(|| (0, model.renderer.params.clone()));
+                *n += 1;
+                let d = super::ema::warm_decay(d, *n);
+                for (e, p) in e.iter_mut().zip(&model.renderer.params) {
+                    *e = d * *e + (1.0 - d) * p;
+                }
+            }
         }
         stages.last_mut().expect("a stage").add_step(&stats, occ_seconds, t_update.elapsed().as_secs_f64());
         step += 1;
@@ -331,7 +372,10 @@ pub fn train_on(mut job: TrainJob, backend: &Backend) -> anyhow::Result<TrainSum
     progress.finish();
     let emptied = match emptied {
         Some(e) => e,
-        None => empty_unseen(&mut model, &mut *steps, cfg)?,
+        None => {
+            keep_averages(&mut model, &mut renderer_ema);
+            empty_unseen(&mut model, &mut *steps, cfg)?
+        }
     };
     steps.finish(&mut model.scenes, &mut model.renderer, &mut model.renderer_adam)?;
     // the host weights were not kept up to date during a device run (sparse saving reads them)

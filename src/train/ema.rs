@@ -1,0 +1,145 @@
+//! Polyak averaging of a volume's values, lazily per row: at its `n`-th step the average moves as
+//! `e <- d_n e + (1 - d_n) p`, with the warm-up decay `d_n = min(d, (1 + n) / (10 + n))` so a short
+//! stage is not held at its first values. A row the step does not touch keeps its value `p`, so
+//! over the steps `a + 1 ..= b` its average catches up in closed form, `e <- p + (d_{a+1} ... d_b)
+//! (e - p)`; that is applied when the row is next touched, and to every row at the end
+//! ([`VolumeEma::finish`]). The products come from a running sum of `ln d_n`, one entry per step.
+
+use crate::renderer::FEATURES;
+
+/// The warm-up decay of the `n`-th step (from 1) of an average of decay `d`.
+pub fn warm_decay(d: f32, n: u64) -> f32 {
+    d.min((1.0 + n as f32) / (10.0 + n as f32))
+}
+
+/// The running average of one volume (same layout as its `data`), the step each row was last
+/// averaged at, and the steps' decays.
+#[derive(Clone, Debug, PartialEq)]
+pub struct VolumeEma {
+    pub values: Vec<f32>,
+    pub last: Vec<u32>,
+    pub decay: f32,
+    clock: EmaClock,
+}
+
+/// The steps of one average: `log_cum[j] = ln d_1 + ... + ln d_j` for the steps `start + 1 ..=
+/// start + j`.
+#[derive(Clone, Debug, PartialEq)]
+pub struct EmaClock {
+    start: u64,
+    log_cum: Vec<f64>,
+}
+
+impl EmaClock {
+    /// `d_{a+1} ... d_b`, the factor of the steps `a + 1 ..= b` (1 when `b <= a`).
+    #[inline]
+    pub fn factor(&self, a: u64, b: u64) -> f32 {
+        if b <= a {
+            return 1.0;
+        }
+        (self.log_cum[(b - self.start) as usize] - self.log_cum[(a - self.start) as usize]).exp() as f32
+    }
+}
+
+impl VolumeEma {
+    /// The average of `data` as it is after `step` steps (every row equal to its value).
+    pub fn new(data: &[f32], step: u64, decay: f32) -> Self {
+        Self { values: data.to_vec(), last: vec![step as u32; data.len() / FEATURES], decay, clock: EmaClock { start: step, log_cum: vec![0.0] } }
+    }
+
+    /// Enter step `step` (the next after the last one entered): its decay joins the clock.
+    pub fn advance(&mut self, step: u64) {
+        let c = &mut self.clock;
+        debug_assert_eq!(step, c.start + c.log_cum.len() as u64);
+        let n = step - c.start;
+        let d = warm_decay(self.decay, n) as f64;
+        c.log_cum.push(c.log_cum.last().copied().unwrap_or(0.0) + d.ln());
+    }
+
+    /// The clock, for [`catch_up`] and [`average`].
+    pub fn clock(&self) -> &EmaClock {
+        &self.clock
+    }
+
+    /// The average after `step` steps (the last entered), every row caught up: what the run keeps.
+    pub fn finish(&self, data: &[f32], step: u64) -> Vec<f32> {
+        let mut out = self.values.clone();
+        for (r, (e, p)) in out.chunks_exact_mut(FEATURES).zip(data.chunks_exact(FEATURES)).enumerate() {
+            let q = self.clock.factor(self.last[r] as u64, step);
+            for c in 0..FEATURES {
+                e[c] = p[c] + q * (e[c] - p[c]);
+            }
+        }
+        out
+    }
+}
+
+/// Before step `step`'s update of the listed rows (`rows` relative to the slices): catch each
+/// row's average up over the steps since it was last averaged, through step `step - 1`.
+pub fn catch_up(clock: &EmaClock, step: u64, rows: &[u32], data: &[f32], values: &mut [f32], last: &[u32]) {
+    for &r in rows {
+        let r = r as usize;
+        let q = clock.factor(last[r] as u64, step - 1);
+        if q == 1.0 {
+            continue;
+        }
+        let (e, p) = (&mut values[r * FEATURES..(r + 1) * FEATURES], &data[r * FEATURES..(r + 1) * FEATURES]);
+        for c in 0..FEATURES {
+            e[c] = p[c] + q * (e[c] - p[c]);
+        }
+    }
+}
+
+/// After step `step`'s update of the listed rows: `e <- d e + (1 - d) p` with the step's decay,
+/// and mark them averaged at `step`.
+pub fn average(clock: &EmaClock, step: u64, rows: &[u32], data: &[f32], values: &mut [f32], last: &mut [u32]) {
+    let d = clock.factor(step - 1, step);
+    for &r in rows {
+        let r = r as usize;
+        let (e, p) = (&mut values[r * FEATURES..(r + 1) * FEATURES], &data[r * FEATURES..(r + 1) * FEATURES]);
+        for c in 0..FEATURES {
+            e[c] = d * e[c] + (1.0 - d) * p[c];
+        }
+        last[r] = step as u32;
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The lazy average equals the dense one (every row averaged every step, with the same
+    /// warm-up decays) on a schedule of touches, and lags the values.
+    #[test]
+    fn lazy_average_matches_the_dense_one() {
+        let rows = 5;
+        let d = 0.95f32;
+        let start = 7u64;
+        let mut data: Vec<f32> = (0..rows * FEATURES).map(|i| (i as f32 * 0.37).sin()).collect();
+        let mut lazy = VolumeEma::new(&data, start, d);
+        let mut dense = data.clone();
+        for step in start + 1..=start + 60 {
+            lazy.advance(step);
+            let touched: Vec<u32> = (0..rows as u32).filter(|r| (step * 7 + *r as u64 * 3) % 5 < 2).collect();
+            catch_up(&lazy.clock, step, &touched, &data, &mut lazy.values, &lazy.last);
+            for &r in &touched {
+                for c in 0..FEATURES {
+                    data[r as usize * FEATURES + c] += ((step as f32) * 0.1 + c as f32).cos() * 0.05;
+                }
+            }
+            let clock = lazy.clock.clone();
+            average(&clock, step, &touched, &data, &mut lazy.values, &mut lazy.last);
+            let dn = warm_decay(d, step - start);
+            for (e, p) in dense.iter_mut().zip(&data) {
+                *e = dn * *e + (1.0 - dn) * p;
+            }
+        }
+        let got = lazy.finish(&data, start + 60);
+        for (a, b) in got.iter().zip(&dense) {
+            assert!((a - b).abs() < 1e-5, "{a} vs {b}");
+        }
+        assert!(got.iter().zip(&data).any(|(a, b)| (a - b).abs() > 1e-3), "the average should lag the values");
+        // the first step's warm-up decay is 2/11: the average is mostly the new value
+        assert!((warm_decay(0.999, 1) - 2.0 / 11.0).abs() < 1e-6 && warm_decay(0.999, 1_000_000) == 0.999);
+    }
+}
