@@ -191,3 +191,20 @@ fn edit_renders_on_wgpu_match_the_cpu() {
         assert!(d <= 1e-3, "{v}: cpu and wgpu edit renders differ by {d}");
     }
 }
+
+#[test]
+fn ema_decay_is_refused_on_wgpu_before_anything_is_written() {
+    if test_context("ema_decay on wgpu").is_none() {
+        return;
+    }
+    let dir = tempfile::tempdir().unwrap();
+    let root = dir.path();
+    let data = toy(root);
+    let cfg = root.join("ema.ron");
+    std::fs::write(&cfg, TINY.replace("rays_per_batch", "ema_decay: Some(0.99), rays_per_batch")).unwrap();
+    let run = root.join("run");
+    let a = cnerf().args(["train", s(&data), "--out", s(&run), "--steps", "10", "--config", s(&cfg), "--backend", "wgpu"]).assert().failure();
+    let err = String::from_utf8_lossy(&a.get_output().stderr).into_owned();
+    assert!(err.contains("ema_decay: the CPU backend only"), "{err}");
+    assert!(!run.join("volumes").exists() && !run.join("renderer.safetensors").exists());
+}
