@@ -61,6 +61,11 @@ impl VolumeEma {
         &self.clock
     }
 
+    /// The clock beside the averages and the rows' last steps, to update them in place.
+    pub fn parts_mut(&mut self) -> (&EmaClock, &mut [f32], &mut [u32]) {
+        (&self.clock, &mut self.values, &mut self.last)
+    }
+
     /// The average after `step` steps (the last entered), every row caught up: what the run keeps.
     pub fn finish(&self, data: &[f32], step: u64) -> Vec<f32> {
         let mut out = self.values.clone();

@@ -546,20 +546,22 @@ pub fn train_step(
     if let Some(e) = ema.as_mut() {
         e.advance(adam_step);
     }
-    let ema_clock = ema.as_ref().map(|e| e.clock().clone());
-    let ema_parts: Vec<Option<(&mut [f32], &mut [u32])>> = match ema.as_mut() {
-        Some(e) => split_rows(&mut e.values[..], &bounds, f).into_iter().zip(split_rows(&mut e.last[..], &bounds, 1)).map(Some).collect(),
-        None => (0..parts).map(|_| None).collect(),
+    let (ema_clock, ema_parts): (Option<&crate::train::ema::EmaClock>, Vec<Option<(&mut [f32], &mut [u32])>>) = match ema.as_mut() {
+        Some(e) => {
+            let (clock, values, last) = e.parts_mut();
+            (Some(clock), split_rows(values, &bounds, f).into_iter().zip(split_rows(last, &bounds, 1)).map(Some).collect())
+        }
+        None => (None, (0..parts).map(|_| None).collect()),
     };
     let adam_part = |data: &mut [f32], mv: &mut [MomentRow<FEATURES>], slot: &mut [u32], rows: &[u32], cgrad: &[[f32; FEATURES]], mut ema: Option<(&mut [f32], &mut [u32])>| {
-        if let (Some(clock), Some((values, last))) = (&ema_clock, ema.as_mut()) {
+        if let (Some(clock), Some((values, last))) = (ema_clock, ema.as_mut()) {
             crate::train::ema::catch_up(clock, adam_step, rows, data, values, last);
         }
         // divergence guard: the values just updated must stay finite and in range
         if update_rows_compact::<FEATURES>(&hp, lr_volume, adam_step, rows, cgrad, data, mv) {
             out_of_range.store(true, std::sync::atomic::Ordering::Relaxed);
         }
-        if let (Some(clock), Some((values, last))) = (&ema_clock, ema.as_mut()) {
+        if let (Some(clock), Some((values, last))) = (ema_clock, ema.as_mut()) {
             crate::train::ema::average(clock, adam_step, rows, data, values, last);
         }
         for &r in rows.iter() {
