@@ -497,6 +497,9 @@ pub(super) fn update_colour_corrections(scene: &mut SceneState, cfg: &TrainConfi
     cs.adam.update_dense(&AdamParams::default(), cc.lr * lr_volume / cfg.lr_volume, flat, &g);
 }
 
+/// One row range's share of a volume's running average: its values and the rows' last steps.
+type EmaRows<'a> = Option<(&'a mut [f32], &'a mut [u32])>;
+
 /// Run one step. `renderer_grad` receives the summed renderer gradient unless `frozen`.
 #[allow(clippy::too_many_arguments)]
 pub fn train_step(
@@ -546,14 +549,14 @@ pub fn train_step(
     if let Some(e) = ema.as_mut() {
         e.advance(adam_step);
     }
-    let (ema_clock, ema_parts): (Option<&crate::train::ema::EmaClock>, Vec<Option<(&mut [f32], &mut [u32])>>) = match ema.as_mut() {
+    let (ema_clock, ema_parts): (Option<&crate::train::ema::EmaClock>, Vec<EmaRows>) = match ema.as_mut() {
         Some(e) => {
             let (clock, values, last) = e.parts_mut();
             (Some(clock), split_rows(values, &bounds, f).into_iter().zip(split_rows(last, &bounds, 1)).map(Some).collect())
         }
         None => (None, (0..parts).map(|_| None).collect()),
     };
-    let adam_part = |data: &mut [f32], mv: &mut [MomentRow<FEATURES>], slot: &mut [u32], rows: &[u32], cgrad: &[[f32; FEATURES]], mut ema: Option<(&mut [f32], &mut [u32])>| {
+    let adam_part = |data: &mut [f32], mv: &mut [MomentRow<FEATURES>], slot: &mut [u32], rows: &[u32], cgrad: &[[f32; FEATURES]], mut ema: EmaRows| {
         if let (Some(clock), Some((values, last))) = (ema_clock, ema.as_mut()) {
             crate::train::ema::catch_up(clock, adam_step, rows, data, values, last);
         }
