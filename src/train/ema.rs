@@ -28,9 +28,26 @@ pub struct VolumeEma {
 pub struct EmaClock {
     start: u64,
     log_cum: Vec<f64>,
+    /// For the step `t` last entered: `recent[k] = factor(t - 1 - k, t - 1)`, the catch-up factor
+    /// of a row last averaged `k` steps before `t - 1` (most rows; the others compute theirs).
+    recent: Vec<f32>,
 }
 
+/// Steps back that [`EmaClock::recent`] covers: rows are touched every few to few hundred steps.
+const RECENT: usize = 1024;
+
 impl EmaClock {
+    /// [`EmaClock::factor`]`(a, b)` for `b` the step before the last one entered, from the table
+    /// when `a` is recent.
+    #[inline]
+    fn catch_up_factor(&self, a: u64, b: u64) -> f32 {
+        match b.checked_sub(a) {
+            None => 1.0,
+            Some(k) if (k as usize) < self.recent.len() => self.recent[k as usize],
+            Some(_) => self.factor(a, b),
+        }
+    }
+
     /// `d_{a+1} ... d_b`, the factor of the steps `a + 1 ..= b` (1 when `b <= a`).
     #[inline]
     pub fn factor(&self, a: u64, b: u64) -> f32 {
@@ -44,7 +61,7 @@ impl EmaClock {
 impl VolumeEma {
     /// The average of `data` as it is after `step` steps (every row equal to its value).
     pub fn new(data: &[f32], step: u64, decay: f32) -> Self {
-        Self { values: data.to_vec(), last: vec![step as u32; data.len() / FEATURES], decay, clock: EmaClock { start: step, log_cum: vec![0.0] } }
+        Self { values: data.to_vec(), last: vec![step as u32; data.len() / FEATURES], decay, clock: EmaClock { start: step, log_cum: vec![0.0], recent: vec![1.0] } }
     }
 
     /// Enter step `step` (the next after the last one entered): its decay joins the clock.
@@ -54,6 +71,11 @@ impl VolumeEma {
         let n = step - c.start;
         let d = warm_decay(self.decay, n) as f64;
         c.log_cum.push(c.log_cum.last().copied().unwrap_or(0.0) + d.ln());
+        // the catch-up factors back from step - 1, one exp each here instead of one per touched row
+        let j = c.log_cum.len() - 2;
+        let recent = (0..=j.min(RECENT - 1)).map(|k| (c.log_cum[j] - c.log_cum[j - k]).exp() as f32);
+        c.recent.clear();
+        c.recent.extend(recent);
     }
 
     /// The clock, for [`catch_up`] and [`average`].
@@ -84,7 +106,7 @@ impl VolumeEma {
 pub fn catch_up(clock: &EmaClock, step: u64, rows: &[u32], data: &[f32], values: &mut [f32], last: &[u32]) {
     for &r in rows {
         let r = r as usize;
-        let q = clock.factor(last[r] as u64, step - 1);
+        let q = clock.catch_up_factor(last[r] as u64, step - 1);
         if q == 1.0 {
             continue;
         }

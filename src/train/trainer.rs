@@ -162,7 +162,14 @@ fn next_stage(st: &mut CheckpointState, step: u64, secs: f64, model: &mut Model,
 fn keep_averages(model: &mut Model, renderer_ema: &mut Option<(u64, Vec<f32>)>) -> bool {
     for s in model.scenes.iter_mut() {
         if let Some(e) = s.ema.take() {
-            s.volume.data = e.finish(&s.volume.data, s.adam.step);
+            let mut averaged = e.finish(&s.volume.data, s.adam.step);
+            // the empty slot holds the renderer's empty feature, set by occupancy refreshes and not
+            // by Adam: it keeps its live value
+            use crate::volume::{BRICK3, EMPTY_SLOT};
+            let n = BRICK3 * s.volume.channels;
+            let empty = EMPTY_SLOT as usize * n..(EMPTY_SLOT as usize + 1) * n;
+            averaged[empty.clone()].copy_from_slice(&s.volume.data[empty]);
+            s.volume.data = averaged;
         }
     }
     match renderer_ema.take() {
