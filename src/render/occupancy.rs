@@ -18,6 +18,9 @@ thread_local! {
     static OCC_WORK: std::cell::RefCell<(MlpBatch<f32>, Vec<u32>)> = std::cell::RefCell::new(Default::default());
 }
 
+/// Cells whose corner rows the refresh prefetches ahead of its gather.
+const OCC_PREFETCH_AHEAD: usize = 4;
+
 /// Density at one jittered point per cell, folded into the occupancy grid `passes` times.
 pub fn refresh_occupancy(occ: &mut Occupancy, volume: &GridView<'_, f32>, weights: &Weights<f32>, decay: f32, threshold: f32, passes: usize, seed: u64) {
     refresh_occupancy_strided(occ, volume, weights, decay, threshold, passes, 1, 0, seed);
@@ -50,14 +53,26 @@ pub fn refresh_field_strided<E: FeatureField<f32>>(occ: &mut Occupancy, volume: 
                 let (a, b) = (c * chunk, ((c + 1) * chunk).min(cells));
                 m.feat.clear();
                 at.clear();
+                // the lookups first, then the gathers with the rows of a few cells ahead prefetched
+                // (the cells are scattered over the volume: the gathers otherwise wait on each row)
+                let mut lookups = Vec::with_capacity(b - a);
                 for i in a..b {
                     let jitter = Vec3::new(rng.random(), rng.random(), rng.random());
                     let g = volume.grid_from_world(occ_ref.cell_point(phase + i * stride, jitter));
                     let cn = field.lookup([g.x, g.y, g.z]);
                     if !field.all_empty(&cn) {
                         at.push((i - a) as u32);
-                        m.feat.push(field.gather::<FEATURES>(&cn));
+                        lookups.push(cn);
                     }
+                }
+                for cn in lookups.iter().take(OCC_PREFETCH_AHEAD) {
+                    field.prefetch(cn);
+                }
+                for (k, cn) in lookups.iter().enumerate() {
+                    if let Some(ahead) = lookups.get(k + OCC_PREFETCH_AHEAD) {
+                        field.prefetch(ahead);
+                    }
+                    m.feat.push(field.gather::<FEATURES>(cn));
                 }
                 m.density_forward(weights);
                 let mut out = vec![sigma_empty; b - a];
