@@ -26,6 +26,9 @@ pub struct Occupancy {
     /// Per cell, the Chebyshev distance (in cells) to the nearest occupied cell, capped at
     /// [`FREE_MAX`]; 0 for an occupied cell. Cells outside the grid count as empty. Every cell `j`
     /// with `max_a |j_a - i_a| < free[i]` is empty: the CPU march skips that whole cube at once.
+    /// Stored by blocks of [`COARSE_BLOCK`]³ cells, one 64-byte line each ([`Occupancy::free_index`];
+    /// padding cells past the grid hold 0): a ray crossing an occupied block reads one line, not one
+    /// per row of cells it passes.
     pub free: Vec<u8>,
     /// [`Occupancy::free`] of the coarse grid of blocks of [`COARSE_BLOCK`]³ cells
     /// (`coarse_cells = ceil(cells / COARSE_BLOCK)` per axis; a block is occupied when one of its
@@ -46,7 +49,8 @@ impl Occupancy {
     pub fn full(cells: usize, scene_box: Aabb) -> Self {
         let n = cells * cells * cells;
         let c = cells.div_ceil(COARSE_BLOCK);
-        Self { cells, scene_box, density: vec![f32::INFINITY; n], occupied: vec![true; n], free: vec![0; n], coarse_free: vec![0; c * c * c], coarse_cells: c }
+        let free = vec![0; c * c * c * COARSE_BLOCK.pow(3)];
+        Self { cells, scene_box, density: vec![f32::INFINITY; n], occupied: vec![true; n], free, coarse_free: vec![0; c * c * c], coarse_cells: c }
     }
 
     /// [`cell_scale`] of this grid's box.
@@ -109,7 +113,16 @@ impl Occupancy {
             *m = prev.max(s);
             self.occupied[i] = *m > threshold;
         }
-        chebyshev_free(&self.occupied, self.cells, &mut self.free);
+        let mut linear = Vec::new();
+        chebyshev_free(&self.occupied, self.cells, &mut linear);
+        let n = self.cells;
+        for (line, row) in linear.chunks_exact(n).enumerate() {
+            let (y, z) = (line % n, line / n);
+            for (x, &d) in row.iter().enumerate() {
+                let i = self.free_index([x, y, z]);
+                self.free[i] = d;
+            }
+        }
         chebyshev_free(&self.blocks_occupied(COARSE_BLOCK), self.coarse_cells, &mut self.coarse_free);
     }
 
@@ -135,10 +148,19 @@ impl Occupancy {
         self.coarse_free[(b[2] * self.coarse_cells + b[1]) * self.coarse_cells + b[0]]
     }
 
+    /// Where cell `c` sits in [`Occupancy::free`]: its block's 64 bytes (blocks x fastest, as the
+    /// coarse grid), then `(z % 4, y % 4, x % 4)` in it, x fastest.
+    #[inline(always)]
+    pub fn free_index(&self, c: [usize; 3]) -> usize {
+        const B: usize = COARSE_BLOCK;
+        let block = ((c[2] / B) * self.coarse_cells + c[1] / B) * self.coarse_cells + c[0] / B;
+        block * B * B * B + ((c[2] % B) * B + c[1] % B) * B + c[0] % B
+    }
+
     /// [`Occupancy::free`] of cell `c` (each coordinate `< cells`).
     #[inline(always)]
     pub fn free_at(&self, c: [usize; 3]) -> u8 {
-        self.free[(c[2] * self.cells + c[1]) * self.cells + c[0]]
+        self.free[self.free_index(c)]
     }
 
     /// Number of cells `phase, phase + stride, ...`.
@@ -316,11 +338,14 @@ mod tests {
             }
             assert_eq!(o.coarse_free, free_brute(&blocks, c), "n = {n}");
             assert!(c < 8 || o.coarse_free.iter().any(|&d| d > 1), "n = {n}: some block should be well away from every occupied cell");
-            // a cell's block is free only where the cell is
+            // a cell's block is free only where the cell is; the blocked layout reads back the
+            // distances the linear transform found
+            let linear = free_brute(&o.occupied, n);
             for z in 0..n {
                 for y in 0..n {
                     for x in 0..n {
                         assert!(o.coarse_free_at([x, y, z]) == 0 || o.free_at([x, y, z]) > 0);
+                        assert_eq!(o.free_at([x, y, z]), linear[(z * n + y) * n + x], "n = {n}, cell ({x}, {y}, {z})");
                     }
                 }
             }
