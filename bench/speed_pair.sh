@@ -1,8 +1,8 @@
 #!/usr/bin/env bash
 # Training speed of two cnerf binaries measured at the same time: A and B train together, one
 # thread each (RAYON_NUM_THREADS=1), same seed and steps (so the same work), so both see the same
-# drift of this machine's speed (alternating runs, as bench/speed_ab.sh does, swing ±10 %; pairs
-# ±2 %). Use it for byte-identical changes (the same samples), where the work per step is equal.
+# drift of this machine's speed (alternating runs, as bench/speed_ab.sh does, swing ±10 %; most
+# pairs agree within 2-3 %, an odd round by 10 %: read several). Use it for byte-identical changes (the same samples), where the work per step is equal.
 #
 #   bench/speed_pair.sh BIN_A BIN_B [ROUNDS=3] [STEPS=3000] [DATA=../shared/data/spheres]
 #

@@ -17,8 +17,8 @@ use crate::volume::{Corners, FeatureField};
 /// Samples marched per ray before the first termination check; each further segment doubles, up
 /// to [`SEGMENT_MAX`]. Most rays end within a few samples of the first surface, so short first
 /// segments waste little density work past termination; long later ones keep the batches large.
-/// (Session 27: 4 against 8 took a 128³ training step's rays phase 3.06 → 2.89 ms, four rounds
-/// alternating; the samples, so the results, are the same at any length.)
+/// (Session 27: 4 against 8 made a 128³ training step's rays phase about 3 % faster, four paired
+/// rounds; the samples, so the results, are the same at any length.)
 pub const SEGMENT_FIRST: usize = 4;
 /// The longest segment.
 pub const SEGMENT_MAX: usize = 32;
