@@ -312,6 +312,22 @@ impl<'a> Marcher<'a> {
             if next.is_finite() && next > k as f32 { next as usize } else { k + 1 }
         };
         let mut k = state.k;
+        let mut u_end = u_end;
+        // a bounded march keeps to the occupied cells' box: every lattice point outside it is in an
+        // empty cell, so the march starts at the first one inside and ends where the ray leaves it
+        // (the samples are the same; the empty space around the box costs no skips)
+        if self.contraction.is_none() {
+            let clip = occ.occupied_box.and_then(|(lo, hi)| ray_box_interval(base.to_array(), ray.dir.to_array(), lo.to_array(), hi.to_array(), f32::NEG_INFINITY));
+            let Some((ta, tb)) = clip else {
+                state.done = true;
+                return 0;
+            };
+            let first = ((ta - u0) / dt - jitter).ceil();
+            if first.is_finite() && first > k as f32 {
+                k = first as usize;
+            }
+            u_end = u_end.min(tb);
+        }
         let mut emitted = state.emitted;
         let stop_at = emitted.saturating_add(max);
         // samples short of `inside` lie in the occupied cell the last lookup found (its exit less a
@@ -458,6 +474,51 @@ mod tests {
         let mut all = vec![];
         contracted(&full, 49).march(&ray, 0.5, &mut all);
         assert!(out.len() < all.len() / 2, "{} of {} samples kept", out.len(), all.len());
+    }
+
+    #[test]
+    fn the_march_keeps_to_the_occupied_box_and_keeps_every_sample() {
+        // one compact blob in a corner of the grid: most rays miss its box, others graze it
+        let b = Aabb::cube(1.0);
+        let n = 32;
+        let mut occ = Occupancy::full(n, b);
+        let blob = |i: usize| {
+            let (x, y, z) = ((i % n) as f32, (i / n % n) as f32, (i / (n * n)) as f32);
+            (x - 22.0).powi(2) + (y - 9.0).powi(2) + (z - 6.0).powi(2) < 16.0
+        };
+        let s: Vec<f32> = (0..n * n * n).map(|i| if blob(i) { 1.0 } else { 0.0 }).collect();
+        occ.update(&s, 0.0, 0.5);
+        let (lo, hi) = occ.occupied_box.expect("the blob is occupied");
+        for (i, _) in occ.occupied.iter().enumerate().filter(|(_, &o)| o) {
+            let p = occ.cell_point(i, Vec3::splat(0.5));
+            assert!(p.cmpgt(lo).all() && p.cmplt(hi).all(), "cell {i} at {p} outside the box {lo}..{hi}");
+        }
+        assert!((hi - lo).max_element() < 1.0, "the box should be the blob's, not the grid's: {lo}..{hi}");
+        let m = Marcher::new(b, 128, 0.5, &occ, 100_000);
+        let mut rng = 777u64;
+        let mut next = || {
+            rng = rng.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+            (rng >> 40) as f32 / (1u64 << 24) as f32 * 2.0 - 1.0
+        };
+        let (mut kept, mut hits) = (0, 0);
+        for r in 0..2000 {
+            let o = Vec3::new(next(), next(), next()).normalize() * 3.0;
+            // half the rays aimed at the blob, half anywhere through the box
+            let aim = if r % 2 == 0 { Vec3::new(0.39, -0.41, -0.61) + Vec3::new(next(), next(), next()) * 0.3 } else { Vec3::new(next(), next(), next()) * 0.9 };
+            let ray = Ray { origin: o, dir: (aim - o).normalize(), z_per_t: 1.0 };
+            let Some((got_t, want)) = march_and_plain(&m, &ray, 0.37) else { continue };
+            assert_eq!(got_t, want, "ray {r}");
+            kept += got_t.len();
+            hits += usize::from(!got_t.is_empty());
+        }
+        assert!(hits > 300 && kept > 3000, "the rays should reach the blob: {hits} rays, {kept} samples");
+        // nothing occupied: no box, no samples
+        let mut empty = Occupancy::full(8, b);
+        empty.update(&[0.0; 512], 0.0, 0.5);
+        assert_eq!(empty.occupied_box, None);
+        let me = Marcher::new(b, 64, 0.5, &empty, 1000);
+        let mut out = vec![];
+        assert_eq!(me.march(&Ray { origin: Vec3::new(0.1, 0.2, 3.0), dir: Vec3::NEG_Z, z_per_t: 1.0 }, 0.5, &mut out), 0);
     }
 
     #[test]

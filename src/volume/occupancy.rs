@@ -37,6 +37,12 @@ pub struct Occupancy {
     /// occupied blocks.
     pub coarse_free: Vec<u8>,
     pub coarse_cells: usize,
+    /// The world box of the occupied cells, three cells of margin on each side (`None`: no cell is
+    /// occupied). No point outside it lies in an occupied cell: the CPU march clips rays to it.
+    /// (With one cell of margin a render of the 25 spheres test views changed one pixel by 1/255:
+    /// the march's skips round at a free cube's faces, and another starting point takes other
+    /// cubes; with three, the renders were byte-identical.)
+    pub occupied_box: Option<(Vec3, Vec3)>,
 }
 
 /// Cap of [`Occupancy::free`] (cells).
@@ -50,7 +56,9 @@ impl Occupancy {
         let n = cells * cells * cells;
         let c = cells.div_ceil(COARSE_BLOCK);
         let free = vec![0; c * c * c * COARSE_BLOCK.pow(3)];
-        Self { cells, scene_box, density: vec![f32::INFINITY; n], occupied: vec![true; n], free, coarse_free: vec![0; c * c * c], coarse_cells: c }
+        let mut o = Self { cells, scene_box, density: vec![f32::INFINITY; n], occupied: vec![true; n], free, coarse_free: vec![0; c * c * c], coarse_cells: c, occupied_box: None };
+        o.occupied_box = o.find_occupied_box();
+        o
     }
 
     /// [`cell_scale`] of this grid's box.
@@ -124,6 +132,29 @@ impl Occupancy {
             }
         }
         chebyshev_free(&self.blocks_occupied(COARSE_BLOCK), self.coarse_cells, &mut self.coarse_free);
+        self.occupied_box = self.find_occupied_box();
+    }
+
+    /// [`Occupancy::occupied_box`] from `occupied`.
+    fn find_occupied_box(&self) -> Option<(Vec3, Vec3)> {
+        let n = self.cells;
+        let (mut lo, mut hi) = ([usize::MAX; 3], [0usize; 3]);
+        for (line, row) in self.occupied.chunks_exact(n).enumerate() {
+            let (Some(x0), Some(x1)) = (row.iter().position(|&o| o), row.iter().rposition(|&o| o)) else { continue };
+            let (y, z) = (line % n, line / n);
+            for (a, v) in [(0, x0), (1, y), (2, z)] {
+                lo[a] = lo[a].min(v);
+            }
+            for (a, v) in [(0, x1), (1, y), (2, z)] {
+                hi[a] = hi[a].max(v);
+            }
+        }
+        if lo[0] == usize::MAX {
+            return None;
+        }
+        let cell = self.scene_box.size() / n as f32;
+        let corner = |c: [usize; 3], add: f32| self.scene_box.min + (Vec3::new(c[0] as f32, c[1] as f32, c[2] as f32) + Vec3::splat(add)) * cell;
+        Some((corner(lo, -3.0), corner(hi, 4.0)))
     }
 
     /// Per block of `block`³ cells (`ceil(cells / block)` blocks per axis, x fastest): whether one
