@@ -11,16 +11,13 @@ set -euo pipefail
 a=$1; b=$2; rounds=${3:-3}; secs=${4:-20}; data=${5:-../shared/data/spheres}
 tmp=$(mktemp -d); trap 'rm -rf "$tmp"' EXIT
 a=$(realpath "$a"); b=$(realpath "$b")
-cat > "$tmp/c.ron" <<'RON'
-(stages: [(resolution: 16, until: Share(0.03)), (resolution: 32, until: Share(0.05)), (resolution: 64, until: Share(0.12)), (resolution: 128, until: Share(0.80))],
- eval_every_seconds: 1e9, eval_at_seconds: [], checkpoint_every_seconds: 0.0)
-RON
+cfg="$(dirname "$(realpath "$0")")/speed.ron"
 printf '%-6s %-5s %12s %9s %9s %9s %9s %9s\n' round bin "M samples/s" "rays ms" "scatter" "adam" "occ" "total"
 for r in $(seq 1 "$rounds"); do
   for which in A B; do
     bin=$a; [ "$which" = B ] && bin=$b
     rm -rf "$tmp/run"
-    "$bin" train "$data" --out "$tmp/run" --config "$tmp/c.ron" --seconds "$secs" >/dev/null 2>&1
+    "$bin" train "$data" --out "$tmp/run" --config "$cfg" --seconds "$secs" >/dev/null 2>&1
     python3 - "$tmp/run/summary.json" "$r" "$which" <<'PY'
 import json, sys
 s = json.load(open(sys.argv[1]))

@@ -7,19 +7,16 @@
 #   bench/speed_pair.sh BIN_A BIN_B [ROUNDS=3] [STEPS=3000] [DATA=../shared/data/spheres]
 #
 # Each round prints, from both runs' summary.json, the 128^3 stage's ms per step by phase (one
-# thread: about twice the two-thread figures). The config is bench/speed_ab.sh's: 80 % of the
+# thread: about twice the two-thread figures). The config is bench/speed.ron: 80 % of the
 # steps at 128^3 (16/32/64 briefly first), no evaluation or checkpoints.
 set -euo pipefail
 a=$(realpath "$1"); b=$(realpath "$2"); rounds=${3:-3}; steps=${4:-3000}; data=${5:-../shared/data/spheres}
 tmp=$(mktemp -d); trap 'rm -rf "$tmp"' EXIT
-cat > "$tmp/c.ron" <<'RON'
-(stages: [(resolution: 16, until: Share(0.03)), (resolution: 32, until: Share(0.05)), (resolution: 64, until: Share(0.12)), (resolution: 128, until: Share(0.80))],
- eval_every_seconds: 1e9, eval_at_seconds: [], checkpoint_every_seconds: 0.0)
-RON
+cfg="$(dirname "$(realpath "$0")")/speed.ron"
 for r in $(seq 1 "$rounds"); do
-  RAYON_NUM_THREADS=1 "$a" train "$data" --steps "$steps" --config "$tmp/c.ron" --out "$tmp/A" >/dev/null 2>&1 &
+  RAYON_NUM_THREADS=1 "$a" train "$data" --steps "$steps" --config "$cfg" --out "$tmp/A" >/dev/null 2>&1 &
   pa=$!
-  RAYON_NUM_THREADS=1 "$b" train "$data" --steps "$steps" --config "$tmp/c.ron" --out "$tmp/B" >/dev/null 2>&1 &
+  RAYON_NUM_THREADS=1 "$b" train "$data" --steps "$steps" --config "$cfg" --out "$tmp/B" >/dev/null 2>&1 &
   pb=$!
   wait "$pa"; wait "$pb"
   python3 - "$tmp/A/summary.json" "$tmp/B/summary.json" "$r" <<'PY'

@@ -16,9 +16,9 @@ pub fn warm_decay(d: f32, n: u64) -> f32 {
 /// averaged at, and the steps' decays.
 #[derive(Clone, Debug, PartialEq)]
 pub struct VolumeEma {
-    pub values: Vec<f32>,
-    pub last: Vec<u32>,
-    pub decay: f32,
+    values: Vec<f32>,
+    last: Vec<u32>,
+    decay: f32,
     clock: EmaClock,
 }
 
@@ -78,11 +78,6 @@ impl VolumeEma {
         c.recent.extend(recent);
     }
 
-    /// The clock, for [`catch_up`] and [`average`].
-    pub fn clock(&self) -> &EmaClock {
-        &self.clock
-    }
-
     /// The clock beside the averages and the rows' last steps, to update them in place.
     pub fn parts_mut(&mut self) -> (&EmaClock, &mut [f32], &mut [u32]) {
         (&self.clock, &mut self.values, &mut self.last)
@@ -92,12 +87,26 @@ impl VolumeEma {
     pub fn finish(&self, data: &[f32], step: u64) -> Vec<f32> {
         let mut out = self.values.clone();
         for (r, (e, p)) in out.chunks_exact_mut(FEATURES).zip(data.chunks_exact(FEATURES)).enumerate() {
-            let q = self.clock.factor(self.last[r] as u64, step);
-            for c in 0..FEATURES {
-                e[c] = p[c] + q * (e[c] - p[c]);
-            }
+            pull_towards(e, p, self.clock.factor(self.last[r] as u64, step));
         }
         out
+    }
+}
+
+/// One step of the average: `e <- d e + (1 - d) p`, element-wise.
+#[inline]
+pub fn blend_step(e: &mut [f32], p: &[f32], d: f32) {
+    for (e, p) in e.iter_mut().zip(p) {
+        *e = d * *e + (1.0 - d) * p;
+    }
+}
+
+/// The catch-up over steps that left `p` unchanged: `e <- p + q (e - p)`, element-wise, with `q`
+/// the steps' product of decays ([`EmaClock::factor`]).
+#[inline]
+fn pull_towards(e: &mut [f32], p: &[f32], q: f32) {
+    for (e, p) in e.iter_mut().zip(p) {
+        *e = p + q * (*e - p);
     }
 }
 
@@ -110,10 +119,7 @@ pub fn catch_up(clock: &EmaClock, step: u64, rows: &[u32], data: &[f32], values:
         if q == 1.0 {
             continue;
         }
-        let (e, p) = (&mut values[r * FEATURES..(r + 1) * FEATURES], &data[r * FEATURES..(r + 1) * FEATURES]);
-        for c in 0..FEATURES {
-            e[c] = p[c] + q * (e[c] - p[c]);
-        }
+        pull_towards(&mut values[r * FEATURES..(r + 1) * FEATURES], &data[r * FEATURES..(r + 1) * FEATURES], q);
     }
 }
 
@@ -123,10 +129,7 @@ pub fn average(clock: &EmaClock, step: u64, rows: &[u32], data: &[f32], values: 
     let d = clock.factor(step - 1, step);
     for &r in rows {
         let r = r as usize;
-        let (e, p) = (&mut values[r * FEATURES..(r + 1) * FEATURES], &data[r * FEATURES..(r + 1) * FEATURES]);
-        for c in 0..FEATURES {
-            e[c] = d * e[c] + (1.0 - d) * p[c];
-        }
+        blend_step(&mut values[r * FEATURES..(r + 1) * FEATURES], &data[r * FEATURES..(r + 1) * FEATURES], d);
         last[r] = step as u32;
     }
 }

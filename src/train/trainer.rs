@@ -335,8 +335,9 @@ pub fn train_on(mut job: TrainJob, backend: &Backend) -> anyhow::Result<TrainSum
         }
         let occ_seconds = t_occ.elapsed().as_secs_f64();
         if let Some(d) = cfg.ema_decay {
-            // (re)started with the volume: at the run's start, on resuming, and after each upsampling
-            if s.hash.is_none() && s.nerf.is_none() && s.ema.as_ref().is_none_or(|e| e.values.len() != s.volume.data.len()) {
+            // (re)started with the volume: at the run's start, on resuming (checkpoints do not keep
+            // it), and after each upsampling (`next_stage` drops it; bricks change only there)
+            if s.hash.is_none() && s.nerf.is_none() && s.ema.is_none() {
                 s.ema = Some(super::ema::VolumeEma::new(&s.volume.data, s.adam.step, d));
             }
         }
@@ -361,10 +362,7 @@ pub fn train_on(mut job: TrainJob, backend: &Backend) -> anyhow::Result<TrainSum
             if let Some(d) = cfg.ema_decay {
                 let (n, e) = renderer_ema.get_or_insert_with(|| (0, model.renderer.params.clone()));
                 *n += 1;
-                let d = super::ema::warm_decay(d, *n);
-                for (e, p) in e.iter_mut().zip(&model.renderer.params) {
-                    *e = d * *e + (1.0 - d) * p;
-                }
+                super::ema::blend_step(e, &model.renderer.params, super::ema::warm_decay(d, *n));
             }
         }
         stages.last_mut().expect("a stage").add_step(&stats, occ_seconds, t_update.elapsed().as_secs_f64());
