@@ -49,6 +49,9 @@ impl Default for HashWork {
     }
 }
 
+/// A level whose step touched at least `1 / SWEEP_SHARE` of its entries is updated in table order.
+const SWEEP_SHARE: usize = 8;
+
 /// `buf` cut into one slice per level (`len(l)` values each, in order).
 fn per_level<T>(mut buf: &mut [T], lens: impl Iterator<Item = usize>) -> Vec<&mut [T]> {
     lens.map(|n| {
@@ -114,15 +117,29 @@ pub fn train_step_hash(scene: &mut SceneState, weights: &Weights<f32>, cfg: &Tra
                 }
             }
         }
-        for &e in list.iter() {
-            let e = e as usize;
+        // each entry's update is independent of the others', so the order is free: a level whose
+        // step touched a good part of its table is swept in table order (sequential reads), a
+        // sparsely touched one in the order of its list
+        let mut update = |e: usize| {
             for i in e * p..(e + 1) * p {
                 adam_one(&hp, a, c2, &mut data[i], &mut m[i], &mut v[i], grad[i]);
                 grad[i] = 0.0;
             }
-            slot[e] = UNTOUCHED;
             if crate::math::first_out_of_range(&data[e * p..(e + 1) * p]).is_some() {
                 out_of_range.store(true, std::sync::atomic::Ordering::Relaxed);
+            }
+        };
+        if list.len() * SWEEP_SHARE >= slot.len() {
+            for e in 0..slot.len() {
+                if slot[e] != UNTOUCHED {
+                    update(e);
+                    slot[e] = UNTOUCHED;
+                }
+            }
+        } else {
+            for &e in list.iter() {
+                update(e as usize);
+                slot[e as usize] = UNTOUCHED;
             }
         }
     });
