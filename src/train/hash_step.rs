@@ -52,6 +52,9 @@ impl Default for HashWork {
 /// A level whose step touched at least `1 / SWEEP_SHARE` of its entries is updated in table order.
 const SWEEP_SHARE: usize = 8;
 
+/// Records ahead whose slots and gradient entries the hash grid's scatter prefetches.
+const SCATTER_AHEAD: usize = 8;
+
 /// `buf` cut into one slice per level (`len(l)` values each, in order).
 fn per_level<T>(mut buf: &mut [T], lens: impl Iterator<Item = usize>) -> Vec<&mut [T]> {
     lens.map(|n| {
@@ -102,9 +105,21 @@ pub fn train_step_hash(scene: &mut SceneState, weights: &Weights<f32>, cfg: &Tra
             return;
         }
         let off = levels[l].offset as u32;
+        // the level's corners of every record first, then the scatter with the slots and gradient
+        // entries of the record SCATTER_AHEAD ahead prefetched (a fine level's table is far larger
+        // than the caches and its corners are hashed apart: the loop waited on those loads)
+        let mut corners: Vec<([u32; 8], [f32; 8])> = Vec::new();
         for w in works {
-            for (rec, d) in w.recs.iter().zip(&w.dfeat) {
-                let (idx, wt) = view.level_corners(l, &rec.x);
+            corners.clear();
+            corners.extend(w.recs.iter().map(|rec| view.level_corners(l, &rec.x)));
+            for (j, (&(idx, wt), d)) in corners.iter().zip(&w.dfeat).enumerate() {
+                if let Some((ahead, _)) = corners.get(j + SCATTER_AHEAD) {
+                    for &i in ahead {
+                        let e = (i as usize).wrapping_sub(off as usize);
+                        crate::prefetch::prefetch(slot.as_ptr().wrapping_add(e));
+                        crate::prefetch::prefetch(grad.as_ptr().wrapping_add(e.wrapping_mul(p)));
+                    }
+                }
                 for k in 0..8 {
                     let e = (idx[k] - off) as usize;
                     if slot[e] == UNTOUCHED {
