@@ -163,6 +163,10 @@ impl<T: Real> HashView<'_, T> {
     }
 }
 
+/// Levels of at least this many entries have their corners prefetched before a gather (smaller
+/// ones stay in the caches).
+const PREFETCH_MIN_ENTRIES: usize = 1 << 13;
+
 impl<T: Real> super::FeatureField<T> for HashView<'_, T> {
     type Lookup = HashLookup<T>;
 
@@ -187,6 +191,22 @@ impl<T: Real> super::FeatureField<T> for HashView<'_, T> {
             }
         }
         out
+    }
+
+    /// The corner entries of the levels whose tables outgrow the caches ([`PREFETCH_MIN_ENTRIES`]):
+    /// their corners are hashed apart, and the gather otherwise waits on each.
+    #[inline(always)]
+    fn prefetch(&self, l: &HashLookup<T>) {
+        let p = self.grid.spec.features_per_level;
+        for lv in 0..self.grid.active {
+            if self.grid.levels[lv].entries < PREFETCH_MIN_ENTRIES {
+                continue;
+            }
+            let (idx, _) = self.level_corners(lv, &l.x);
+            for &i in &idx {
+                crate::prefetch::prefetch(self.data.as_ptr().wrapping_add(i as usize * p));
+            }
+        }
     }
 
     #[inline(always)]
