@@ -132,33 +132,95 @@ pub fn train_step_hash(scene: &mut SceneState, weights: &Weights<f32>, cfg: &Tra
                 }
             }
         }
-        // each entry's update is independent of the others', so the order is free: a level whose
-        // step touched a good part of its table is swept in table order (sequential reads), a
-        // sparsely touched one in the order of its list
-        let mut update = |e: usize| {
-            for i in e * p..(e + 1) * p {
-                adam_one(&hp, a, c2, &mut data[i], &mut m[i], &mut v[i], grad[i]);
-                grad[i] = 0.0;
-            }
-            if crate::math::first_out_of_range(&data[e * p..(e + 1) * p]).is_some() {
-                out_of_range.store(true, std::sync::atomic::Ordering::Relaxed);
-            }
-        };
-        if list.len() * SWEEP_SHARE >= slot.len() {
-            for e in 0..slot.len() {
-                if slot[e] != UNTOUCHED {
-                    update(e);
-                    slot[e] = UNTOUCHED;
-                }
-            }
-        } else {
-            for &e in list.iter() {
-                update(e as usize);
-                slot[e as usize] = UNTOUCHED;
-            }
+        if update_level(&hp, a, c2, p, list, slot, data, m, v, grad, list.len() * SWEEP_SHARE >= slot.len()) {
+            out_of_range.store(true, std::sync::atomic::Ordering::Relaxed);
         }
     });
     phases.adam = t1.elapsed().as_secs_f64();
     let touched_rows = hw.lists.iter().map(|l| l.len()).sum();
     finish_step(scene, cfg, lr, &hw.works, renderer_grad, frozen, phases, touched_rows, out_of_range.load(std::sync::atomic::Ordering::Relaxed))
+}
+
+/// Adam on one level's touched entries (`list`, whose `slot`s are set) with `lr_c1 = lr / (1 -
+/// beta1^t)` and `c2 = 1 / (1 - beta2^t)`; clears their gradients and slots. Each entry's update is
+/// independent of the others', so the order is free: `sweep` walks the table in order (sequential
+/// reads, for a level whose step touched a good part of it), otherwise the list's order. Returns
+/// whether an updated value left the allowed range.
+#[allow(clippy::too_many_arguments)]
+fn update_level(hp: &AdamParams, lr_c1: f32, c2: f32, p: usize, list: &[u32], slot: &mut [u32], data: &mut [f32], m: &mut [f32], v: &mut [f32], grad: &mut [f32], sweep: bool) -> bool {
+    let mut out_of_range = false;
+    let mut update = |e: usize| {
+        for i in e * p..(e + 1) * p {
+            adam_one(hp, lr_c1, c2, &mut data[i], &mut m[i], &mut v[i], grad[i]);
+            grad[i] = 0.0;
+        }
+        out_of_range |= crate::math::first_out_of_range(&data[e * p..(e + 1) * p]).is_some();
+    };
+    if sweep {
+        for (e, s) in slot.iter_mut().enumerate() {
+            if *s != UNTOUCHED {
+                update(e);
+                *s = UNTOUCHED;
+            }
+        }
+    } else {
+        for &e in list {
+            update(e as usize);
+            slot[e as usize] = UNTOUCHED;
+        }
+    }
+    out_of_range
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The table-order sweep and the list-order update give the same values, moments and cleared
+    /// state, bit for bit, for any set of touched entries.
+    #[test]
+    fn a_level_swept_in_table_order_updates_as_its_list_does() {
+        let (entries, p) = (257usize, 2usize);
+        let hp = AdamParams::default();
+        let mut rng = 0x9e37_79b9_7f4a_7c15u64;
+        let mut next = || {
+            rng ^= rng << 13;
+            rng ^= rng >> 7;
+            rng ^= rng << 17;
+            rng
+        };
+        for round in 0..4 {
+            let mut slot = vec![UNTOUCHED; entries];
+            let mut list = Vec::new();
+            for _ in 0..(20 + 60 * round) {
+                let e = (next() % entries as u64) as usize;
+                if slot[e] == UNTOUCHED {
+                    slot[e] = list.len() as u32;
+                    list.push(e as u32);
+                }
+            }
+            let vals = |k: u64| -> Vec<f32> { (0..entries * p).map(|i| ((i as u64 * 31 + k) % 97) as f32 / 97.0 - 0.5).collect() };
+            let mut grad = vec![0.0f32; entries * p];
+            for &e in &list {
+                for c in 0..p {
+                    grad[e as usize * p + c] = (next() % 1000) as f32 / 500.0 - 1.0;
+                }
+            }
+            let run = |sweep: bool| {
+                let (mut s, mut d, mut m, mut v, mut g) = (slot.clone(), vals(1), vals(2).iter().map(|x| x * 0.1).collect::<Vec<_>>(), vals(3).iter().map(|x| x * x).collect::<Vec<_>>(), grad.clone());
+                let bad = update_level(&hp, 0.01, 1.5, p, &list, &mut s, &mut d, &mut m, &mut v, &mut g, sweep);
+                (bad, s, d, m, v, g)
+            };
+            let (a, b) = (run(true), run(false));
+            assert!(a.1.iter().all(|&s| s == UNTOUCHED), "every slot cleared");
+            assert!(a.5.iter().all(|&g| g == 0.0), "every gradient cleared");
+            assert_eq!(a, b, "round {round}: sweep and list differ");
+            // the touched entries moved, the others did not
+            let d0 = vals(1);
+            for e in 0..entries {
+                let moved = a.2[e * p] != d0[e * p] || a.2[e * p + 1] != d0[e * p + 1];
+                assert_eq!(moved, slot[e] != UNTOUCHED, "entry {e}");
+            }
+        }
+    }
 }
