@@ -133,6 +133,23 @@ pub struct HashLookup<T> {
 }
 
 impl<T: Real> HashView<'_, T> {
+    /// [`super::FeatureField::gather`] for `P` features per level (the same sums in the same order).
+    #[inline(always)]
+    fn gather_levels<const F: usize, const P: usize>(&self, l: &HashLookup<T>) -> [T; F] {
+        let mut out = [T::zero(); F];
+        for lv in 0..self.grid.active {
+            let (idx, w) = self.level_corners(lv, &l.x);
+            for k in 0..8 {
+                let o = idx[k] as usize * P;
+                let row: [T; P] = self.data[o..o + P].try_into().expect("P values");
+                for c in 0..P {
+                    out[lv * P + c] = w[k].mul_add(row[c], out[lv * P + c]);
+                }
+            }
+        }
+        out
+    }
+
     /// Level `l`'s 8 corner entries (absolute, in entries) and trilinear weights at unit point `x`.
     #[inline(always)]
     pub fn level_corners(&self, l: usize, x: &[T; 3]) -> ([u32; 8], [T; 8]) {
@@ -180,6 +197,10 @@ impl<T: Real> super::FeatureField<T> for HashView<'_, T> {
     fn gather<const F: usize>(&self, l: &HashLookup<T>) -> [T; F] {
         let p = self.grid.spec.features_per_level;
         debug_assert_eq!(self.grid.levels.len() * p, F);
+        // the default width as a constant, so the loops over a level's features unroll
+        if p == 2 {
+            return self.gather_levels::<F, 2>(l);
+        }
         let mut out = [T::zero(); F];
         for lv in 0..self.grid.active {
             let (idx, w) = self.level_corners(lv, &l.x);
