@@ -109,6 +109,17 @@ impl<const W: usize> RowMoments<W> {
 /// cost a quarter of the update).
 #[must_use]
 pub fn update_rows_compact<const W: usize>(hp: &AdamParams, lr: f32, step: u64, rows: &[u32], grads: &[[f32; W]], params: &mut [f32], moments: &mut [MomentRow<W>]) -> bool {
+    update_rows_with::<W>(hp, lr, step, rows, grads, params, moments, |_| {}, |_, _, _| {})
+}
+
+/// [`update_rows_compact`] with hooks per row, in the same pass: `ahead(r)` for the row
+/// [`PREFETCH_AHEAD`] ahead (to prefetch the caller's own state of it), and `each(r, before, row)`
+/// around its update (`before` true just before it, false just after, `row` its values), so state
+/// kept beside the values (a running average) is updated while the row is in the cache.
+#[must_use]
+#[allow(clippy::too_many_arguments)]
+#[inline(always)]
+pub fn update_rows_with<const W: usize>(hp: &AdamParams, lr: f32, step: u64, rows: &[u32], grads: &[[f32; W]], params: &mut [f32], moments: &mut [MomentRow<W>], mut ahead_of: impl FnMut(usize), mut each: impl FnMut(usize, bool, &[f32; W])) -> bool {
     let mut out_of_range = false;
     let t = step.max(1) as i32;
     let (a, c2) = (lr / (1.0 - hp.beta1.powi(t)), 1.0 / (1.0 - hp.beta2.powi(t)));
@@ -121,9 +132,11 @@ pub fn update_rows_compact<const W: usize>(hp: &AdamParams, lr: f32, step: u64, 
                 crate::prefetch::prefetch(pr[a].as_ptr());
                 crate::prefetch::prefetch(moments[a].m.as_ptr());
                 crate::prefetch::prefetch(moments[a].v.as_ptr());
+                ahead_of(a);
             }
         }
         let r = r as usize;
+        each(r, true, &pr[r]);
         let (p, mv) = (&mut pr[r], &mut moments[r]);
         let mut bad = false;
         for i in 0..W {
@@ -134,6 +147,7 @@ pub fn update_rows_compact<const W: usize>(hp: &AdamParams, lr: f32, step: u64, 
             bad |= !(p[i].abs() <= crate::math::VALUE_ABS_MAX);
         }
         out_of_range |= bad;
+        each(r, false, &pr[r]);
     }
     out_of_range
 }

@@ -110,28 +110,27 @@ fn pull_towards(e: &mut [f32], p: &[f32], q: f32) {
     }
 }
 
-/// Before step `step`'s update of the listed rows (`rows` relative to the slices): catch each
-/// row's average up over the steps since it was last averaged, through step `step - 1`.
-pub fn catch_up(clock: &EmaClock, step: u64, rows: &[u32], data: &[f32], values: &mut [f32], last: &[u32]) {
-    for &r in rows {
-        let r = r as usize;
+/// Step `step`'s catch-up and average of one row, around its update ([`crate::train::adam::update_rows_with`]'s
+/// `each`): before the update (`before`), catch the average up over the steps since the row was
+/// last averaged (through step `step - 1`, `e <- p + q (e - p)`); after it, `e <- d e + (1 - d) p`
+/// with the step's decay `d` ([`step_decay`]) and mark the row averaged at `step`.
+#[inline(always)]
+pub fn around_update(clock: &EmaClock, step: u64, d: f32, r: usize, before: bool, row: &[f32], values: &mut [f32], last: &mut [u32]) {
+    let e = &mut values[r * FEATURES..(r + 1) * FEATURES];
+    if before {
         let q = clock.catch_up_factor(last[r] as u64, step - 1);
-        if q == 1.0 {
-            continue;
+        if q != 1.0 {
+            pull_towards(e, row, q);
         }
-        pull_towards(&mut values[r * FEATURES..(r + 1) * FEATURES], &data[r * FEATURES..(r + 1) * FEATURES], q);
+    } else {
+        blend_step(e, row, d);
+        last[r] = step as u32;
     }
 }
 
-/// After step `step`'s update of the listed rows: `e <- d e + (1 - d) p` with the step's decay,
-/// and mark them averaged at `step`.
-pub fn average(clock: &EmaClock, step: u64, rows: &[u32], data: &[f32], values: &mut [f32], last: &mut [u32]) {
-    let d = clock.factor(step - 1, step);
-    for &r in rows {
-        let r = r as usize;
-        blend_step(&mut values[r * FEATURES..(r + 1) * FEATURES], &data[r * FEATURES..(r + 1) * FEATURES], d);
-        last[r] = step as u32;
-    }
+/// The decay `d_n` of step `step`'s average.
+pub fn step_decay(clock: &EmaClock, step: u64) -> f32 {
+    clock.factor(step - 1, step)
 }
 
 #[cfg(test)]
@@ -151,14 +150,17 @@ mod tests {
         for step in start + 1..=start + 60 {
             lazy.advance(step);
             let touched: Vec<u32> = (0..rows as u32).filter(|r| (step * 7 + *r as u64 * 3) % 5 < 2).collect();
-            catch_up(&lazy.clock, step, &touched, &data, &mut lazy.values, &lazy.last);
-            for &r in &touched {
-                for c in 0..FEATURES {
-                    data[r as usize * FEATURES + c] += ((step as f32) * 0.1 + c as f32).cos() * 0.05;
-                }
-            }
             let clock = lazy.clock.clone();
-            average(&clock, step, &touched, &data, &mut lazy.values, &mut lazy.last);
+            let dn_step = step_decay(&clock, step);
+            for &r in &touched {
+                let r = r as usize;
+                let row = data[r * FEATURES..(r + 1) * FEATURES].to_vec();
+                around_update(&clock, step, dn_step, r, true, &row, &mut lazy.values, &mut lazy.last);
+                for c in 0..FEATURES {
+                    data[r * FEATURES + c] += ((step as f32) * 0.1 + c as f32).cos() * 0.05;
+                }
+                around_update(&clock, step, dn_step, r, false, &data[r * FEATURES..(r + 1) * FEATURES], &mut lazy.values, &mut lazy.last);
+            }
             let dn = warm_decay(d, step - start);
             for (e, p) in dense.iter_mut().zip(&data) {
                 *e = dn * *e + (1.0 - dn) * p;

@@ -8,7 +8,7 @@
 //!    sums are deterministic), then applies the TV term, then runs sparse Adam on the rows it touched.
 //!    Corners in the empty slot (absent bricks) are not trained: empty space stays the empty feature.
 
-use super::adam::{update_rows_compact, AdamParams, MomentRow};
+use super::adam::{update_rows_compact, update_rows_with, AdamParams, MomentRow};
 use super::config::{Loss, PixelSampling, TrainBackground, TrainConfig};
 use super::scene::{SceneState, UNTOUCHED};
 use crate::math::blend::{blend_premultiplied, blend_premultiplied_backward, blend_straight, AlphaBlend};
@@ -568,15 +568,28 @@ pub fn train_step(
         None => (None, (0..parts).map(|_| None).collect()),
     };
     let adam_part = |data: &mut [f32], mv: &mut [MomentRow<FEATURES>], slot: &mut [u32], rows: &[u32], cgrad: &[[f32; FEATURES]], mut ema: EmaRows| {
-        if let (Some(clock), Some((values, last))) = (ema_clock, ema.as_mut()) {
-            crate::train::ema::catch_up(clock, adam_step, rows, data, values, last);
-        }
         // divergence guard: the values just updated must stay finite and in range
-        if update_rows_compact::<FEATURES>(&hp, lr_volume, adam_step, rows, cgrad, data, mv) {
+        let bad = match (ema_clock, ema.as_mut()) {
+            // the running average caught up and blended around each row's update, in one pass
+            (Some(clock), Some((values, last))) => {
+                let d = crate::train::ema::step_decay(clock, adam_step);
+                let values_ptr = values.as_ptr();
+                update_rows_with::<FEATURES>(
+                    &hp,
+                    lr_volume,
+                    adam_step,
+                    rows,
+                    cgrad,
+                    data,
+                    mv,
+                    |a| crate::prefetch::prefetch(values_ptr.wrapping_add(a * FEATURES)),
+                    |r, before, row| crate::train::ema::around_update(clock, adam_step, d, r, before, row, values, last),
+                )
+            }
+            _ => update_rows_compact::<FEATURES>(&hp, lr_volume, adam_step, rows, cgrad, data, mv),
+        };
+        if bad {
             out_of_range.store(true, std::sync::atomic::Ordering::Relaxed);
-        }
-        if let (Some(clock), Some((values, last))) = (ema_clock, ema.as_mut()) {
-            crate::train::ema::average(clock, adam_step, rows, data, values, last);
         }
         for &r in rows.iter() {
             slot[r as usize] = UNTOUCHED;
