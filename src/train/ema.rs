@@ -115,6 +115,7 @@ fn pull_towards(e: &mut [f32], p: &[f32], q: f32) {
 /// last averaged (through step `step - 1`, `e <- p + q (e - p)`); after it, `e <- d e + (1 - d) p`
 /// with the step's decay `d` ([`step_decay`]) and mark the row averaged at `step`.
 #[inline(always)]
+#[allow(clippy::too_many_arguments)]
 pub fn around_update(clock: &EmaClock, step: u64, d: f32, r: usize, before: bool, row: &[f32], values: &mut [f32], last: &mut [u32]) {
     let e = &mut values[r * FEATURES..(r + 1) * FEATURES];
     if before {
