@@ -112,7 +112,7 @@ pub fn update_rows_compact<const W: usize>(hp: &AdamParams, lr: f32, step: u64, 
     update_rows_with::<W>(hp, lr, step, rows, grads, params, moments, |_| {}, |_, _, _| {})
 }
 
-/// [`update_rows_compact`] with hooks per row, in the same pass: `ahead(r)` for the row
+/// [`update_rows_compact`] with hooks per row, in the same pass: `ahead_of(r)` for the row
 /// [`PREFETCH_AHEAD`] ahead (to prefetch the caller's own state of it), and `each(r, before, row)`
 /// around its update (`before` true just before it, false just after, `row` its values), so state
 /// kept beside the values (a running average) is updated while the row is in the cache.

@@ -133,17 +133,17 @@ pub struct HashLookup<T> {
 }
 
 impl<T: Real> HashView<'_, T> {
-    /// [`super::FeatureField::gather`] for `P` features per level (the same sums in the same order).
+    /// [`super::FeatureField::gather`] for `p` features per level. Inlined, so a call with a
+    /// literal `p` unrolls the loops over a level's features.
     #[inline(always)]
-    fn gather_levels<const F: usize, const P: usize>(&self, l: &HashLookup<T>) -> [T; F] {
+    fn gather_width<const F: usize>(&self, l: &HashLookup<T>, p: usize) -> [T; F] {
         let mut out = [T::zero(); F];
         for lv in 0..self.grid.active {
             let (idx, w) = self.level_corners(lv, &l.x);
             for k in 0..8 {
-                let o = idx[k] as usize * P;
-                let row: [T; P] = self.data[o..o + P].try_into().expect("P values");
-                for c in 0..P {
-                    out[lv * P + c] = w[k].mul_add(row[c], out[lv * P + c]);
+                let o = idx[k] as usize * p;
+                for c in 0..p {
+                    out[lv * p + c] = w[k].mul_add(self.data[o + c], out[lv * p + c]);
                 }
             }
         }
@@ -199,19 +199,10 @@ impl<T: Real> super::FeatureField<T> for HashView<'_, T> {
         debug_assert_eq!(self.grid.levels.len() * p, F);
         // the default width as a constant, so the loops over a level's features unroll
         if p == 2 {
-            return self.gather_levels::<F, 2>(l);
+            self.gather_width(l, 2)
+        } else {
+            self.gather_width(l, p)
         }
-        let mut out = [T::zero(); F];
-        for lv in 0..self.grid.active {
-            let (idx, w) = self.level_corners(lv, &l.x);
-            for k in 0..8 {
-                let o = idx[k] as usize * p;
-                for c in 0..p {
-                    out[lv * p + c] = w[k].mul_add(self.data[o + c], out[lv * p + c]);
-                }
-            }
-        }
-        out
     }
 
     /// The corner entries of the levels whose tables outgrow the caches ([`PREFETCH_MIN_ENTRIES`]):
