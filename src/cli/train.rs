@@ -121,7 +121,7 @@ impl BudgetArgs {
         }
         match (self.encoding, cfg.encoding) {
             (Some(EncodingArg::Volume), _) => cfg.encoding = crate::train::config::EncodingChoice::Volume,
-            (Some(EncodingArg::Hash), c) if c.hash_spec().is_none() => cfg.encoding = crate::train::config::EncodingChoice::default_hash(),
+            (Some(EncodingArg::Hash), c) if c.hash_spec().is_none() => cfg.encoding = crate::train::config::EncodingChoice::default_hash(cfg.stages.iter().map(|s| s.resolution).max()),
             (Some(EncodingArg::Nerf), c) if c.nerf_spec().is_none() => cfg.encoding = crate::train::config::EncodingChoice::default_nerf(),
             _ => {}
         }

@@ -120,7 +120,7 @@ pub enum PixelSampling {
 pub enum EncodingChoice {
     #[default]
     Volume,
-    /// `Hash(levels: 8, table_size_log2: 16, features_per_level: 2, base_resolution: 16, max_resolution: 512)`.
+    /// `Hash(levels: 8, table_size_log2: 16, features_per_level: 2, base_resolution: 16, max_resolution: 128)`.
     Hash { levels: usize, table_size_log2: u32, features_per_level: usize, base_resolution: usize, max_resolution: usize },
     /// `Nerf(frequencies: 10, width: 64, depth: 3)`: NeRF's positional-encoding MLP per scene, a
     /// baseline for error against time (not editable, not fitted).
@@ -150,10 +150,13 @@ impl EncodingChoice {
         EncodingChoice::Nerf { frequencies: s.frequencies, width: s.width, depth: s.depth }
     }
 
-    /// `Hash` with the default spec ([`crate::volume::hash::HashSpec::default`]).
-    pub fn default_hash() -> Self {
+    /// `Hash` with the default spec ([`crate::volume::hash::HashSpec::default`]), its finest level
+    /// at `finest_stage` (the resolution of the schedule's finest stage, which sets the march's
+    /// sample spacing) when given.
+    pub fn default_hash(finest_stage: Option<usize>) -> Self {
         let s = crate::volume::hash::HashSpec::default();
-        EncodingChoice::Hash { levels: s.levels, table_size_log2: s.table_size_log2, features_per_level: s.features_per_level, base_resolution: s.base_resolution, max_resolution: s.max_resolution }
+        let max_resolution = finest_stage.map_or(s.max_resolution, |r| r.max(s.base_resolution));
+        EncodingChoice::Hash { levels: s.levels, table_size_log2: s.table_size_log2, features_per_level: s.features_per_level, base_resolution: s.base_resolution, max_resolution }
     }
 }
 

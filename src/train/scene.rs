@@ -236,10 +236,14 @@ mod tests {
     fn hash_levels_by_stage_unmask_with_the_stages_and_all_reads_every_level() {
         use crate::volume::hash::{HashGrid, HashSpec};
         // levels 16, 26, 43, 70, 115, 190, 312, 512
-        let g = HashGrid::random(HashSpec::default(), Aabb::cube(1.0), crate::volume::VolumeSpace::Box, 1e-4, 0);
+        let g = HashGrid::random(HashSpec { max_resolution: 512, ..HashSpec::default() }, Aabb::cube(1.0), crate::volume::VolumeSpace::Box, 1e-4, 0);
         let by = |res, last| hash_active_levels(&g, res, last, HashLevels::ByStage);
         assert_eq!([by(16, false), by(32, false), by(64, false), by(128, true)], [1, 2, 3, 8]);
         assert_eq!(by(128, false), 5, "a 128 stage that is not the last reads 16..115");
+        // the default, 16 to 128: levels 16, 21, 28, 39, 52, 70, 95, 128
+        let d = HashGrid::random(HashSpec::default(), Aabb::cube(1.0), crate::volume::VolumeSpace::Box, 1e-4, 0);
+        let by = |res, last| hash_active_levels(&d, res, last, HashLevels::ByStage);
+        assert_eq!([by(16, false), by(32, false), by(64, false), by(128, true)], [1, 3, 5, 8]);
         for (res, last) in [(16, false), (64, false), (128, true)] {
             assert_eq!(hash_active_levels(&g, res, last, HashLevels::All), 8);
         }

@@ -17,7 +17,7 @@ use rand::{Rng, SeedableRng};
 use serde::{Deserialize, Serialize};
 
 /// The encoding's shape, as the training config names it:
-/// `Hash(levels: 8, table_size_log2: 16, features_per_level: 2, base_resolution: 16, max_resolution: 512)`.
+/// `Hash(levels: 8, table_size_log2: 16, features_per_level: 2, base_resolution: 16, max_resolution: 128)`.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct HashSpec {
@@ -27,13 +27,15 @@ pub struct HashSpec {
     pub features_per_level: usize,
     /// `N_0`: vertices per axis of the coarsest level, minus one.
     pub base_resolution: usize,
-    /// `N_{L-1}`.
+    /// `N_{L-1}`. Best at the finest stage's resolution: the march samples a ray once per voxel of
+    /// that stage, so a finer level varies between the samples that read it (session 29: 128
+    /// against 512 on spheres and cornell, +0.66 and +0.85 dB at a fixed step count).
     pub max_resolution: usize,
 }
 
 impl Default for HashSpec {
     fn default() -> Self {
-        Self { levels: 8, table_size_log2: 16, features_per_level: 2, base_resolution: 16, max_resolution: 512 }
+        Self { levels: 8, table_size_log2: 16, features_per_level: 2, base_resolution: 16, max_resolution: 128 }
     }
 }
 
