@@ -42,11 +42,12 @@ fn hash_grid_trains_evaluates_resumes_and_bakes() {
     assert_eq!(s["steps"].as_u64(), Some(650));
     let after = eval_psnr(&run(&["eval", out.to_str().unwrap()]));
     assert!(after > psnr - 1.0, "resumed run fell from {psnr:.2} to {after:.2} dB");
-    // compare: one plot and a table naming the run
+    // compare: one plot and a table naming the run (the run logs only at its end, which a fast
+    // machine reaches within a second, so the empty column is at 1 ms)
     let cmp = t.path().join("cmp");
-    let text = run(&["compare", out.to_str().unwrap(), "--out", cmp.to_str().unwrap(), "--at", "1,1000"]);
+    let text = run(&["compare", out.to_str().unwrap(), "--out", cmp.to_str().unwrap(), "--at", "0.001,1000"]);
     let row = text.lines().filter(|l| l.starts_with("| run |")).nth(1).unwrap_or_else(|| panic!("no row for the run in {text}"));
-    assert!(row.contains("| — |") && row.contains(" dB |"), "nothing logged by 1 s, the final PSNR by 1000 s: {row}");
+    assert!(row.contains("| — |") && row.contains(" dB |"), "nothing logged by 1 ms, the final PSNR by 1000 s: {row}");
     assert!(cmp.join("psnr_vs_time.png").exists() && cmp.join("compare.md").exists());
     // bake into a volume the same renderer renders; scored like any volume
     let renderer = out.join("renderer.safetensors");
