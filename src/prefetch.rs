@@ -1,6 +1,10 @@
 //! Software prefetch for scattered reads: the sparse update's rows, the training pixels, a
 //! segment's corner rows before the gather (a hint only: no effect on results, a no-op off x86-64).
 
+/// How many records (rows, samples) ahead the scattered loops prefetch: the sparse Adam pass, the
+/// volume's and the hash grid's gradient scatters (each measured at 8: 16 was no faster).
+pub const RECORDS_AHEAD: usize = 8;
+
 /// Ask the CPU to bring the cache line holding `p` into L1 (reading `p` is not required to be valid
 /// memory: prefetches never fault).
 #[inline(always)]

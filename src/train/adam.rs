@@ -42,9 +42,6 @@ pub fn adam_one(hp: &AdamParams, lr_c1: f32, c2: f32, p: &mut f32, m: &mut f32, 
     *p -= lr_c1 * *m / ((*v * c2).sqrt() + hp.eps);
 }
 
-/// Rows ahead of the current one whose parameters and moments are prefetched.
-const PREFETCH_AHEAD: usize = 8;
-
 /// Adam's two moments of one row of `W` parameters, side by side: `m` then `v`. 128-byte aligned,
 /// so for `W = 16` a row's moments fill one aligned pair of cache lines, which the sparse update
 /// fetches together (the hardware's adjacent-line prefetch), where separate `m` and `v` arrays put
@@ -113,7 +110,7 @@ pub fn update_rows_compact<const W: usize>(hp: &AdamParams, lr: f32, step: u64, 
 }
 
 /// [`update_rows_compact`] with hooks per row, in the same pass: `ahead_of(r)` for the row
-/// [`PREFETCH_AHEAD`] ahead (to prefetch the caller's own state of it), and `each(r, before, row)`
+/// [`crate::prefetch::RECORDS_AHEAD`] ahead (to prefetch the caller's own state of it), and `each(r, before, row)`
 /// around its update (`before` true just before it, false just after, `row` its values), so state
 /// kept beside the values (a running average) is updated while the row is in the cache.
 #[must_use]
@@ -126,7 +123,7 @@ pub fn update_rows_with<const W: usize>(hp: &AdamParams, lr: f32, step: u64, row
     let pr = params.as_chunks_mut::<W>().0;
     for (i, (&r, g)) in rows.iter().zip(grads).enumerate() {
         // the rows are scattered: fetch the ones a few iterations ahead while this one computes
-        if let Some(&ahead) = rows.get(i + PREFETCH_AHEAD) {
+        if let Some(&ahead) = rows.get(i + crate::prefetch::RECORDS_AHEAD) {
             let a = ahead as usize;
             if a < pr.len() && a < moments.len() {
                 crate::prefetch::prefetch(pr[a].as_ptr());

@@ -10,6 +10,7 @@ use super::adam::{adam_one, AdamParams, AdamState};
 use super::config::TrainConfig;
 use super::scene::{SceneState, UNTOUCHED};
 use super::step::{finish_step, ray_phase, StepPhases, StepStats, TaskWork, TASKS};
+use crate::prefetch::RECORDS_AHEAD;
 use crate::renderer::mlp::Weights;
 use crate::renderer::GradMode;
 use crate::volume::hash::{HashGrid, HashLookup};
@@ -40,20 +41,26 @@ impl HashState {
 /// The per-task buffers of hash steps, and each level's touched-entry list, kept between steps.
 pub struct HashWork {
     works: Vec<TaskWork<HashLookup<f32>>>,
-    lists: Vec<Vec<u32>>,
+    /// Per level: the entries the step touched, and its scatter's corners of one task's records
+    /// (kept across steps, so the scatter allocates nothing).
+    levels: Vec<LevelWork>,
+}
+
+/// One level's share of [`HashWork`].
+#[derive(Default)]
+struct LevelWork {
+    list: Vec<u32>,
+    corners: Vec<([u32; 8], [f32; 8])>,
 }
 
 impl Default for HashWork {
     fn default() -> Self {
-        Self { works: (0..TASKS).map(|_| TaskWork::default()).collect(), lists: Vec::new() }
+        Self { works: (0..TASKS).map(|_| TaskWork::default()).collect(), levels: Vec::new() }
     }
 }
 
 /// A level whose step touched at least `1 / SWEEP_SHARE` of its entries is updated in table order.
 const SWEEP_SHARE: usize = 8;
-
-/// Records ahead whose slots and gradient entries the hash grid's scatter prefetches.
-const SCATTER_AHEAD: usize = 8;
 
 /// `buf` cut into one slice per level (`len(l)` values each, in order).
 fn per_level<T>(mut buf: &mut [T], lens: impl Iterator<Item = usize>) -> Vec<&mut [T]> {
@@ -87,7 +94,7 @@ pub fn train_step_hash(scene: &mut SceneState, weights: &Weights<f32>, cfg: &Tra
     let p = h.grid.spec.features_per_level;
     let levels = h.grid.levels.clone();
     let active = h.grid.active;
-    hw.lists.resize_with(levels.len(), Vec::new);
+    hw.levels.resize_with(levels.len(), LevelWork::default);
     // the levels' geometry, for the corners (the values are borrowed per level below)
     let view_grid = HashGrid { data: Vec::new(), levels: levels.clone(), spec: h.grid.spec, scene_box: h.grid.scene_box, space: h.grid.space, active };
     let lens = || levels.iter().map(|l| l.entries * p);
@@ -99,21 +106,21 @@ pub fn train_step_hash(scene: &mut SceneState, weights: &Weights<f32>, cfg: &Tra
     let works = &hw.works;
     let out_of_range = std::sync::atomic::AtomicBool::new(false);
     let view = view_grid.view(res);
-    datas.into_par_iter().zip(ms).zip(vs).zip(grads).zip(touched).zip(hw.lists.par_iter_mut()).enumerate().for_each(|(l, (((((data, m), v), grad), slot), list))| {
+    datas.into_par_iter().zip(ms).zip(vs).zip(grads).zip(touched).zip(hw.levels.par_iter_mut()).enumerate().for_each(|(l, (((((data, m), v), grad), slot), lw))| {
+        let LevelWork { list, corners } = lw;
         list.clear();
         if l >= active {
             return;
         }
         let off = levels[l].offset as u32;
         // the level's corners of every record first, then the scatter with the slots and gradient
-        // entries of the record SCATTER_AHEAD ahead prefetched (a fine level's table is far larger
+        // entries of the record RECORDS_AHEAD ahead prefetched (a fine level's table is far larger
         // than the caches and its corners are hashed apart: the loop waited on those loads)
-        let mut corners: Vec<([u32; 8], [f32; 8])> = Vec::new();
         for w in works {
             corners.clear();
             corners.extend(w.recs.iter().map(|rec| view.level_corners(l, &rec.x)));
             for (j, (&(idx, wt), d)) in corners.iter().zip(&w.dfeat).enumerate() {
-                if let Some((ahead, _)) = corners.get(j + SCATTER_AHEAD) {
+                if let Some((ahead, _)) = corners.get(j + RECORDS_AHEAD) {
                     for &i in ahead {
                         let e = (i as usize).wrapping_sub(off as usize);
                         crate::prefetch::prefetch(slot.as_ptr().wrapping_add(e));
@@ -137,7 +144,7 @@ pub fn train_step_hash(scene: &mut SceneState, weights: &Weights<f32>, cfg: &Tra
         }
     });
     phases.adam = t1.elapsed().as_secs_f64();
-    let touched_rows = hw.lists.iter().map(|l| l.len()).sum();
+    let touched_rows = hw.levels.iter().map(|l| l.list.len()).sum();
     finish_step(scene, cfg, lr, &hw.works, renderer_grad, frozen, phases, touched_rows, out_of_range.load(std::sync::atomic::Ordering::Relaxed))
 }
 

@@ -283,9 +283,6 @@ fn split_rows<'a, T>(buf: &'a mut [T], bounds: &[usize], width: usize) -> Vec<&'
     out
 }
 
-/// Records ahead whose touched-row slots [`scatter_part`] prefetches.
-const SCATTER_AHEAD: usize = 8;
-
 /// Scatter of row range `part` (rows `bounds[part]..bounds[part + 1]`): every task's records with a
 /// corner in the range (tasks in order, so sums are deterministic) add `w_k dfeat` into a compact
 /// gradient, one entry per touched row in the order rows were first touched (`rows[i]` relative to
@@ -297,9 +294,9 @@ fn scatter_part(works: &[TaskWork], part: usize, bounds: &[usize], slot: &mut [u
     for w in works {
         let bucket = &w.buckets[part];
         for (j, &i) in bucket.iter().enumerate() {
-            // the slots of a record SCATTER_AHEAD ahead (the slot array spans every row of the
+            // the slots of a record RECORDS_AHEAD ahead (the slot array spans every row of the
             // range, far beyond the caches: the loop waited on these loads)
-            if let Some(&ahead) = bucket.get(j + SCATTER_AHEAD) {
+            if let Some(&ahead) = bucket.get(j + crate::prefetch::RECORDS_AHEAD) {
                 for &row in &w.recs[ahead as usize].rows {
                     crate::prefetch::prefetch(slot.as_ptr().wrapping_add((row as usize).wrapping_sub(r0)));
                 }
