@@ -6,9 +6,11 @@
 // suffix sums: dL/dtau_i = <d_p, T_{i+1} c_i - sum_{k>i} w_k c_k> - d_tn T_n,
 // dL/dsigma_i = dL/dtau_i delta_i, dL/dc_i = d_p w_i; penalties on the weights add
 // delta_i (T_{i+1} g_i - sum_{k>i} w_k g_k) with g_i their dL/dw_i, summed: a contracted volume's
-// shell penalty lambda sum_i w_i [shell_i] (g = lambda [shell]), and the distortion loss
-// (P.distortion > 0, src/math/distortion.rs) on the weights of the samples at finite distance, s
-// the path length through the grid over R - 1. Each sample's segment length and kind (inner,
+// shell penalty lambda gate sum_i w_i [shell_i] (g = lambda gate [shell]; gate = f + (1 - f) T_sky^p
+// with P.shell_sky_power p > 0 and floor f, T_sky the transmittance in front of the sky sample,
+// else 1), and the distortion loss (P.distortion > 0, src/math/distortion.rs) on the weights of
+// the samples at finite distance, and of the sky sample with no span of its own when P.dist_sky,
+// s the path length through the grid over R - 1. Each sample's segment length and kind (inner,
 // shell, sky) come from `seg` (march_fill). `grads[s]` holds (T_i, w_i) between the scans
 // and (dsigma, drgb) after.
 // ray_out[2r] = (p, opacity), ray_out[2r+1] = (loss, squared error / 3 summed, sum w t, T_n); with
@@ -40,11 +42,14 @@ fn main(@builtin(local_invocation_index) lid: u32, @builtin(workgroup_id) wid: v
     var tau_sum = 0.0;
     var rgb = vec3<f32>(0.0);
     var depth = 0.0;
-    // the distortion loss's path length s along the ray and its weight sums, the sky sample left out
+    // the distortion loss's path length s along the ray and its weight sums (the sky sample only with P.dist_sky)
     var path = 0.0;
     var w_tot = 0.0;
     var ws_tot = 0.0;
     var n_dist = 0u;
+    // the transmittance in front of the sky sample (0 when the ray ends before it): the shell
+    // penalty's gate
+    var t_sky = 0.0;
     for (var s = a; s < b; s++) {
         let tr = transmittance(tau_sum);
         let tau = optical_depth(sig_rgb[s].x, seg[s].x);
@@ -55,7 +60,10 @@ fn main(@builtin(local_invocation_index) lid: u32, @builtin(workgroup_id) wid: v
         if (s > a) {
             path = path + length(samples[s].xyz - samples[s - 1u].xyz) * P.dist_s_per_grid;
         }
-        if (seg[s].y != 2.0) {
+        if (seg[s].y == 2.0) {
+            t_sky = tr;
+        }
+        if (seg[s].y != 2.0 || P.dist_sky == 1u) {
             w_tot = w_tot + w;
             ws_tot = ws_tot + w * path;
             n_dist += 1u;
@@ -121,6 +129,11 @@ fn main(@builtin(local_invocation_index) lid: u32, @builtin(workgroup_id) wid: v
     // distortion loss together)
     let penalties = P.shell_penalty > 0.0 || dist_on;
     var suffix_g = 0.0;
+    // the shell penalty's sky gate f + (1 - f) T_sky^p (P.shell_sky_power 0: none)
+    var gate = 1.0;
+    if (P.shell_sky_power > 0.0) {
+        gate = P.shell_sky_floor + (1.0 - P.shell_sky_floor) * select(0.0, pow(t_sky, P.shell_sky_power), t_sky > 0.0);
+    }
     var w_after = 0.0;
     var ws_after = 0.0;
     for (var s = b; s > a; s--) {
@@ -140,15 +153,16 @@ fn main(@builtin(local_invocation_index) lid: u32, @builtin(workgroup_id) wid: v
         var dsigma = dtau * delta;
         if (penalties) {
             // the shell penalty lambda sum_i w_i [shell_i] (weight_penalty_backward)
-            var g = select(0.0, P.shell_penalty, seg[i].y == 1.0);
-            if (dist_on && seg[i].y != 2.0) {
+            var g = select(0.0, P.shell_penalty * gate, seg[i].y == 1.0);
+            if (dist_on && (seg[i].y != 2.0 || P.dist_sky == 1u)) {
                 // the distortion loss (distortion_grad): dL/dw_i = 2 sum_j w_j |s_i - s_j| + 2/3 w_i ds,
                 // from the sums before and after i
                 let si = tw.z;
                 let w_before = w_tot - w_after - tw.y;
                 let ws_before = ws_tot - ws_after - tw.y * si;
                 let spread = si * w_before - ws_before + ws_after - si * w_after;
-                g = g + P.distortion * (2.0 * spread + 2.0 / 3.0 * tw.y * P.dist_ds);
+                let ds = select(P.dist_ds, 0.0, seg[i].y == 2.0);
+                g = g + P.distortion * (2.0 * spread + 2.0 / 3.0 * tw.y * ds);
                 w_after = w_after + tw.y;
                 ws_after = ws_after + tw.y * si;
             }

@@ -52,7 +52,7 @@ fn loss_curve_of_a_contracted_scene_with_colour_corrections_matches_cpu() {
     let data = dir.path().join("garden");
     let scene = Path::new(env!("CARGO_MANIFEST_DIR")).join("scenes/garden_synth_exposure.ron");
     cnerf().args(["synth", s(&scene), "--out", s(&data), "--train", "10", "--val", "1", "--test", "1", "--width", "24", "--height", "24", "--spp", "1"]).assert().success();
-    // (the shell penalty weighted by coverage is CPU-only: both backends apply the uniform one)
+    // (the shell penalty weighted by coverage is CPU-only: both backends apply it unweighted, gated on the sky)
     let cfg = format!("{}, colour_correction: Some(()), shell_opacity_cameras: 0)", TINY.trim_end_matches(')'));
     let (cpu, gpu) = loss_curves_agree(ctx, dir.path(), &data, "garden", &cfg);
     // the hemisphere rig leaves the shell overhead unseen: there is something to empty

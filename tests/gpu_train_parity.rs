@@ -90,6 +90,20 @@ fn pass_chunked(ctx: Arc<GpuContext>, name: &str, res: usize, n_rays: usize, den
 /// the shell penalty `Some(shell_opacity)`, and the distortion loss of weight `distortion`.
 #[allow(clippy::too_many_arguments)]
 fn pass_in(ctx: Arc<GpuContext>, name: &str, res: usize, n_rays: usize, density_bias: f32, loss: Loss, blend: AlphaBlend, frozen: bool, chunk: usize, spec: RendererSpec, contracted: Option<f32>, distortion: f32, opacity_weight: f32) {
+    pass_gated(ctx, name, res, n_rays, density_bias, loss, blend, frozen, chunk, spec, contracted, distortion, opacity_weight, SkyGate::default())
+}
+
+/// The shell penalty's sky gate (power, floor) and the distortion loss's sky sample (`ChunkWork`).
+#[derive(Clone, Copy, Default)]
+struct SkyGate {
+    power: f32,
+    floor: f32,
+    distortion_sky: bool,
+}
+
+/// [`pass_in`] with the sky options.
+#[allow(clippy::too_many_arguments)]
+fn pass_gated(ctx: Arc<GpuContext>, name: &str, res: usize, n_rays: usize, density_bias: f32, loss: Loss, blend: AlphaBlend, frozen: bool, chunk: usize, spec: RendererSpec, contracted: Option<f32>, distortion: f32, opacity_weight: f32, gate: SkyGate) {
     let (r, mut v, mut occ) = scene_spec(res, n_rays as u64 + res as u64, density_bias, spec);
     if contracted.is_some() {
         v.space = cnerf::volume::VolumeSpace::Contracted { shell: 1.0 };
@@ -116,9 +130,10 @@ fn pass_in(ctx: Arc<GpuContext>, name: &str, res: usize, n_rays: usize, density_
         d_tn.push(rl.d_tn * s);
     }
     c.shell_penalty = contracted.map_or(0.0, |l| l * (1.0 / n_rays as f32));
+    (c.shell_sky_power, c.shell_sky_floor) = (gate.power, gate.floor);
     c.distortion = (distortion > 0.0).then(|| {
         let grid_span = (marcher.grid_per_world * marcher.scene_box.size()).max_element();
-        cnerf::render::pipeline::DistortionLoss { weight: distortion * (1.0 / n_rays as f32), s_per_grid: 1.0 / grid_span, ds: 0.5 / grid_span }
+        cnerf::render::pipeline::DistortionLoss { weight: distortion * (1.0 / n_rays as f32), s_per_grid: 1.0 / grid_span, ds: 0.5 / grid_span, sky: gate.distortion_sky }
     });
     if contracted.is_some() {
         let shell = c.points.iter().filter(|p| p.shell).count();
@@ -143,6 +158,7 @@ fn pass_in(ctx: Arc<GpuContext>, name: &str, res: usize, n_rays: usize, density_
     g.shell_opacity = contracted.unwrap_or(0.0);
     g.distortion = distortion;
     g.opacity_weight = opacity_weight;
+    (g.shell_sky_power, g.shell_sky_floor, g.distortion_sky) = (gate.power, gate.floor, gate.distortion_sky);
     let gr: Vec<GpuRay> = (0..n_rays).map(|i| gpu_ray(&rs[i], jit[i], bgs[i])).collect();
     let tg: Vec<[f32; 4]> = tgs.iter().enumerate().map(|(i, t)| [t[0], t[1], t[2], alpha_gt(i)]).collect();
     let out = g.forward_backward(0, &gr, &tg, if loss == Loss::Huber { 1 } else { 0 }, blend, 0.5, 4096, frozen).expect("pass");
@@ -305,7 +321,11 @@ fn distortion_pass_matches_cpu() {
     // (shell path lengths, the sky sample left out) with the shell penalty beside it
     let Some(ctx) = test_context("distortion pass") else { return };
     pass_in(ctx.clone(), "distortion 0.01, bounded", 9, 120, -1.0, Loss::Mse, AlphaBlend::Srgb, false, usize::MAX, RendererSpec::default(), None, 0.01, 0.0);
-    pass_in(ctx, "distortion 0.01, contracted, shell penalty 0.05", 9, 120, -1.0, Loss::Mse, AlphaBlend::Srgb, false, usize::MAX, RendererSpec::default(), Some(0.05), 0.01, 0.0);
+    pass_in(ctx.clone(), "distortion 0.01, contracted, shell penalty 0.05", 9, 120, -1.0, Loss::Mse, AlphaBlend::Srgb, false, usize::MAX, RendererSpec::default(), Some(0.05), 0.01, 0.0);
+    // the sky sample in the distortion loss's pairs, and the shell penalty gated on the sky
+    let gate = SkyGate { power: 8.0, floor: 0.1, distortion_sky: true };
+    pass_gated(ctx.clone(), "distortion 0.01 with the sky, contracted, shell penalty 0.05 gated (8, 0.1)", 9, 120, -1.0, Loss::Mse, AlphaBlend::Srgb, false, usize::MAX, RendererSpec::default(), Some(0.05), 0.01, 0.0, gate);
+    pass_gated(ctx, "contracted, semi-transparent, shell penalty 0.05 gated (2, 0)", 9, 60, -3.0, Loss::Mse, AlphaBlend::Srgb, false, usize::MAX, RendererSpec::default(), Some(0.05), 0.0, 0.0, SkyGate { power: 2.0, floor: 0.0, distortion_sky: false });
 }
 
 #[test]

@@ -55,8 +55,15 @@ struct Params {
     // training: the opacity term's weight v of v (a - a_gt)^2 (TrainBackground::Expected; 0: off),
     // a_gt in each target's w
     opacity_weight: f32,
+    // training: the shell penalty's sky gate f + (1 - f) T_sky^p, T_sky the transmittance in front of
+    // the ray's sky sample (0 when it ends before it): the power p (0: no gate) and the floor f
+    shell_sky_power: f32,
+    shell_sky_floor: f32,
+    // training: 1 when the distortion loss takes the sky sample into its pair sums (no span of its own)
+    dist_sky: u32,
     pad1: u32,
     pad2: u32,
+    pad3: u32,
 }
 
 // A ray as the host uploads it: origin.w = jitter in [0, 1), dir.w = camera z per unit t, bg.xyz =

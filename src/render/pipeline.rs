@@ -26,12 +26,15 @@ pub const SEGMENT_MAX: usize = 32;
 /// The distortion loss's weight and its units along a ray: `s` is the path length through the
 /// grid (the chord between successive samples' `p_grid`, contracted coordinates in a shell) times
 /// `s_per_grid` (`1 / (R - 1)`, so the loss means the same at every resolution); each sample
-/// spans `ds` (the step, in the same units). A contracted ray's sky sample is left out.
+/// spans `ds` (the step, in the same units). A contracted ray's sky sample is left out, or, with
+/// `sky`, taken into the pair sums at its place beyond the far shell with no span of its own (as
+/// mip-NeRF 360's last interval ends at the far bound).
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct DistortionLoss<T> {
     pub weight: T,
     pub s_per_grid: T,
     pub ds: T,
+    pub sky: bool,
 }
 
 /// Training cameras per vertex of a grid (dense order `(z R + y) R + x`, counted up to `cap`): the
@@ -77,6 +80,15 @@ pub struct ChunkWork<T, L = Corners<T>> {
     pub shell_penalty: T,
     /// When set, each shell sample's penalty is `shell_penalty` times [`ShellCover::factor`].
     pub shell_cover: Option<std::sync::Arc<ShellCover>>,
+    /// When positive, a ray's shell penalty is gated by `f + (1 - f) T_sky^p` (this power `p`, the
+    /// floor `f` below), `T_sky` the transmittance in front of its sky sample (0 when the ray ends
+    /// before it), held constant in the gradient: rays that reach the sky push what they hold in
+    /// the shell onto it, rays that end on a surface are left nearly alone. With `shell_cover`
+    /// the sample's penalty is `shell_penalty (gate + factor - 1)`: the coverage excess is not gated.
+    pub shell_sky_power: T,
+    /// The gate's floor `f`: the penalty is `shell_penalty (f + (1 - f) T_sky^p)`, so that even a
+    /// ray that ends on an opaque blob in the shell pushes it a little.
+    pub shell_sky_floor: T,
     /// mip-NeRF 360's distortion loss on each ray's weights ([`crate::math::distortion`]), applied
     /// by [`ChunkWork::backward`] (`None`: off).
     pub distortion: Option<DistortionLoss<T>>,
@@ -234,11 +246,21 @@ impl<T: Real, L: Copy> ChunkWork<T, L> {
             if self.shell_penalty > T::zero() {
                 let pts = &self.points[a..b];
                 // the penalty lambda_i sum_i w_i over shell samples: d/dw_i = lambda_i
-                let (lambda, cover) = (self.shell_penalty, self.shell_cover.as_deref());
+                let gate = if self.shell_sky_power > T::zero() {
+                    let t_sky = if pts.last().is_some_and(|p| p.sky) { self.trans[b - 1] } else { T::zero() };
+                    self.shell_sky_floor + (T::one() - self.shell_sky_floor) * t_sky.powf(self.shell_sky_power)
+                } else {
+                    T::one()
+                };
+                // the coverage weighting's excess `factor - 1` (what few cameras see) is not gated:
+                // lambda_i = shell_penalty (gate + factor_i - 1), which is shell_penalty factor_i
+                // without a gate (session 30: the gate alone left a blob where 2-3 photos look)
+                let (base, cover) = (self.shell_penalty, self.shell_cover.as_deref());
+                let lambda = base * gate;
                 let lambda_at = |i: usize| match (pts[i].shell, cover) {
                     (false, _) => T::zero(),
                     (true, None) => lambda,
-                    (true, Some(c)) => lambda * T::c(c.factor(pts[i].p_grid) as f64),
+                    (true, Some(c)) => lambda + base * T::c((c.factor(pts[i].p_grid) - 1.0) as f64),
                 };
                 super::composite::weight_gradient_backward(&m.sigma[a..b], &self.delta[a..b], &self.trans[a..b], &self.weight[a..b], lambda_at, &mut self.dsigma[a..b]);
             }
@@ -254,10 +276,12 @@ impl<T: Real, L: Copy> ChunkWork<T, L> {
 /// holds `s`, `ds` and `dL/dw` (3 n values).
 #[allow(clippy::too_many_arguments)]
 fn distortion_backward<T: Real>(d: &DistortionLoss<T>, pts: &[SamplePoint], sigma: &[T], delta: &[T], trans: &[T], weight: &[T], scratch: &mut Vec<T>, dsigma: &mut [T]) {
-    // the sky sample stands at infinity: it takes part neither in the sums nor in the gradient, so
-    // the loss gathers (and, being quadratic in the weights, thins) what a ray holds at finite
-    // distances without pulling a uniform sky onto a near shell or a near haze onto the sky
-    let n = pts.len() - usize::from(pts.last().is_some_and(|p| p.sky));
+    // the sky sample stands at infinity: by default it takes part neither in the sums nor in the
+    // gradient, so the loss gathers (and, being quadratic in the weights, thins) what a ray holds
+    // at finite distances; with `d.sky` it joins the pair sums (a haze or a see-through surface in
+    // front of the sky then costs w_i w_sky |s_sky - s_i|) with no span of its own
+    let has_sky = pts.last().is_some_and(|p| p.sky);
+    let n = pts.len() - usize::from(has_sky && !d.sky);
     if n < 2 {
         return;
     }
@@ -273,7 +297,7 @@ fn distortion_backward<T: Real>(d: &DistortionLoss<T>, pts: &[SamplePoint], sigm
             at = at + T::c(chord as f64) * d.s_per_grid;
         }
         s[i] = at;
-        ds[i] = d.ds;
+        ds[i] = if pts[i].sky { T::zero() } else { d.ds };
     }
     crate::math::distortion::distortion_grad(&weight[..n], s, ds, g);
     super::composite::weight_gradient_backward(sigma, delta, trans, weight, |i| if i < n { d.weight * g[i] } else { T::zero() }, dsigma);
@@ -374,5 +398,66 @@ mod tests {
             let fd = (loss(&rp, &vol) - loss(&rm, &vol)) / (2.0 * h);
             assert!((fd - grad[idx]).abs() < 1e-6 * (1.0 + fd.abs()), "param[{idx}]: fd {fd} vs {}", grad[idx]);
         }
+    }
+
+    /// The shell penalty's sky gate scales each ray's penalty gradient by `f + (1 - f) T_sky^p`
+    /// (`T_sky` held constant): on a contracted volume, the gated pass's `dL/dsigma` is the
+    /// ungated one's times that factor, ray by ray; a ray that ends before the sky keeps the floor.
+    #[test]
+    fn the_sky_gate_scales_each_rays_shell_penalty() {
+        let res = 9;
+        let b = Aabb::cube(1.0);
+        let mut vol32 = DenseVolume::random(res, FEATURES, b, 1.0, 4);
+        // a feature that grows along x, so that the rays' transmittance to the sky differs
+        for z in 0..res {
+            for y in 0..res {
+                for x in 0..res {
+                    vol32.data[crate::volume::vertex_index(res, FEATURES, x, y, z, 0)] += 3.0 * (x as f32 / (res - 1) as f32 - 0.5);
+                }
+            }
+        }
+        let vol: Vec<f64> = vol32.data.iter().map(|&v| v as f64).collect();
+        let mut r: Renderer<f64> = Renderer::init(RendererSpec::default(), 5);
+        r.params[crate::renderer::Layout::new().b2.start] = -3.0;
+        let occ = Occupancy::full(4, b);
+        let space = crate::volume::VolumeSpace::Contracted { shell: 1.0 };
+        let marcher = Marcher::new(b, res, 0.5, &occ, 4096).in_space(space);
+        let w = Weights::new(&r);
+        let rays: Vec<Ray> = (0..12)
+            .map(|k| {
+                let a = k as f32 * 0.5;
+                let o = Vec3::new(3.0 * a.cos(), 3.0 * a.sin(), 0.4 * (k as f32 - 6.0) / 6.0);
+                Ray { origin: o, dir: (Vec3::new(0.2, -0.1, 0.3) - o).normalize(), z_per_t: 1.0 }
+            })
+            .collect();
+        let run = |penalty: f64, power: f64, floor: f64| {
+            let mut wk = ChunkWork::<f64>::default();
+            for ray in &rays {
+                wk.push_ray(*ray, 0.37, [0.0; 3]);
+            }
+            wk.forward(&w, &GridView { space, ..GridView::dense(&vol, res, FEATURES, b) }, &marcher);
+            (wk.shell_penalty, wk.shell_sky_power, wk.shell_sky_floor) = (penalty, power, floor);
+            let zeros = vec![[0.0; 3]; rays.len()];
+            let mut grad = vec![0.0; r.params.len()];
+            wk.backward(&w, &zeros, &vec![0.0; rays.len()], &mut grad, GradMode::Overwrite);
+            wk
+        };
+        let plain = run(0.05, 0.0, 0.0);
+        let (p, f) = (8.0, 0.1);
+        let gated = run(0.05, p, f);
+        let (mut lo, mut hi) = (f64::INFINITY, 0.0f64);
+        for ray in 0..rays.len() {
+            let (a, e) = (plain.live_start[ray] as usize, plain.live_start[ray + 1] as usize);
+            let pts = &plain.points[a..e];
+            let t_sky = if pts.last().is_some_and(|q| q.sky) { plain.trans[e - 1] } else { 0.0 };
+            let gate = f + (1.0 - f) * t_sky.powf(p);
+            (lo, hi) = (lo.min(gate), hi.max(gate));
+            for i in a..e {
+                let (x, y) = (plain.dsigma[i], gated.dsigma[i]);
+                assert!((y - gate * x).abs() <= 1e-12 * (1.0 + x.abs()), "ray {ray} sample {i}: gated {y}, plain {x}, gate {gate}");
+            }
+        }
+        assert!(hi - lo > 0.1, "the rays' gates should differ: {lo} to {hi}");
+        assert!(plain.dsigma.iter().any(|&d| d != 0.0), "the penalty has a gradient");
     }
 }

@@ -179,7 +179,7 @@ impl WgpuSteps {
             bail!("tv_weight > 0 is not supported on the wgpu backend yet (use --backend cpu)");
         }
         if cfg.shell_opacity_cameras > 0 && scenes.iter().any(|s| s.volume.space.contraction(s.volume.scene_box).is_some()) {
-            eprintln!("note: shell_opacity_cameras (the shell penalty weighted by coverage) is CPU-only: the wgpu trainer applies the uniform shell penalty (set shell_opacity_cameras: 0 to match it on the CPU)");
+            eprintln!("note: shell_opacity_cameras (the shell penalty weighted by coverage) is CPU-only: the wgpu trainer applies the shell penalty without it (set shell_opacity_cameras: 0 to match it on the CPU)");
         }
         if cfg.encoding.nerf_spec().is_some() {
             bail!("the NeRF baseline (encoding: Nerf) trains on the CPU only: not on wgpu (use --backend cpu)");
@@ -198,6 +198,9 @@ impl WgpuSteps {
         let mut g = GpuTrainer::new(ctx.clone(), renderer, &renderer_adam.m, &renderer_adam.v, &list).context("uploading the run to the device")?;
         g.shell_opacity = cfg.shell_opacity;
         g.distortion = cfg.distortion;
+        g.shell_sky_power = cfg.shell_opacity_sky_power;
+        g.shell_sky_floor = cfg.shell_opacity_sky_floor;
+        g.distortion_sky = cfg.distortion_sky;
         scenes.iter_mut().for_each(release_scene);
         Ok(Self { g })
     }

@@ -291,6 +291,18 @@ pub struct TrainConfig {
     /// Default 8 (README, Unbounded scenes: on garden a third to a half of the floaters at the same
     /// PSNR or better); 0: a uniform penalty.
     pub shell_opacity_cameras: usize,
+    /// Gate each ray's shell penalty by `f + (1 - f) T_sky^p` with this power `p` and the floor
+    /// `f` below (`T_sky` the transmittance in front of its sky sample, 0 when the ray ends before
+    /// it, held constant in the gradient): rays that reach the sky push what they hold in the shell
+    /// onto it, rays that end on a surface in the shell (far ground) are pushed only by the floor.
+    /// The coverage weighting's excess is not gated: a shell sample's penalty is
+    /// `shell_opacity (gate + max(1, K / n) - 1)`, so what only a few photos see is pushed as
+    /// before, gate or not. `p = 0`: no gate (the default until session 30, which left the ground
+    /// painted on the sky sample: garden 29.0 against 31.1 dB at 8 000 steps, and haze; README,
+    /// Unbounded scenes). Default `p = 8`, `f = 0.1`.
+    pub shell_opacity_sky_power: f32,
+    /// The sky gate's floor `f` (see `shell_opacity_sky_power`).
+    pub shell_opacity_sky_floor: f32,
     /// Weight of mip-NeRF 360's distortion loss on each ray's weights
     /// (`sum_ij w_i w_j |s_i - s_j| + 1/3 sum_i w_i^2 ds_i`, `s` the path length through the grid
     /// over `R - 1`): it gathers
@@ -298,6 +310,12 @@ pub struct TrainConfig {
     /// equal time cornell +0.8 dB, garden +0.16 dB with half the hazy rays, spheres level, and
     /// renders 1.3-4x fewer samples); 0: off.
     pub distortion: f32,
+    /// Contracted volumes: the distortion loss takes each ray's sky sample into its pair sums, at
+    /// the far shell, with no span of its own (`false`: the sky sample is left out of it). On by
+    /// default since session 30: a surface split between its place and the sky sample behind it
+    /// pays `w_i w_sky |s_sky - s_i|`, so the ground is not half painted on the sky (README,
+    /// Unbounded scenes).
+    pub distortion_sky: bool,
     /// At the end of training, vertices whose trilinear support fewer than this many training
     /// cameras see (frustums, no occlusion: [`crate::volume::coverage`]) are set to the empty
     /// feature: the photos cannot place anything there (one view gives no depth), so what the volume
@@ -379,7 +397,10 @@ impl Default for TrainConfig {
             colour_correction: None,
             shell_opacity: 0.003,
             shell_opacity_cameras: 8,
+            shell_opacity_sky_power: 8.0,
+            shell_opacity_sky_floor: 0.1,
             distortion: 0.001,
+            distortion_sky: true,
             coverage_min_cameras: 2,
             coverage_min_cameras_stages: 0,
             clean_at_stages: 0,

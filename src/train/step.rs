@@ -429,9 +429,11 @@ pub(super) fn ray_phase<E: FeatureField<f32>>(
             // (a bounded volume has no shell samples: the penalty's pass would add nothing)
             c.shell_penalty = if marcher.contraction.is_some() { cfg.shell_opacity * s } else { 0.0 };
             c.shell_cover = scene.shell_cover.clone();
+            c.shell_sky_power = cfg.shell_opacity_sky_power;
+            c.shell_sky_floor = cfg.shell_opacity_sky_floor;
             c.distortion = (cfg.distortion > 0.0).then(|| {
                 let grid_span = (marcher.grid_per_world * marcher.scene_box.size()).max_element();
-                DistortionLoss { weight: cfg.distortion * s, s_per_grid: 1.0 / grid_span, ds: cfg.step_at(scene.volume.res) / grid_span }
+                DistortionLoss { weight: cfg.distortion * s, s_per_grid: 1.0 / grid_span, ds: cfg.step_at(scene.volume.res) / grid_span, sky: cfg.distortion_sky }
             });
             c.backward(weights, &d_rgb, &d_tn, &mut w.grad, mode);
             for (cn, d) in c.corners.iter().zip(&c.mlp.dfeat) {

@@ -68,8 +68,15 @@ pub struct GpuParams {
     pub frames: u32,
     /// Training: the opacity term's weight `v` (`TrainBackground::Expected`; 0: off).
     pub opacity_weight: f32,
+    /// Training: the shell penalty's sky gate `f + (1 - f) T_sky^p` (`render::pipeline::ChunkWork`):
+    /// the power `p` (0: no gate) and the floor `f`.
+    pub shell_sky_power: f32,
+    pub shell_sky_floor: f32,
+    /// Training: 1 when the distortion loss takes the sky sample into its pair sums (`DistortionLoss::sky`).
+    pub dist_sky: u32,
     pub pad1: u32,
     pub pad2: u32,
+    pub pad3: u32,
 }
 
 /// A ray as uploaded (`struct Ray`): `origin.w` = jitter, `dir.w` = camera z per unit t, `bg.xyz`.
@@ -87,7 +94,7 @@ pub fn params_fields() -> (Vec<(&'static str, usize)>, usize) {
         ($t:ty; $($f:ident),*) => { vec![$((stringify!($f), std::mem::offset_of!($t, $f))),*] };
     }
     (
-        fields!(GpuParams; box_min, box_max, box_size, grid_per_world, occ_scale_fine, res, occ_cells, occ_coarse, new_res, n_rays, n_items, max_samples, view_dependent, dt, loss_kind, inv_rays, upsample_scale, row_width, sparse, n_tiles, tile, lr_c1, c2, beta1, beta2, eps, ray_base, accumulate, blend, inner_min, inner_max, contracted, sky, within, shell_penalty, colour, distortion, dist_s_per_grid, dist_ds, frames, opacity_weight, pad1, pad2),
+        fields!(GpuParams; box_min, box_max, box_size, grid_per_world, occ_scale_fine, res, occ_cells, occ_coarse, new_res, n_rays, n_items, max_samples, view_dependent, dt, loss_kind, inv_rays, upsample_scale, row_width, sparse, n_tiles, tile, lr_c1, c2, beta1, beta2, eps, ray_base, accumulate, blend, inner_min, inner_max, contracted, sky, within, shell_penalty, colour, distortion, dist_s_per_grid, dist_ds, frames, opacity_weight, shell_sky_power, shell_sky_floor, dist_sky, pad1, pad2, pad3),
         std::mem::size_of::<GpuParams>(),
     )
 }

@@ -109,6 +109,11 @@ pub struct GpuTrainer {
     /// The opacity term's weight `v` of `v (a - a_gt)^2` for the next step's scene
     /// (`TrainBackground::Expected`; 0: off), the ground-truth alpha in each target's `w`.
     pub opacity_weight: f32,
+    /// The shell penalty's sky gate (`TrainConfig::shell_opacity_sky_power` and `_floor`).
+    pub shell_sky_power: f32,
+    pub shell_sky_floor: f32,
+    /// The distortion loss takes the sky sample in (`TrainConfig::distortion_sky`).
+    pub distortion_sky: bool,
 }
 
 fn zeroed(ctx: &GpuContext, label: &str, floats: usize) -> Result<wgpu::Buffer, GpuError> {
@@ -160,7 +165,7 @@ impl GpuTrainer {
             dummy: zeroed(&ctx, "dummy", 4)?,
         };
         let scenes = scenes.iter().map(|(vol, m, v, occ)| GpuTrainScene::upload(&ctx, vol, m, v, occ)).collect::<Result<Vec<_>, _>>()?;
-        Ok(Self { ctx, renderer: r, scenes, scratch: Scratch::default(), chunk_rays: usize::MAX, shell_opacity: 0.0, distortion: 0.0, opacity_weight: 0.0 })
+        Ok(Self { ctx, renderer: r, scenes, scratch: Scratch::default(), chunk_rays: usize::MAX, shell_opacity: 0.0, distortion: 0.0, opacity_weight: 0.0, shell_sky_power: 0.0, shell_sky_floor: 0.0, distortion_sky: false })
     }
 
     pub fn refs(&self, scene: usize) -> SceneRefs<'_> {
@@ -292,6 +297,9 @@ impl GpuTrainer {
         p.opacity_weight = self.opacity_weight;
         if p.contracted == 1 {
             p.shell_penalty = self.shell_opacity * inv_rays;
+            p.shell_sky_power = self.shell_sky_power;
+            p.shell_sky_floor = self.shell_sky_floor;
+            p.dist_sky = self.distortion_sky as u32;
         }
         if self.distortion > 0.0 {
             // the CPU step's units (`render::pipeline::DistortionLoss`)
