@@ -132,7 +132,7 @@ fn main(@builtin(local_invocation_index) lid: u32, @builtin(workgroup_id) wid: v
     // the shell penalty's sky gate f + (1 - f) T_sky^p (P.shell_sky_power 0: none)
     var gate = 1.0;
     if (P.shell_sky_power > 0.0) {
-        gate = P.shell_sky_floor + (1.0 - P.shell_sky_floor) * select(0.0, pow(t_sky, P.shell_sky_power), t_sky > 0.0);
+        gate = sky_gate(t_sky, P.shell_sky_power, P.shell_sky_floor);
     }
     var w_after = 0.0;
     var ws_after = 0.0;

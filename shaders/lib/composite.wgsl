@@ -23,3 +23,9 @@ fn alpha_from_tau(tau: f32) -> f32 {
 fn transmittance(tau_sum: f32) -> f32 {
     return exp(-tau_sum);
 }
+
+// The shell penalty's gate on one ray (mirror: math::composite::sky_gate): f + (1 - f) T_sky^p,
+// T_sky the transmittance in front of its sky sample (0 when the ray ends before it), p > 0.
+fn sky_gate(t_sky: f32, power: f32, floor: f32) -> f32 {
+    return floor + (1.0 - floor) * select(0.0, pow(t_sky, power), t_sky > 0.0);
+}

@@ -8,8 +8,10 @@
 //! square, its edges included; a pixel whose rays all miss sees only the environment in the exact
 //! (box-filtered) render. A pixel whose centre ray misses but whose footprint touches geometry is
 //! a silhouette's edge: the volume rightly holds part of the object's coverage there (its training
-//! pixels were box-filtered too), so it is reported apart (`centre_only`), not as a floater. On the
-//! environment-only rays two opacities are measured:
+//! pixels were box-filtered too), so it is reported apart (`edge_rays`; `near_centre_misses` over
+//! every centre-ray miss), not as a floater. The surface transparency (`1 - opacity` without the
+//! sky sample, on the pixels whose centre ray hits geometry) shows what a surface leaves to the sky
+//! sample behind it. On the environment-only rays two opacities are measured:
 //! - **near**: what the volume holds within the moved camera's distance `R` of the box centre
 //!   (normalised L-inf radius `R / h`, `h` the inner box's half-size): floaters, things in the
 //!   region the photographs surround that should be empty;

@@ -36,6 +36,15 @@ pub fn transmittance<T: Real>(tau_sum: T) -> T {
     (-tau_sum).exp()
 }
 
+/// The shell penalty's gate on one ray (contracted volumes): `f + (1 - f) T_sky^p`, `T_sky` the
+/// transmittance in front of its sky sample (0 when the ray ends before it), `p > 0` the power and
+/// `f` the floor. 1 for a ray that reaches the sky unhindered, `f` for one that ends on a surface.
+#[inline(always)]
+pub fn sky_gate<T: Real>(t_sky: T, power: T, floor: T) -> T {
+    let reach = if t_sky > T::zero() { t_sky.powf(power) } else { T::zero() };
+    floor + (T::one() - floor) * reach
+}
+
 /// Result of compositing one ray.
 #[derive(Clone, Copy, Debug, PartialEq, Default)]
 pub struct Composited<T> {
@@ -97,6 +106,15 @@ pub fn composite_alpha_without<T: Real>(alpha: &[T], rgb: &[[T; 3]], skip: impl 
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn the_sky_gate_runs_from_its_floor_to_one() {
+        // a ray that ends before the sky keeps the floor; one that reaches it unhindered, 1
+        assert_eq!(sky_gate(0.0f64, 8.0, 0.1), 0.1);
+        assert_eq!(sky_gate(1.0f64, 8.0, 0.1), 1.0);
+        // in between: f + (1 - f) T^p, here 0.1 + 0.9 * 0.5^2
+        assert!((sky_gate(0.5f64, 2.0, 0.1) - 0.325).abs() < 1e-15);
+    }
 
     #[test]
     fn compositing_without_samples_matches_the_formula_and_the_reference() {

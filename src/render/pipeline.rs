@@ -248,7 +248,7 @@ impl<T: Real, L: Copy> ChunkWork<T, L> {
                 // the penalty lambda_i sum_i w_i over shell samples: d/dw_i = lambda_i
                 let gate = if self.shell_sky_power > T::zero() {
                     let t_sky = if pts.last().is_some_and(|p| p.sky) { self.trans[b - 1] } else { T::zero() };
-                    self.shell_sky_floor + (T::one() - self.shell_sky_floor) * t_sky.powf(self.shell_sky_power)
+                    crate::math::composite::sky_gate(t_sky, self.shell_sky_power, self.shell_sky_floor)
                 } else {
                     T::one()
                 };
